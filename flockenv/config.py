@@ -1,0 +1,491 @@
+"""Configuration of a flock: frozen dataclasses, validated on construction.
+
+A :class:`FlockConfig` groups one dataclass per concern (physics, GPS, radio,
+arena, target, task, initial state, reward, observation).  Every field name is
+unique across the sections, so a configuration can be changed with flat keyword
+overrides::
+
+    cfg = make_config("flocking", comm_delay=1.0, n_agents=20)
+    cfg = cfg.replace(gps_sigma=0.0)
+
+Every invalid value raises :class:`ValueError` naming the parameter and the
+allowed range.  Units are SI (m, s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+__all__ = [
+    "PhysicsConfig",
+    "GPSConfig",
+    "RadioConfig",
+    "ArenaConfig",
+    "TargetConfig",
+    "TaskConfig",
+    "InitConfig",
+    "RewardConfig",
+    "ObsConfig",
+    "FlockConfig",
+    "SECTIONS",
+    "flat_keys",
+]
+
+
+def _p(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
+       kind="float", optional=False, doc=""):
+    """A config field with its allowed range (checked by :func:`_check_field`)."""
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
+                kind=kind, optional=optional, doc=doc)
+    if isinstance(default, (list, dict)):
+        raise TypeError("mutable defaults are not allowed")
+    return field(default=default, metadata=meta)
+
+
+def _range_text(m) -> str:
+    if m["choices"] is not None:
+        return f"one of {list(m['choices'])}"
+    lo, hi = m["lo"], m["hi"]
+    if lo is not None and hi is not None:
+        left = "(" if m["lo_open"] else "["
+        right = ")" if m["hi_open"] else "]"
+        return f"in {left}{lo}, {hi}{right}"
+    if lo is not None:
+        return f"{'>' if m['lo_open'] else '>='} {lo}"
+    if hi is not None:
+        return f"{'<' if m['hi_open'] else '<='} {hi}"
+    return "valid"
+
+
+def _check_field(obj, f) -> None:
+    m = f.metadata
+    if not m:
+        return
+    name, value = f.name, getattr(obj, f.name)
+    if value is None and m["optional"]:
+        return
+    kind = m["kind"]
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be True or False (got {value!r})")
+        return
+    if kind == "str":
+        if value not in m["choices"]:
+            raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
+        return
+    if kind == "tuple":
+        return  # structure is checked by the section's own __post_init__
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number {_range_text(m)} (got {value!r})")
+    if kind == "int" and not float(value).is_integer():
+        raise ValueError(f"{name} must be an integer {_range_text(m)} (got {value!r})")
+    if math.isnan(value):
+        raise ValueError(f"{name} must be {_range_text(m)} (got nan)")
+    lo, hi = m["lo"], m["hi"]
+    bad = (lo is not None and (value < lo or (m["lo_open"] and value == lo))) or (
+        hi is not None and (value > hi or (m["hi_open"] and value == hi)))
+    if bad:
+        raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
+    if kind == "int":
+        object.__setattr__(obj, name, int(value))
+    else:
+        object.__setattr__(obj, name, float(value))
+
+
+class _Section:
+    """Validation shared by every section: each field against its range."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            _check_field(self, f)
+        self._check()
+
+    def _check(self) -> None:  # cross-field checks of the section
+        pass
+
+
+def _points(name: str, value, dim: int | None = None) -> tuple:
+    """Validate a tuple of points and return it as nested tuples of floats."""
+    try:
+        pts = tuple(tuple(float(c) for c in p) for p in value)
+    except TypeError:
+        raise ValueError(f"{name} must be a sequence of points (got {value!r})") from None
+    for p in pts:
+        if dim is not None and len(p) != dim:
+            raise ValueError(f"{name} points must have {dim} coordinates (got {p!r})")
+        if not all(math.isfinite(c) for c in p):
+            raise ValueError(f"{name} coordinates must be finite (got {p!r})")
+    return pts
+
+
+@dataclass(frozen=True)
+class PhysicsConfig(_Section):
+    """Velocity controller of each copter and the time steps."""
+
+    dim: int = _p(2, lo=1, hi=3, kind="int", doc="spatial dimension")
+    dt_physics: float = _p(0.01, lo=0.0, hi=1.0, lo_open=True, doc="physics step h (s)")
+    dt_decision: float = _p(0.2, lo=0.0, lo_open=True,
+                            doc="time between two decisions of every agent (s)")
+    tau_ctrl: float = _p(1.0, lo=0.0, lo_open=True, doc="velocity controller relaxation time (s)")
+    a_max: float = _p(6.0, lo=0.0, lo_open=True, doc="acceleration cap (m/s^2)")
+    v_max: float = _p(6.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                      doc="speed cap of the desired velocity (m/s)")
+    noise_sigma: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
+                            doc="velocity noise strength: dv = sqrt(2 sigma h) xi per axis (m^2/s^3)")
+
+    def _check(self):
+        _ticks("dt_decision", self.dt_decision, self.dt_physics)
+
+
+@dataclass(frozen=True)
+class GPSConfig(_Section):
+    """GPS error: Ornstein-Uhlenbeck processes sampled at the GPS rate, held in between."""
+
+    gps_sigma: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+                          doc="stationary std of the position error per axis (m); 0 disables")
+    gps_vel_sigma: float = _p(0.1, lo=0.0, hi=math.inf, hi_open=True,
+                              doc="stationary std of the velocity error per axis (m/s)")
+    gps_tau: float = _p(10.0, lo=0.0, lo_open=True, doc="correlation time of the position error (s)")
+    gps_vel_tau: float = _p(1.0, lo=0.0, lo_open=True, doc="correlation time of the velocity error (s)")
+    gps_rate: float = _p(5.0, lo=0.0, lo_open=True, doc="GPS update rate (Hz)")
+
+
+@dataclass(frozen=True)
+class RadioConfig(_Section):
+    """Delayed, lossy, range-limited broadcast of every copter's GPS fix."""
+
+    comm_rate: float = _p(10.0, lo=0.0, lo_open=True, doc="broadcast rate (Hz)")
+    comm_range: float = _p(80.0, lo=0.0, doc="range r_C within which a message is heard (m); inf allowed")
+    comm_delay: float = _p(0.4, lo=0.0, hi=math.inf, hi_open=True,
+                           doc="mean delay from GPS fix to reception t_del (s)")
+    comm_jitter: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
+                            doc="half-width of the uniform delay jitter (s), at most comm_delay")
+    comm_timeout: float = _p(2.0, lo=0.0, lo_open=True,
+                             doc="messages older than this are forgotten (s)")
+    packet_loss: float = _p(0.0, lo=0.0, hi=1.0, doc="loss probability at packet_loss_distance")
+    packet_loss_distance: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+                                            doc="reference distance d_loss (m); None = comm_range")
+    packet_loss_exponent: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                                     doc="P(d) = packet_loss * (d / d_loss)**exponent; 0 = constant")
+    outage_rate: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                            doc="rate at which a copter's radio goes silent (1/s per copter)")
+    outage_duration: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                                doc="mean length of an outage, exponentially distributed (s)")
+
+    def _check(self):
+        if self.comm_jitter > self.comm_delay:
+            raise ValueError(f"comm_jitter must be in [0, comm_delay={self.comm_delay}] "
+                             f"(got {self.comm_jitter})")
+        if self.comm_timeout <= self.comm_delay + self.comm_jitter:
+            raise ValueError(
+                f"comm_timeout must be > comm_delay + comm_jitter = "
+                f"{self.comm_delay + self.comm_jitter} (got {self.comm_timeout}); "
+                "otherwise every message is forgotten before it arrives")
+
+
+@dataclass(frozen=True)
+class ArenaConfig(_Section):
+    """Flight area: square, circle or ring-shaped area, optional obstacles."""
+
+    arena_shape: str = _p("square", kind="str", choices=("none", "square", "circle", "ring"))
+    arena_size: float = _p(200.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                           doc="square: side length; circle and ring: outer radius (m)")
+    arena_inner_radius: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                                   doc="ring: inner radius (m)")
+    arena_center: tuple | None = _p(None, kind="tuple", optional=True,
+                                    doc="centre of the arena; None = origin")
+    obstacle_circles: tuple = _p((), kind="tuple", doc="((centre, radius), ...)")
+    obstacle_polygons: tuple = _p((), kind="tuple", doc="((vertex, vertex, vertex, ...), ...)")
+
+    def _check(self):
+        if self.arena_center is not None:
+            object.__setattr__(self, "arena_center", _points("arena_center", [self.arena_center])[0])
+        try:
+            circles = tuple((_points("obstacle_circles", [c])[0], float(r))
+                            for c, r in self.obstacle_circles)
+        except (TypeError, ValueError) as e:
+            if isinstance(e, ValueError) and "obstacle_circles" in str(e):
+                raise
+            raise ValueError("obstacle_circles must be ((centre, radius), ...) "
+                             f"(got {self.obstacle_circles!r})") from None
+        object.__setattr__(self, "obstacle_circles", circles)
+        polys = tuple(_points("obstacle_polygons", p, 2) for p in self.obstacle_polygons)
+        object.__setattr__(self, "obstacle_polygons", polys)
+
+
+@dataclass(frozen=True)
+class TargetConfig(_Section):
+    """What the flock tracks: nothing (arena centre), a point, a path, or a leader copter."""
+
+    target_kind: str = _p("none", kind="str", choices=("none", "point", "path", "leader"))
+    target_position: tuple = _p((0.0, 0.0), kind="tuple", doc="static target point (m)")
+    target_waypoints: tuple = _p((), kind="tuple",
+                                 doc="waypoints of the path followed by a moving target or leader (m)")
+    target_speed: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                             doc="speed along the waypoint path (m/s)")
+    target_loop: bool = _p(True, kind="bool", doc="repeat the path (closed polygon)")
+    leader_tau: float = _p(1.0, lo=0.0, lo_open=True,
+                           doc="leader copter: time constant of its pursuit of the path point (s)")
+
+    def _check(self):
+        object.__setattr__(self, "target_position",
+                           _points("target_position", [self.target_position])[0])
+        object.__setattr__(self, "target_waypoints",
+                           _points("target_waypoints", self.target_waypoints))
+        if self.target_kind in ("path", "leader") and len(self.target_waypoints) < 2:
+            raise ValueError(f"target_waypoints must hold at least 2 points for target_kind="
+                             f"{self.target_kind!r} (got {len(self.target_waypoints)})")
+
+
+@dataclass(frozen=True)
+class TaskConfig(_Section):
+    """Constants the flock is told (pre-loaded on the real copters): spacing, speeds, formation."""
+
+    r0: float = _p(10.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                   doc="preferred distance between neighbours r0 (m)")
+    v_flock: float = _p(2.0, lo=0.0, hi=math.inf, hi_open=True, doc="self-propelled flocking speed (m/s)")
+    v0: float = _p(2.0, lo=0.0, hi=math.inf, hi_open=True, doc="maximal target-tracking speed (m/s)")
+    formation: str = _p("none", kind="str", choices=("none", "grid", "ring", "line"))
+    v_rot: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True, doc="ring formation rotation speed (m/s)")
+    target_radius: float | None = _p(None, lo=0.0, optional=True,
+                                     doc="radius around the target within which an agent is on "
+                                         "station (m); None = packing radius of N disks of "
+                                         "diameter r0")
+
+
+@dataclass(frozen=True)
+class InitConfig(_Section):
+    """Initial state: a jittered lattice of spacing init_spacing around init_center."""
+
+    init_spacing: float = _p(10.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                             doc="lattice spacing of the start positions (m)")
+    init_jitter: float = _p(0.25, lo=0.0, hi=0.5, hi_open=True,
+                            doc="uniform jitter of each start position, as a fraction of the spacing")
+    init_center: tuple | None = _p(None, kind="tuple", optional=True,
+                                   doc="centre of the start lattice; None = arena centre, or the "
+                                       "target's start when there is a target")
+    init_speed: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+                           doc="initial speed in a uniformly random direction (m/s)")
+
+    def _check(self):
+        if self.init_center is not None:
+            object.__setattr__(self, "init_center", _points("init_center", [self.init_center])[0])
+
+
+@dataclass(frozen=True)
+class RewardConfig(_Section):
+    """Weights of the per-agent reward terms (see :mod:`flockenv.rewards`)."""
+
+    w_phi: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+                      doc="weight of the local velocity correlation Phi_i")
+    w_collision: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+                            doc="penalty per copter the agent is in collision with during the step")
+    w_wall: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+                       doc="penalty per obs_pos_scale of distance outside the flight area")
+    w_speed: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                        doc="penalty on |speed - v_flock| / v_max")
+    w_target: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                         doc="penalty per obs_pos_scale of distance beyond target_radius")
+    phi_radius: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+                                  doc="neighbours within this true distance enter Phi_i (m); "
+                                      "None = comm_range")
+
+
+@dataclass(frozen=True)
+class ObsConfig(_Section):
+    """Observation layout and scales."""
+
+    n_neighbors: int | None = _p(None, lo=0, kind="int", optional=True,
+                                 doc="neighbour slots K; None = n_agents - 1 (every copter heard)")
+    obs_pos_scale: float = _p(25.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                              doc="positions and distances are divided by this (m)")
+    obs_age_scale: float = _p(1.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                              doc="message ages are divided by this (s)")
+
+
+SECTIONS: dict[str, type] = {
+    "physics": PhysicsConfig,
+    "gps": GPSConfig,
+    "radio": RadioConfig,
+    "arena": ArenaConfig,
+    "target": TargetConfig,
+    "task": TaskConfig,
+    "init": InitConfig,
+    "reward": RewardConfig,
+    "obs": ObsConfig,
+}
+
+_TOP_FIELDS = ("scenario", "n_agents", "max_seconds", "r_collision")
+
+
+def flat_keys() -> dict[str, str]:
+    """Map every flat override key to the section that holds it ('' for top level)."""
+    keys = {k: "" for k in _TOP_FIELDS}
+    for sec, cls in SECTIONS.items():
+        for f in fields(cls):
+            assert f.name not in keys, f.name
+            keys[f.name] = sec
+    return keys
+
+
+def _ticks(name: str, period: float, dt: float) -> int:
+    """Number of physics steps in ``period``; it must be a whole multiple of ``dt``."""
+    n = round(period / dt)
+    if n < 1 or abs(n * dt - period) > 1e-9 * max(1.0, period):
+        raise ValueError(f"{name} must be a positive whole multiple of dt_physics={dt} (got {period})")
+    return int(n)
+
+
+@dataclass(frozen=True)
+class FlockConfig:
+    """The complete, validated configuration of a flock environment."""
+
+    scenario: str = "custom"
+    n_agents: int = _p(10, lo=1, kind="int", doc="number of controlled copters N")
+    max_seconds: float = _p(60.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                            doc="episode length in simulated seconds (truncation)")
+    r_collision: float = _p(3.0, lo=0.0, lo_open=True, doc="pairs closer than this are in collision (m)")
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    gps: GPSConfig = field(default_factory=GPSConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    arena: ArenaConfig = field(default_factory=ArenaConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+
+    def __post_init__(self):
+        if not isinstance(self.scenario, str):
+            raise ValueError(f"scenario must be a string (got {self.scenario!r})")
+        for f in fields(self):
+            if f.name in SECTIONS and not isinstance(getattr(self, f.name), SECTIONS[f.name]):
+                raise ValueError(f"{f.name} must be a {SECTIONS[f.name].__name__} "
+                                 f"(got {type(getattr(self, f.name)).__name__})")
+            _check_field(self, f)
+        dt = self.physics.dt_physics
+        # Derived schedule; raises if a period is not a whole number of physics steps.
+        _ticks("1 / gps_rate", 1.0 / self.gps.gps_rate, dt)
+        _ticks("1 / comm_rate", 1.0 / self.radio.comm_rate, dt)
+        if self.n_steps < 1:
+            raise ValueError(f"max_seconds must be >= dt_decision={self.physics.dt_decision} "
+                             f"(got {self.max_seconds})")
+        d = self.physics.dim
+        for name, value in (("arena_center", self.arena.arena_center),
+                            ("init_center", self.init.init_center),
+                            ("target_position", self.target.target_position)):
+            if value is not None and len(value) != d:
+                raise ValueError(f"{name} must have dim={d} coordinates (got {value!r})")
+        for i, p in enumerate(self.target.target_waypoints):
+            if len(p) != d:
+                raise ValueError(f"target_waypoints[{i}] must have dim={d} coordinates (got {p!r})")
+        for c, _ in self.arena.obstacle_circles:
+            if len(c) != d:
+                raise ValueError(f"obstacle_circles centres must have dim={d} coordinates (got {c!r})")
+        if self.arena.obstacle_polygons and d != 2:
+            raise ValueError(f"obstacle_polygons need dim=2 (got dim={d})")
+        k = self.obs.n_neighbors
+        if k is not None and k > self.n_agents - 1:
+            raise ValueError(f"n_neighbors must be in [0, n_agents - 1 = {self.n_agents - 1}] (got {k})")
+        # Building the geometry validates the arena and the path.
+        from flockenv.sim.geometry import Arena  # local import: geometry needs no config
+        self.make_arena() if isinstance(Arena, type) else None
+
+    # ----------------------------------------------------------------- derived
+    @property
+    def ticks_per_decision(self) -> int:
+        return _ticks("dt_decision", self.physics.dt_decision, self.physics.dt_physics)
+
+    @property
+    def gps_ticks(self) -> int:
+        return _ticks("1 / gps_rate", 1.0 / self.gps.gps_rate, self.physics.dt_physics)
+
+    @property
+    def comm_ticks(self) -> int:
+        return _ticks("1 / comm_rate", 1.0 / self.radio.comm_rate, self.physics.dt_physics)
+
+    @property
+    def n_steps(self) -> int:
+        """Decisions per episode (the episode is truncated after this many steps)."""
+        return int(math.floor(self.max_seconds / self.physics.dt_decision + 1e-9))
+
+    @property
+    def n_leaders(self) -> int:
+        return 1 if self.target.target_kind == "leader" else 0
+
+    @property
+    def n_neighbors(self) -> int:
+        k = self.obs.n_neighbors
+        return self.n_agents - 1 if k is None else k
+
+    @property
+    def phi_radius(self) -> float:
+        r = self.reward.phi_radius
+        return self.radio.comm_range if r is None else r
+
+    @property
+    def target_radius(self) -> float:
+        r = self.task.target_radius
+        if r is not None:
+            return r
+        # Area-equivalent packing radius of N disks of diameter r0 at hexagonal density.
+        return 0.5 * self.task.r0 * math.sqrt(self.n_agents / 0.9069)
+
+    @property
+    def center(self) -> tuple:
+        c = self.arena.arena_center
+        return (0.0,) * self.physics.dim if c is None else c
+
+    def make_arena(self):
+        from flockenv.sim.geometry import Arena
+        a = self.arena
+        return Arena(shape=a.arena_shape, size=a.arena_size, inner_radius=a.arena_inner_radius,
+                     center=self.center, obstacle_circles=a.obstacle_circles,
+                     obstacle_polygons=a.obstacle_polygons)
+
+    def make_path(self):
+        """The waypoint path of a moving target or leader, or None."""
+        from flockenv.sim.geometry import WaypointPath
+        t = self.target
+        if t.target_kind not in ("path", "leader"):
+            return None
+        return WaypointPath(waypoints=t.target_waypoints, speed=t.target_speed, loop=t.target_loop)
+
+    # --------------------------------------------------------------- overrides
+    def replace(self, **overrides: Any) -> "FlockConfig":
+        """A new validated config with flat overrides applied (``cfg.replace(comm_delay=1.0)``)."""
+        keys = flat_keys()
+        per_section: dict[str, dict] = {}
+        top: dict[str, Any] = {}
+        for k, v in overrides.items():
+            if k in SECTIONS and isinstance(v, SECTIONS[k]):
+                top[k] = v
+                continue
+            if k not in keys:
+                close = difflib.get_close_matches(k, keys, n=3)
+                hint = f"; did you mean {', '.join(close)}?" if close else ""
+                raise ValueError(f"unknown config parameter {k!r}{hint} "
+                                 f"(valid: {', '.join(sorted(keys))})")
+            sec = keys[k]
+            if sec:
+                per_section.setdefault(sec, {})[k] = v
+            else:
+                top[k] = v
+        for sec, kw in per_section.items():
+            top[sec] = dataclasses.replace(top.get(sec, getattr(self, sec)), **kw)
+        return dataclasses.replace(self, **top)
+
+    def to_dict(self) -> dict:
+        """A JSON-serialisable nested dict of every value (recorded beside results)."""
+        return dataclasses.asdict(self)
+
+    def flat(self) -> dict:
+        """Every parameter as a flat ``{key: value}`` dict, the form ``replace`` accepts."""
+        out = {k: getattr(self, k) for k in _TOP_FIELDS}
+        for sec in SECTIONS:
+            out.update(dataclasses.asdict(getattr(self, sec)))
+        return out

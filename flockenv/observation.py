@@ -1,0 +1,109 @@
+"""What an agent sees: its own GPS fix, its target, the arena, and delayed neighbour messages.
+
+Nothing here reads the true state: an observation is built from the agent's own
+(held, noisy) GPS fix and from the latest radio messages it has received.  All
+vectors are in the world frame.  Scales (so an MLP sees values of order one):
+
+======================  ============  =========================================
+field                   size          content / scale
+======================  ============  =========================================
+``own_velocity``        D             measured velocity / ``v_max``
+``target``              D             target (or arena centre) minus measured position / ``obs_pos_scale``
+``target_velocity``     D             target velocity / ``v_max`` (0 for a static target)
+``target_mask``         1             leader target only: 1 once a leader message has arrived
+``wall``                D             vector to the nearest arena boundary / ``obs_pos_scale``
+``wall_distance``       1             signed distance to it (positive inside) / ``obs_pos_scale``
+``obstacle``            D             with obstacles: vector to the nearest obstacle surface / ``obs_pos_scale``
+``obstacle_distance``   1             signed distance to it (positive outside it) / ``obs_pos_scale``
+``neighbor_rel_pos``    K*D           per slot: message position minus own measured position / ``obs_pos_scale``
+``neighbor_rel_vel``    K*D           per slot: message velocity minus own measured velocity / ``v_max``
+``neighbor_age``        K             per slot: age of the message (now - its GPS fix time) / ``obs_age_scale``
+``neighbor_mask``       K             per slot: 1 if it holds a neighbour, else 0 (and the slot is all 0)
+======================  ============  =========================================
+
+Neighbour slots are sorted nearest first (by the measured distance) and hold every
+copter whose latest message is younger than ``comm_timeout``.  The neighbour fields
+are stored field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flockenv.config import FlockConfig
+
+__all__ = ["obs_layout", "observe"]
+
+
+def obs_layout(cfg: FlockConfig) -> dict[str, slice]:
+    """Field name -> slice of the flat observation vector, in order."""
+    D, K = cfg.physics.dim, cfg.n_neighbors
+    sizes = [("own_velocity", D), ("target", D), ("target_velocity", D)]
+    if cfg.target.target_kind == "leader":
+        sizes.append(("target_mask", 1))
+    if cfg.arena.arena_shape != "none":
+        sizes += [("wall", D), ("wall_distance", 1)]
+    if cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons:
+        sizes += [("obstacle", D), ("obstacle_distance", 1)]
+    sizes += [("neighbor_rel_pos", K * D), ("neighbor_rel_vel", K * D),
+              ("neighbor_age", K), ("neighbor_mask", K)]
+    layout, start = {}, 0
+    for name, n in sizes:
+        layout[name] = slice(start, start + n)
+        start += n
+    return layout
+
+
+def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
+    """(B, N, obs_dim) float32 observations of every agent of every flock."""
+    c = sim.cfg
+    B, N, D, K = sim.B, sim.N, sim.D, c.n_neighbors
+    ps, vs, ags = c.obs.obs_pos_scale, c.physics.v_max, c.obs.obs_age_scale
+    t = sim.time(st)
+    own_p, own_v = st.fix_pos[:, :N], st.fix_vel[:, :N]
+    out = np.zeros((B, N, next(reversed(layout.values())).stop), dtype=np.float32)
+
+    out[..., layout["own_velocity"]] = own_v / vs
+    kind = c.target.target_kind
+    if kind == "leader":
+        known = st.msg_time[:, :N, N] > -np.inf                          # (B, N)
+        tp = st.msg_pos[:, :N, N]
+        tv = st.msg_vel[:, :N, N]
+        out[..., layout["target"]] = np.where(known[..., None], (tp - own_p) / ps, 0.0)
+        out[..., layout["target_velocity"]] = np.where(known[..., None], tv / vs, 0.0)
+        out[..., layout["target_mask"]] = known[..., None]
+    else:
+        tp, tv = sim.target_state(st)  # static point, arena centre or pre-loaded path
+        out[..., layout["target"]] = (tp[:, None] - own_p) / ps
+        out[..., layout["target_velocity"]] = np.broadcast_to(tv[:, None] / vs, (B, N, D))
+    if "wall" in layout:
+        sd, vec = sim.arena.wall(own_p)
+        out[..., layout["wall"]] = vec / ps
+        out[..., layout["wall_distance"]] = sd[..., None] / ps
+    if "obstacle" in layout:
+        sd, vec = sim.arena.obstacles(own_p)
+        out[..., layout["obstacle"]] = vec / ps
+        out[..., layout["obstacle_distance"]] = sd[..., None] / ps
+
+    if K == 0:
+        return out
+    mt = st.msg_time[:, :N, :N]
+    valid = mt > (t - c.radio.comm_timeout)[:, None, None]
+    rel_p = st.msg_pos[:, :N, :N] - own_p[:, :, None]
+    rel_v = st.msg_vel[:, :N, :N] - own_v[:, :, None]
+    dist = np.where(valid, np.sqrt(np.einsum("bijd,bijd->bij", rel_p, rel_p)), np.inf)
+    if K < N - 1:
+        part = np.argpartition(dist, K - 1, axis=-1)[..., :K]
+        order = np.take_along_axis(part, np.argsort(np.take_along_axis(dist, part, -1), -1), -1)
+    else:
+        order = np.argsort(dist, axis=-1, kind="stable")[..., :K]
+    ok = np.take_along_axis(valid, order, -1)                             # (B, N, K)
+    okd = ok[..., None]
+    gp = np.take_along_axis(rel_p, order[..., None], 2)
+    gv = np.take_along_axis(rel_v, order[..., None], 2)
+    age = t[:, None, None] - np.take_along_axis(mt, order, -1)
+    out[..., layout["neighbor_rel_pos"]] = np.where(okd, gp / ps, 0.0).reshape(B, N, K * D)
+    out[..., layout["neighbor_rel_vel"]] = np.where(okd, gv / vs, 0.0).reshape(B, N, K * D)
+    out[..., layout["neighbor_age"]] = np.where(ok, age / ags, 0.0)
+    out[..., layout["neighbor_mask"]] = ok
+    return out

@@ -1,0 +1,331 @@
+"""The batched flock simulator: one core that every interface steps.
+
+State arrays are shaped ``(batch, copters, dim)``; nothing loops over copters or
+pairs in Python.  One decision step advances every flock of the batch by
+``dt_decision`` in ``ticks_per_decision`` physics steps of ``dt_physics``:
+
+1. **Velocity controller** (paper §II.D): ``a = (v_desired - v_measured) / tau_ctrl``,
+   capped at ``a_max`` in norm; ``v += a h + sqrt(2 noise_sigma h) xi``; ``x += v h``.
+   ``v_measured`` is the true velocity plus the current GPS velocity error, so the
+   controller regulates what it measures.  The desired velocity is held for the
+   whole decision and is at most ``v_max`` in norm.
+2. **GPS**: every ``1/gps_rate`` s the error processes (Ornstein-Uhlenbeck, exact
+   discretisation, stationary std ``gps_sigma`` / ``gps_vel_sigma``, correlation
+   times ``gps_tau`` / ``gps_vel_tau``) advance and a new fix ``true + error`` is
+   taken and held until the next one.  Errors start from their stationary law.
+3. **Radio**: every ``1/comm_rate`` s each copter broadcasts its latest fix.  Receiver
+   ``i`` gets it at ``t_fix + comm_delay + U(-comm_jitter, comm_jitter)`` (never before
+   it was sent) if the sender was within ``comm_range`` when sending, the packet is
+   not lost (probability ``packet_loss * (d / packet_loss_distance) ** exponent``) and
+   the sender is not in an outage.  Broadcasts wait in a ring buffer; at each decision
+   every receiver keeps, per sender, the newest fix that has arrived and its time.
+4. **Collisions**: a pair's relative position is taken to move linearly over the
+   decision; it is *in collision* for the part of the interval it spends closer
+   than ``r_collision``, and a collision *event* is counted when a pair that was not
+   in collision at the start comes within ``r_collision``.  Nothing is resolved.
+
+Every random number of flock ``b`` comes from its own generator ``state.rngs[b]``,
+drawn in one block per decision, so a flock's trajectory does not depend on the
+batch it runs in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flockenv import metrics
+from flockenv.config import FlockConfig
+from flockenv.sim.state import SimState
+
+__all__ = ["Simulator", "StepData"]
+
+
+@dataclass
+class StepData:
+    """What one decision step produced besides the new state."""
+
+    pos_start: np.ndarray   # (B, M, D) true positions at the start of the step
+    touched: np.ndarray     # (B, M, M) bool: pair was in collision during the step
+    fraction: np.ndarray    # (B, M, M) share of the step the pair spent in collision
+    entered: np.ndarray     # (B, M, M) bool: a collision event happened in the step
+
+
+def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, vmax / np.maximum(n, 1e-300))
+
+
+def _start_array(name: str, a, shape: tuple) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} (got {a.shape})")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a
+
+
+def _rows(mask: np.ndarray, ndim: int) -> np.ndarray:
+    """Reshape a (B,) mask to broadcast over an array of ``ndim`` dims."""
+    return mask.reshape((-1,) + (1,) * (ndim - 1))
+
+
+class Simulator:
+    """Batched dynamics, sensing and radio for ``batch_size`` flocks of one config."""
+
+    def __init__(self, config: FlockConfig, batch_size: int = 1):
+        if not isinstance(config, FlockConfig):
+            raise TypeError(f"config must be a FlockConfig (got {type(config).__name__})")
+        if int(batch_size) != batch_size or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1 (got {batch_size!r})")
+        c = self.cfg = config
+        self.B = int(batch_size)
+        self.N = c.n_agents
+        self.M = c.n_agents + c.n_leaders
+        self.D = c.physics.dim
+        self.h = c.physics.dt_physics
+        self.n_sub = c.ticks_per_decision
+        self.gps_ticks = c.gps_ticks
+        self.comm_ticks = c.comm_ticks
+        self.arena = c.make_arena()
+        self.path = c.make_path()
+        r = c.radio
+        # A broadcast must be merged before its ring slot is written again.
+        latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision
+        self.L = int(math.floor(latency / (self.comm_ticks * self.h))) + 2
+        self.n_gps_max = -(-self.n_sub // self.gps_ticks)
+        self.n_bc_max = -(-self.n_sub // self.comm_ticks)
+        M, D = self.M, self.D
+        self._n_normal = self.n_sub * M * D + self.n_gps_max * 2 * M * D
+        self._n_uniform = self.n_bc_max * 2 * M * M + 2 * M
+        self._offdiag = ~np.eye(M, dtype=bool)
+        self._loss_distance = r.packet_loss_distance or r.comm_range
+        g = c.gps
+        p = self.gps_ticks * self.h
+        self._gps_a = (math.exp(-p / g.gps_tau), math.exp(-p / g.gps_vel_tau))
+        self._gps_b = (g.gps_sigma * math.sqrt(1 - self._gps_a[0] ** 2),
+                       g.gps_vel_sigma * math.sqrt(1 - self._gps_a[1] ** 2))
+        self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
+        self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
+
+    # ------------------------------------------------------------------ reset
+    def init_state(self, seeds, pos=None, vel=None) -> SimState:
+        """A fresh state of the whole batch; ``seeds`` holds one seed per flock.
+
+        ``pos`` and ``vel`` (B, N, D), if given, replace the random start of the agents.
+        """
+        B, M, D, L = self.B, self.M, self.D, self.L
+        z = lambda *s: np.zeros(s)  # noqa: E731
+        st = SimState(
+            tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
+            gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
+            fix_vel=z(B, M, D), fix_time=z(B),
+            ring_arrival=np.full((L, B, M, M), np.inf), ring_pos=z(L, B, M, D),
+            ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
+            ring_head=np.zeros(B, dtype=np.int64), msg_pos=z(B, M, M, D),
+            msg_vel=z(B, M, M, D), msg_time=np.full((B, M, M), -np.inf),
+            outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M, M), bool),
+            rngs=[None] * B)
+        self.reset_flocks(st, np.arange(B), seeds, pos, vel)
+        return st
+
+    def reset_flocks(self, st: SimState, idx, seeds, pos=None, vel=None) -> None:
+        """Reset the flocks ``idx`` of ``st`` in place, each from its own seed.
+
+        ``pos`` and ``vel`` (len(idx), N, D), if given, replace the random start positions
+        and velocities of the agents (a leader copter keeps its random start).
+        """
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        seeds = list(seeds)
+        if len(seeds) != len(idx):
+            raise ValueError(f"seeds must hold one seed per reset flock ({len(idx)}), got {len(seeds)}")
+        shape = (len(idx), self.N, self.D)
+        pos, vel = (None if a is None else _start_array(name, a, shape)
+                    for name, a in (("positions", pos), ("velocities", vel)))
+        c, M, D = self.cfg, self.M, self.D
+        start = self._start_center()
+        for b, seed in zip(idx, seeds):
+            g = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+            st.rngs[b] = g
+            cells = int(math.ceil(M ** (1.0 / D) - 1e-9))
+            pick = g.permutation(cells ** D)[:M]
+            grid = np.stack(np.unravel_index(pick, (cells,) * D), axis=-1).astype(float)
+            s = c.init.init_spacing
+            jitter = g.uniform(-1.0, 1.0, (M, D)) * c.init.init_jitter * s
+            st.pos[b] = start + (grid - (cells - 1) / 2.0) * s + jitter
+            direction = g.standard_normal((M, D))
+            direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
+            st.vel[b] = direction * c.init.init_speed
+        if pos is not None:
+            st.pos[idx, :self.N] = pos
+        if vel is not None:
+            st.vel[idx, :self.N] = vel
+        u = np.zeros((self.B, 2, M, M))
+        for b in idx:  # GPS errors start stationary; the broadcast at t = 0 draws too
+            g = st.rngs[b]
+            st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
+            st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
+            u[b] = g.random((2, M, M))
+        st.tick[idx] = 0
+        st.fix_pos[idx] = st.pos[idx] + st.gps_err_pos[idx]
+        st.fix_vel[idx] = st.vel[idx] + st.gps_err_vel[idx]
+        st.fix_time[idx] = 0.0
+        st.ring_arrival[:, idx] = np.inf
+        st.ring_time[:, idx] = -np.inf
+        st.ring_head[idx] = 0
+        st.msg_time[idx] = -np.inf
+        st.msg_pos[idx] = 0.0
+        st.msg_vel[idx] = 0.0
+        st.outage_until[idx] = -np.inf
+        mask = np.zeros(self.B, bool)
+        mask[idx] = True
+        self._broadcast(st, mask, u[:, 0], u[:, 1])
+        self._merge(st, mask)
+        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
+
+    def _start_center(self) -> np.ndarray:
+        c = self.cfg
+        if c.init.init_center is not None:
+            return np.asarray(c.init.init_center, float)
+        if c.target.target_kind == "point":
+            return np.asarray(c.target.target_position, float)
+        if self.path is not None:
+            return self.path.position(0.0)
+        return np.asarray(c.center, float)
+
+    # ------------------------------------------------------------------- step
+    def time(self, st: SimState) -> np.ndarray:
+        """(B,) simulated seconds since each flock's reset."""
+        return st.tick * self.h
+
+    def leader_command(self, st: SimState) -> np.ndarray:
+        """(B, n_leaders, D) desired velocity of the leader copter: pursue the path point."""
+        if self.M == self.N:
+            return np.zeros((self.B, 0, self.D))
+        t = self.time(st)
+        goal = self.path.position(t)
+        v = self.path.velocity(t) + (goal - st.fix_pos[:, self.N]) / self.cfg.target.leader_tau
+        return _clip_norm(v, self.cfg.physics.v_max)[:, None, :]
+
+    def step(self, st: SimState, v_des: np.ndarray) -> StepData:
+        """Advance every flock by one decision under desired velocities ``v_des`` (B, N, D).
+
+        ``st`` is updated in place (its arrays are owned by the state; use
+        ``st.copy()`` to branch).  ``v_des`` is clipped to ``v_max`` in norm.
+        """
+        B, M, D, N, h = self.B, self.M, self.D, self.N, self.h
+        c = self.cfg
+        v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
+        normal = np.stack([g.standard_normal(self._n_normal) for g in st.rngs])
+        uniform = np.stack([g.random(self._n_uniform) for g in st.rngs])
+        k = self.n_sub * M * D
+        noise = normal[:, :k].reshape(B, self.n_sub, M, D) * self._noise
+        gps_xi = normal[:, k:].reshape(B, self.n_gps_max, 2, M, D)
+        k = self.n_bc_max * M * M
+        u_loss = uniform[:, :k].reshape(B, self.n_bc_max, M, M)
+        u_jit = uniform[:, k:2 * k].reshape(B, self.n_bc_max, M, M)
+        u_out = uniform[:, 2 * k:].reshape(B, 2, M)
+        n_gps = np.zeros(B, np.int64)
+        n_bc = np.zeros(B, np.int64)
+        rows = np.arange(B)
+
+        pos0 = st.pos.copy()
+        inv_tau, a_max = 1.0 / c.physics.tau_ctrl, c.physics.a_max
+        for s in range(self.n_sub):
+            acc = (v_cmd - st.vel - st.gps_err_vel) * inv_tau
+            an = np.sqrt(np.einsum("bmd,bmd->bm", acc, acc))[..., None]
+            acc *= np.minimum(1.0, a_max / np.maximum(an, 1e-300))
+            st.vel += acc * h + noise[:, s]
+            st.pos += st.vel * h
+            st.tick += 1
+            gps = st.tick % self.gps_ticks == 0
+            if gps.any():
+                self._gps_fix(st, gps, gps_xi[rows, np.minimum(n_gps, self.n_gps_max - 1)])
+                n_gps += gps
+            bc = st.tick % self.comm_ticks == 0
+            if bc.any():
+                j = np.minimum(n_bc, self.n_bc_max - 1)
+                self._broadcast(st, bc, u_loss[rows, j], u_jit[rows, j])
+                n_bc += bc
+
+        everyone = np.ones(B, bool)
+        self._merge(st, everyone)
+        self._outages(st, u_out)
+        touched, fraction, entered = metrics.segment_collisions(pos0, st.pos, c.r_collision)
+        st.colliding = metrics.collision_matrix(st.pos, c.r_collision)
+        return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered)
+
+    # ---------------------------------------------------------------- sensing
+    def _gps_fix(self, st: SimState, mask: np.ndarray, xi: np.ndarray) -> None:
+        """Advance the GPS error of the flocks in ``mask`` and take a new fix."""
+        (ap, av), (bp, bv) = self._gps_a, self._gps_b
+        m = _rows(mask, 3)
+        st.gps_err_pos = np.where(m, ap * st.gps_err_pos + bp * xi[:, 0], st.gps_err_pos)
+        st.gps_err_vel = np.where(m, av * st.gps_err_vel + bv * xi[:, 1], st.gps_err_vel)
+        st.fix_pos = np.where(m, st.pos + st.gps_err_pos, st.fix_pos)
+        st.fix_vel = np.where(m, st.vel + st.gps_err_vel, st.fix_vel)
+        st.fix_time = np.where(mask, self.time(st), st.fix_time)
+
+    def _broadcast(self, st: SimState, mask: np.ndarray, u_loss: np.ndarray, u_jit: np.ndarray) -> None:
+        """Every copter of the flocks in ``mask`` broadcasts its latest fix."""
+        r = self.cfg.radio
+        idx = np.flatnonzero(mask)
+        t = self.time(st)[idx]
+        d = metrics.pair_distances(st.pos[idx])            # [b, receiver, sender]
+        delivered = (d <= r.comm_range) & self._offdiag
+        delivered &= (st.outage_until[idx] <= t[:, None])[:, None, :]
+        if r.packet_loss > 0:
+            p = r.packet_loss * (d / self._loss_distance) ** r.packet_loss_exponent
+            delivered &= u_loss[idx] >= p
+        arrival = st.fix_time[idx, None, None] + r.comm_delay + (2 * u_jit[idx] - 1) * r.comm_jitter
+        arrival = np.where(delivered, np.maximum(arrival, t[:, None, None]), np.inf)
+        slot = st.ring_head[idx]
+        st.ring_arrival[slot, idx] = arrival
+        st.ring_pos[slot, idx] = st.fix_pos[idx]
+        st.ring_vel[slot, idx] = st.fix_vel[idx]
+        st.ring_time[slot, idx] = st.fix_time[idx]
+        st.ring_head[idx] = (slot + 1) % self.L
+
+    def _merge(self, st: SimState, mask: np.ndarray) -> None:
+        """Each receiver keeps, per sender, the newest fix that has arrived by now."""
+        idx = np.flatnonzero(mask)
+        t = self.time(st)[idx]
+        # (L, b, i, j); the tolerance keeps t_fix + comm_delay == now from rounding either way
+        arrived = st.ring_arrival[:, idx] <= t[None, :, None, None] + 1e-6 * self.h
+        key = np.where(arrived, st.ring_time[:, idx, None, None], -np.inf)
+        best = np.argmax(key, axis=0)                                        # (b, i, j)
+        best_time = np.take_along_axis(key, best[None], axis=0)[0]
+        upd = best_time > st.msg_time[idx]
+        if not upd.any():
+            return
+        b = idx[:, None, None]
+        j = np.arange(self.M)[None, None, :]
+        st.msg_time[idx] = np.where(upd, best_time, st.msg_time[idx])
+        u = upd[..., None]
+        st.msg_pos[idx] = np.where(u, st.ring_pos[best, b, j], st.msg_pos[idx])
+        st.msg_vel[idx] = np.where(u, st.ring_vel[best, b, j], st.msg_vel[idx])
+
+    def _outages(self, st: SimState, u: np.ndarray) -> None:
+        """Radios fall silent at ``outage_rate`` for exponentially distributed times."""
+        if self._outage_p <= 0:
+            return
+        t = self.time(st)[:, None]
+        start = (u[:, 0] < self._outage_p) & (st.outage_until <= t)
+        length = -np.log1p(-u[:, 1]) * self.cfg.radio.outage_duration
+        st.outage_until = np.where(start, t + length, st.outage_until)
+
+    # ------------------------------------------------------------ true target
+    def target_state(self, st: SimState) -> tuple[np.ndarray, np.ndarray]:
+        """(B, D) true position and velocity of what the flock tracks (arena centre if nothing)."""
+        c = self.cfg
+        kind = c.target.target_kind
+        if kind == "leader":
+            return st.pos[:, self.N], st.vel[:, self.N]
+        if kind == "path":
+            t = self.time(st)
+            return self.path.position(t), self.path.velocity(t)
+        p = c.target.target_position if kind == "point" else c.center
+        p = np.broadcast_to(np.asarray(p, float), (self.B, self.D))
+        return p, np.zeros((self.B, self.D))

@@ -1,0 +1,46 @@
+"""The simulator state: plain arrays with a leading batch dimension."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class SimState:
+    """Everything that evolves, for a batch of ``B`` independent flocks of ``M`` copters.
+
+    ``M = n_agents + n_leaders``: a leader copter, when the target is one, is the last
+    index.  Message tables are indexed ``[batch, receiver, sender]``.  Times are in
+    seconds since each flock's own reset (``tick * dt_physics``).
+    """
+
+    tick: np.ndarray          # (B,) int64: physics steps since reset
+    pos: np.ndarray           # (B, M, D) true positions
+    vel: np.ndarray           # (B, M, D) true velocities
+    gps_err_pos: np.ndarray   # (B, M, D) current GPS position error
+    gps_err_vel: np.ndarray   # (B, M, D) current GPS velocity error
+    fix_pos: np.ndarray       # (B, M, D) latest GPS fix (measured position), held
+    fix_vel: np.ndarray       # (B, M, D) latest GPS fix (measured velocity), held
+    fix_time: np.ndarray      # (B,) time of the latest fix
+    ring_arrival: np.ndarray  # (L, B, M, M) arrival time of each broadcast at each receiver; inf = never
+    ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the sender's fix
+    ring_vel: np.ndarray      # (L, B, M, D)
+    ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
+    ring_head: np.ndarray     # (B,) int64: next slot to write
+    msg_pos: np.ndarray       # (B, M, M, D) latest message each receiver holds from each sender
+    msg_vel: np.ndarray       # (B, M, M, D)
+    msg_time: np.ndarray      # (B, M, M) fix time of that message; -inf = none yet
+    outage_until: np.ndarray  # (B, M) radio silent while time < outage_until
+    colliding: np.ndarray     # (B, M, M) bool: pair within r_collision at the last check
+    rngs: list                # B numpy Generators, one per flock
+
+    @property
+    def batch_size(self) -> int:
+        return self.pos.shape[0]
+
+    def copy(self) -> "SimState":
+        """An independent deep copy (arrays and generators), to branch a rollout."""
+        return copy.deepcopy(self)
