@@ -1,0 +1,133 @@
+"""The ``flock`` command line.
+
+    flock scenarios                       list the scenarios
+    flock config flocking --set comm_delay=1.0     print a validated config
+    flock rollout --scenario flocking --policy random --episodes 3 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import platform
+import sys
+import time
+
+import numpy as np
+
+import flockenv
+from flockenv.engine import BatchedFlock
+from flockenv.env import episode_seed
+from flockenv.scenarios import list_scenarios, make_config, scenario_description
+
+#: Policies that need no model: (rng, (B, N, D)) -> actions in the box [-1, 1]^D.
+POLICIES = {
+    "random": lambda rng, shape: rng.uniform(-1.0, 1.0, shape),
+    "zero": lambda rng, shape: np.zeros(shape),
+}
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["comm_delay=1.0", "arena_shape=ring"]`` -> ``{"comm_delay": 1.0, "arena_shape": "ring"}``."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value (got {item!r})")
+        key, text = item.split("=", 1)
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text  # a bare word such as ring
+        out[key.strip()] = value
+    return out
+
+
+def versions() -> dict:
+    """Package versions recorded beside every result."""
+    import gymnasium
+    import pettingzoo
+
+    return {"flockenv": flockenv.__version__, "numpy": np.__version__,
+            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
+            "python": platform.python_version()}
+
+
+def rollout(scenario: str, policy: str, episodes: int, seed: int, overrides: dict) -> dict:
+    """Fly ``episodes`` episodes of ``policy`` (all at once, one batch) and summarise them."""
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {sorted(POLICIES)} (got {policy!r})")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1 (got {episodes})")
+    cfg = make_config(scenario, **overrides)
+    core = BatchedFlock(cfg, batch_size=episodes)
+    # episode e uses the seed the PettingZoo env seeded (seed + e) uses for its first episode
+    core.reset([episode_seed(np.random.SeedSequence(seed + e), 0) for e in range(episodes)])
+    rng = np.random.default_rng(seed)
+    shape = (episodes, cfg.n_agents, cfg.physics.dim)
+    t0 = time.perf_counter()
+    for _ in range(cfg.n_steps):
+        core.step(POLICIES[policy](rng, shape))
+    wall = time.perf_counter() - t0
+    summaries = [core.stats.summary(b) for b in range(episodes)]
+    keys = summaries[0].keys()
+    return {
+        "scenario": scenario, "policy": policy, "seed": seed, "episodes": episodes,
+        "config": cfg.to_dict(), "versions": versions(),
+        "wall_seconds": wall, "real_time_factor": cfg.max_seconds * episodes / wall,
+        "episodes_summary": summaries,
+        "mean": {k: float(np.mean([s[k] for s in summaries])) for k in keys},
+        "std": {k: float(np.std([s[k] for s in summaries])) for k in keys},
+    }
+
+
+def _print_rollout(res: dict) -> None:
+    print(f"scenario {res['scenario']}  policy {res['policy']}  episodes {res['episodes']}  "
+          f"seed {res['seed']}  ({res['wall_seconds']:.2f} s wall, "
+          f"{res['real_time_factor']:.0f}x real time)")
+    width = max(map(len, res["mean"]))
+    for k, m in res["mean"].items():
+        print(f"  {k:<{width}}  {m:12.4f}  ± {res['std'][k]:.4f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="flock", description="Delayed, noisy quadcopter flocks.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("scenarios", help="list the scenarios")
+
+    p = sub.add_parser("config", help="print the validated config of a scenario as JSON")
+    p.add_argument("scenario", nargs="?", default="flocking")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+
+    p = sub.add_parser("rollout", help="fly a simple policy and print the episode metrics")
+    p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
+    p.add_argument("--policy", default="random", choices=sorted(POLICIES))
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+    p.add_argument("--json", metavar="FILE", help="also write the results, config and versions")
+
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "scenarios":
+            for name in list_scenarios():
+                print(f"{name:<12} {scenario_description(name).splitlines()[0]}")
+        elif args.command == "config":
+            cfg = make_config(args.scenario, **parse_overrides(args.set))
+            print(json.dumps(cfg.to_dict(), indent=2))
+        elif args.command == "rollout":
+            res = rollout(args.scenario, args.policy, args.episodes, args.seed,
+                          parse_overrides(args.set))
+            _print_rollout(res)
+            if args.json:
+                with open(args.json, "w") as f:
+                    json.dump(res, f, indent=2)
+    except ValueError as e:
+        print(f"flock: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""PettingZoo parallel environment of a delayed, noisy quadcopter flock."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from flockenv.config import FlockConfig
+from flockenv.engine import BatchedFlock
+from flockenv.scenarios import make_config
+
+__all__ = ["FlockEnv", "parallel_env", "env", "episode_seed"]
+
+
+def episode_seed(root: np.random.SeedSequence, episode: int) -> np.random.SeedSequence:
+    """The seed of episode ``episode`` (0, 1, ...) of a flock whose root seed is ``root``.
+
+    Every interface derives episode seeds this way, so the PettingZoo env seeded
+    ``s`` and flock 0 of a vectorised env seeded ``s`` fly the same episodes.
+    """
+    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, episode))
+
+
+class FlockEnv(ParallelEnv):
+    """A flock of quadcopters with the imperfections of Vásárhelyi et al. (2014).
+
+    Each agent ``drone_i`` is a copter flying in the horizontal plane.  Every
+    ``dt_decision`` seconds each agent chooses a desired velocity; its velocity
+    controller follows it with relaxation time ``tau_ctrl`` and acceleration cap
+    ``a_max`` under velocity noise.  Agents see their own GPS fix (time-correlated
+    error, updated at ``gps_rate``) and what their neighbours broadcast: GPS fixes
+    that arrive ``comm_delay +- comm_jitter`` seconds late, only from within
+    ``comm_range``, and may be lost.
+
+    ## Action Space
+    ``Box(-1, 1, (dim,), float32)`` per agent: the desired velocity divided by
+    ``v_max`` in the world frame.  Its norm is clipped to 1 (so the desired speed
+    is at most ``v_max``).  It is held for the whole decision interval.
+
+    ## Observation Space
+    ``Box(-inf, inf, (obs_dim,), float32)`` per agent; ``env.obs_layout`` maps each
+    field to its slice.  With ``D = dim`` and ``K = n_neighbors`` slots:
+
+    | field               | size | content / scale |
+    |---------------------|------|-----------------|
+    | `own_velocity`      | D    | own measured velocity / `v_max` |
+    | `target`            | D    | target (arena centre if none) minus own measured position / `obs_pos_scale` |
+    | `target_velocity`   | D    | target velocity / `v_max` |
+    | `target_mask`       | 1    | leader targets only: 1 once a leader message has arrived |
+    | `wall`              | D    | (arena) vector to the nearest wall / `obs_pos_scale` |
+    | `wall_distance`     | 1    | (arena) signed distance to it, positive inside / `obs_pos_scale` |
+    | `obstacle`          | D    | (obstacles) vector to the nearest obstacle / `obs_pos_scale` |
+    | `obstacle_distance` | 1    | (obstacles) signed distance, positive outside / `obs_pos_scale` |
+    | `neighbor_rel_pos`  | K*D  | per slot, nearest first: neighbour's message position minus own / `obs_pos_scale` |
+    | `neighbor_rel_vel`  | K*D  | per slot: message velocity minus own / `v_max` |
+    | `neighbor_age`      | K    | per slot: age of the message / `obs_age_scale` |
+    | `neighbor_mask`     | K    | per slot: 1 if it holds a neighbour (else the slot is 0) |
+
+    Neighbour fields are field-major: ``obs[env.obs_layout["neighbor_rel_pos"]]
+    .reshape(K, D)``.  Only messages younger than ``comm_timeout`` are shown.
+    ``K`` defaults to ``n_agents - 1``: no heard neighbour is dropped.
+
+    ## Rewards
+    Per agent, the sum of (weights ``w_*``; see :mod:`flockenv.rewards`):
+    ``phi`` = ``w_phi`` x local velocity correlation Phi_i (mean cosine with the
+    agents within ``phi_radius``); ``collision`` = -``w_collision`` x copters it was
+    within ``r_collision`` of during the step; ``wall`` = -``w_wall`` x distance
+    outside the flight area / ``obs_pos_scale``; ``speed`` = -``w_speed`` x
+    ||v| - v_flock| / ``v_max``; ``target`` = -``w_target`` x distance beyond
+    ``target_radius`` from the target / ``obs_pos_scale``.  Every term of the step
+    is in ``infos[agent]["reward_terms"]``.
+
+    ## Infos
+    ``infos[agent]`` holds the flock metrics of the step (true states): ``time``,
+    ``phi`` (eq. 10), ``phi_local``, ``collisions`` (collision events in the step),
+    ``in_collision`` (pairs in collision now), ``collision_time`` (pair-seconds),
+    ``agents_in_collision``, ``nn_mean``, ``nn_std``, ``n_outside``, ``max_outside``,
+    ``n_clusters``, ``largest_cluster``, ``mean_speed``; and of the agent:
+    ``agent_collisions`` and ``reward_terms``.  At the last step ``infos[agent]
+    ["episode"]`` holds the episode summary (``engine.SUMMARY_METRICS``).
+
+    ## Starting State
+    Copters start on a lattice of spacing ``init_spacing`` (uniform jitter
+    ``init_jitter`` x spacing) around ``init_center`` (default: the arena centre, or
+    the target's start), each with speed ``init_speed`` in a random direction.
+    GPS errors start from their stationary distribution.
+
+    ## Episode End
+    Truncation after ``max_seconds`` of simulated time (``max_seconds /
+    dt_decision`` steps).  There is no termination: collisions are counted, not
+    resolved, and do not end the episode.
+
+    ## Arguments
+    ``parallel_env(scenario="flocking", render_mode=None, config=None, **overrides)``:
+    ``scenario`` is one of :func:`flockenv.list_scenarios`; ``config`` a
+    :class:`FlockConfig` to use instead of the scenario's; ``overrides`` are flat
+    config keys (all listed by :func:`flockenv.config.flat_keys`), e.g.
+    ``n_agents``, ``max_seconds``, ``dt_physics``, ``dt_decision``, ``tau_ctrl``,
+    ``a_max``, ``v_max``, ``noise_sigma``, ``gps_sigma``, ``gps_vel_sigma``,
+    ``gps_tau``, ``gps_rate``, ``comm_range``, ``comm_delay``, ``comm_jitter``,
+    ``comm_rate``, ``comm_timeout``, ``packet_loss``, ``packet_loss_exponent``,
+    ``outage_rate``, ``r_collision``, ``arena_shape``, ``arena_size``,
+    ``target_kind``, ``target_speed``, ``r0``, ``v_flock``, ``n_neighbors``,
+    ``w_phi``, ``w_collision``, ...  Invalid values raise ``ValueError`` naming the
+    parameter and its allowed range.
+
+    ``state()`` returns the true positions then the true velocities of all agents,
+    agent-major, flattened (``2 * n_agents * dim`` floats).
+    """
+
+    metadata = {"name": "flockenv_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, scenario: str = "flocking", render_mode: str | None = None,
+                 config: FlockConfig | None = None, **overrides):
+        if config is None:
+            config = make_config(scenario, **overrides)
+        elif not isinstance(config, FlockConfig):
+            raise ValueError(f"config must be a FlockConfig (got {type(config).__name__})")
+        elif overrides:
+            config = config.replace(**overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']} "
+                             f"(got {render_mode!r})")
+        self.render_mode = render_mode
+        self.config = config
+        self.core = BatchedFlock(config, batch_size=1)
+        self.obs_layout = dict(self.core.layout)
+        n, d = config.n_agents, config.physics.dim
+        self.possible_agents = [f"drone_{i}" for i in range(n)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.observation_spaces = {
+            a: spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32) for a in self.possible_agents}
+        self.action_spaces = {
+            a: spaces.Box(-1.0, 1.0, (d,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (2 * n * d,), np.float64)
+        self._root: np.random.SeedSequence | None = None
+        self._episode = 0
+        self._obs: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ spaces
+    def _check_agent(self, agent) -> str:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are drone_0 ... "
+                             f"drone_{len(self.possible_agents) - 1}")
+        return agent
+
+    def observation_space(self, agent):
+        return self.observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent):
+        return self.action_spaces[self._check_agent(agent)]
+
+    # -------------------------------------------------------------------- api
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode.  ``options`` may hold ``positions`` and ``velocities``
+        ((n_agents, dim) arrays, m and m/s) to replace the random start."""
+        options = {} if options is None else options
+        if not isinstance(options, Mapping) or set(options) - {"positions", "velocities"}:
+            raise ValueError("options must be a dict with at most the keys 'positions' and "
+                             f"'velocities' (got {options!r})")
+        start = [None if options.get(k) is None else np.asarray(options[k], dtype=float)[None]
+                 for k in ("positions", "velocities")]
+        root, episode = self._root, self._episode
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be a non-negative integer or None (got {seed!r})")
+            root, episode = np.random.SeedSequence(int(seed)), 0
+        elif root is None:
+            root, episode = np.random.SeedSequence(), 0
+        obs = self.core.reset([episode_seed(root, episode)], *start)  # validates the options
+        self._root, self._episode = root, episode + 1
+        if seed is not None:
+            for i, a in enumerate(self.possible_agents):
+                self.observation_spaces[a].seed(int(seed) + i)
+                self.action_spaces[a].seed(int(seed) + i)
+        self.agents = list(self.possible_agents)
+        self._obs = obs[0]
+        return self._dict(self._obs), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        if self._obs is None:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call reset() first")
+        act = self._actions(actions)
+        tr = self.core.step(act[None])
+        obs = tr.obs[0]
+        self._obs = obs
+        flock = {k: v[0].item() for k, v in tr.metrics.items()}
+        truncated = bool(tr.truncated[0])
+        summary = self.core.stats.summary(0) if truncated else None
+        infos = {}
+        for i, a in enumerate(self.agents):
+            info = dict(flock)
+            info["agent_collisions"] = int(tr.agent_collisions[0, i])
+            info["reward_terms"] = {k: float(v[0, i]) for k, v in tr.terms.items()}
+            if summary is not None:
+                info["episode"] = dict(summary)
+            infos[a] = info
+        agents = self.agents
+        rewards = {a: float(tr.reward[0, i]) for i, a in enumerate(agents)}
+        terminations = {a: False for a in agents}
+        truncations = {a: truncated for a in agents}
+        observations = self._dict(obs)
+        if truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def _actions(self, actions) -> np.ndarray:
+        """Validate the action dict completely before anything changes; (N, D) array."""
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}} (got {type(actions).__name__})")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown!r} in actions; live agents are "
+                             f"drone_0 ... drone_{len(self.possible_agents) - 1}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
+        d = self.config.physics.dim
+        out = np.empty((len(self.possible_agents), d))
+        for a in self.agents:
+            try:
+                x = np.asarray(actions[a], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action for {a} must be a numeric array of shape ({d},) "
+                                 f"(got {actions[a]!r})") from None
+            if x.shape != (d,):
+                raise ValueError(f"action for {a} must have shape ({d},) (got shape {x.shape})")
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"action for {a} must be finite (got {x.tolist()})")
+            out[self._index[a]] = x
+        n = np.linalg.norm(out, axis=-1, keepdims=True)
+        return out / np.maximum(n, 1.0)
+
+    def _dict(self, obs: np.ndarray) -> dict:
+        return {a: obs[i] for i, a in enumerate(self.agents)}
+
+    def observe(self, agent):
+        return self._obs[self._index[self._check_agent(agent)]]
+
+    def state(self) -> np.ndarray:
+        if self._obs is None:
+            raise RuntimeError("state() called before reset(); call reset() first")
+        st, n = self.core.state, self.config.n_agents
+        return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()])
+
+    def render(self):
+        return None
+
+    def close(self):
+        pass
+
+
+def parallel_env(scenario: str = "flocking", render_mode: str | None = None,
+                 config: FlockConfig | None = None, **overrides) -> FlockEnv:
+    """The PettingZoo parallel env of ``scenario`` (see :class:`FlockEnv`)."""
+    return FlockEnv(scenario=scenario, render_mode=render_mode, config=config, **overrides)
+
+
+def env(scenario: str = "flocking", render_mode: str | None = None,
+        config: FlockConfig | None = None, **overrides):
+    """The AEC form of :func:`parallel_env`, for PettingZoo tools that need it."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, render_mode, config, **overrides))

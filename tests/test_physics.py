@@ -1,0 +1,263 @@
+"""The simulated copters, GPS and radio behave as the model says."""
+
+import math
+
+import numpy as np
+import pytest
+
+import flockenv
+from flockenv.engine import BatchedFlock
+from flockenv.sim import Simulator
+
+QUIET = dict(noise_sigma=0.0, gps_sigma=0.0, gps_vel_sigma=0.0, comm_jitter=0.0,
+             arena_shape="none", init_speed=0.0)
+
+
+def run_env(n_steps, actions, **overrides):
+    """Fly a PettingZoo env with fixed actions; return the true positions/velocities per step."""
+    env = flockenv.parallel_env(**overrides)
+    env.reset(seed=0)
+    n = env.config.n_agents
+    xs, vs = [], []
+    for _ in range(n_steps):
+        env.step({a: actions[i] for i, a in enumerate(env.agents)})
+        s = env.state()
+        xs.append(s[: 2 * n].reshape(n, 2))
+        vs.append(s[2 * n:].reshape(n, 2))
+    return env, np.array(xs), np.array(vs)
+
+
+def test_step_response_reaches_63_percent_after_tau():
+    tau = 1.0
+    cfg = flockenv.make_config("flocking", n_agents=1, tau_ctrl=tau, max_seconds=10, **QUIET)
+    core = BatchedFlock(cfg)
+    core.reset([0], pos=np.zeros((1, 1, 2)), vel=np.zeros((1, 1, 2)))
+    v_des = 2.0 / cfg.physics.v_max
+    speeds = []
+    for _ in range(25):  # 5 s
+        core.step(np.array([[[v_des, 0.0]]]))
+        speeds.append(core.state.vel[0, 0, 0])
+    t = 0.2 * np.arange(1, 26)
+    # the response after tau is 1 - 1/e of the step, and follows 1 - exp(-t/tau) throughout
+    assert speeds[4] / 2.0 == pytest.approx(1 - math.exp(-1), abs=0.005)
+    np.testing.assert_allclose(np.array(speeds) / 2.0, 1 - np.exp(-t / tau), atol=0.005)
+    assert core.state.vel[0, 0, 1] == 0.0
+
+
+def test_acceleration_never_exceeds_a_max():
+    cfg = flockenv.make_config("flocking", n_agents=3, tau_ctrl=0.1, a_max=2.0,
+                               dt_decision=0.01, max_seconds=10, **QUIET)
+    sim = Simulator(cfg)
+    st = sim.init_state([0])
+    rng = np.random.default_rng(1)
+    acc = []
+    for _ in range(300):
+        v0 = st.vel.copy()
+        sim.step(st, rng.uniform(-6, 6, (1, 3, 2)))
+        acc.append(np.linalg.norm(st.vel - v0, axis=-1) / cfg.physics.dt_physics)
+    acc = np.array(acc)
+    assert acc.max() <= 2.0 + 1e-9
+    assert acc.max() > 1.99  # the cap is actually reached with these commands
+
+
+def test_desired_speed_is_capped_at_v_max():
+    _, _, vs = run_env(100, [[5.0, 5.0]], n_agents=1, v_max=3.0, **QUIET)
+    assert np.linalg.norm(vs[-1, 0]) == pytest.approx(3.0, abs=1e-3)
+
+
+def test_velocity_noise_has_diffusion_strength():
+    sigma, h = 0.5, 0.01
+    cfg = flockenv.make_config("flocking", n_agents=50, noise_sigma=sigma, tau_ctrl=1e9,
+                               gps_sigma=0.0, gps_vel_sigma=0.0, arena_shape="none",
+                               init_speed=0.0, dt_decision=1.0, max_seconds=10)
+    sim = Simulator(cfg, batch_size=20)
+    st = sim.init_state(range(20))
+    sim.step(st, np.zeros((20, 50, 2)))
+    # a free random walk in velocity: variance 2 sigma t per axis after t = 1 s
+    assert st.vel.var() == pytest.approx(2 * sigma * 1.0, rel=0.05)
+
+
+@pytest.mark.parametrize("delay", [0.4, 0.6, 1.0])
+def test_delayed_neighbour_appears_where_it_was(delay):
+    v = np.array([[0.0, 0.0], [1.5, 0.5]])
+    env = flockenv.parallel_env(n_agents=2, comm_delay=delay, tau_ctrl=0.5, max_seconds=20,
+                                **QUIET)
+    env.reset(seed=0, options={"positions": [[0.0, 0.0], [8.0, 0.0]], "velocities": v})
+    lay, ps = env.obs_layout, env.config.obs.obs_pos_scale
+    history = {0: env.state()[2:4].copy()}  # drone_1's true position by step
+    for k in range(1, 40):
+        obs, *_ = env.step({"drone_0": v[0] / 6.0, "drone_1": v[1] / 6.0})
+        history[k] = env.state()[2:4].copy()
+        o = obs["drone_0"]
+        t = 0.2 * k
+        if t < delay - 1e-9:
+            assert o[lay["neighbor_mask"]][0] == 0.0  # nothing has arrived yet
+            continue
+        assert o[lay["neighbor_mask"]][0] == 1.0
+        age = o[lay["neighbor_age"]][0] * env.config.obs.obs_age_scale
+        assert age >= delay - 1e-6
+        assert age < delay + 0.2 + 1e-6  # a fix is taken every 0.2 s
+        seen = o[lay["neighbor_rel_pos"]][:2] * ps + env.state()[0:2]
+        then = k - round(age / 0.2)
+        np.testing.assert_allclose(seen, history[then], atol=1e-4)
+        if abs(delay / 0.2 - round(delay / 0.2)) < 1e-9:
+            assert age == pytest.approx(delay, abs=1e-6)
+
+
+def test_neighbour_beyond_comm_range_is_never_observed():
+    env = flockenv.parallel_env(n_agents=3, comm_range=30.0, max_seconds=20, **QUIET)
+    start = [[0.0, 0.0], [20.0, 0.0], [45.0, 0.0]]
+    env.reset(seed=0, options={"positions": start})
+    lay = env.obs_layout
+    for k in range(60):
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+        if k < 3:  # the first messages arrive after comm_delay = 0.4 s
+            continue
+        # drone_0 and drone_2 (45 m apart) each hear drone_1 but never each other
+        assert obs["drone_0"][lay["neighbor_mask"]].tolist() == [1.0, 0.0]
+        assert obs["drone_2"][lay["neighbor_mask"]].tolist() == [1.0, 0.0]
+        assert obs["drone_1"][lay["neighbor_mask"]].tolist() == [1.0, 1.0]
+
+
+def test_neighbour_leaving_range_disappears_after_timeout():
+    env = flockenv.parallel_env(n_agents=2, comm_range=30.0, comm_timeout=1.0,
+                                max_seconds=30, **QUIET)
+    env.reset(seed=0, options={"positions": [[0.0, 0.0], [10.0, 0.0]]})
+    lay = env.obs_layout
+    masks = []
+    for _ in range(60):  # drone_1 flies away at 2 m/s
+        obs, *_ = env.step({"drone_0": np.zeros(2), "drone_1": np.array([2.0, 0.0]) / 6.0})
+        masks.append(obs["drone_0"][lay["neighbor_mask"]][0])
+        x1 = env.state()[2]
+        if x1 > 30.0 + 2.0 * 1.0 + 0.5:  # out of range for longer than the timeout
+            assert masks[-1] == 0.0
+    assert masks[5] == 1.0 and masks[-1] == 0.0
+
+
+def test_gps_error_has_configured_std_and_is_held_between_fixes():
+    sigma = 1.5
+    cfg = flockenv.make_config("flocking", n_agents=20, gps_sigma=sigma, gps_tau=2.0,
+                               gps_rate=1.0, max_seconds=100, arena_shape="none")
+    sim = Simulator(cfg, batch_size=10)
+    st = sim.init_state(range(10))
+    errs, fixes = [], []
+    for k in range(1, 151):  # 30 s
+        sim.step(st, np.zeros((10, 20, 2)))
+        fixes.append(st.fix_pos.copy())
+        errs.append(st.fix_pos - st.pos)
+        t = k * 0.2
+        if k == 1:
+            continue
+        if abs(t - round(t)) > 1e-9:  # between two 1 Hz fixes the fix is held
+            np.testing.assert_array_equal(fixes[-1], fixes[-2])
+        elif k > 1:
+            assert not np.array_equal(fixes[-1], fixes[-2])
+    at_fix = np.array(errs[4::5])  # errors right at each fix
+    assert at_fix.std() == pytest.approx(sigma, rel=0.08)
+    # time-correlated, not white: correlation over 1 s is exp(-1 / gps_tau)
+    a, b = at_fix[:-1].ravel(), at_fix[1:].ravel()
+    assert np.corrcoef(a, b)[0, 1] == pytest.approx(math.exp(-1 / 2.0), abs=0.05)
+
+
+def test_gps_disabled_gives_exact_fixes():
+    cfg = flockenv.make_config("flocking", gps_sigma=0.0, gps_vel_sigma=0.0)
+    sim = Simulator(cfg)
+    st = sim.init_state([3])
+    sim.step(st, np.zeros((1, 10, 2)))
+    np.testing.assert_array_equal(st.fix_pos, st.pos)
+
+
+def _fresh_message_fraction(pos=None, **overrides):
+    """Share of (receiver, sender, step) whose newest message is from this step's fix."""
+    cfg = flockenv.make_config("flocking", **{**QUIET, "n_agents": 10, "comm_delay": 0.0,
+                                              "comm_rate": 5.0, "max_seconds": 100, **overrides})
+    core = BatchedFlock(cfg, batch_size=20)
+    core.reset(range(20), pos=None if pos is None else np.broadcast_to(pos, (20, *np.shape(pos))))
+    lay, fresh = core.layout, []
+    for _ in range(50):
+        obs = core.step(np.zeros((20, cfg.n_agents, 2))).obs
+        age = obs[..., lay["neighbor_age"]]
+        mask = obs[..., lay["neighbor_mask"]]
+        fresh.append(((age < 1e-6) & (mask > 0)).mean())
+    return float(np.mean(fresh))
+
+
+def test_packet_loss_drops_the_expected_fraction():
+    assert _fresh_message_fraction(packet_loss=0.0) == 1.0
+    assert _fresh_message_fraction(packet_loss=0.3) == pytest.approx(0.7, abs=0.02)
+
+
+def test_packet_loss_grows_with_distance():
+    # P(d) = 0.8 (d / 40)^2: agents 10 m apart (P = 0.05) vs 30 m apart (P = 0.45)
+    loss = dict(packet_loss=0.8, packet_loss_distance=40.0, packet_loss_exponent=2.0, n_agents=2)
+    near = _fresh_message_fraction([[0.0, 0.0], [10.0, 0.0]], **loss)
+    far = _fresh_message_fraction([[0.0, 0.0], [30.0, 0.0]], **loss)
+    assert near == pytest.approx(0.95, abs=0.03)
+    assert far == pytest.approx(0.55, abs=0.05)
+
+
+def test_outages_silence_radios():
+    quiet = _fresh_message_fraction(outage_rate=0.0)
+    noisy = _fresh_message_fraction(outage_rate=0.2, outage_duration=2.0)
+    # each radio is silent about rate*duration / (1 + rate*duration) = 29 % of the time
+    assert quiet == 1.0
+    assert noisy == pytest.approx(1 - 0.4 / 1.4, abs=0.08)
+
+
+def test_jitter_spreads_message_ages():
+    cfg = flockenv.make_config("flocking", comm_delay=0.5, comm_jitter=0.3,
+                               noise_sigma=0.0, gps_sigma=0.0, max_seconds=100)
+    core = BatchedFlock(cfg, batch_size=10)
+    core.reset(range(10))
+    ages = []
+    for _ in range(30):
+        obs = core.step(np.zeros((10, 10, 2))).obs
+        m = obs[..., core.layout["neighbor_mask"]] > 0
+        ages.append(obs[..., core.layout["neighbor_age"]][m])
+    ages = np.concatenate(ages)
+    assert ages.min() >= 0.2 - 1e-9 and ages.max() <= 0.8 + 0.2 + 1e-9
+    assert len(np.unique(np.round(ages, 6))) >= 3
+
+
+def test_head_on_pass_counts_one_collision_event_and_its_duration():
+    # two copters 20 m apart fly through each other at 2 m/s each (4 m/s closing)
+    env = flockenv.parallel_env(n_agents=2, tau_ctrl=1e-2, a_max=1e6, max_seconds=10, **QUIET)
+    v = np.array([[2.0, 0.0], [-2.0, 0.0]])
+    env.reset(seed=0, options={"positions": [[-10.0, 0.0], [10.0, 0.0]], "velocities": v})
+    events = in_time = 0.0
+    for _ in range(50):
+        _, _, _, _, infos = env.step({"drone_0": v[0] / 6, "drone_1": v[1] / 6})
+        events += infos["drone_0"]["collisions"]
+        in_time += infos["drone_0"]["collision_time"]
+    assert events == 1
+    # within 3 m over a closing distance of 6 m at 4 m/s: 1.5 s
+    assert in_time == pytest.approx(1.5, abs=1e-3)
+    assert infos["drone_0"]["episode"]["collision_events"] == 1
+
+
+def test_leader_target_is_seen_through_the_radio():
+    env = flockenv.parallel_env("tracking", target_kind="leader", comm_jitter=0.0,
+                                gps_sigma=0.0, gps_vel_sigma=0.0, max_seconds=10)
+    env.reset(seed=0)
+    lay, ps = env.obs_layout, env.config.obs.obs_pos_scale
+    leader = env.core.state.pos[0, -1].copy()
+    assert env.core.sim.M == env.config.n_agents + 1
+    for _ in range(10):
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    o = obs["drone_3"]
+    assert o[lay["target_mask"]][0] == 1.0
+    st = env.core.state
+    seen = o[lay["target"]] * ps + st.fix_pos[0, 3]
+    np.testing.assert_allclose(seen, st.msg_pos[0, 3, -1], atol=1e-4)
+    assert not np.allclose(st.pos[0, -1], leader)  # the leader flies its path
+
+
+def test_moving_target_is_known_exactly():
+    env = flockenv.parallel_env("tracking", gps_sigma=0.0, gps_vel_sigma=0.0, max_seconds=30)
+    env.reset(seed=0)
+    for _ in range(75):  # 15 s at 2 m/s along the first edge from (-30, -20)
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    o, lay = obs["drone_0"], env.obs_layout
+    target = o[lay["target"]] * 25.0 + env.core.state.fix_pos[0, 0]
+    np.testing.assert_allclose(target, [0.0, -20.0], atol=1e-4)
+    np.testing.assert_allclose(o[lay["target_velocity"]] * 6.0, [2.0, 0.0], atol=1e-5)
