@@ -202,6 +202,9 @@ class ArenaConfig(_Section):
     obstacle_polygons: tuple = _p((), kind="tuple", doc="((vertex, vertex, vertex, ...), ...)")
 
     def _check(self):
+        if self.arena_shape == "ring" and self.arena_inner_radius >= self.arena_size:
+            raise ValueError(f"arena_inner_radius must be in [0, arena_size={self.arena_size}) "
+                             f"for a ring (got {self.arena_inner_radius})")
         if self.arena_center is not None:
             object.__setattr__(self, "arena_center", _points("arena_center", [self.arena_center])[0])
         try:
@@ -222,7 +225,8 @@ class TargetConfig(_Section):
     """What the flock tracks: nothing (arena centre), a point, a path, or a leader copter."""
 
     target_kind: str = _p("none", kind="str", choices=("none", "point", "path", "leader"))
-    target_position: tuple = _p((0.0, 0.0), kind="tuple", doc="static target point (m)")
+    target_position: tuple | None = _p(None, kind="tuple", optional=True,
+                                       doc="static target point (m); None = the arena centre")
     target_waypoints: tuple = _p((), kind="tuple",
                                  doc="waypoints of the path followed by a moving target or leader (m)")
     target_speed: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
@@ -232,8 +236,9 @@ class TargetConfig(_Section):
                            doc="leader copter: time constant of its pursuit of the path point (s)")
 
     def _check(self):
-        object.__setattr__(self, "target_position",
-                           _points("target_position", [self.target_position])[0])
+        if self.target_position is not None:
+            object.__setattr__(self, "target_position",
+                               _points("target_position", [self.target_position])[0])
         object.__setattr__(self, "target_waypoints",
                            _points("target_waypoints", self.target_waypoints))
         if self.target_kind in ("path", "leader") and len(self.target_waypoints) < 2:
@@ -391,9 +396,7 @@ class FlockConfig:
         k = self.obs.n_neighbors
         if k is not None and k > self.n_agents - 1:
             raise ValueError(f"n_neighbors must be in [0, n_agents - 1 = {self.n_agents - 1}] (got {k})")
-        # Building the geometry validates the arena and the path.
-        from flockenv.sim.geometry import Arena  # local import: geometry needs no config
-        self.make_arena() if isinstance(Arena, type) else None
+        self.make_arena()  # building the geometry validates what is left of the arena
 
     # ----------------------------------------------------------------- derived
     @property
@@ -440,10 +443,17 @@ class FlockConfig:
         c = self.arena.arena_center
         return (0.0,) * self.physics.dim if c is None else c
 
+    @property
+    def target_position(self) -> tuple:
+        """The static target point (the arena centre unless set)."""
+        p = self.target.target_position
+        return self.center if p is None else p
+
     def make_arena(self):
         from flockenv.sim.geometry import Arena
         a = self.arena
-        return Arena(shape=a.arena_shape, size=a.arena_size, inner_radius=a.arena_inner_radius,
+        inner = a.arena_inner_radius if a.arena_shape == "ring" else 0.0  # unused otherwise
+        return Arena(shape=a.arena_shape, size=a.arena_size, inner_radius=inner,
                      center=self.center, obstacle_circles=a.obstacle_circles,
                      obstacle_polygons=a.obstacle_polygons)
 

@@ -42,13 +42,16 @@ class Transition:
     truncated: np.ndarray      # (B,) bool: the episode reached max_seconds
 
 
-def step_metrics(sim: Simulator, st, data: StepData) -> dict[str, np.ndarray]:
-    """Flock metrics of one step, each (B,), from the true states."""
+def step_metrics(sim: Simulator, st, data: StepData, outside: tuple) -> dict[str, np.ndarray]:
+    """Flock metrics of one step, each (B,), from the true states.
+
+    ``outside`` is ``sim.arena.outside`` of the agents' true positions.
+    """
     c, N = sim.cfg, sim.N
     x, v = st.pos[:, :N], st.vel[:, :N]
     iu = np.triu_indices(sim.M, 1)
     nn_mean, nn_std = metrics.nearest_neighbor_stats(x)
-    out, dist = sim.arena.outside(x)
+    out, dist = outside
     _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range)
     return {
         "time": sim.time(st).astype(float),
@@ -148,10 +151,10 @@ class BatchedFlock:
         """Advance every flock one decision under normalised actions (B, N, D)."""
         st = self.state
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
-        _, out_dist = self.sim.arena.outside(st.pos[:, :self.N])
-        terms = reward_terms(self.sim, st, data.touched, out_dist)
+        outside = self.sim.arena.outside(st.pos[:, :self.N])
+        terms = reward_terms(self.sim, st, data.touched, outside[1])
         reward = sum(terms[k] for k in REWARD_TERMS)
-        m = step_metrics(self.sim, st, data)
+        m = step_metrics(self.sim, st, data, outside)
         self.steps += 1
         self.stats.add(m, reward, self.cfg.physics.dt_decision)
         return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=m,

@@ -157,13 +157,12 @@ class FlockEnv(ParallelEnv):
     # -------------------------------------------------------------------- api
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode.  ``options`` may hold ``positions`` and ``velocities``
-        ((n_agents, dim) arrays, m and m/s) to replace the random start."""
+        ((n_agents, dim) arrays, m and m/s) to replace the random start; other keys
+        are ignored."""
         options = {} if options is None else options
-        if not isinstance(options, Mapping) or set(options) - {"positions", "velocities"}:
-            raise ValueError("options must be a dict with at most the keys 'positions' and "
-                             f"'velocities' (got {options!r})")
-        start = [None if options.get(k) is None else np.asarray(options[k], dtype=float)[None]
-                 for k in ("positions", "velocities")]
+        if not isinstance(options, Mapping):
+            raise ValueError(f"options must be a dict or None (got {type(options).__name__})")
+        start = [self._start_option(options, k) for k in ("positions", "velocities")]
         root, episode = self._root, self._episode
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -236,6 +235,21 @@ class FlockEnv(ParallelEnv):
             out[self._index[a]] = x
         n = np.linalg.norm(out, axis=-1, keepdims=True)
         return out / np.maximum(n, 1.0)
+
+    def _start_option(self, options: Mapping, key: str):
+        """``options[key]`` as a (1, N, D) array, or None; raises naming the key."""
+        if options.get(key) is None:
+            return None
+        shape = (self.config.n_agents, self.config.physics.dim)
+        try:
+            a = np.asarray(options[key], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"options[{key!r}] must be a numeric array of shape {shape}") from None
+        if a.shape != shape:
+            raise ValueError(f"options[{key!r}] must have shape {shape} (got {a.shape})")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"options[{key!r}] must be finite")
+        return a[None]
 
     def _dict(self, obs: np.ndarray) -> dict:
         return {a: obs[i] for i, a in enumerate(self.agents)}

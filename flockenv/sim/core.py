@@ -190,7 +190,7 @@ class Simulator:
         if c.init.init_center is not None:
             return np.asarray(c.init.init_center, float)
         if c.target.target_kind == "point":
-            return np.asarray(c.target.target_position, float)
+            return np.asarray(c.target_position, float)
         if self.path is not None:
             return self.path.position(0.0)
         return np.asarray(c.center, float)
@@ -326,6 +326,6 @@ class Simulator:
         if kind == "path":
             t = self.time(st)
             return self.path.position(t), self.path.velocity(t)
-        p = c.target.target_position if kind == "point" else c.center
+        p = c.target_position if kind == "point" else c.center
         p = np.broadcast_to(np.asarray(p, float), (self.B, self.D))
         return p, np.zeros((self.B, self.D))

@@ -1,0 +1,68 @@
+"""Reward terms against hand-computed values on constructed flocks."""
+
+import numpy as np
+import pytest
+
+import flockenv
+
+QUIET = dict(noise_sigma=0.0, gps_sigma=0.0, gps_vel_sigma=0.0, init_speed=0.0,
+             max_seconds=10.0, tau_ctrl=1e-2, a_max=1e6)
+
+
+def one_step(positions, velocities, actions=None, **overrides):
+    env = flockenv.parallel_env(n_agents=len(positions), **{**QUIET, **overrides})
+    env.reset(seed=0, options={"positions": positions, "velocities": velocities})
+    v = np.asarray(velocities if actions is None else actions, float) / env.config.physics.v_max
+    _, rewards, _, _, infos = env.step({a: v[i] for i, a in enumerate(env.agents)})
+    return env, rewards, infos
+
+
+def test_aligned_flock_earns_w_phi_and_nothing_else():
+    pos = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]
+    vel = [[2.0, 0.0]] * 3
+    _, rewards, infos = one_step(pos, vel, w_phi=0.7, w_speed=0.5, v_flock=2.0)
+    for a, r in rewards.items():
+        terms = infos[a]["reward_terms"]
+        assert terms["phi"] == pytest.approx(0.7)
+        assert terms["collision"] == 0.0 and terms["wall"] == 0.0 and terms["target"] == 0.0
+        assert terms["speed"] == pytest.approx(0.0, abs=1e-6)
+        assert r == pytest.approx(sum(terms.values()))
+    assert infos["drone_0"]["phi"] == pytest.approx(1.0)
+
+
+def test_phi_term_is_local_to_phi_radius():
+    # drone_2 flies the other way 100 m off: outside phi_radius of the other two
+    pos = [[0.0, 0.0], [10.0, 0.0], [100.0, 0.0]]
+    vel = [[2.0, 0.0], [2.0, 0.0], [-2.0, 0.0]]
+    _, _, infos = one_step(pos, vel, phi_radius=50.0)
+    assert infos["drone_0"]["reward_terms"]["phi"] == pytest.approx(1.0)
+    assert infos["drone_2"]["reward_terms"]["phi"] == 0.0  # nobody within 50 m
+    assert infos["drone_0"]["phi"] == pytest.approx((1 - 1 - 1) / 3)  # eq. 10 over all pairs
+
+
+def test_collision_term_counts_copters_touched():
+    pos = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.5], [50.0, 0.0]]
+    vel = [[0.0, 0.0]] * 4
+    _, _, infos = one_step(pos, vel, w_collision=2.0)
+    assert infos["drone_0"]["reward_terms"]["collision"] == -4.0  # two copters within 3 m
+    assert infos["drone_1"]["reward_terms"]["collision"] == -2.0  # drone_2 is 3.2 m away
+    assert infos["drone_3"]["reward_terms"]["collision"] == 0.0
+    assert infos["drone_0"]["agent_collisions"] == 2
+
+
+def test_wall_term_grows_with_distance_outside():
+    pos = [[110.0, 0.0], [0.0, 0.0]]
+    vel = [[0.0, 0.0]] * 2
+    _, _, infos = one_step(pos, vel, arena_size=200.0, w_wall=1.0, obs_pos_scale=25.0)
+    assert infos["drone_0"]["reward_terms"]["wall"] == pytest.approx(-10.0 / 25.0, abs=1e-6)
+    assert infos["drone_1"]["reward_terms"]["wall"] == 0.0
+    assert infos["drone_0"]["n_outside"] == 1
+
+
+def test_target_term_penalises_distance_beyond_target_radius():
+    pos = [[0.0, 0.0], [40.0, 0.0]]
+    vel = [[0.0, 0.0]] * 2
+    _, _, infos = one_step(pos, vel, target_kind="point", target_position=(0.0, 0.0),
+                           target_radius=10.0, w_target=1.0, arena_shape="none")
+    assert infos["drone_0"]["reward_terms"]["target"] == 0.0
+    assert infos["drone_1"]["reward_terms"]["target"] == pytest.approx(-30.0 / 25.0, abs=1e-6)
