@@ -42,16 +42,15 @@ class Transition:
     truncated: np.ndarray      # (B,) bool: the episode reached max_seconds
 
 
-def step_metrics(sim: Simulator, st, data: StepData, outside: tuple) -> dict[str, np.ndarray]:
+def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, np.ndarray]:
     """Flock metrics of one step, each (B,), from the true states.
 
-    ``outside`` is ``sim.arena.outside`` of the agents' true positions.
+    ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.
     """
     c, N = sim.cfg, sim.N
     x, v = st.pos[:, :N], st.vel[:, :N]
     iu = np.triu_indices(sim.M, 1)
     nn_mean, nn_std = metrics.nearest_neighbor_stats(x)
-    out, dist = outside
     _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range)
     return {
         "time": sim.time(st).astype(float),
@@ -63,8 +62,8 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: tuple) -> dict[str
         "agents_in_collision": data.touched[:, :N].any(-1).sum(-1),
         "nn_mean": nn_mean,
         "nn_std": nn_std,
-        "n_outside": out.sum(-1),
-        "max_outside": dist.max(-1),
+        "n_outside": exits[0],
+        "max_outside": exits[1],
         "n_clusters": n_clusters,
         "largest_cluster": largest,
         "mean_speed": metrics.mean_speed(v),
@@ -151,10 +150,10 @@ class BatchedFlock:
         """Advance every flock one decision under normalised actions (B, N, D)."""
         st = self.state
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
-        outside = self.sim.arena.outside(st.pos[:, :self.N])
-        terms = reward_terms(self.sim, st, data.touched, outside[1])
+        exits = metrics.arena_exits(st.pos[:, :self.N], self.sim.arena)
+        terms = reward_terms(self.sim, st, data.touched, exits[2])
         reward = sum(terms[k] for k in REWARD_TERMS)
-        m = step_metrics(self.sim, st, data, outside)
+        m = step_metrics(self.sim, st, data, exits)
         self.steps += 1
         self.stats.add(m, reward, self.cfg.physics.dt_decision)
         return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=m,

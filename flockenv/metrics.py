@@ -27,6 +27,7 @@ __all__ = [
     "segment_collisions",
     "clusters",
     "mean_speed",
+    "arena_exits",
 ]
 
 
@@ -412,3 +413,28 @@ def mean_speed(v):
     if v.shape[-2] == 0:
         return np.zeros(v.shape[:-2])
     return np.asarray(np.linalg.norm(v, axis=-1).mean(axis=-1))
+
+
+def arena_exits(x, arena):
+    """Agents outside the flight area (outside the arena or inside an obstacle).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    arena : flockenv.sim.geometry.Arena
+        The flight area.
+
+    Returns
+    -------
+    n_outside : ndarray of int, shape (...)
+        Number of agents outside.
+    max_distance : ndarray, shape (...)
+        Largest distance outside [m]; 0.0 when every agent is inside (or ``N = 0``).
+    distance : ndarray, shape (..., N)
+        Each agent's distance outside [m], 0 inside.
+    """
+    x = _as_states(x, "x")
+    outside, distance = arena.outside(x)
+    max_distance = distance.max(axis=-1) if x.shape[-2] else np.zeros(x.shape[:-2])
+    return np.asarray(outside.sum(axis=-1)), np.asarray(max_distance), distance

@@ -289,3 +289,14 @@ def test_clusters_all_masked():
 
 def test_mean_speed():
     assert m.mean_speed([[3.0, 4.0], [0.0, 0.0], [0.0, 2.0]]) == pytest.approx(7.0 / 3.0)
+
+
+def test_arena_exits_counts_agents_outside_and_how_far():
+    from flockenv.sim.geometry import Arena
+
+    arena = Arena(shape="square", size=100.0, obstacle_circles=(((0.0, 0.0), 5.0),))
+    x = np.array([[[0.0, 2.0], [60.0, 0.0], [0.0, -70.0], [20.0, 20.0]]])  # obstacle, 10 m, 20 m, in
+    n, far, dist = m.arena_exits(x, arena)
+    assert n.tolist() == [3]
+    assert far.tolist() == [20.0]
+    np.testing.assert_allclose(dist, [[3.0, 10.0, 20.0, 0.0]])

@@ -261,3 +261,31 @@ def test_moving_target_is_known_exactly():
     target = o[lay["target"]] * 25.0 + env.core.state.fix_pos[0, 0]
     np.testing.assert_allclose(target, [0.0, -20.0], atol=1e-4)
     np.testing.assert_allclose(o[lay["target_velocity"]] * 6.0, [2.0, 0.0], atol=1e-5)
+
+
+def test_obstacle_is_observed_where_it_is():
+    env = flockenv.parallel_env(n_agents=2, obstacle_circles=(((30.0, 0.0), 5.0),),
+                                obstacle_polygons=(((-40.0, -5.0), (-30.0, -5.0), (-30.0, 5.0)),),
+                                max_seconds=2, **QUIET)
+    env.reset(seed=0, options={"positions": [[10.0, 0.0], [-20.0, 0.0]]})
+    obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    lay, ps = env.obs_layout, env.config.obs.obs_pos_scale
+    np.testing.assert_allclose(obs["drone_0"][lay["obstacle"]] * ps, [15.0, 0.0], atol=1e-4)
+    assert obs["drone_0"][lay["obstacle_distance"]][0] * ps == pytest.approx(15.0, abs=1e-4)
+    np.testing.assert_allclose(obs["drone_1"][lay["obstacle"]] * ps, [-10.0, 0.0], atol=1e-4)
+
+
+def test_step_infos_match_the_metrics_of_the_true_state():
+    from flockenv import metrics
+
+    env = flockenv.parallel_env(max_seconds=10)
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        *_, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+    x, v = env.core.state.pos[0], env.core.state.vel[0]
+    info = infos["drone_0"]
+    assert info["phi"] == pytest.approx(float(metrics.velocity_correlation(v)))
+    assert info["nn_mean"] == pytest.approx(float(metrics.nearest_neighbor_stats(x)[0]))
+    assert info["in_collision"] == int(metrics.count_collisions(x, 3.0))
+    assert info["mean_speed"] == pytest.approx(float(metrics.mean_speed(v)))
