@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "PhysicsConfig",
     "GPSConfig",
@@ -260,6 +262,32 @@ class TaskConfig(_Section):
                                      doc="radius around the target within which an agent is on "
                                          "station (m); None = packing radius of N disks of "
                                          "diameter r0")
+    r0_schedule: tuple = _p((), kind="tuple",
+                            doc="((time, r0), ...): r0 changes to each value at its time (s, m), "
+                                "as the paper's pilots changed it by remote control; the current "
+                                "r0 is then part of the observation")
+
+    def _check(self):
+        try:
+            sched = tuple((float(t), float(r)) for t, r in self.r0_schedule)
+        except (TypeError, ValueError):
+            raise ValueError("r0_schedule must be ((time, r0), ...) "
+                             f"(got {self.r0_schedule!r})") from None
+        times = [t for t, _ in sched]
+        if any(not math.isfinite(t) or t < 0 for t in times) or times != sorted(times):
+            raise ValueError(f"r0_schedule times must be finite, >= 0 and increasing (got {times})")
+        if any(not (math.isfinite(r) and r > 0) for _, r in sched):
+            raise ValueError(f"r0_schedule values must be > 0 (got {[r for _, r in sched]})")
+        object.__setattr__(self, "r0_schedule", sched)
+
+    def r0_at(self, t):
+        """r0 at time(s) ``t`` (s): ``r0`` until the first scheduled change."""
+        t = np.asarray(t, dtype=float)
+        if not self.r0_schedule:
+            return np.full(t.shape, self.r0)
+        times = np.array([s[0] for s in self.r0_schedule])
+        values = np.array([self.r0] + [s[1] for s in self.r0_schedule])
+        return values[np.searchsorted(times, t + 1e-9, side="right")]
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ class FlockEnv(ParallelEnv):
     | `wall_distance`     | 1    | (arena) signed distance to it, positive inside / `obs_pos_scale` |
     | `obstacle`          | D    | (obstacles) vector to the nearest obstacle / `obs_pos_scale` |
     | `obstacle_distance` | 1    | (obstacles) signed distance, positive outside / `obs_pos_scale` |
+    | `r0`                | 1    | (r0_schedule) the current preferred distance / `obs_pos_scale` |
     | `neighbor_rel_pos`  | K*D  | per slot, nearest first: neighbour's message position minus own / `obs_pos_scale` |
     | `neighbor_rel_vel`  | K*D  | per slot: message velocity minus own / `v_max` |
     | `neighbor_age`      | K    | per slot: age of the message / `obs_age_scale` |

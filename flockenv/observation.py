@@ -15,6 +15,7 @@ field                   size          content / scale
 ``wall_distance``       1             signed distance to it (positive inside) / ``obs_pos_scale``
 ``obstacle``            D             with obstacles: vector to the nearest obstacle surface / ``obs_pos_scale``
 ``obstacle_distance``   1             signed distance to it (positive outside it) / ``obs_pos_scale``
+``r0``                  1             with an ``r0_schedule`` only: the current r0 / ``obs_pos_scale``
 ``neighbor_rel_pos``    K*D           per slot: message position minus own measured position / ``obs_pos_scale``
 ``neighbor_rel_vel``    K*D           per slot: message velocity minus own measured velocity / ``v_max``
 ``neighbor_age``        K             per slot: age of the message (now - its GPS fix time) / ``obs_age_scale``
@@ -45,6 +46,8 @@ def obs_layout(cfg: FlockConfig) -> dict[str, slice]:
         sizes += [("wall", D), ("wall_distance", 1)]
     if cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons:
         sizes += [("obstacle", D), ("obstacle_distance", 1)]
+    if cfg.task.r0_schedule:
+        sizes.append(("r0", 1))
     sizes += [("neighbor_rel_pos", K * D), ("neighbor_rel_vel", K * D),
               ("neighbor_age", K), ("neighbor_mask", K)]
     layout, start = {}, 0
@@ -85,6 +88,8 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         out[..., layout["obstacle"]] = vec / ps
         out[..., layout["obstacle_distance"]] = sd[..., None] / ps
 
+    if "r0" in layout:
+        out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return out
     mt = st.msg_time[:, :N, :N]

@@ -5,6 +5,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 import flockenv
@@ -310,3 +311,20 @@ def test_flat_round_trips_through_json():
     cfg = _custom_config()
     flat = json.loads(json.dumps(cfg.flat()))  # tuples become lists
     assert FlockConfig().replace(**flat) == cfg
+
+
+def test_r0_schedule_steps_and_is_observed():
+    cfg = make_config("tracking", r0=7.0, r0_schedule=((60.0, 17.0), (120.0, 7.0)))
+    assert cfg.task.r0_at([0.0, 59.9, 60.0, 119.0, 130.0]).tolist() == [7.0, 7.0, 17.0, 17.0, 7.0]
+    env = flockenv.parallel_env(config=cfg.replace(max_seconds=61.0))
+    env.reset(seed=0)
+    for _ in range(300):
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    assert obs["drone_0"][env.obs_layout["r0"]][0] * 25.0 == pytest.approx(17.0)
+    assert "r0" not in flockenv.parallel_env("tracking").obs_layout
+
+
+@pytest.mark.parametrize("bad", [((10.0, -1.0),), ((20.0, 5.0), (10.0, 6.0)), (("a", 1),), 5])
+def test_bad_r0_schedule_is_rejected(bad):
+    with pytest.raises(ValueError, match="r0_schedule"):
+        make_config("tracking", r0_schedule=bad)

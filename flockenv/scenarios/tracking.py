@@ -16,6 +16,7 @@ DEFAULTS = dict(
     target_speed=2.0,
     formation="grid",
     r0=10.0,
+    v_flock=0.0,
     v0=3.0,
     init_spacing=10.0,
     init_speed=0.0,
