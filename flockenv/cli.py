@@ -2,7 +2,7 @@
 
     flock scenarios                       list the scenarios
     flock config flocking --set comm_delay=1.0     print a validated config
-    flock rollout --scenario flocking --policy random --episodes 3 --seed 0
+    flock rollout --scenario flocking --policy vasarhelyi --episodes 3 --seed 0
 """
 
 from __future__ import annotations
@@ -12,21 +12,12 @@ import ast
 import json
 import platform
 import sys
-import time
 
 import numpy as np
 
 import flockenv
-from flockenv.engine import BatchedFlock
-from flockenv.env import episode_seed
+from flockenv.rollout import rollout
 from flockenv.scenarios import list_scenarios, make_config, scenario_description
-
-#: Policies that need no model: (rng, (B, N, D)) -> actions in the box [-1, 1]^D.
-POLICIES = {
-    "random": lambda rng, shape: rng.uniform(-1.0, 1.0, shape),
-    "zero": lambda rng, shape: np.zeros(shape),
-}
-
 
 def parse_overrides(items: list[str]) -> dict:
     """``["comm_delay=1.0", "arena_shape=ring"]`` -> ``{"comm_delay": 1.0, "arena_shape": "ring"}``."""
@@ -53,31 +44,24 @@ def versions() -> dict:
             "python": platform.python_version()}
 
 
-def rollout(scenario: str, policy: str, episodes: int, seed: int, overrides: dict) -> dict:
-    """Fly ``episodes`` episodes of ``policy`` (all at once, one batch) and summarise them."""
-    if policy not in POLICIES:
-        raise ValueError(f"policy must be one of {sorted(POLICIES)} (got {policy!r})")
+def run_rollout(scenario: str, policy: str, episodes: int, seed: int, overrides: dict) -> dict:
+    """Fly ``episodes`` episodes (seeds ``seed, seed + 1, ...``) of a scripted policy."""
+    from baselines import make_policy
+
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
     cfg = make_config(scenario, **overrides)
-    core = BatchedFlock(cfg, batch_size=episodes)
-    # episode e uses the seed the PettingZoo env seeded (seed + e) uses for its first episode
-    core.reset([episode_seed(np.random.SeedSequence(seed + e), 0) for e in range(episodes)])
-    rng = np.random.default_rng(seed)
-    shape = (episodes, cfg.n_agents, cfg.physics.dim)
-    t0 = time.perf_counter()
-    for _ in range(cfg.n_steps):
-        core.step(POLICIES[policy](rng, shape))
-    wall = time.perf_counter() - t0
-    summaries = [core.stats.summary(b) for b in range(episodes)]
-    keys = summaries[0].keys()
+    kwargs = {"seed": seed} if policy == "random" else {}
+    res = rollout(cfg, make_policy(policy, cfg, **kwargs), range(seed, seed + episodes))
+    keys = res.summaries[0].keys()
     return {
         "scenario": scenario, "policy": policy, "seed": seed, "episodes": episodes,
         "config": cfg.to_dict(), "versions": versions(),
-        "wall_seconds": wall, "real_time_factor": cfg.max_seconds * episodes / wall,
-        "episodes_summary": summaries,
-        "mean": {k: float(np.mean([s[k] for s in summaries])) for k in keys},
-        "std": {k: float(np.std([s[k] for s in summaries])) for k in keys},
+        "wall_seconds": res.wall_seconds,
+        "real_time_factor": cfg.max_seconds * episodes / res.wall_seconds,
+        "episodes_summary": res.summaries,
+        "mean": res.summary_mean(),
+        "std": {k: float(np.std([s[k] for s in res.summaries])) for k in keys},
     }
 
 
@@ -100,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", default="flocking")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
 
-    p = sub.add_parser("rollout", help="fly a simple policy and print the episode metrics")
+    p = sub.add_parser("rollout", help="fly a scripted policy and print the episode metrics")
     p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
-    p.add_argument("--policy", default="random", choices=sorted(POLICIES))
+    p.add_argument("--policy", default="vasarhelyi", choices=["vasarhelyi", "random", "zero"])
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
@@ -117,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = make_config(args.scenario, **parse_overrides(args.set))
             print(json.dumps(cfg.to_dict(), indent=2))
         elif args.command == "rollout":
-            res = rollout(args.scenario, args.policy, args.episodes, args.seed,
+            res = run_rollout(args.scenario, args.policy, args.episodes, args.seed,
                           parse_overrides(args.set))
             _print_rollout(res)
             if args.json:

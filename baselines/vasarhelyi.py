@@ -1,0 +1,295 @@
+"""The decentralized flocking law of Vásárhelyi et al. (2014), eqs. 1-9, as a policy.
+
+Each agent computes its desired velocity from its own observation only: its GPS
+fix, the delayed messages of its neighbours, its target and the arena (as seen in
+the observation), plus the constants the real copters had pre-loaded (N, r0, the
+speeds, the formation).  It never reads the simulator's true state.
+
+Terms, with x_ij = x_j - x_i and v_ij = v_j - v_i taken from neighbour messages:
+
+- eq. 1, pair repulsion (half spring capped at r1), for |x_ij| < r0:
+  ``a_pot = -D sum_j min(r1, r0 - |x_ij|) x_ij / |x_ij|``
+- eq. 2, viscous friction alignment:
+  ``a_slip = C_frict sum_j v_ij / max(|x_ij| - (r0 - r2), r1)^2``
+- eq. 3, self-propulsion: ``v_spp = v_flock v_i / |v_i|``
+- eqs. 4-5, walls as shill agents: ``a_wall = C_shill f(d_out, 0, d_wall)
+  (v_shill n_in - v_i)``, with ``d_out`` the distance outside the flight area and
+  ``n_in`` the direction back into it (eq. 4 writes this for a circular arena as
+  f(|x_trg - x_i|, R, d) towards the centre; distance-outside and direction-inwards
+  are the same thing for any arena shape).  Obstacles repel the same way within
+  ``obstacle_margin`` of their surface.
+- eqs. 6-8, formation and target tracking: ``v_track = cap_v0(v_shp + v_trg)`` with
+  ``v_trg = alpha v0 f(|x_trg - x_COM|, 0, d) e`` and ``v_shp = beta v0
+  f(|x_shp - x_i|, R, d) e``, ``d = v0 / slope``; grid (x_shp = x_COM, R = r0/2 g(N) -
+  r0/2), ring (through the bisectrix of the two angular neighbours, radius
+  r0 / (2 sin(pi/N)), optionally rotating at v_rot in the self-organised
+  direction), line (between the two neighbours along the fitted line; ends go to
+  the end of a line of length (N-1) r0).
+- eq. 9, full update with prediction horizon Δt:
+  ``v_des = v_i + (v_spp + v_track - v_i) Δt / τ + (a_pot + a_slip + a_wall) Δt``,
+  capped at ``v_limit``.
+
+``r1`` and ``r2`` are not given in the paper; see :class:`VasarhelyiParams`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flockenv.config import FlockConfig
+
+__all__ = ["VasarhelyiParams", "VasarhelyiPolicy", "transfer", "circle_packing_radius"]
+
+# Radius of the smallest circle holding N unit circles, best known packings N = 1..20.
+_PACKING = (1.0, 2.0, 2.1547, 2.4142, 2.7013, 3.0, 3.0, 3.3048, 3.6131, 3.8130, 3.9238, 4.0296,
+            4.2361, 4.3284, 4.5214, 4.6154, 4.7920, 4.8637, 4.8637, 5.1223)
+
+
+def circle_packing_radius(n: int) -> float:
+    """g(N): radius of the smallest circle containing N unit circles (paper ref. [31]).
+
+    The best known packings for N <= 20; beyond, the hexagonal-density asymptote
+    sqrt(N / 0.9069), shifted to meet the table at N = 20.
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1 (got {n})")
+    if n <= len(_PACKING):
+        return _PACKING[n - 1]
+    return math.sqrt(n / 0.9069) + (_PACKING[-1] - math.sqrt(20 / 0.9069))
+
+
+def transfer(x, R, d):
+    """Eq. 5: 0 on [0, R], a half sine up to 1 on [R, R + d], 1 beyond."""
+    x = np.asarray(x, dtype=float)
+    s = np.clip((x - R) / d, 0.0, 1.0)
+    return (np.sin(np.pi * s - np.pi / 2) + 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class VasarhelyiParams:
+    """Parameters of the law.  Defaults: Table II of the paper, and our choice of r1, r2.
+
+    ``r1`` and ``r2`` (not given in the paper) are fractions of r0, so that the law
+    keeps its shape when r0 is changed in flight (the paper makes eqs. 1 and 2 depend
+    on r0 for exactly that reason).  Both default to ``0.3 r0`` (3 m at r0 = 10 m):
+
+    - In eq. 1, ``r1`` caps the repulsion of one neighbour at D r1 = 3 m/s², half the
+      copters' 6 m/s² acceleration limit, so two close neighbours cannot saturate the
+      controller ("over-excitation").  3 m is also the collision radius.
+    - In eq. 2, ``r1`` bounds the friction gain of a pair at C / r1², and with
+      ``r2 = r1`` that cap holds exactly for every pair closer than r0 (the pairs the
+      repulsion acts on are fully damped); beyond r0 the gain falls off as
+      C / (d - 0.7 r0)².  GPS errors of ±2 m on close pairs are not amplified by a
+      near-zero denominator.
+    - Measured on the ``flocking`` scenario with 1 s radio delay (4 seeds, 200 s):
+      Φ = 0.84 and nearest-neighbour std 2.4 m, against Φ = 0.56-0.84 and std
+      3.3-12.6 m for r1 in {0.2, 0.5} r0 and r2 in {0.5, 0.8} r0, and no collisions
+      in any.  C_frict = 20 m²/s, the top of Table II's 10-20 ("more over-damped,
+      slower but more stable"), gave Φ 0.84 against 0.62 at 15 and 0.47 at 10.
+
+    Parameters left ``None`` come from the scenario's config (its published
+    constants): ``r0``, ``v_flock``, ``v0``, ``v_rot``; ``v_limit`` = ``v_max``.
+    """
+
+    D: float = 1.0             # 1/s^2, pair potential spring constant (Table II)
+    C_frict: float = 20.0      # m^2/s, friction coefficient (Table II: 10-20)
+    r1_frac: float = 0.3       # r1 / r0
+    r2_frac: float = 0.3       # r2 / r0
+    C_shill: float = 2.0       # 1/s, viscous coefficient of the wall's shill agents
+    d_wall: float = 10.0       # m, softness of the wall (width of its transfer function)
+    obstacle_margin: float = 5.0  # m, obstacles act within this distance of their surface
+    alpha: float = 1.0         # target (COM) tracking coefficient (Table II)
+    beta: float = 1.0          # shape (formation) coefficient (Table II)
+    slope: float = 0.4         # 1/s, v0 / d of the transfer function (Table II)
+    dt_pred: float = 1.0       # s, prediction horizon Δt of eq. 9
+    tau: float = 1.0           # s, characteristic time τ of eq. 9
+    r0: float | None = None
+    v_flock: float | None = None
+    v0: float | None = None
+    v_rot: float | None = None
+    v_shill: float | None = None  # speed the walls push towards; None = v_flock or v0
+    v_limit: float | None = None
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{f.name} must be a finite number (got {v!r})")
+            positive = f.name in ("r1_frac", "r2_frac", "slope", "dt_pred", "tau", "r0",
+                                  "d_wall", "v_limit")
+            if (positive and v <= 0) or v < 0:
+                raise ValueError(f"{f.name} must be {'> 0' if positive else '>= 0'} (got {v!r})")
+
+
+def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > eps, v / np.maximum(n, eps), 0.0)
+
+
+def _cap(v: np.ndarray, vmax) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, vmax / np.maximum(n, 1e-12))
+
+
+class VasarhelyiPolicy:
+    """The paper's law, batched over agents: ``act_batch((M, obs_dim)) -> (M, dim)``.
+
+    ``VasarhelyiPolicy(env)`` or ``VasarhelyiPolicy(config)``; keyword arguments
+    override :class:`VasarhelyiParams` (``VasarhelyiPolicy(env, C_frict=0.0)``).
+    """
+
+    name = "vasarhelyi"
+
+    def __init__(self, env_or_config, params: VasarhelyiParams | None = None, **overrides):
+        cfg = getattr(env_or_config, "config", env_or_config)
+        if not isinstance(cfg, FlockConfig):
+            raise ValueError("VasarhelyiPolicy needs a flockenv env or FlockConfig "
+                             f"(got {type(env_or_config).__name__})")
+        from flockenv.observation import obs_layout
+
+        p = dataclasses.replace(params or VasarhelyiParams(), **overrides)
+        t = cfg.task
+        self.cfg, self.layout = cfg, obs_layout(cfg)
+        self.obs_dim = next(reversed(self.layout.values())).stop
+        self.params = p
+        self.N, self.D, self.K = cfg.n_agents, cfg.physics.dim, cfg.n_neighbors
+        self.v_max = cfg.physics.v_max
+        self.pos_scale = cfg.obs.obs_pos_scale
+        self.r0 = t.r0 if p.r0 is None else p.r0
+        self.v_flock = t.v_flock if p.v_flock is None else p.v_flock
+        self.v0 = t.v0 if p.v0 is None else p.v0
+        self.v_rot = t.v_rot if p.v_rot is None else p.v_rot
+        self.v_shill = p.v_shill if p.v_shill is not None else (self.v_flock or self.v0)
+        self.v_limit = self.v_max if p.v_limit is None else min(p.v_limit, self.v_max)
+        self.tracking = cfg.target.target_kind != "none"
+        self.formation = t.formation
+
+    # ------------------------------------------------------------------ api
+    def act(self, observations: dict) -> dict:
+        """PettingZoo form: ``{agent: obs}`` -> ``{agent: action}``."""
+        agents = list(observations)
+        if not agents:
+            return {}
+        actions = self.act_batch(np.stack([observations[a] for a in agents]))
+        return {a: actions[i] for i, a in enumerate(agents)}
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """(M, obs_dim) observations -> (M, dim) actions (desired velocity / v_max)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
+        return self.desired_velocity(obs) / self.v_max
+
+    # ------------------------------------------------------------------ law
+    def _field(self, obs, name, shape=None):
+        x = obs[:, self.layout[name]]
+        return x if shape is None else x.reshape((len(obs),) + shape)
+
+    def desired_velocity(self, obs: np.ndarray) -> np.ndarray:
+        """Eq. 9 for every row of ``obs``: (M, dim) desired velocities in m/s."""
+        p, ps, vs, K, D = self.params, self.pos_scale, self.v_max, self.K, self.D
+        v = self._field(obs, "own_velocity") * vs
+        rel = self._field(obs, "neighbor_rel_pos", (K, D)) * ps      # x_ij
+        rv = self._field(obs, "neighbor_rel_vel", (K, D)) * vs       # v_ij
+        mask = self._field(obs, "neighbor_mask") > 0.5
+        r0 = (self._field(obs, "r0")[:, 0] * ps if "r0" in self.layout
+              else np.full(len(obs), self.r0))[:, None]
+        r1, r2 = p.r1_frac * r0, p.r2_frac * r0
+        dist = np.linalg.norm(rel, axis=-1)
+        e_ij = rel / np.maximum(dist, 1e-9)[..., None]
+
+        # eq. 1: capped half-spring repulsion
+        spring = np.where(mask & (dist < r0), np.minimum(r1, r0 - dist), 0.0)
+        a_pot = -p.D * np.einsum("mk,mkd->md", spring, e_ij)
+        # eq. 2: viscous friction on the velocity difference
+        gain = np.where(mask, 1.0 / np.maximum(dist - (r0 - r2), r1) ** 2, 0.0)
+        a_slip = p.C_frict * np.einsum("mk,mkd->md", gain, rv)
+        # eq. 3: self-propulsion
+        v_spp = self.v_flock * _unit(v)
+        # eqs. 4-5: walls (and obstacles) as shill agents
+        a_wall = np.zeros_like(v)
+        for name, margin in (("wall", 0.0), ("obstacle", p.obstacle_margin)):
+            if name in self.layout:
+                sd = self._field(obs, f"{name}_distance")[:, 0] * ps
+                inward = -np.sign(sd)[:, None] * _unit(self._field(obs, name) * ps)
+                f = transfer(margin - sd, 0.0, p.d_wall)[:, None]
+                a_wall += p.C_shill * f * (self.v_shill * inward - v)
+        v_track = self._track(obs, v, rel, rv, mask, r0) if self.tracking else 0.0
+
+        v_des = v + (v_spp + v_track - v) * (p.dt_pred / p.tau) + (a_pot + a_slip + a_wall) * p.dt_pred
+        return _cap(v_des, self.v_limit)
+
+    def _track(self, obs, v, rel, rv, mask, r0):
+        """Eqs. 6-8 (+ the ring's rotation): the formation and target-tracking velocity."""
+        p, ps = self.params, self.pos_scale
+        v0, N = self.v0, self.N
+        d = v0 / p.slope
+        n = mask.sum(-1, keepdims=True)
+        com = np.einsum("mk,mkd->md", mask.astype(float), rel) / (1.0 + n)   # own position is 0
+        target = self._field(obs, "target") * ps
+        if "target_mask" in self.layout:  # a leader not heard yet: hold the formation
+            target = np.where(self._field(obs, "target_mask") > 0.5, target, com)
+        to_trg = target - com
+        v_trg = p.alpha * v0 * transfer(np.linalg.norm(to_trg, axis=-1), 0.0, d)[:, None] * _unit(to_trg)
+
+        r0 = r0[:, 0]
+        extra = 0.0
+        if self.formation == "ring":
+            x_shp, tangent = self._ring(rel, mask, com, r0, v, rv)
+            R = np.zeros_like(r0)
+            extra = self.v_rot * tangent
+        elif self.formation == "line":
+            x_shp, R = self._line(rel, mask, com, r0), np.zeros_like(r0)
+        else:  # grid (and "none": keep together around the COM the same way)
+            x_shp = com
+            R = r0 / 2 * circle_packing_radius(N) - r0 / 2
+        dist = np.linalg.norm(x_shp, axis=-1)
+        v_shp = p.beta * v0 * transfer(dist, R, d)[:, None] * _unit(x_shp)
+        return _cap(v_shp + v_trg, v0) + extra
+
+    def _ring(self, rel, mask, com, r0, v, rv):
+        """Ring point on the bisectrix of the two angular neighbours, and the rotation."""
+        N = self.N
+        radius = r0 / (2 * math.sin(math.pi / N)) if N > 1 else np.zeros_like(r0)
+        me = -com                                                       # own position from COM
+        others = rel - com[:, None]
+        theta_i = np.arctan2(me[:, 1], me[:, 0])
+        theta_j = np.arctan2(others[..., 1], others[..., 0])
+        delta = np.mod(theta_j - theta_i[:, None], 2 * np.pi)           # in [0, 2 pi)
+        ccw = np.where(mask, delta, np.inf).min(-1)                    # next neighbour ccw
+        cw = np.where(mask, delta, -np.inf).max(-1)                    # next neighbour cw
+        alone = ~mask.any(-1)
+        gap = np.where(alone, 2 * np.pi, np.where(alone, 0.0, ccw) + np.where(alone, 0.0, cw))
+        angle = theta_i + (gap - 2 * np.pi) / 2                        # alone: own radial
+        on_ring = np.stack([np.cos(angle), np.sin(angle)], -1) * np.asarray(radius)[..., None]
+        x_shp = com + on_ring
+        # rotation: tangential self-propulsion in the flock's mean sense of rotation
+        t_i = _unit(np.stack([-me[:, 1], me[:, 0]], -1))
+        t_j = _unit(np.stack([-others[..., 1], others[..., 0]], -1))
+        spin = np.einsum("md,md->m", v, t_i) + np.einsum(
+            "mk,mkd,mkd->m", mask.astype(float), v[:, None] + rv, t_j)
+        sense = np.where(spin >= 0, 1.0, -1.0)[:, None]
+        return x_shp, sense * t_i
+
+    def _line(self, rel, mask, com, r0):
+        """Point between the two line neighbours along the fitted line, or the nearest end."""
+        N, D = self.N, self.D
+        pts = np.concatenate([np.zeros_like(com)[:, None], rel], axis=1) - com[:, None]
+        w = np.concatenate([np.ones((len(com), 1)), mask.astype(float)], axis=1)
+        cov = np.einsum("mk,mkd,mke->mde", w, pts, pts)
+        axis = np.linalg.eigh(cov)[1][..., -1]                         # principal direction
+        proj = np.einsum("mkd,md->mk", pts, axis)
+        mine, theirs = proj[:, 0], proj[:, 1:]
+        above = np.where(mask & (theirs > mine[:, None]), theirs, np.inf).min(-1)
+        below = np.where(mask & (theirs <= mine[:, None]), theirs, -np.inf).max(-1)
+        both = np.isfinite(above) & np.isfinite(below)
+        half = (N - 1) * r0 / 2
+        end = np.where(mine >= 0, half, -half)
+        target = np.where(both, (np.where(both, above, 0) + np.where(both, below, 0)) / 2, end)
+        return com + target[:, None] * axis

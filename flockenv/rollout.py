@@ -1,0 +1,68 @@
+"""Fly a policy on a batch of seeds and keep what it did.
+
+Each seed is one episode, all stepped together in one :class:`BatchedFlock`;
+episode ``e`` seeded ``s`` is the first episode the PettingZoo env seeded ``s``
+flies, so results match the env on identical seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flockenv.config import FlockConfig
+from flockenv.engine import BatchedFlock
+from flockenv.env import episode_seed
+
+__all__ = ["Rollout", "rollout"]
+
+
+@dataclass
+class Rollout:
+    config: FlockConfig
+    seeds: list
+    times: np.ndarray                 # (T,) time at the end of each step (s)
+    metrics: dict                     # name -> (T, B) step metrics
+    summaries: list                   # B episode summaries
+    wall_seconds: float
+    positions: np.ndarray | None = None   # (T + 1, B, M, D) true positions, start included
+    velocities: np.ndarray | None = None  # (T + 1, B, M, D)
+    extra: dict = field(default_factory=dict)
+
+    def summary_mean(self) -> dict:
+        keys = self.summaries[0].keys()
+        return {k: float(np.mean([s[k] for s in self.summaries])) for k in keys}
+
+
+def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None) -> Rollout:
+    """Fly ``policy`` (anything with ``act_batch((M, obs_dim)) -> (M, dim)``) for one
+    episode per seed.  ``record`` keeps the true positions and velocities of every
+    step; ``progress`` is an optional callable ``progress(steps_done)``."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must hold at least one seed")
+    core = BatchedFlock(config, batch_size=len(seeds))
+    obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
+    B, N, D, T = core.B, core.N, core.D, config.n_steps
+    steps: dict[str, list] = {}
+    xs, vs = ([core.state.pos.copy()], [core.state.vel.copy()]) if record else ([], [])
+    t0 = time.perf_counter()
+    for k in range(T):
+        actions = policy.act_batch(obs.reshape(B * N, -1)).reshape(B, N, D)
+        tr = core.step(actions)
+        obs = tr.obs
+        for name, value in tr.metrics.items():
+            steps.setdefault(name, []).append(value)
+        if record:
+            xs.append(core.state.pos.copy())
+            vs.append(core.state.vel.copy())
+        if progress is not None:
+            progress(k + 1)
+    wall = time.perf_counter() - t0
+    metrics = {k: np.array(v) for k, v in steps.items()}
+    return Rollout(config=config, seeds=seeds, times=metrics["time"][:, 0],
+                   metrics=metrics, summaries=[core.stats.summary(b) for b in range(B)],
+                   wall_seconds=wall, positions=np.array(xs) if record else None,
+                   velocities=np.array(vs) if record else None)
