@@ -3,6 +3,7 @@
     flock scenarios                       list the scenarios
     flock config flocking --set comm_delay=1.0     print a validated config
     flock rollout --scenario flocking --policy vasarhelyi --episodes 3 --seed 0
+    flock reproduce all --quick --out reproduction
 """
 
 from __future__ import annotations
@@ -10,12 +11,13 @@ from __future__ import annotations
 import argparse
 import ast
 import json
-import platform
 import sys
+from pathlib import Path
 
 import numpy as np
 
 import flockenv
+from flockenv.provenance import versions
 from flockenv.rollout import rollout
 from flockenv.scenarios import list_scenarios, make_config, scenario_description
 
@@ -32,16 +34,6 @@ def parse_overrides(items: list[str]) -> dict:
             value = text  # a bare word such as ring
         out[key.strip()] = value
     return out
-
-
-def versions() -> dict:
-    """Package versions recorded beside every result."""
-    import gymnasium
-    import pettingzoo
-
-    return {"flockenv": flockenv.__version__, "numpy": np.__version__,
-            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
-            "python": platform.python_version()}
 
 
 def run_rollout(scenario: str, policy: str, episodes: int, seed: int, overrides: dict) -> dict:
@@ -92,6 +84,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--json", metavar="FILE", help="also write the results, config and versions")
 
+    from flockenv.reproduce import EXPERIMENTS
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's figures with the analytic law")
+    p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
+                   help=f"any of {', '.join(EXPERIMENTS)}, or all (the default)")
+    p.add_argument("--quick", action="store_true", help="fewer seeds, shorter runs (about a minute)")
+    p.add_argument("--out", default="reproduction", help="folder for the figures and results")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
+
     args = parser.parse_args(argv)
     try:
         if args.command == "scenarios":
@@ -107,6 +108,13 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 with open(args.json, "w") as f:
                     json.dump(res, f, indent=2)
+        elif args.command == "reproduce":
+            from flockenv.reproduce import reproduce
+
+            doc = reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
+                            seeds=args.seeds)
+            print((Path(args.out) / "results.md").read_text(), end="")
+            print(f"figures, results.json and results.md in {args.out}/")
     except ValueError as e:
         print(f"flock: error: {e}", file=sys.stderr)
         return 2

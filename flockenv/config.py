@@ -236,6 +236,10 @@ class TargetConfig(_Section):
     target_loop: bool = _p(True, kind="bool", doc="repeat the path (closed polygon)")
     leader_tau: float = _p(1.0, lo=0.0, lo_open=True,
                            doc="leader copter: time constant of its pursuit of the path point (s)")
+    leader_collides: bool = _p(False, kind="bool",
+                               doc="the leader flies at the flock's altitude, so its near passes "
+                                   "count as collisions; by default it flies above the flock, as "
+                                   "the paper's leader did")
 
     def _check(self):
         if self.target_position is not None:

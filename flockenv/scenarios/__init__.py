@@ -2,8 +2,10 @@
 config values in which it differs from the defaults (arena, target, formation,
 reward weights).  Everything else is the shared simulator core.
 
-To add one, write a module with ``NAME``, a docstring and ``DEFAULTS`` and list it
-in ``_MODULES`` (or call :func:`register` from your own code).
+To add one, write a module with ``NAME``, a docstring and ``DEFAULTS`` (or
+``VARIANTS``, a tuple of ``(name, defaults)`` pairs) and list it
+in ``_MODULES`` (or call :func:`register` from your own code).  The paper presets
+(``fig5`` ... ``fig8``) are such modules.
 """
 
 from __future__ import annotations
@@ -12,11 +14,11 @@ import difflib
 from types import MappingProxyType
 
 from flockenv.config import FlockConfig
-from flockenv.scenarios import flocking, ring_arena, tracking
+from flockenv.scenarios import fig5, fig6, fig7, fig8, flocking, ring_arena, tracking
 
 __all__ = ["register", "list_scenarios", "scenario_defaults", "scenario_description", "make_config"]
 
-_MODULES = (flocking, ring_arena, tracking)
+_MODULES = (flocking, ring_arena, tracking, fig5, fig6, fig7, fig8)
 _REGISTRY: dict[str, tuple[str, MappingProxyType]] = {}
 
 
@@ -59,5 +61,6 @@ def make_config(scenario: str = "flocking", **overrides) -> FlockConfig:
     return FlockConfig(scenario=scenario).replace(**{**defaults, **overrides})
 
 
-for _m in _MODULES:
-    register(_m.NAME, _m.DEFAULTS, _m.__doc__ or "")
+for _m in _MODULES:  # a module holds one scenario, or VARIANTS of one
+    for _name, _defaults in getattr(_m, "VARIANTS", ((getattr(_m, "NAME", ""), getattr(_m, "DEFAULTS", {})),)):
+        register(_name, _defaults, _m.__doc__ or "")

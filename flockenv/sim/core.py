@@ -184,6 +184,9 @@ class Simulator:
         self._broadcast(st, mask, u[:, 0], u[:, 1])
         self._merge(st, mask)
         st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
+        if self.M > self.N and not c.target.leader_collides:
+            st.colliding[idx, self.N:] = False
+            st.colliding[idx, :, self.N:] = False
 
     def _start_center(self) -> np.ndarray:
         c = self.cfg
@@ -255,6 +258,10 @@ class Simulator:
         self._outages(st, u_out)
         touched, fraction, entered = metrics.segment_collisions(pos0, st.pos, c.r_collision)
         st.colliding = metrics.collision_matrix(st.pos, c.r_collision)
+        if self.M > self.N and not c.target.leader_collides:  # the leader flies above
+            for a in (touched, fraction, entered, st.colliding):
+                a[:, self.N:, :] = 0
+                a[:, :, self.N:] = 0
         return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered)
 
     # ---------------------------------------------------------------- sensing

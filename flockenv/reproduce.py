@@ -1,0 +1,313 @@
+"""Reproduce the paper's published metrics (Figs. 5-8 and the conclusions' 6-10 m claim).
+
+Each experiment is a *plan* (the runs: a config, the law's parameters, seeds) and an
+*analysis* of their results (our number beside the paper's, whether it falls in
+the paper's band, and a figure in the paper's style).  All runs of all requested
+experiments fly under one progress bar, then the analyses write
+``OUT/<id>.png``, ``OUT/results.json`` (numbers, configs, seeds, package versions)
+and ``OUT/results.md`` (the table).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flockenv import plots
+from flockenv.config import FlockConfig
+from flockenv.rollout import Rollout, rollout
+from flockenv.scenarios import make_config
+
+__all__ = ["EXPERIMENTS", "Run", "Result", "reproduce"]
+
+
+@dataclass
+class Run:
+    """One batch of episodes: a config flown by the law with ``law`` parameters."""
+
+    key: str
+    config: FlockConfig
+    seeds: list
+    law: dict = field(default_factory=dict)
+    record: bool = False
+
+    @property
+    def cost(self) -> int:
+        """Agent-steps, the unit of the progress bar."""
+        return self.config.n_steps * len(self.seeds) * self.config.n_agents
+
+
+@dataclass
+class Result:
+    id: str
+    paper: str
+    ours: str
+    in_band: bool
+    values: dict
+    figure: str
+
+
+def _seeds(k: int) -> list:
+    return list(range(k))
+
+
+def _pooled(x: np.ndarray) -> tuple[float, float]:
+    return float(np.mean(x)), float(np.std(x))
+
+
+# ------------------------------------------------------------------- fig 5
+def plan_fig5(quick: bool, k: int) -> list[Run]:
+    return [Run("fig5", make_config("fig5"), _seeds(k), record=True)]
+
+
+def analyse_fig5(runs: dict, out: Path) -> Result:
+    r: Rollout = runs["fig5"]
+    t = r.times
+    phi = r.metrics["phi"]                                       # (T, B)
+    window = (t >= 25.0) & (t <= 250.0)
+    mean, std = _pooled(phi[window])
+    path = r.config.make_path()
+    lengths = np.linalg.norm(np.diff(np.asarray(path.waypoints), axis=0), axis=1)
+    corners = np.cumsum(lengths)[:-1] / path.speed               # leader at each corner
+    near = np.zeros_like(t, bool)
+    for c in corners:
+        near |= (t >= c) & (t < c + 15.0)
+    dip = float(phi[near & window].mean())
+    rest = float(phi[~near & window].mean())
+    fig = out / "fig5.png"
+    plots.trajectories_with_phi(
+        r.positions[:, 0, :r.config.n_agents], t, phi[:, 0], leader=r.positions[1:, 0, -1],
+        path=list(path.waypoints[1:5]) + [path.waypoints[1]], marks=corners, window=(25, 250),
+        title=f"Fig. 5: 9 copters follow a leader (seed {r.seeds[0]}); Φ̄ = {mean:.2f} ± {std:.2f}",
+        path_out=fig)
+    ok = abs(mean - 0.84) <= 0.21 and dip < rest
+    return Result("fig5", "Φ̄ = 0.84 ± 0.21 over t = 25-250 s; dips at the corners",
+                  f"Φ̄ = {mean:.2f} ± {std:.2f}; Φ = {dip:.2f} in the 15 s after a corner vs "
+                  f"{rest:.2f} elsewhere", ok,
+                  {"phi_mean": mean, "phi_std": std, "phi_after_corner": dip,
+                   "phi_elsewhere": rest, "corner_times": corners.tolist(),
+                   "collision_events": [s["collision_events"] for s in r.summaries]}, fig.name)
+
+
+# ------------------------------------------------------------------- fig 6
+def plan_fig6(quick: bool, k: int) -> list[Run]:
+    return [Run(name, make_config(name), _seeds(k)) for name in ("fig6-ring", "fig6-line")]
+
+
+def _phases(cfg: FlockConfig) -> list[tuple[float, float, float]]:
+    """(start, end, r0) of each constant-r0 phase."""
+    edges = [0.0] + [s[0] for s in cfg.task.r0_schedule] + [cfg.max_seconds]
+    values = [cfg.task.r0] + [s[1] for s in cfg.task.r0_schedule]
+    return [(a, b, r) for a, b, r in zip(edges[:-1], edges[1:], values)]
+
+
+def analyse_fig6(runs: dict, out: Path) -> Result:
+    panels, values = [], {}
+    for name in ("fig6-ring", "fig6-line"):
+        r = runs[name]
+        t, m, s = r.times, r.metrics["nn_mean"], r.metrics["nn_std"]
+        phases = []
+        for a, b, r0 in _phases(r.config):
+            settled = (t >= a + 40.0) & (t < b)                 # 40 s to settle after a step
+            phases.append({"r0": r0, "from": a + 40.0, "to": b,
+                           "nn_mean": float(m[settled].mean()), "nn_std": float(s[settled].mean())})
+        values[name] = phases
+        panels.append((f"{name.split('-')[1]} (mean over {len(r.seeds)} seeds)", t, m.mean(1),
+                       s.mean(1), r.config.task.r0_at(t)))
+    fig = out / "fig6.png"
+    plots.neighbor_distance_bands(panels, title="Fig. 6: closest-neighbour distance, r0 = 7 → 17 → 7 m",
+                                  path_out=fig)
+    ring = values["fig6-ring"]
+    ok = all(p["nn_std"] <= 1.5 and abs(p["nn_mean"] - p["r0"]) <= 0.2 * p["r0"] for p in ring)
+    text = "; ".join(f"r0 {p['r0']:.0f} m: {p['nn_mean']:.1f} ± {p['nn_std']:.1f} m" for p in ring)
+    line = "; ".join(f"{p['nn_mean']:.1f} ± {p['nn_std']:.1f}" for p in values["fig6-line"])
+    return Result("fig6", "rotating ring: closest-neighbour std ≈ 1 m, mean follows r0 7 → 17 → 7 m",
+                  f"ring {text} (line: {line} m)", ok, values, fig.name)
+
+
+# ------------------------------------------------------------------- fig 7
+def plan_fig7(quick: bool, k: int) -> list[Run]:
+    return [Run("fig7", make_config("fig7"), _seeds(k), record=True)]
+
+
+def swirl_order(positions: np.ndarray, velocities: np.ndarray, center) -> np.ndarray:
+    """|mean over agents of (r̂ × v̂)| about ``center``: 1 when all circle the same way."""
+    d = positions - np.asarray(center)
+    cross = d[..., 0] * velocities[..., 1] - d[..., 1] * velocities[..., 0]
+    norm = np.linalg.norm(d, axis=-1) * np.linalg.norm(velocities, axis=-1)
+    return np.abs(np.mean(np.where(norm > 1e-9, cross / np.maximum(norm, 1e-9), 0.0), axis=-1))
+
+
+def analyse_fig7(runs: dict, out: Path) -> Result:
+    r = runs["fig7"]
+    n, t = r.config.n_agents, r.times
+    swirl = swirl_order(r.positions[1:, :, :n], r.velocities[1:, :, :n], r.config.center)
+    phi = r.metrics["phi"]
+    periods = [(30.0, 120.0), (120.0, 210.0), (210.0, 300.0)]
+    per = [float(phi[(t >= a) & (t < b)].mean()) for a, b in periods]
+    after = t >= 30.0
+    s_mean = float(swirl[after].mean())
+    high = float((phi[after] >= 0.95).mean())
+    fig = out / "fig7.png"
+    plots.trajectory_periods(r.positions[1:, 0, :n], t, phi[:, 0], periods, arena=r.config.make_arena(),
+                             title=f"Fig. 7: SPP flock in a ring-shaped area (seed {r.seeds[0]})",
+                             path_out=fig)
+    ok = s_mean >= 0.5
+    return Result("fig7", "coherent swirling in the ring-shaped area; Φ cannot stay high for long",
+                  f"swirl order {s_mean:.2f}; Φ per 90 s period {', '.join(f'{p:.2f}' for p in per)}; "
+                  f"Φ ≥ 0.95 {100 * high:.0f} % of the time", ok,
+                  {"swirl_order": s_mean, "phi_periods": per, "share_phi_ge_0.95": high,
+                   "outside_fraction": float(np.mean([s["outside_fraction"] for s in r.summaries]))},
+                  fig.name)
+
+
+# ------------------------------------------------------------------- fig 8
+def plan_fig8(quick: bool, k: int) -> list[Run]:
+    ranges = (8.0, 16.0, 24.0, 40.0) if quick else (8.0, 16.0, 24.0, 32.0, 40.0, 56.0, 80.0)
+    seconds = 150.0 if quick else 600.0
+    seeds = _seeds(1 if quick else min(k, 3))
+    law = {"C_frict": 30.0, "D": 1.0, "dt_pred": 1.0, "tau": 1.0}
+    return [Run(f"fig8/{rc:g}", make_config("fig8", comm_range=rc, max_seconds=seconds), seeds, law)
+            for rc in ranges]
+
+
+def analyse_fig8(runs: dict, out: Path) -> Result:
+    keys = sorted(runs, key=lambda k: float(k.split("/")[1]))
+    r0 = runs[keys[0]].config.task.r0
+    rc = np.array([float(k.split("/")[1]) for k in keys])
+    mean = np.array([runs[k].metrics["phi_local"].mean() for k in keys])  # eq. 11 over the run
+    std = np.array([runs[k].metrics["phi_local"].std() for k in keys])
+    fig = out / "fig8.png"
+    plots.sweep_with_errorbars(rc / r0, {"Φ(r = 5 r0), ours": (mean, std)}, xlabel="r_C / r0",
+                               ylabel="Φ(r = 5 r0)", band=(3.0, rc.max() / r0), hline=0.8,
+                               title=f"Fig. 8: 100 agents, 1 s delay, {runs[keys[0]].config.max_seconds:.0f} s",
+                               path_out=fig)
+    high = mean[rc >= 3 * r0]
+    low = mean[rc < 2 * r0]
+    ok = bool(high.size and high.min() >= 0.8 and (not low.size or low.max() < 0.5)
+              and np.all(np.diff(mean) > -0.05))
+    text = ", ".join(f"{c / r0:g} r0: {m:.2f}" for c, m in zip(rc, mean))
+    return Result("fig8", "Φ(5 r0) high once r_C > 3 r0 (100 agents, 1 s delay)",
+                  f"Φ(5 r0) at r_C = {text}", ok,
+                  {"r_C": rc.tolist(), "phi_5r0": mean.tolist(), "phi_5r0_std": std.tolist(),
+                   "collision_events": {k: [s["collision_events"] for s in runs[k].summaries]
+                                        for k in keys}}, fig.name)
+
+
+# ------------------------------------------------------------------- gap
+GAP_SPEEDS = (2.0, 4.0)
+
+
+def plan_gap(quick: bool, k: int) -> list[Run]:
+    r0s = (3.0, 6.0, 10.0) if quick else (2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
+    speeds = (4.0,) if quick else GAP_SPEEDS
+    seconds = 120.0 if quick else 300.0
+    # ±2 m GPS (1 m std per axis), 1.5 s overall lag (tau_ctrl 1 s + 0.5 s radio), wind noise
+    env = dict(gps_sigma=1.0, comm_delay=0.5, comm_jitter=0.2, tau_ctrl=1.0, max_seconds=seconds)
+    return [Run(f"gap/{v:g}/{r0:g}", make_config("flocking", r0=r0, v_flock=v, init_spacing=r0, **env),
+                _seeds(k)) for v in speeds for r0 in r0s]
+
+
+def analyse_gap(runs: dict, out: Path) -> Result:
+    speeds = sorted({float(k.split("/")[1]) for k in runs})
+    series, safe, values = {}, {}, {}
+    for v in speeds:
+        keys = sorted((k for k in runs if float(k.split("/")[1]) == v), key=lambda k: float(k.split("/")[2]))
+        r0 = np.array([float(k.split("/")[2]) for k in keys])
+        per_min = [np.array([s["collision_events"] for s in runs[k].summaries]) * 60.0
+                   / runs[k].config.max_seconds for k in keys]
+        m = np.array([p.mean() for p in per_min])
+        series[f"v_flock = {v:g} m/s"] = (m, np.array([p.std() for p in per_min]))
+        zero = m == 0
+        first = next((i for i in range(len(r0)) if zero[i:].all()), None)
+        safe[v] = float(r0[first]) if first is not None else math.inf
+        values[f"{v:g}"] = {"r0": r0.tolist(), "collisions_per_minute": m.tolist(),
+                            "smallest_safe_r0": safe[v]}
+    fig = out / "gap.png"
+    plots.sweep_with_errorbars(r0, series, xlabel="r0 (m)", ylabel="collision events per minute",
+                               band=(6.0, 10.0), logy=True,
+                               title="Smallest safe r0: ±2 m GPS, 1.5 s lag", path_out=fig)
+    ok = all(5.0 <= s <= 12.0 for s in safe.values())
+    text = "; ".join(f"{v:g} m/s: {s:g} m" for v, s in safe.items())
+    return Result("gap", "6-10 m is the smallest safe r0 at 0-4 m/s (±2 m GPS, 1.5 s lag)",
+                  f"smallest r0 with no collision: {text}", ok, values, fig.name)
+
+
+EXPERIMENTS = {
+    "fig5": (plan_fig5, analyse_fig5),
+    "fig6": (plan_fig6, analyse_fig6),
+    "fig7": (plan_fig7, analyse_fig7),
+    "fig8": (plan_fig8, analyse_fig8),
+    "gap": (plan_gap, analyse_gap),
+}
+
+
+# ------------------------------------------------------------------ driver
+def execute(run: Run, progress=None) -> Rollout:
+    """Fly one run with the paper's law."""
+    from baselines import VasarhelyiPolicy
+
+    policy = VasarhelyiPolicy(run.config, **run.law)
+    step = len(run.seeds) * run.config.n_agents
+    return rollout(run.config, policy, run.seeds, record=run.record,
+                   progress=None if progress is None else (lambda _k: progress(step)))
+
+
+def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: int | None = None,
+              show_progress: bool = True) -> dict:
+    """Run the experiments ``which`` (ids of :data:`EXPERIMENTS`, or "all") and write the
+    figures, ``results.json`` and ``results.md`` into ``out``.  Returns the results dict."""
+    from tqdm import tqdm
+
+    from flockenv.provenance import versions
+
+    ids = list(EXPERIMENTS) if "all" in which else list(dict.fromkeys(which))
+    unknown = [i for i in ids if i not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(EXPERIMENTS)} or all")
+    k = seeds if seeds is not None else (2 if quick else 5)
+    if k < 1:
+        raise ValueError(f"seeds must be >= 1 (got {k})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plans = {i: EXPERIMENTS[i][0](quick, k) for i in ids}
+    total = sum(r.cost for runs in plans.values() for r in runs)
+    t0 = time.perf_counter()
+    results: dict[str, dict] = {}
+    with tqdm(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
+              desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
+        for i, runs in plans.items():
+            bar.set_postfix_str(i)
+            done = {r.key: execute(r, bar.update) for r in runs}
+            res = EXPERIMENTS[i][1](done, out)
+            results[i] = {
+                "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
+                "values": res.values, "figure": res.figure,
+                "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
+                          "wall_seconds": done[r.key].wall_seconds} for r in runs],
+            }
+    wall = time.perf_counter() - t0
+    doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall,
+           "versions": versions(),
+           "command": "flock reproduce " + " ".join(ids) + (" --quick" if quick else "")
+                      + (f" --seeds {seeds}" if seeds is not None else "")}
+    (out / "results.json").write_text(json.dumps(doc, indent=2, default=float))
+    (out / "results.md").write_text(markdown_table(doc))
+    return doc
+
+
+def markdown_table(doc: dict) -> str:
+    rows = ["| id | paper | ours | in band |", "|---|---|---|---|"]
+    for i, r in doc["experiments"].items():
+        rows.append(f"| {i} | {r['paper']} | {r['ours']} | {'yes' if r['in_band'] else 'no'} |")
+    mode = "quick" if doc["quick"] else "full"
+    rows.append("")
+    rows.append(f"`{doc['command']}` ({mode}, {doc['seeds']} seeds, {doc['wall_seconds']:.0f} s "
+                f"on this machine)")
+    return "\n".join(rows) + "\n"
