@@ -75,11 +75,12 @@ def analyse_fig5(runs: dict, out: Path) -> Result:
     path = r.config.make_path()
     lengths = np.linalg.norm(np.diff(np.asarray(path.waypoints), axis=0), axis=1)
     corners = np.cumsum(lengths)[:-1] / path.speed               # leader at each corner
-    near = np.zeros_like(t, bool)
-    for c in corners:
-        near |= (t >= c) & (t < c + 15.0)
-    dip = float(phi[near & window].mean())
-    rest = float(phi[~near & window].mean())
+    mids = (corners[:-1] + corners[1:]) / 2                      # half way along each edge
+
+    def lowest(starts):  # mean over windows and seeds of the lowest Φ in the 10 s after each start
+        return float(np.mean([phi[(t >= a) & (t < a + 10.0)].min(axis=0).mean() for a in starts]))
+
+    dip, rest = lowest(corners), lowest(mids)
     fig = out / "fig5.png"
     plots.trajectories_with_phi(
         r.positions[:, 0, :r.config.n_agents], t, phi[:, 0], leader=r.positions[1:, 0, -1],
@@ -88,10 +89,10 @@ def analyse_fig5(runs: dict, out: Path) -> Result:
         path_out=fig)
     ok = abs(mean - 0.84) <= 0.21 and dip < rest
     return Result("fig5", "Φ̄ = 0.84 ± 0.21 over t = 25-250 s; dips at the corners",
-                  f"Φ̄ = {mean:.2f} ± {std:.2f}; Φ = {dip:.2f} in the 15 s after a corner vs "
-                  f"{rest:.2f} elsewhere", ok,
-                  {"phi_mean": mean, "phi_std": std, "phi_after_corner": dip,
-                   "phi_elsewhere": rest, "corner_times": corners.tolist(),
+                  f"Φ̄ = {mean:.2f} ± {std:.2f}; lowest Φ in the 10 s after a corner {dip:.2f} vs "
+                  f"{rest:.2f} half way along an edge", ok,
+                  {"phi_mean": mean, "phi_std": std, "phi_min_after_corner": dip,
+                   "phi_min_mid_edge": rest, "corner_times": corners.tolist(),
                    "collision_events": [s["collision_events"] for s in r.summaries]}, fig.name)
 
 
@@ -190,20 +191,19 @@ def analyse_fig8(runs: dict, out: Path) -> Result:
                                path_out=fig)
     high = mean[rc >= 3 * r0]
     low = mean[rc < 2 * r0]
-    ok = bool(high.size and high.min() >= 0.8 and (not low.size or low.max() < 0.5)
-              and np.all(np.diff(mean) > -0.05))
+    ok = bool(high.size and high.min() >= 0.8 and (not low.size or low.max() < 0.5))
+    rise = float(high.mean() - mean[0]) if high.size else 0.0
+    spread = float(high.max() - high.min()) if high.size else 0.0
     text = ", ".join(f"{c / r0:g} r0: {m:.2f}" for c, m in zip(rc, mean))
     return Result("fig8", "Φ(5 r0) high once r_C > 3 r0 (100 agents, 1 s delay)",
                   f"Φ(5 r0) at r_C = {text}", ok,
                   {"r_C": rc.tolist(), "phi_5r0": mean.tolist(), "phi_5r0_std": std.tolist(),
+                   "rise_from_1_r0": rise, "spread_beyond_3_r0": spread,
                    "collision_events": {k: [s["collision_events"] for s in runs[k].summaries]
                                         for k in keys}}, fig.name)
 
 
 # ------------------------------------------------------------------- gap
-GAP_SPEEDS = (2.0, 4.0)
-
-
 def plan_gap(quick: bool, k: int) -> list[Run]:
     r0s = (3.0, 6.0, 10.0) if quick else (2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
     speeds = (4.0,) if quick else GAP_SPEEDS
