@@ -204,6 +204,9 @@ def analyse_fig8(runs: dict, out: Path) -> Result:
 
 
 # ------------------------------------------------------------------- gap
+GAP_SPEEDS = (2.0, 4.0)
+
+
 def plan_gap(quick: bool, k: int) -> list[Run]:
     r0s = (3.0, 6.0, 10.0) if quick else (2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
     speeds = (4.0,) if quick else GAP_SPEEDS
