@@ -15,5 +15,16 @@ from flockenv.scenarios import list_scenarios, make_config, register
 
 __version__ = "0.1.0"
 
+
+def make_vec_env(scenario: str = "flocking", num_envs: int = 8, config=None, **overrides):
+    """The stable-baselines3 VecEnv of ``num_envs`` flocks (see :mod:`flockenv.vector`).
+
+    Needs the ``train`` extra (stable-baselines3).
+    """
+    from flockenv.vector import make_vec_env as _make
+
+    return _make(scenario, num_envs, config, **overrides)
+
+
 __all__ = ["FlockConfig", "FlockEnv", "env", "parallel_env", "make_config", "list_scenarios",
-           "register", "metrics", "__version__"]
+           "register", "make_vec_env", "metrics", "__version__"]

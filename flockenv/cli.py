@@ -66,6 +66,81 @@ def _print_rollout(res: dict) -> None:
         print(f"  {k:<{width}}  {m:12.4f}  ± {res['std'][k]:.4f}")
 
 
+def parse_grid(items: list[str]) -> dict:
+    """``["comm_delay=0,0.5,1"]`` -> ``{"comm_delay": [0, 0.5, 1]}``."""
+    grid = {}
+    for item in items:
+        key, _, text = item.partition("=")
+        if not text:
+            raise ValueError(f"--param expects KEY=V1,V2,... (got {item!r})")
+        grid[key.strip()] = [parse_overrides([f"v={v}"])["v"] for v in text.split(",")]
+    return grid
+
+
+def _write_json(path, doc) -> None:
+    if path:
+        with open(path, "w") as f:
+            json.dump(doc, f, indent=2, default=float)
+
+
+def _policy_command(args) -> int:
+    from flockenv import plots
+    from training.evaluate import compare, format_table, sweep
+
+    overrides = parse_overrides(args.set)
+    if args.command == "sweep":
+        policies = args.policies or ["pretrained", "vasarhelyi", "random"]
+        grid = parse_grid(args.param)
+        doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides)
+        names = list(grid)
+        print(_sweep_table(doc))
+        _write_json(args.json, doc)
+        if args.plot:
+            x = grid[names[0]]
+            panels = {"Φ": {}, "collision events": {}}
+            for row_key in dict.fromkeys((r["policy"],) + tuple(r[n] for n in names[1:])
+                                         for r in doc["rows"]):
+                rows = [r for r in doc["rows"]
+                        if (r["policy"],) + tuple(r[n] for n in names[1:]) == row_key]
+                label = row_key[0] + "".join(f", {n}={v}" for n, v in zip(names[1:], row_key[1:]))
+                for panel, key in (("Φ", "phi_mean"), ("collision events", "collision_events")):
+                    panels[panel][label] = (np.array([r["metrics"][key]["mean"] for r in rows]),
+                                            np.array([r["metrics"][key]["ci95"] for r in rows]))
+            plots.sweep_lines(x, panels, xlabel=names[0], path_out=args.plot,
+                              title=f"{args.scenario}: {args.episodes} episodes per point")
+        return 0
+    cfg = make_config(args.scenario, **overrides)
+    policies = [args.policy] if args.command == "evaluate" else (
+        args.policies or ["pretrained", "vasarhelyi", "random"])
+    doc = compare(policies, cfg, args.episodes, args.seed)
+    print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
+          f" (mean ± 95% CI)")
+    print(format_table(doc["results"]))
+    _write_json(args.json, doc)
+    if getattr(args, "plot", None):
+        labels = [r["policy"] for r in doc["results"]]
+        metrics = {name: (np.array([r["metrics"][k]["mean"] for r in doc["results"]]),
+                          np.array([r["metrics"][k]["ci95"] for r in doc["results"]]))
+                   for k, name in (("phi_mean", "Φ"), ("collision_events", "collision events"),
+                                   ("nn_std", "nn distance std (m)"), ("return_mean", "return"))}
+        plots.compare_bars(labels, metrics, path_out=args.plot,
+                           title=f"{args.scenario}: {args.episodes} episodes (95% CI)")
+    return 0
+
+
+def _sweep_table(doc: dict) -> str:
+    names = list(doc["grid"])
+    lines = ["| " + " | ".join(names) + " | policy | Φ | collisions | nn std (m) |",
+             "|" + "---|" * (len(names) + 4)]
+    for r in doc["rows"]:
+        m = r["metrics"]
+        lines.append("| " + " | ".join(str(r[n]) for n in names) + f" | {r['policy']} | "
+                     f"{m['phi_mean']['mean']:.3f} ± {m['phi_mean']['ci95']:.3f} | "
+                     f"{m['collision_events']['mean']:.1f} ± {m['collision_events']['ci95']:.1f} | "
+                     f"{m['nn_std']['mean']:.1f} ± {m['nn_std']['ci95']:.1f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flock", description="Delayed, noisy quadcopter flocks.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -83,6 +158,40 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--json", metavar="FILE", help="also write the results, config and versions")
+
+    p = sub.add_parser("train", help="train a shared policy with PPO (needs the train extra)")
+    p.add_argument("--scenario", default="flocking")
+    p.add_argument("--algo", default="ppo", choices=["ppo"])
+    p.add_argument("--timesteps", type=int, default=2_000_000, help="agent-steps to train for")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/ppo-flocking", help="run folder")
+    p.add_argument("--num-envs", type=int, default=16, help="flocks stepped together")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+
+    def policy_run_args(p, many: bool):
+        if many:
+            p.add_argument("policies", nargs="*", metavar="POLICY",
+                           help="vasarhelyi, random, zero, pretrained, or a run folder "
+                                "(default: pretrained vasarhelyi random)")
+        else:
+            p.add_argument("policy", help="vasarhelyi, random, zero, pretrained, or a run folder")
+        p.add_argument("--scenario", default="flocking")
+        p.add_argument("--episodes", type=int, default=10)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+        p.add_argument("--json", metavar="FILE", help="write the results, config and versions")
+
+    p = sub.add_parser("evaluate", help="episode metrics of one policy")
+    policy_run_args(p, many=False)
+    p = sub.add_parser("compare", help="several policies on identical seeds, with 95% CIs")
+    policy_run_args(p, many=True)
+    p.add_argument("--plot", metavar="FILE", help="bar chart of the comparison (PNG)")
+    p = sub.add_parser("sweep", help="policies across a grid of one or two parameters")
+    policy_run_args(p, many=True)
+    p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",
+                   help="a parameter and its values (give one or two)")
+    p.add_argument("--plot", metavar="FILE", help="Φ and collisions against the parameter (PNG)")
 
     from flockenv.reproduce import EXPERIMENTS
 
@@ -108,6 +217,15 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 with open(args.json, "w") as f:
                     json.dump(res, f, indent=2)
+        elif args.command == "train":
+            from training.train import TrainArgs, train
+
+            out = train(TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
+                                  seed=args.seed, out=args.out, num_envs=args.num_envs,
+                                  overrides=parse_overrides(args.set), resume=args.resume))
+            print(f"model, normalisation, run.json and curve.png in {out}/")
+        elif args.command in ("evaluate", "compare", "sweep"):
+            return _policy_command(args)
         elif args.command == "reproduce":
             from flockenv.reproduce import reproduce
 

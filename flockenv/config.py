@@ -165,7 +165,8 @@ class RadioConfig(_Section):
     comm_delay: float = _p(0.4, lo=0.0, hi=math.inf, hi_open=True,
                            doc="mean delay from GPS fix to reception t_del (s)")
     comm_jitter: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
-                            doc="half-width of the uniform delay jitter (s), at most comm_delay")
+                            doc="half-width of the uniform delay jitter (s); a message never "
+                                "arrives before it is sent, so jitter beyond comm_delay is cut")
     comm_timeout: float = _p(2.0, lo=0.0, lo_open=True,
                              doc="messages older than this are forgotten (s)")
     packet_loss: float = _p(0.0, lo=0.0, hi=1.0, doc="loss probability at packet_loss_distance")
@@ -179,9 +180,6 @@ class RadioConfig(_Section):
                                 doc="mean length of an outage, exponentially distributed (s)")
 
     def _check(self):
-        if self.comm_jitter > self.comm_delay:
-            raise ValueError(f"comm_jitter must be in [0, comm_delay={self.comm_delay}] "
-                             f"(got {self.comm_jitter})")
         if self.comm_timeout <= self.comm_delay + self.comm_jitter:
             raise ValueError(
                 f"comm_timeout must be > comm_delay + comm_jitter = "

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ["trajectories_with_phi", "neighbor_distance_bands", "trajectory_periods",
-           "sweep_with_errorbars", "draw_arena"]
+           "sweep_with_errorbars", "draw_arena", "training_curve", "compare_bars", "sweep_lines"]
 
 
 def _save(fig, path):
@@ -131,4 +131,48 @@ def sweep_with_errorbars(x, series, *, xlabel, ylabel, band=None, hline=None, ti
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=8)
+    return _save(fig, path_out)
+
+
+def training_curve(steps, curves: dict, *, title="Training curve", path_out=None):
+    """One panel per named curve against training steps."""
+    fig, axes = plt.subplots(len(curves), 1, figsize=(7, 2.2 * len(curves)), sharex=True,
+                             squeeze=False)
+    for ax, (label, ys) in zip(axes[:, 0], curves.items()):
+        x, y = np.asarray(steps, float), np.asarray(ys, float)
+        ok = np.isfinite(y)  # metrics logged only at updates where an episode ended
+        ax.plot(x[ok], y[ok], color="tab:blue")
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("agent-steps")
+    fig.suptitle(title)
+    return _save(fig, path_out)
+
+
+def compare_bars(labels, metrics: dict, *, title="", path_out=None):
+    """One bar panel per metric: ``metrics`` maps a metric label to (means, ci) over ``labels``."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.0 * len(metrics), 3.4), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (name, (mean, ci)) in zip(axes[0], metrics.items()):
+        ax.bar(range(len(labels)), mean, yerr=ci, capsize=4, color=colors[:len(labels)])
+        ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=8)
+        ax.set_title(name, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path_out)
+
+
+def sweep_lines(x, panels: dict, *, xlabel, title="", path_out=None):
+    """Stacked panels, one per metric; each maps a series label to (means, ci) over ``x``."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(6.5, 3.0 * len(panels)), sharex=True,
+                             squeeze=False)
+    for ax, (name, series) in zip(axes[:, 0], panels.items()):
+        for label, (mean, ci) in series.items():
+            ax.errorbar(x, mean, yerr=ci, marker="o", capsize=3, label=label)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel(xlabel)
+    fig.suptitle(title)
     return _save(fig, path_out)

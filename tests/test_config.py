@@ -143,7 +143,6 @@ INVALID = [
     ("comm_range=-1", dict(comm_range=-1), "comm_range"),
     ("comm_delay=-0.1", dict(comm_delay=-0.1), "comm_delay"),
     ("comm_jitter=-0.1", dict(comm_jitter=-0.1), "comm_jitter"),
-    ("comm_jitter>comm_delay", dict(comm_delay=0.4, comm_jitter=0.5), "comm_jitter"),
     ("comm_rate=0", dict(comm_rate=0), "comm_rate"),
     ("comm_timeout<delay+jitter", dict(comm_delay=0.4, comm_jitter=0.2, comm_timeout=0.5),
      "comm_timeout"),
@@ -225,6 +224,8 @@ def test_valid_edge_values_are_accepted():
     assert cfg.radio.comm_range == math.inf
     assert cfg.n_neighbors == 0
     assert make_config("flocking", comm_jitter=0.4, comm_delay=0.4).radio.comm_jitter == 0.4
+    # a jitter wider than the delay is allowed (sweeping comm_delay down to 0 must work)
+    assert make_config("flocking", comm_jitter=0.2, comm_delay=0.0).radio.comm_delay == 0.0
 
 
 @pytest.mark.parametrize("dim", [1, 3])

@@ -289,3 +289,18 @@ def test_step_infos_match_the_metrics_of_the_true_state():
     assert info["nn_mean"] == pytest.approx(float(metrics.nearest_neighbor_stats(x)[0]))
     assert info["in_collision"] == int(metrics.count_collisions(x, 3.0))
     assert info["mean_speed"] == pytest.approx(float(metrics.mean_speed(v)))
+
+
+def test_a_message_never_arrives_before_it_is_sent():
+    cfg = flockenv.make_config("flocking", comm_delay=0.0, comm_jitter=0.3, comm_rate=5.0,
+                               noise_sigma=0.0, max_seconds=20)
+    core = BatchedFlock(cfg, batch_size=5)
+    core.reset(range(5))
+    for _ in range(20):
+        core.step(np.zeros((5, 10, 2)))
+        st = core.state
+        arrival = st.ring_arrival[np.isfinite(st.ring_arrival)]
+        sent = np.broadcast_to(st.ring_time[:, :, None, None], st.ring_arrival.shape)
+        assert np.all(arrival >= sent[np.isfinite(st.ring_arrival)] - 1e-12)
+        age = core.observe()[..., core.layout["neighbor_age"]]
+        assert age.min() >= 0.0

@@ -1,0 +1,144 @@
+"""A stable-baselines3 ``VecEnv`` over the batched simulator: B flocks x N agents.
+
+Every agent of every flock is one slot of the VecEnv, so a single policy learns
+from all of them (parameter sharing).  It steps the batched core directly: no
+SuperSuit, no Python loop per agent.
+
+- ``seed(s)`` (what ``PPO(seed=s)`` calls) seeds flock ``b`` with ``s + b``: flock b
+  then flies exactly the episodes of ``flockenv.parallel_env`` reset with ``seed=s + b``.
+- When a flock reaches ``max_seconds``, each of its N slots is done with
+  ``infos[i]["TimeLimit.truncated"] = True`` and ``infos[i]["terminal_observation"]``,
+  the flock is reset at once (auto-reset), and ``infos[i]["episode"]`` holds the
+  slot's return and length (what SB3 logs as ``ep_rew_mean``) and
+  ``infos[i]["flock"]`` the flock's episode summary.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from flockenv.config import FlockConfig
+from flockenv.engine import BatchedFlock
+from flockenv.env import episode_seed
+from flockenv.scenarios import make_config
+
+__all__ = ["FlockVecEnv", "make_vec_env"]
+
+
+class FlockVecEnv(VecEnv):
+    """``num_envs = n_flocks * n_agents`` slots; slot ``b * N + i`` is agent i of flock b."""
+
+    def __init__(self, config: FlockConfig, n_flocks: int = 8):
+        if int(n_flocks) != n_flocks or n_flocks < 1:
+            raise ValueError(f"num_envs (flocks) must be an integer >= 1 (got {n_flocks!r})")
+        self.config = config
+        self.render_mode = None
+        self.core = BatchedFlock(config, batch_size=int(n_flocks))
+        self.n_flocks, self.n_agents, self.dim = self.core.B, self.core.N, self.core.D
+        self.obs_layout = dict(self.core.layout)
+        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (self.dim,), np.float32)
+        super().__init__(self.n_flocks * self.n_agents, obs_space, act_space)
+        self._flock_seeds: list[int | None] = [None] * self.n_flocks
+        self._roots: list[np.random.SeedSequence | None] = [None] * self.n_flocks
+        self._episodes = np.zeros(self.n_flocks, dtype=np.int64)
+        self._returns = np.zeros(self.num_envs)
+        self._t0 = time.time()
+        self._actions: np.ndarray | None = None
+
+    # ------------------------------------------------------------- seeding
+    def seed(self, seed: int | None = None):
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        self._flock_seeds = [int(seed) + b for b in range(self.n_flocks)]
+        return [s for s in self._flock_seeds for _ in range(self.n_agents)]
+
+    def _next_seeds(self, flocks) -> list:
+        seeds = []
+        for b in flocks:
+            if self._flock_seeds[b] is not None:
+                self._roots[b], self._episodes[b] = np.random.SeedSequence(self._flock_seeds[b]), 0
+                self._flock_seeds[b] = None
+            elif self._roots[b] is None:
+                self._roots[b], self._episodes[b] = np.random.SeedSequence(), 0
+            seeds.append(episode_seed(self._roots[b], int(self._episodes[b])))
+            self._episodes[b] += 1
+        return seeds
+
+    # ----------------------------------------------------------------- api
+    def reset(self) -> np.ndarray:
+        obs = self.core.reset(self._next_seeds(range(self.n_flocks)))
+        self._returns[:] = 0.0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs.reshape(self.num_envs, -1)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, self.dim):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {self.dim}) (got {a.shape})")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=-1))
+            raise ValueError(f"actions must be finite (slots {bad[:10].tolist()} are not)")
+        self._actions = a
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        a, self._actions = self._actions, None
+        B, N = self.n_flocks, self.n_agents
+        norm = np.linalg.norm(a, axis=-1, keepdims=True)
+        tr = self.core.step((a / np.maximum(norm, 1.0)).reshape(B, N, self.dim))
+        obs = tr.obs.reshape(self.num_envs, -1)
+        rewards = tr.reward.reshape(-1)
+        self._returns += rewards
+        dones = np.repeat(tr.truncated, N)
+        infos = [{} for _ in range(self.num_envs)]
+        ended = np.flatnonzero(tr.truncated)
+        if ended.size:
+            length, elapsed = int(self.config.n_steps), round(time.time() - self._t0, 6)
+            for b in ended:
+                summary = self.core.stats.summary(b)
+                for i in range(b * N, (b + 1) * N):
+                    infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": True,
+                                "episode": {"r": float(self._returns[i]), "l": length, "t": elapsed},
+                                "flock": summary}
+                self._returns[b * N:(b + 1) * N] = 0.0
+            self.core.reset_flocks(ended, self._next_seeds(ended))
+            obs = self.core.observe().reshape(self.num_envs, -1)
+        return obs, rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        pass
+
+    # ---------------------------------------------- attributes (one env: us)
+    def _indices(self, indices) -> list:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        return [getattr(self, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result] * len(self._indices(indices))
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list:
+        return [False] * len(self._indices(indices))
+
+
+def make_vec_env(scenario: str = "flocking", num_envs: int = 8, config: FlockConfig | None = None,
+                 **overrides) -> FlockVecEnv:
+    """The SB3 VecEnv of ``num_envs`` flocks of ``scenario`` (``num_envs * n_agents`` slots)."""
+    if config is None:
+        config = make_config(scenario, **overrides)
+    elif overrides:
+        config = config.replace(**overrides)
+    return FlockVecEnv(config, num_envs)

@@ -1,0 +1,161 @@
+"""The SB3 VecEnv, training, and evaluation / comparison of policies."""
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import flockenv  # noqa: E402
+from flockenv.cli import main  # noqa: E402
+from training.evaluate import compare, format_table  # noqa: E402
+from training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
+from training.train import TrainArgs, train  # noqa: E402
+
+
+def test_vec_env_slots_are_flocks_times_agents():
+    venv = flockenv.make_vec_env(num_envs=3, max_seconds=2)
+    obs = venv.reset()
+    assert venv.num_envs == 30 and obs.shape == (30, venv.observation_space.shape[0])
+    assert obs.dtype == np.float32 and venv.action_space.shape == (2,)
+
+
+def test_vec_env_flock_b_is_the_pettingzoo_env_seeded_s_plus_b():
+    venv = flockenv.make_vec_env(num_envs=3, max_seconds=2)
+    venv.seed(7)
+    obs = venv.reset()
+    env = flockenv.parallel_env(max_seconds=2)
+    eobs, _ = env.reset(seed=9)                           # flock 2
+    np.testing.assert_array_equal(obs[20:30], np.stack([eobs[a] for a in env.possible_agents]))
+    rng = np.random.default_rng(0)
+    for k in range(10):                                   # the whole episode, 10 decisions
+        a = rng.uniform(-1, 1, (30, 2))
+        obs, rew, done, infos = venv.step(a)
+        eobs, erew, eterm, etrunc, einfos = env.step({x: a[20 + i] for i, x in enumerate(env.possible_agents)})
+        seen = np.stack([infos[20 + i].get("terminal_observation", obs[20 + i]) for i in range(10)])
+        np.testing.assert_array_equal(seen, np.stack([eobs[x] for x in env.possible_agents]))
+        np.testing.assert_allclose(rew[20:30], [erew[x] for x in env.possible_agents], rtol=1e-6)
+        assert done[20:30].tolist() == [etrunc[x] for x in env.possible_agents]
+    # truncation is flagged as such, and the flock starts its next episode at once
+    assert all(i["TimeLimit.truncated"] for i in infos) and done.all()
+    assert infos[20]["flock"] == einfos["drone_0"]["episode"]
+    eobs, _ = env.reset()
+    np.testing.assert_array_equal(obs[20:30], np.stack([eobs[x] for x in env.possible_agents]))
+
+
+def test_vec_env_rejects_bad_actions_and_stays_usable():
+    venv = flockenv.make_vec_env(num_envs=2, max_seconds=2)
+    venv.reset()
+    with pytest.raises(ValueError, match=r"actions must have shape \(20, 2\)"):
+        venv.step(np.zeros((19, 2)))
+    bad = np.zeros((20, 2))
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match=r"finite \(slots \[3\]"):
+        venv.step(bad)
+    obs, *_ = venv.step(np.zeros((20, 2)))
+    assert np.isfinite(obs).all()
+
+
+def _tiny(tmp_path, **kw):
+    args = dict(timesteps=2560, num_envs=2, n_steps=64, batch_size=640, n_epochs=1,
+                out=str(tmp_path / "run"), overrides={"max_seconds": 10.0}, progress=False,
+                checkpoint_every=1280)
+    return TrainArgs(**{**args, **kw})
+
+
+def test_training_smoke_saves_a_model_that_loads_and_acts(tmp_path):
+    out = train(_tiny(tmp_path))
+    run = json.loads((out / "run.json").read_text())
+    assert run["seed"] == 0 and run["timesteps"] >= 2560 and "stable-baselines3" in run["versions"]
+    assert run["config"]["max_seconds"] == 10.0
+    assert (out / "vecnormalize.pkl").exists() and (out / "progress.csv").exists()
+    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    cfg = flockenv.make_config("flocking", max_seconds=10.0)
+    pol = load_policy(str(out), cfg)
+    env = flockenv.parallel_env(config=cfg)
+    obs, _ = env.reset(seed=0)
+    acts = pol.act(obs)
+    assert all(env.action_space(a).contains(acts[a].astype(np.float32)) for a in env.agents)
+    # resume continues the same run
+    more = train(_tiny(tmp_path, timesteps=5120, resume=True))
+    assert json.loads((more / "run.json").read_text())["timesteps"] >= 5120
+
+
+def test_same_seed_trains_the_same_model(tmp_path):
+    import torch
+
+    a = train(_tiny(tmp_path / "a"))
+    b = train(_tiny(tmp_path / "b"))
+    pa = LearnedPolicy(a, flockenv.make_config("flocking")).model.policy.state_dict()
+    pb = LearnedPolicy(b, flockenv.make_config("flocking")).model.policy.state_dict()
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+
+
+def test_trained_policy_flies_other_flock_sizes():
+    for n in (4, 25):
+        cfg = flockenv.make_config("flocking", n_agents=n)
+        pol = load_policy("pretrained", cfg)
+        obs, _ = flockenv.parallel_env(config=cfg).reset(seed=1)
+        assert pol.act_batch(np.stack(list(obs.values()))).shape == (n, 2)
+
+
+def test_trained_policy_refuses_a_scenario_it_cannot_read():
+    with pytest.raises(ValueError, match="observation field 'wall'"):
+        load_policy("pretrained", flockenv.make_config("tracking"))
+
+
+def test_corrupted_or_mismatched_model_files_get_clear_errors(tmp_path):
+    run = tmp_path / "broken"
+    run.mkdir()
+    (run / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="run.json is missing"):
+        LearnedPolicy(run, flockenv.make_config("flocking"))
+    (run / "run.json").write_text((PRETRAINED / "run.json").read_text())
+    with pytest.raises(ValueError, match="not a readable stable-baselines3 model"):
+        LearnedPolicy(run, flockenv.make_config("flocking"))
+    (run / "model.zip").write_bytes((PRETRAINED / "model.zip").read_bytes())
+    record = json.loads((PRETRAINED / "run.json").read_text())
+    record["config"]["n_agents"] = 5
+    (run / "run.json").write_text(json.dumps(record))
+    with pytest.raises(ValueError, match="do not belong together"):
+        LearnedPolicy(run, flockenv.make_config("flocking"))
+    with pytest.raises(ValueError, match="neither one of"):
+        load_policy(str(tmp_path / "nothing"), flockenv.make_config("flocking"))
+
+
+def test_compare_flies_identical_seeds_and_reports_intervals():
+    cfg = flockenv.make_config("flocking", max_seconds=10.0)
+    doc = compare(["vasarhelyi", "vasarhelyi", "random"], cfg, episodes=3, seed=5)
+    a, b, r = doc["results"]
+    assert a["per_episode"] == b["per_episode"]            # same seeds, same flights
+    assert a["metrics"]["phi_mean"]["ci95"] > 0
+    assert r["metrics"]["phi_mean"]["mean"] < a["metrics"]["phi_mean"]["mean"]
+    table = format_table(doc["results"])
+    assert table.count("\n") == 4 and "| random |" in table
+
+
+def test_pretrained_policy_beats_random():
+    cfg = flockenv.make_config("flocking")
+    doc = compare(["pretrained", "random"], cfg, episodes=4, seed=100)
+    ppo, rnd = (r["metrics"] for r in doc["results"])
+    assert ppo["phi_mean"]["mean"] > rnd["phi_mean"]["mean"] + 0.5
+    assert ppo["collision_events"]["mean"] < rnd["collision_events"]["mean"]
+
+
+def test_cli_compare_and_sweep_write_tables_json_and_plots(tmp_path, capsys):
+    js, png = tmp_path / "c.json", tmp_path / "c.png"
+    assert main(["compare", "vasarhelyi", "random", "--episodes", "2", "--set", "max_seconds=6",
+                 "--json", str(js), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "| vasarhelyi |" in out and png.exists()
+    assert json.loads(js.read_text())["config"]["max_seconds"] == 6.0
+    js, png = tmp_path / "s.json", tmp_path / "s.png"
+    assert main(["sweep", "vasarhelyi", "zero", "--param", "comm_delay=0,1", "--episodes", "2",
+                 "--set", "max_seconds=6", "--json", str(js), "--plot", str(png)]) == 0
+    rows = json.loads(js.read_text())["rows"]
+    assert [(r["comm_delay"], r["policy"]) for r in rows] == [
+        (0, "vasarhelyi"), (0, "zero"), (1, "vasarhelyi"), (1, "zero")]
+    assert png.exists()
+    assert main(["sweep", "vasarhelyi", "--param", "comm_delay", "--episodes", "1"]) == 2
+    assert main(["evaluate", "nonsense"]) == 2

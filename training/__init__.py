@@ -1,0 +1,1 @@
+"""Training, evaluation and comparison of learned policies against the analytic law."""
