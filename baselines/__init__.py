@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import difflib
 
+from baselines.base import Policy
 from baselines.simple import RandomPolicy, ZeroPolicy
 from baselines.vasarhelyi import VasarhelyiParams, VasarhelyiPolicy, circle_packing_radius, transfer
 
-__all__ = ["VasarhelyiPolicy", "VasarhelyiParams", "RandomPolicy", "ZeroPolicy", "POLICIES",
+__all__ = ["Policy", "VasarhelyiPolicy", "VasarhelyiParams", "RandomPolicy", "ZeroPolicy", "POLICIES",
            "make_policy", "circle_packing_radius", "transfer"]
 
 POLICIES = {p.name: p for p in (VasarhelyiPolicy, RandomPolicy, ZeroPolicy)}

@@ -4,23 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from baselines.base import Policy
 
-class _BoxPolicy:
-    """Shared interface: ``act(dict) -> dict`` and ``act_batch((M, obs_dim)) -> (M, dim)``."""
 
-    name = ""
+class _BoxPolicy(Policy):
+    """Actions that ignore the observation, from the policy's own seeded generator."""
 
     def __init__(self, env_or_config, seed: int | None = None):
         cfg = getattr(env_or_config, "config", env_or_config)
         self.dim = cfg.physics.dim
         self.rng = np.random.default_rng(seed)
-
-    def act(self, observations: dict) -> dict:
-        agents = list(observations)
-        if not agents:
-            return {}
-        actions = self.act_batch(np.stack([observations[a] for a in agents]))
-        return {a: actions[i] for i, a in enumerate(agents)}
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from baselines.base import Policy
 from flockenv.config import FlockConfig
 
 __all__ = ["VasarhelyiParams", "VasarhelyiPolicy", "transfer", "circle_packing_radius"]
@@ -137,7 +138,7 @@ def _cap(v: np.ndarray, vmax) -> np.ndarray:
     return v * np.minimum(1.0, vmax / np.maximum(n, 1e-12))
 
 
-class VasarhelyiPolicy:
+class VasarhelyiPolicy(Policy):
     """The paper's law, batched over agents: ``act_batch((M, obs_dim)) -> (M, dim)``.
 
     ``VasarhelyiPolicy(env)`` or ``VasarhelyiPolicy(config)``; keyword arguments
@@ -171,14 +172,6 @@ class VasarhelyiPolicy:
         self.formation = t.formation
 
     # ------------------------------------------------------------------ api
-    def act(self, observations: dict) -> dict:
-        """PettingZoo form: ``{agent: obs}`` -> ``{agent: action}``."""
-        agents = list(observations)
-        if not agents:
-            return {}
-        actions = self.act_batch(np.stack([observations[a] for a in agents]))
-        return {a: actions[i] for i, a in enumerate(agents)}
-
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """(M, obs_dim) observations -> (M, dim) actions (desired velocity / v_max)."""
         obs = np.asarray(obs, dtype=np.float64)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import flockenv
+from baselines.base import Policy
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 from flockenv.scenarios import make_config
@@ -81,7 +82,7 @@ def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig) -> np.ndarray:
     return index
 
 
-class LearnedPolicy:
+class LearnedPolicy(Policy):
     """A model trained by ``flock train``, with its observation normalisation."""
 
     name = "ppo"
@@ -119,13 +120,6 @@ class LearnedPolicy:
         self.index = _remap(model_cfg, config)
         self.obs_dim = next(reversed(obs_layout(config).values())).stop
         self.path = folder
-
-    def act(self, observations: dict) -> dict:
-        agents = list(observations)
-        if not agents:
-            return {}
-        actions = self.act_batch(np.stack([observations[a] for a in agents]))
-        return {a: actions[i] for i, a in enumerate(agents)}
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
