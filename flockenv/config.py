@@ -167,8 +167,9 @@ class RadioConfig(_Section):
     comm_jitter: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
                             doc="half-width of the uniform delay jitter (s); a message never "
                                 "arrives before it is sent, so jitter beyond comm_delay is cut")
-    comm_timeout: float = _p(2.0, lo=0.0, lo_open=True,
-                             doc="messages older than this are forgotten (s)")
+    comm_timeout: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+                                    doc="messages older than this are forgotten (s); None = "
+                                        "max(2, comm_delay + comm_jitter + 1)")
     packet_loss: float = _p(0.0, lo=0.0, hi=1.0, doc="loss probability at packet_loss_distance")
     packet_loss_distance: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
                                             doc="reference distance d_loss (m); None = comm_range")
@@ -179,8 +180,15 @@ class RadioConfig(_Section):
     outage_duration: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
                                 doc="mean length of an outage, exponentially distributed (s)")
 
+    @property
+    def timeout(self) -> float:
+        """The message timeout in force (``comm_timeout`` or its default)."""
+        if self.comm_timeout is not None:
+            return self.comm_timeout
+        return max(2.0, self.comm_delay + self.comm_jitter + 1.0)
+
     def _check(self):
-        if self.comm_timeout <= self.comm_delay + self.comm_jitter:
+        if self.comm_timeout is not None and self.comm_timeout <= self.comm_delay + self.comm_jitter:
             raise ValueError(
                 f"comm_timeout must be > comm_delay + comm_jitter = "
                 f"{self.comm_delay + self.comm_jitter} (got {self.comm_timeout}); "

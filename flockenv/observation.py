@@ -93,7 +93,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     if K == 0:
         return out
     mt = st.msg_time[:, :N, :N]
-    valid = mt > (t - c.radio.comm_timeout)[:, None, None]
+    valid = mt > (t - c.radio.timeout)[:, None, None]
     rel_p = st.msg_pos[:, :N, :N] - own_p[:, :, None]
     rel_v = st.msg_vel[:, :N, :N] - own_v[:, :, None]
     dist = np.where(valid, np.sqrt(np.einsum("bijd,bijd->bij", rel_p, rel_p)), np.inf)

@@ -329,3 +329,9 @@ def test_r0_schedule_steps_and_is_observed():
 def test_bad_r0_schedule_is_rejected(bad):
     with pytest.raises(ValueError, match="r0_schedule"):
         make_config("tracking", r0_schedule=bad)
+
+
+def test_message_timeout_follows_the_delay_unless_set():
+    assert make_config("flocking").radio.timeout == 2.0
+    assert make_config("flocking", comm_delay=2.0).radio.timeout == pytest.approx(3.2)
+    assert make_config("flocking", comm_delay=2.0, comm_timeout=5.0).radio.timeout == 5.0

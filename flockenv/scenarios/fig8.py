@@ -16,7 +16,6 @@ DEFAULTS = dict(
     noise_sigma=0.1,
     comm_delay=1.0,
     comm_jitter=0.0,
-    comm_timeout=3.0,
     comm_range=40.0,
     r0=8.0,
     v_flock=2.0,
