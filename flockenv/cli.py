@@ -1,9 +1,12 @@
 """The ``flock`` command line.
 
-    flock scenarios                       list the scenarios
-    flock config flocking --set comm_delay=1.0     print a validated config
-    flock rollout --scenario flocking --policy vasarhelyi --episodes 3 --seed 0
-    flock reproduce all --quick --out reproduction
+    flock compare [POLICY ...]            learned vs analytic vs random on identical seeds
+    flock evaluate POLICY                 episode metrics of one policy
+    flock sweep --param comm_delay=0,1,2  policies across a parameter grid
+    flock train --timesteps 10000000      PPO with parameter sharing
+    flock reproduce all --quick           the paper's figures with the analytic law
+    flock rollout --policy vasarhelyi     fly a scripted policy
+    flock scenarios | flock config S      list scenarios, print a validated config
 """
 
 from __future__ import annotations
