@@ -32,6 +32,7 @@ __all__ = [
     "InitConfig",
     "RewardConfig",
     "ObsConfig",
+    "FaultConfig",
     "FlockConfig",
     "SECTIONS",
     "flat_keys",
@@ -350,6 +351,71 @@ class ObsConfig(_Section):
                               doc="message ages are divided by this (s)")
 
 
+FAULT_KINDS = ("lost", "radio_off", "gps_jump", "gps_freeze")
+
+
+@dataclass(frozen=True)
+class FaultConfig(_Section):
+    """Faults of single copters: scheduled, and random at given rates (seeded by the env).
+
+    ``faults`` lists ``(agent, kind, start[, end])`` tuples or ``{"agent", "kind", "start",
+    "end"}`` dicts (seconds; ``end`` defaults to the end of the episode).  Kinds:
+
+    - ``lost``: the copter lands or fails at ``start`` and leaves the flock for good: it
+      stops, falls silent, and is no longer an agent (PettingZoo: terminated).
+    - ``radio_off``: it neither sends nor receives messages during the interval.
+    - ``gps_jump``: its GPS fix is off by ``gps_jump_size`` metres in a random direction.
+    - ``gps_freeze``: its GPS fix stops updating (it keeps reporting the last one).
+
+    Faults switch on and off at decision times (every ``dt_decision``); random ones
+    are drawn for the whole episode at reset from the flock's own generator.
+    """
+
+    faults: tuple = _p((), kind="tuple")
+    fault_lost_fraction: float = _p(0.0, lo=0.0, hi=1.0,
+                                    doc="share of the flock (rounded) lost at fault_lost_at")
+    fault_lost_at: float = _p(30.0, lo=0.0, hi=math.inf, hi_open=True,
+                              doc="time at which fault_lost_fraction of the flock is lost (s)")
+    fault_rate_radio: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                                 doc="random radio_off faults per copter per second")
+    fault_rate_gps: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                               doc="random GPS glitches (half jumps, half freezes) per copter per s")
+    fault_rate_lost: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+                                doc="random losses per copter per second")
+    fault_duration: float = _p(5.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+                               doc="mean length of a random radio or GPS fault, exponential (s)")
+    gps_jump_size: float = _p(10.0, lo=0.0, hi=math.inf, hi_open=True,
+                              doc="size of a gps_jump (m)")
+
+    def _check(self):
+        out = []
+        for i, f in enumerate(self.faults):
+            try:
+                if isinstance(f, dict):
+                    unknown = set(f) - {"agent", "kind", "start", "end"}
+                    if unknown:
+                        raise ValueError(f"unknown keys {sorted(unknown)}")
+                    agent, kind, start, end = f["agent"], f["kind"], f["start"], f.get("end")
+                else:
+                    agent, kind, start, *rest = f
+                    if len(rest) > 1:
+                        raise ValueError("too many entries")
+                    end = rest[0] if rest else None
+            except (TypeError, ValueError, KeyError) as e:
+                raise ValueError(f"faults[{i}] must be (agent, kind, start[, end]) or a dict with "
+                                 f"agent, kind, start[, end] (got {f!r}: {e})") from None
+            if isinstance(agent, bool) or not isinstance(agent, int) or agent < 0:
+                raise ValueError(f"faults[{i}] agent must be an integer >= 0 (got {agent!r})")
+            if kind not in FAULT_KINDS:
+                raise ValueError(f"faults[{i}] kind must be one of {list(FAULT_KINDS)} (got {kind!r})")
+            end = math.inf if end is None else end
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (start, end)) \
+                    or not (0 <= start < end) or math.isnan(start):
+                raise ValueError(f"faults[{i}] needs 0 <= start < end (got start={start!r}, end={end!r})")
+            out.append((agent, kind, float(start), float(end)))
+        object.__setattr__(self, "faults", tuple(out))
+
+
 SECTIONS: dict[str, type] = {
     "physics": PhysicsConfig,
     "gps": GPSConfig,
@@ -360,6 +426,7 @@ SECTIONS: dict[str, type] = {
     "init": InitConfig,
     "reward": RewardConfig,
     "obs": ObsConfig,
+    "faults": FaultConfig,
 }
 
 _TOP_FIELDS = ("scenario", "n_agents", "max_seconds", "r_collision")
@@ -401,6 +468,7 @@ class FlockConfig:
     init: InitConfig = field(default_factory=InitConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self):
         if not isinstance(self.scenario, str):
@@ -431,6 +499,10 @@ class FlockConfig:
                 raise ValueError(f"obstacle_circles centres must have dim={d} coordinates (got {c!r})")
         if self.arena.obstacle_polygons and d != 2:
             raise ValueError(f"obstacle_polygons need dim=2 (got dim={d})")
+        for i, (agent, *_rest) in enumerate(self.faults.faults):
+            if agent >= self.n_agents:
+                raise ValueError(f"faults[{i}] agent must be in [0, n_agents - 1 = {self.n_agents - 1}] "
+                                 f"(got {agent})")
         k = self.obs.n_neighbors
         if k is not None and k > self.n_agents - 1:
             raise ValueError(f"n_neighbors must be in [0, n_agents - 1 = {self.n_agents - 1}] (got {k})")

@@ -21,7 +21,7 @@ from flockenv.sim.core import Simulator, StepData
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS"]
 
 #: Flock metrics reported at every step (true states).
-STEP_METRICS = ("time", "phi", "phi_local", "collisions", "in_collision", "collision_time",
+STEP_METRICS = ("time", "n_alive", "phi", "phi_local", "collisions", "in_collision", "collision_time",
                 "agents_in_collision", "nn_mean", "nn_std", "n_outside", "max_outside",
                 "n_clusters", "largest_cluster", "mean_speed")
 
@@ -40,22 +40,27 @@ class Transition:
     metrics: dict              # name -> (B,)
     agent_collisions: np.ndarray  # (B, N) int: copters each agent touched in the step
     truncated: np.ndarray      # (B,) bool: the episode reached max_seconds
+    terminated: np.ndarray     # (B, N) bool: the agent was lost in this step (faults)
+    alive: np.ndarray          # (B, N) bool: the agent is still flying
 
 
 def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, np.ndarray]:
     """Flock metrics of one step, each (B,), from the true states.
 
-    ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.
+    ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.  Lost
+    copters (faults) are left out of every metric.
     """
     c, N = sim.cfg, sim.N
     x, v = st.pos[:, :N], st.vel[:, :N]
+    mask = alive_mask(st, N)
     iu = np.triu_indices(sim.M, 1)
-    nn_mean, nn_std = metrics.nearest_neighbor_stats(x)
-    _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range)
+    nn_mean, nn_std = metrics.nearest_neighbor_stats(x, mask)
+    _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range, mask)
     return {
         "time": sim.time(st).astype(float),
-        "phi": metrics.velocity_correlation(v),
-        "phi_local": metrics.local_velocity_correlation(x, v, c.phi_radius),
+        "n_alive": st.alive[:, :N].sum(-1),
+        "phi": metrics.velocity_correlation(v, mask),
+        "phi_local": metrics.local_velocity_correlation(x, v, c.phi_radius, mask=mask),
         "collisions": data.entered[:, iu[0], iu[1]].sum(-1),
         "in_collision": st.colliding[:, iu[0], iu[1]].sum(-1),
         "collision_time": data.fraction[:, iu[0], iu[1]].sum(-1) * c.physics.dt_decision,
@@ -66,8 +71,14 @@ def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, 
         "max_outside": exits[1],
         "n_clusters": n_clusters,
         "largest_cluster": largest,
-        "mean_speed": metrics.mean_speed(v),
+        "mean_speed": metrics.mean_speed(v, mask),
     }
+
+
+def alive_mask(st, n_agents: int):
+    """(B, N) mask of the agents still flying, or None when all are (the fast path)."""
+    alive = st.alive[:, :n_agents]
+    return None if alive.all() else alive
 
 
 class EpisodeStats:
@@ -92,11 +103,12 @@ class EpisodeStats:
             s[k] += m[src]
         s["collision_events"] += m["collisions"]
         s["collision_time"] += m["collision_time"]
-        s["collision_ratio"] += m["agents_in_collision"] / self.N
-        s["outside_fraction"] += m["n_outside"] / self.N
+        n = np.maximum(m["n_alive"], 1)
+        s["collision_ratio"] += m["agents_in_collision"] / n
+        s["outside_fraction"] += m["n_outside"] / n
         s["max_outside_distance"] = np.maximum(s["max_outside_distance"], m["max_outside"])
-        s["largest_cluster_fraction"] += m["largest_cluster"] / self.N
-        s["return_mean"] += reward.mean(-1)
+        s["largest_cluster_fraction"] += m["largest_cluster"] / n
+        s["return_mean"] += reward.sum(-1) / n
 
     def summary(self, b: int) -> dict[str, float]:
         """The episode summary of flock ``b`` (time means of the step metrics)."""
@@ -150,12 +162,17 @@ class BatchedFlock:
         """Advance every flock one decision under normalised actions (B, N, D)."""
         st = self.state
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
-        exits = metrics.arena_exits(st.pos[:, :self.N], self.sim.arena)
+        N = self.N
+        exits = metrics.arena_exits(st.pos[:, :N], self.sim.arena, alive_mask(st, N))
         terms = reward_terms(self.sim, st, data.touched, exits[2])
+        flying = data.flying[:, :N]
+        if not flying.all():  # a copter lost before this step earns nothing
+            terms = {k: v * flying for k, v in terms.items()}
         reward = sum(terms[k] for k in REWARD_TERMS)
         m = step_metrics(self.sim, st, data, exits)
         self.steps += 1
         self.stats.add(m, reward, self.cfg.physics.dt_decision)
         return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=m,
-                          agent_collisions=data.touched[:, :self.N].sum(-1),
-                          truncated=self.steps >= self.cfg.n_steps)
+                          agent_collisions=data.touched[:, :N].sum(-1),
+                          truncated=self.steps >= self.cfg.n_steps,
+                          terminated=data.newly_lost[:, :N], alive=st.alive[:, :N].copy())

@@ -83,7 +83,15 @@ def unit_vectors(v, eps=1e-9):
     return np.where(moving, v / np.where(moving, speed, 1.0), 0.0)
 
 
-def velocity_correlation(v):
+def _alive(u, mask):
+    """``mask`` as a float (..., N, 1) weight, or ones; and the number of agents (...)."""
+    if mask is None:
+        return 1.0, np.full(u.shape[:-2], u.shape[-2], dtype=float)
+    m = np.asarray(mask, dtype=float)[..., None]
+    return m, m[..., 0].sum(axis=-1)
+
+
+def velocity_correlation(v, mask=None):
     """Velocity correlation (order parameter), eq. 10.
 
     ``Phi = 2 / (N (N - 1)) * sum_{i<j} vhat_i . vhat_j``, computed in O(N) as
@@ -99,15 +107,13 @@ def velocity_correlation(v):
     ndarray, shape (...)
         Dimensionless, in [-1, 1]. Zero-speed agents contribute 0 to their pairs
         but still count in the denominator. ``N < 2`` gives 0.0 (mean over an
-        empty set of pairs).
+        empty set of pairs).  With ``mask`` (bool (..., N)) only those agents count.
     """
-    u = unit_vectors(v)
-    n = u.shape[-2]
-    if n < 2:
-        return np.zeros(u.shape[:-2])
+    w, n = _alive(unit_vectors(v), mask)
+    u = unit_vectors(v) * w
     total = u.sum(axis=-2)
     pair_sum2 = np.sum(total * total, axis=-1) - np.sum(u * u, axis=(-2, -1))
-    return np.asarray(pair_sum2 / (n * (n - 1)))
+    return np.asarray(np.where(n >= 2, pair_sum2 / np.maximum(n * (n - 1), 1), 0.0))
 
 
 def pair_distances(x):
@@ -156,7 +162,7 @@ def agent_velocity_correlation(x, v, radius, *, mask=None):
     return np.where(count > 0, total / np.maximum(count, 1), 0.0)
 
 
-def local_velocity_correlation(x, v, radius, return_count=False):
+def local_velocity_correlation(x, v, radius, return_count=False, mask=None):
     """Local velocity correlation: the inner (one time step) average of eq. 11.
 
     Mean of ``vhat_i . vhat_j`` over unordered pairs ``i < j`` with
@@ -177,10 +183,12 @@ def local_velocity_correlation(x, v, radius, return_count=False):
         Dimensionless, in [-1, 1]; 0.0 where there is no such pair.
     n_pairs : ndarray of int, shape (...)
         Only if ``return_count``: number of pairs closer than ``radius``.
+
+    With ``mask`` (bool (..., N)) only pairs of those agents count.
     """
     u = unit_vectors(v)
     n = u.shape[-2]
-    adj = (pair_distances(x) < radius) & _upper(n)
+    adj = _mask_pairs((pair_distances(x) < radius) & _upper(n), mask)
     total = np.sum(np.where(adj, _pair_dots(u), 0.0), axis=(-2, -1))
     count = adj.sum(axis=(-2, -1))
     value = np.asarray(np.where(count > 0, total / np.maximum(count, 1), 0.0))
@@ -189,7 +197,7 @@ def local_velocity_correlation(x, v, radius, return_count=False):
     return value
 
 
-def nearest_neighbor_distances(x):
+def nearest_neighbor_distances(x, mask=None):
     """Distance from each agent to its nearest other agent.
 
     Parameters
@@ -201,17 +209,19 @@ def nearest_neighbor_distances(x):
     -------
     ndarray, shape (..., N)
         Nearest-neighbour distance [m]. Exception to the no-inf rule: ``np.inf``
-        for every agent when ``N < 2`` (there is no other agent).
+        for every agent when ``N < 2`` (there is no other agent), and, with ``mask``
+        (bool (..., N)), for agents left without another masked-in agent.
     """
     x = _as_states(x, "x")
     n = x.shape[-2]
     if n < 2:
         return np.full(x.shape[:-1], np.inf)
-    d = np.where(_offdiag(n), pair_distances(x), np.inf)
+    d = np.where(_mask_pairs(np.broadcast_to(_offdiag(n), x.shape[:-2] + (n, n)), mask),
+                 pair_distances(x), np.inf)
     return d.min(axis=-1)
 
 
-def nearest_neighbor_stats(x):
+def nearest_neighbor_stats(x, mask=None):
     """Mean and population std over agents of the nearest-neighbour distance.
 
     This is the inter-agent distance quantity of the paper's Fig. 6.
@@ -224,14 +234,24 @@ def nearest_neighbor_stats(x):
     Returns
     -------
     mean, std : ndarray, shape (...)
-        [m]; std uses ``ddof=0``. Both 0.0 when ``N < 2``.
+        [m]; std uses ``ddof=0``. Both 0.0 when ``N < 2``.  With ``mask`` (bool
+        (..., N)) over those agents only (0.0 when fewer than 2).
     """
     x = _as_states(x, "x")
     if x.shape[-2] < 2:
         zero = np.zeros(x.shape[:-2])
         return zero, zero.copy()
-    nn = nearest_neighbor_distances(x)
-    return np.asarray(nn.mean(axis=-1)), np.asarray(nn.std(axis=-1))
+    nn = nearest_neighbor_distances(x, mask)
+    if mask is None:
+        return np.asarray(nn.mean(axis=-1)), np.asarray(nn.std(axis=-1))
+    m = np.asarray(mask, bool)
+    n = m.sum(axis=-1)
+    ok = m & np.isfinite(nn)
+    nn = np.where(ok, nn, 0.0)
+    mean = nn.sum(axis=-1) / np.maximum(n, 1)
+    var = (np.where(ok, (nn - mean[..., None]) ** 2, 0.0)).sum(axis=-1) / np.maximum(n, 1)
+    enough = n >= 2
+    return np.asarray(np.where(enough, mean, 0.0)), np.asarray(np.where(enough, np.sqrt(var), 0.0))
 
 
 def collision_matrix(x, r):
@@ -396,7 +416,7 @@ def clusters(x, radius, mask=None):
     return labels, np.asarray(n_clusters), np.asarray(largest)
 
 
-def mean_speed(v):
+def mean_speed(v, mask=None):
     """Mean over agents of the speed ``|v|``.
 
     Parameters
@@ -412,10 +432,13 @@ def mean_speed(v):
     v = _as_states(v, "v")
     if v.shape[-2] == 0:
         return np.zeros(v.shape[:-2])
-    return np.asarray(np.linalg.norm(v, axis=-1).mean(axis=-1))
+    if mask is None:
+        return np.asarray(np.linalg.norm(v, axis=-1).mean(axis=-1))
+    m = np.asarray(mask, float)
+    return np.asarray((np.linalg.norm(v, axis=-1) * m).sum(-1) / np.maximum(m.sum(-1), 1))
 
 
-def arena_exits(x, arena):
+def arena_exits(x, arena, mask=None):
     """Agents outside the flight area (outside the arena or inside an obstacle).
 
     Parameters
@@ -436,5 +459,8 @@ def arena_exits(x, arena):
     """
     x = _as_states(x, "x")
     outside, distance = arena.outside(x)
+    if mask is not None:  # masked-out agents are nowhere
+        m = np.asarray(mask, bool)
+        outside, distance = outside & m, np.where(m, distance, 0.0)
     max_distance = distance.max(axis=-1) if x.shape[-2] else np.zeros(x.shape[:-2])
     return np.asarray(outside.sum(axis=-1)), np.asarray(max_distance), distance

@@ -91,7 +91,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     if "r0" in layout:
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
-        return out
+        return _without_lost(out, st, N)
     mt = st.msg_time[:, :N, :N]
     valid = mt > (t - c.radio.timeout)[:, None, None]
     rel_p = st.msg_pos[:, :N, :N] - own_p[:, :, None]
@@ -111,4 +111,11 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     out[..., layout["neighbor_rel_vel"]] = np.where(okd, gv / vs, 0.0).reshape(B, N, K * D)
     out[..., layout["neighbor_age"]] = np.where(ok, age / ags, 0.0)
     out[..., layout["neighbor_mask"]] = ok
+    return _without_lost(out, st, N)
+
+
+def _without_lost(out: np.ndarray, st, n_agents: int) -> np.ndarray:
+    """A lost copter (faults) observes nothing: its rows are zero."""
+    if not st.alive.all():
+        out *= st.alive[:, :n_agents, None]
     return out

@@ -33,8 +33,10 @@ def reward_terms(sim, st, touched: np.ndarray, outside_distance: np.ndarray) -> 
     c, N = sim.cfg, sim.N
     w = c.reward
     x, v = st.pos[:, :N], st.vel[:, :N]
+    alive = st.alive[:, :N]
+    mask = None if alive.all() else alive  # lost copters are nobody's neighbours
     terms = {
-        "phi": w.w_phi * metrics.agent_velocity_correlation(x, v, c.phi_radius),
+        "phi": w.w_phi * metrics.agent_velocity_correlation(x, v, c.phi_radius, mask=mask),
         "collision": -w.w_collision * touched[:, :N].sum(axis=-1),
         "wall": -w.w_wall * outside_distance / c.obs.obs_pos_scale,
         "speed": -w.w_speed * np.abs(np.linalg.norm(v, axis=-1) - c.task.v_flock) / c.physics.v_max,

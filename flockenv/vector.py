@@ -11,6 +11,14 @@ SuperSuit, no Python loop per agent.
   the flock is reset at once (auto-reset), and ``infos[i]["episode"]`` holds the
   slot's return and length (what SB3 logs as ``ep_rew_mean``) and
   ``infos[i]["flock"]`` the flock's episode summary.
+- Faults: when a ``lost`` fault takes a copter out, its slot ends its episode
+  there as a true termination (done, ``TimeLimit.truncated`` False, so nothing is
+  bootstrapped past it, ``infos[i]["lost"] = True``).  Until its flock resets, the
+  slot is a spectator: every step it reports done with reward 0, a zero
+  observation and ``{"lost": True}``.  Each such step is a one-step episode of
+  reward 0 from the zero observation; its advantage vanishes once the value of
+  the zero observation is learned, so spectators add (almost) no gradient.  Count
+  them out with ``infos[i].get("lost")``.
 """
 
 from __future__ import annotations
@@ -95,14 +103,28 @@ class FlockVecEnv(VecEnv):
         obs = tr.obs.reshape(self.num_envs, -1)
         rewards = tr.reward.reshape(-1)
         self._returns += rewards
-        dones = np.repeat(tr.truncated, N)
+        dead = ~tr.alive.reshape(-1)
+        dones = np.repeat(tr.truncated, N) | dead
         infos = [{} for _ in range(self.num_envs)]
+        elapsed = round(time.time() - self._t0, 6)
+        if dead.any():
+            lost_now = tr.terminated.reshape(-1)
+            steps = np.repeat(self.core.steps, N)
+            for i in np.flatnonzero(dead):
+                infos[i] = {"lost": True}
+                if lost_now[i]:
+                    infos[i].update({"terminal_observation": obs[i].copy(), "TimeLimit.truncated": False,
+                                     "episode": {"r": float(self._returns[i]), "l": int(steps[i]),
+                                                 "t": elapsed}})
+            self._returns[dead] = 0.0
         ended = np.flatnonzero(tr.truncated)
         if ended.size:
-            length, elapsed = int(self.config.n_steps), round(time.time() - self._t0, 6)
+            length = int(self.config.n_steps)
             for b in ended:
                 summary = self.core.stats.summary(b)
                 for i in range(b * N, (b + 1) * N):
+                    if dead[i]:
+                        continue
                     infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": True,
                                 "episode": {"r": float(self._returns[i]), "l": length, "t": elapsed},
                                 "flock": summary}

@@ -300,3 +300,16 @@ def test_arena_exits_counts_agents_outside_and_how_far():
     assert n.tolist() == [3]
     assert far.tolist() == [20.0]
     np.testing.assert_allclose(dist, [[3.0, 10.0, 20.0, 0.0]])
+
+
+def test_masked_metrics_ignore_masked_out_agents():
+    x = np.array([[0.0, 0.0], [3.0, 0.0], [7.0, 0.0], [100.0, 0.0]])
+    v = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [-1.0, 0.0]])
+    keep = np.array([True, True, True, False])
+    assert m.velocity_correlation(v, mask=keep) == pytest.approx(1.0)
+    assert m.velocity_correlation(v) == pytest.approx((3 - 3) / 6)
+    assert m.local_velocity_correlation(x, v, np.inf, mask=keep) == pytest.approx(1.0)
+    mean, std = m.nearest_neighbor_stats(x, mask=keep)
+    assert mean == pytest.approx(10 / 3) and std == pytest.approx(np.std([3, 3, 4]))
+    assert m.mean_speed(v * [[1], [2], [3], [9]], mask=keep) == pytest.approx(2.0)
+    assert m.velocity_correlation(v, mask=[True, False, False, False]) == 0.0

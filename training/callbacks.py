@@ -39,8 +39,10 @@ class FlockMetricsCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         n_agents = self.training_env.get_attr("n_agents")[0]
+        seen = set()
         for i, info in enumerate(self.locals.get("infos", ())):
-            if "flock" in info and i % n_agents == 0:  # one summary per flock
+            if "flock" in info and i // n_agents not in seen:  # one summary per flock
+                seen.add(i // n_agents)
                 for k in self.KEYS:
                     self.buffer[k].append(info["flock"][k])
         return True

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flockenv import metrics
-from flockenv.config import FlockConfig
+from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim.state import SimState
 
 __all__ = ["Simulator", "StepData"]
@@ -51,6 +51,8 @@ class StepData:
     touched: np.ndarray     # (B, M, M) bool: pair was in collision during the step
     fraction: np.ndarray    # (B, M, M) share of the step the pair spent in collision
     entered: np.ndarray     # (B, M, M) bool: a collision event happened in the step
+    flying: np.ndarray      # (B, M) bool: copters that flew this step (not lost before it)
+    newly_lost: np.ndarray  # (B, M) bool: copters lost during this step
 
 
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
@@ -127,7 +129,9 @@ class Simulator:
             ring_head=np.zeros(B, dtype=np.int64), msg_pos=z(B, M, M, D),
             msg_vel=z(B, M, M, D), msg_time=np.full((B, M, M), -np.inf),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M, M), bool),
-            rngs=[None] * B)
+            alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
+            fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
+            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)), rngs=[None] * B)
         self.reset_flocks(st, np.arange(B), seeds, pos, vel)
         return st
 
@@ -168,6 +172,7 @@ class Simulator:
             st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
             st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
             u[b] = g.random((2, M, M))
+            self._set_faults(st, b, self._draw_faults(g))
         st.tick[idx] = 0
         st.fix_pos[idx] = st.pos[idx] + st.gps_err_pos[idx]
         st.fix_vel[idx] = st.vel[idx] + st.gps_err_vel[idx]
@@ -183,10 +188,82 @@ class Simulator:
         mask[idx] = True
         self._broadcast(st, mask, u[:, 0], u[:, 1])
         self._merge(st, mask)
-        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
-        if self.M > self.N and not c.target.leader_collides:
-            st.colliding[idx, self.N:] = False
-            st.colliding[idx, :, self.N:] = False
+        st.alive[idx] = ~self._fault_masks(st, self.time(st))["lost"][idx]
+        pairs = self._counted_pairs(st.alive)[idx]
+        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision) & pairs
+
+    # ----------------------------------------------------------------- faults
+    def _draw_faults(self, g: np.random.Generator) -> list:
+        """This flock's faults: the scheduled ones, then the random ones (drawn only when
+        asked for, so flocks without random faults keep their random streams)."""
+        f, N, D = self.cfg.faults, self.N, self.D
+        kind = {k: i for i, k in enumerate(FAULT_KINDS)}
+        out = [(a, kind[k], s, e) for a, k, s, e in f.faults]
+        n_lost = int(round(f.fault_lost_fraction * N))
+        if n_lost:
+            out += [(int(a), kind["lost"], f.fault_lost_at, math.inf) for a in g.permutation(N)[:n_lost]]
+        T = self.cfg.max_seconds
+        for name, rate in (("radio_off", f.fault_rate_radio), ("gps", f.fault_rate_gps),
+                           ("lost", f.fault_rate_lost)):
+            if rate <= 0:
+                continue
+            counts = g.poisson(rate * T, N)
+            agents = np.repeat(np.arange(N), counts)
+            starts = g.uniform(0.0, T, agents.size)
+            ends = starts + g.exponential(f.fault_duration, agents.size)
+            if name == "lost":
+                first = {}
+                for a, s in zip(agents, starts):
+                    first[a] = min(first.get(a, math.inf), s)
+                out += [(int(a), kind["lost"], float(s), math.inf) for a, s in first.items()]
+                continue
+            kinds = ([kind["radio_off"]] * agents.size if name == "radio_off" else
+                     np.where(g.random(agents.size) < 0.5, kind["gps_jump"], kind["gps_freeze"]))
+            out += [(int(a), int(k), float(s), float(e)) for a, k, s, e in zip(agents, kinds, starts, ends)]
+        jumps = g.standard_normal((len(out), D)) if any(k == kind["gps_jump"] for _, k, _, _ in out) \
+            else np.zeros((len(out), D))
+        jumps *= f.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True), 1e-12)
+        return [(a, k, s, e, j) for (a, k, s, e), j in zip(out, jumps)]
+
+    def _set_faults(self, st: SimState, b: int, faults: list) -> None:
+        """Store flock ``b``'s faults, growing the padded fault arrays when needed."""
+        F = st.fault_start.shape[1]
+        if len(faults) > F:
+            grow = len(faults) - F
+            st.fault_agent = np.pad(st.fault_agent, ((0, 0), (0, grow)))
+            st.fault_kind = np.pad(st.fault_kind, ((0, 0), (0, grow)))
+            st.fault_start = np.pad(st.fault_start, ((0, 0), (0, grow)), constant_values=np.inf)
+            st.fault_end = np.pad(st.fault_end, ((0, 0), (0, grow)), constant_values=np.inf)
+            st.fault_jump = np.pad(st.fault_jump, ((0, 0), (0, grow), (0, 0)))
+        st.fault_start[b] = np.inf  # padding: never starts
+        st.fault_end[b] = np.inf
+        for i, (a, k, s, e, j) in enumerate(faults):
+            st.fault_agent[b, i], st.fault_kind[b, i] = a, k
+            st.fault_start[b, i], st.fault_end[b, i], st.fault_jump[b, i] = s, e, j
+
+    def _fault_masks(self, st: SimState, t: np.ndarray) -> dict:
+        """Per kind, (B, M) bool of the copters with that fault active at times ``t`` (B,);
+        and ``"jump"``, the (B, M, D) GPS offset in force."""
+        B, M = st.pos.shape[:2]
+        if st.fault_start.shape[1] == 0:
+            none = np.zeros((B, M), bool)
+            return {**{k: none for k in FAULT_KINDS}, "jump": None}
+        tt = t[:, None] + 1e-9
+        active = (st.fault_start <= tt) & (tt < st.fault_end)                  # (B, F)
+        onehot = st.fault_agent[..., None] == np.arange(M)                      # (B, F, M)
+        out = {k: (onehot & (active & (st.fault_kind == i))[..., None]).any(1)
+               for i, k in enumerate(FAULT_KINDS)}
+        jumping = onehot & (active & (st.fault_kind == FAULT_KINDS.index("gps_jump")))[..., None]
+        out["jump"] = np.einsum("bfm,bfd->bmd", jumping.astype(float), st.fault_jump) \
+            if jumping.any() else None
+        return out
+
+    def _counted_pairs(self, flying: np.ndarray) -> np.ndarray:
+        """(B, M, M) bool: pairs whose near passes count as collisions."""
+        ok = flying.copy()
+        if self.M > self.N and not self.cfg.target.leader_collides:  # the leader flies above
+            ok[:, self.N:] = False
+        return ok[:, :, None] & ok[:, None, :]
 
     def _start_center(self) -> np.ndarray:
         c = self.cfg
@@ -235,54 +312,75 @@ class Simulator:
         rows = np.arange(B)
 
         pos0 = st.pos.copy()
+        faults = self._fault_masks(st, self.time(st))       # held for the decision
+        flying = ~faults["lost"]
+        if not flying.all():  # lost copters have landed: they stay where they are
+            st.vel *= flying[..., None]
+            noise = noise * flying[:, None, :, None]
+        silent = faults["radio_off"] | ~flying
         inv_tau, a_max = 1.0 / c.physics.tau_ctrl, c.physics.a_max
         for s in range(self.n_sub):
             acc = (v_cmd - st.vel - st.gps_err_vel) * inv_tau
             an = np.sqrt(np.einsum("bmd,bmd->bm", acc, acc))[..., None]
-            acc *= np.minimum(1.0, a_max / np.maximum(an, 1e-300))
+            acc *= np.minimum(1.0, a_max / np.maximum(an, 1e-300)) * flying[..., None]
             st.vel += acc * h + noise[:, s]
             st.pos += st.vel * h
             st.tick += 1
             gps = st.tick % self.gps_ticks == 0
             if gps.any():
-                self._gps_fix(st, gps, gps_xi[rows, np.minimum(n_gps, self.n_gps_max - 1)])
+                self._gps_fix(st, gps, gps_xi[rows, np.minimum(n_gps, self.n_gps_max - 1)],
+                              faults["gps_freeze"], faults["jump"])
                 n_gps += gps
             bc = st.tick % self.comm_ticks == 0
             if bc.any():
                 j = np.minimum(n_bc, self.n_bc_max - 1)
-                self._broadcast(st, bc, u_loss[rows, j], u_jit[rows, j])
+                self._broadcast(st, bc, u_loss[rows, j], u_jit[rows, j], silent)
                 n_bc += bc
 
         everyone = np.ones(B, bool)
         self._merge(st, everyone)
         self._outages(st, u_out)
         touched, fraction, entered = metrics.segment_collisions(pos0, st.pos, c.r_collision)
-        st.colliding = metrics.collision_matrix(st.pos, c.r_collision)
-        if self.M > self.N and not c.target.leader_collides:  # the leader flies above
-            for a in (touched, fraction, entered, st.colliding):
-                a[:, self.N:, :] = 0
-                a[:, :, self.N:] = 0
-        return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered)
+        pairs = self._counted_pairs(flying)
+        touched &= pairs
+        entered &= pairs
+        fraction *= pairs
+        alive = ~self._fault_masks(st, self.time(st))["lost"]
+        st.colliding = metrics.collision_matrix(st.pos, c.r_collision) & self._counted_pairs(alive)
+        newly_lost = st.alive & ~alive
+        st.alive = alive
+        return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered,
+                        flying=flying, newly_lost=newly_lost)
 
     # ---------------------------------------------------------------- sensing
-    def _gps_fix(self, st: SimState, mask: np.ndarray, xi: np.ndarray) -> None:
-        """Advance the GPS error of the flocks in ``mask`` and take a new fix."""
+    def _gps_fix(self, st: SimState, mask: np.ndarray, xi: np.ndarray,
+                 frozen: np.ndarray | None = None, jump: np.ndarray | None = None) -> None:
+        """Advance the GPS error of the flocks in ``mask`` and take a new fix; ``frozen``
+        (B, M) receivers keep their last fix, ``jump`` (B, M, D) offsets the new one."""
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
         m = _rows(mask, 3)
         st.gps_err_pos = np.where(m, ap * st.gps_err_pos + bp * xi[:, 0], st.gps_err_pos)
         st.gps_err_vel = np.where(m, av * st.gps_err_vel + bv * xi[:, 1], st.gps_err_vel)
-        st.fix_pos = np.where(m, st.pos + st.gps_err_pos, st.fix_pos)
+        if frozen is not None and frozen.any():
+            m = m & ~frozen[..., None]
+        new_pos = st.pos + st.gps_err_pos if jump is None else st.pos + st.gps_err_pos + jump
+        st.fix_pos = np.where(m, new_pos, st.fix_pos)
         st.fix_vel = np.where(m, st.vel + st.gps_err_vel, st.fix_vel)
         st.fix_time = np.where(mask, self.time(st), st.fix_time)
 
-    def _broadcast(self, st: SimState, mask: np.ndarray, u_loss: np.ndarray, u_jit: np.ndarray) -> None:
-        """Every copter of the flocks in ``mask`` broadcasts its latest fix."""
+    def _broadcast(self, st: SimState, mask: np.ndarray, u_loss: np.ndarray, u_jit: np.ndarray,
+                   silent: np.ndarray | None = None) -> None:
+        """Every copter of the flocks in ``mask`` broadcasts its latest fix; ``silent``
+        (B, M) copters neither send nor receive."""
         r = self.cfg.radio
         idx = np.flatnonzero(mask)
         t = self.time(st)[idx]
         d = metrics.pair_distances(st.pos[idx])            # [b, receiver, sender]
         delivered = (d <= r.comm_range) & self._offdiag
         delivered &= (st.outage_until[idx] <= t[:, None])[:, None, :]
+        if silent is not None and silent.any():
+            quiet = silent[idx]
+            delivered &= ~quiet[:, :, None] & ~quiet[:, None, :]
         if r.packet_loss > 0:
             p = r.packet_loss * (d / self._loss_distance) ** r.packet_loss_exponent
             delivered &= u_loss[idx] >= p

@@ -35,6 +35,12 @@ class SimState:
     msg_time: np.ndarray      # (B, M, M) fix time of that message; -inf = none yet
     outage_until: np.ndarray  # (B, M) radio silent while time < outage_until
     colliding: np.ndarray     # (B, M, M) bool: pair within r_collision at the last check
+    alive: np.ndarray         # (B, M) bool: not lost (faults)
+    fault_agent: np.ndarray   # (B, F) int: copter of each fault (padded faults never start)
+    fault_kind: np.ndarray    # (B, F) int: index into config.FAULT_KINDS
+    fault_start: np.ndarray   # (B, F) s
+    fault_end: np.ndarray     # (B, F) s
+    fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
     rngs: list                # B numpy Generators, one per flock
 
     @property
