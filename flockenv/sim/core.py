@@ -382,7 +382,8 @@ class Simulator:
             quiet = silent[idx]
             delivered &= ~quiet[:, :, None] & ~quiet[:, None, :]
         if r.packet_loss > 0:
-            p = r.packet_loss * (d / self._loss_distance) ** r.packet_loss_exponent
+            p = r.packet_loss if r.packet_loss_exponent == 0 else \
+                r.packet_loss * (d / max(self._loss_distance, 1e-9)) ** r.packet_loss_exponent
             delivered &= u_loss[idx] >= p
         arrival = st.fix_time[idx, None, None] + r.comm_delay + (2 * u_jit[idx] - 1) * r.comm_jitter
         arrival = np.where(delivered, np.maximum(arrival, t[:, None, None]), np.inf)
