@@ -190,3 +190,12 @@ def test_faulty_runs_are_deterministic():
         steps = fly(env, 150, baselines.VasarhelyiPolicy(env))
         runs.append([(s[1], s[2]) for s in steps])
     assert runs[0] == runs[1]
+
+
+def test_compare_takes_a_fault_setting(capsys):
+    from flockenv.cli import main
+
+    assert main(["compare", "vasarhelyi", "pretrained", "--episodes", "2", "--set", "max_seconds=20",
+                 "--set", "fault_lost_fraction=0.3", "--set", "fault_lost_at=5"]) == 0
+    out = capsys.readouterr().out
+    assert "| pretrained |" in out and "| vasarhelyi |" in out

@@ -85,7 +85,8 @@ def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
             config = make_config(scenario, **{**(overrides or {}), **setting})
             for p in policies:
                 r = evaluate(p, config, episodes, seed)
-                rows.append({**setting, "policy": r["policy"], "metrics": r["metrics"]})
+                rows.append({**setting, "policy": r["policy"], "metrics": r["metrics"],
+                             "config": config.to_dict()})
                 bar.update(1)
     return {"scenario": scenario, "grid": {n: list(grid[n]) for n in names}, "episodes": episodes,
             "seed": seed, "overrides": overrides or {}, "versions": versions(), "rows": rows}
