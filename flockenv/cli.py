@@ -6,6 +6,7 @@
     flock train --timesteps 10000000      PPO with parameter sharing
     flock reproduce all --quick           the paper's figures with the analytic law
     flock rollout --policy vasarhelyi     fly a scripted policy
+    flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flock scenarios | flock config S      list scenarios, print a validated config
 """
 
@@ -144,6 +145,60 @@ def _sweep_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _simulate(args) -> int:
+    """``flock simulate``: fly one episode of a policy; write an animation and / or a trace."""
+    from tqdm import tqdm
+
+    from flockenv.render import AnimationWriter, Renderer, TraceWriter
+    from training.policy import load_policy
+
+    if not (args.gif or args.mp4 or args.trace):
+        raise ValueError("simulate needs at least one output: --gif FILE, --mp4 FILE or --trace FILE")
+    if args.every < 1:
+        raise ValueError(f"--every must be >= 1 (got {args.every})")
+    overrides = parse_overrides(args.set)
+    if args.seconds is not None:
+        overrides["max_seconds"] = args.seconds
+    cfg = make_config(args.scenario, **overrides)
+    env = flockenv.parallel_env(config=cfg)
+    policy = load_policy(args.policy, cfg, seed=args.seed)
+    fps = 1.0 / (cfg.physics.dt_decision * args.every) if args.fps is None else args.fps  # real time
+    # Writers first, so that a missing encoder fails before the flight.
+    movies = [AnimationWriter(path, fps) for path in (args.gif, args.mp4) if path]
+    renderer = Renderer(env.core, size=args.size, links=not args.no_links) if movies else None
+    trace = TraceWriter(args.trace, env.core) if args.trace else None
+
+    def record(step: int) -> None:
+        if trace is not None:
+            trace.add()
+        if movies and step % args.every == 0:
+            frame = renderer.frame()
+            for m in movies:
+                m.append(frame)
+
+    obs, _ = env.reset(seed=args.seed)
+    record(0)
+    with tqdm(total=cfg.n_steps, desc=f"simulate {args.policy}", unit="step") as bar:
+        while env.agents:  # to the time limit, or until every copter is lost
+            obs, _, _, _, infos = env.step(policy.act({a: obs[a] for a in env.agents}))
+            bar.update()
+            record(bar.n)
+    for out in [*movies, *([trace] if trace else [])]:
+        out.close()
+    ep = next((info["episode"] for info in infos.values() if "episode" in info), None)
+    if ep is not None:
+        print(f"{args.scenario}, {args.policy}, seed {args.seed}, {ep['seconds']:g} s: "
+              f"Φ {ep['phi_mean']:.3f}, collisions {ep['collision_events']}")
+    for path in (args.gif, args.mp4):
+        if path:
+            frames = bar.n // args.every + 1
+            print(f"{path}: {frames} frames at {fps:g} fps "
+                  f"({fps * cfg.physics.dt_decision * args.every:g}x real time)")
+    if trace is not None:
+        print(f"{args.trace}: {trace.rows} rows")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flock", description="Delayed, noisy quadcopter flocks.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -161,6 +216,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--json", metavar="FILE", help="also write the results, config and versions")
+
+    p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace")
+    p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
+    p.add_argument("--policy", default="vasarhelyi",
+                   help="vasarhelyi, random, zero, pretrained, or a run folder")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="seconds of flight (default: the scenario's max_seconds)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
+    p.add_argument("--gif", metavar="FILE", help="write an animated GIF")
+    p.add_argument("--mp4", metavar="FILE", help="write an MP4 (needs imageio-ffmpeg)")
+    p.add_argument("--trace", metavar="FILE",
+                   help="write every step's true and GPS-measured states as CSV")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="draw every K-th step")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frames per second of the animation (default: real time)")
+    p.add_argument("--size", type=int, default=480, help="frame width and height in pixels")
+    p.add_argument("--no-links", action="store_true", help="do not draw the communication links")
 
     p = sub.add_parser("train", help="train a shared policy with PPO (needs the train extra)")
     p.add_argument("--scenario", default="flocking")
@@ -220,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 with open(args.json, "w") as f:
                     json.dump(res, f, indent=2)
+        elif args.command == "simulate":
+            return _simulate(args)
         elif args.command == "train":
             from training.train import TrainArgs, train
 

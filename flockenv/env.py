@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -91,8 +92,10 @@ class FlockEnv(ParallelEnv):
 
     ## Episode End
     Truncation after ``max_seconds`` of simulated time (``max_seconds /
-    dt_decision`` steps).  There is no termination: collisions are counted, not
-    resolved, and do not end the episode.
+    dt_decision`` steps).  Collisions are counted, not resolved, and do not end the
+    episode.  An agent terminates only when a ``lost`` fault takes its copter out
+    (``faults``, ``fault_lost_fraction``, ``fault_rate_lost``): it then leaves
+    ``env.agents`` with ``infos[agent]["lost"] = True`` and its teammates fly on.
 
     ## Arguments
     ``parallel_env(scenario="flocking", render_mode=None, config=None, **overrides)``:
@@ -110,9 +113,21 @@ class FlockEnv(ParallelEnv):
 
     ``state()`` returns the true positions then the true velocities of all agents,
     agent-major, flattened (``2 * n_agents * dim`` floats).
+
+    ## Rendering
+    ``render_mode="rgb_array"``: ``render()`` returns a 480 x 480 x 3 uint8 top-down
+    frame of the true state (arena, obstacles, target and path, copters with velocity
+    arrows, collision circles, communication links, a readout of time, Phi and
+    collisions), drawn by ``env.renderer``, a :class:`flockenv.render.Renderer` whose
+    ``world_to_pixel`` gives the mapping.  ``render_mode="human"`` shows the same
+    frame in a window (pygame, or an interactive matplotlib backend) at each
+    ``render()`` call, paced to real time, and returns None; without a display the
+    constructor raises ``ValueError``.  ``env.render_links = False`` hides the
+    communication links.  With ``render_mode=None``, ``render()`` warns and returns None.
     """
 
-    metadata = {"name": "flockenv_v0", "render_modes": [], "is_parallelizable": True}
+    metadata = {"name": "flockenv_v0", "render_modes": ["rgb_array", "human"], "render_fps": 5,
+                "is_parallelizable": True}
 
     def __init__(self, scenario: str = "flocking", render_mode: str | None = None,
                  config: FlockConfig | None = None, **overrides):
@@ -128,6 +143,16 @@ class FlockEnv(ParallelEnv):
         self.render_mode = render_mode
         self.config = config
         self.core = BatchedFlock(config, batch_size=1)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / config.physics.dt_decision}
+        self.render_links = True   # draw the communication links
+        self.renderer = self._window = None
+        if render_mode is not None:
+            from flockenv import render
+
+            self.renderer = render.Renderer(self.core)
+            if render_mode == "human":
+                self._window = render.HumanWindow(f"flockenv: {config.scenario}",
+                                                  self.metadata["render_fps"])
         self.obs_layout = dict(self.core.layout)
         n, d = config.n_agents, config.physics.dim
         self.possible_agents = [f"drone_{i}" for i in range(n)]
@@ -192,22 +217,26 @@ class FlockEnv(ParallelEnv):
         self._obs = obs
         flock = {k: v[0].item() for k, v in tr.metrics.items()}
         truncated = bool(tr.truncated[0])
-        summary = self.core.stats.summary(0) if truncated else None
+        agents, ix = self.agents, self._index
+        lost = {a: bool(tr.terminated[0, ix[a]]) for a in agents}
+        last = truncated or all(lost.values())
+        summary = self.core.stats.summary(0) if last else None
         infos = {}
-        for i, a in enumerate(self.agents):
+        for a in agents:
+            i = ix[a]
             info = dict(flock)
             info["agent_collisions"] = int(tr.agent_collisions[0, i])
             info["reward_terms"] = {k: float(v[0, i]) for k, v in tr.terms.items()}
+            if lost[a]:
+                info["lost"] = True
             if summary is not None:
                 info["episode"] = dict(summary)
             infos[a] = info
-        agents = self.agents
-        rewards = {a: float(tr.reward[0, i]) for i, a in enumerate(agents)}
-        terminations = {a: False for a in agents}
-        truncations = {a: truncated for a in agents}
+        rewards = {a: float(tr.reward[0, ix[a]]) for a in agents}
+        terminations = lost
+        truncations = {a: truncated and not lost[a] for a in agents}
         observations = self._dict(obs)
-        if truncated:
-            self.agents = []
+        self.agents = [] if truncated else [a for a in agents if not lost[a]]
         return observations, rewards, terminations, truncations, infos
 
     def _actions(self, actions) -> np.ndarray:
@@ -218,11 +247,15 @@ class FlockEnv(ParallelEnv):
         if unknown:
             raise ValueError(f"unknown agent(s) {unknown!r} in actions; live agents are "
                              f"drone_0 ... drone_{len(self.possible_agents) - 1}")
+        gone = [a for a in actions if a not in self.agents]
+        if gone:
+            raise ValueError(f"agent(s) {gone!r} are no longer flying (lost); act only for "
+                             "env.agents")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
         d = self.config.physics.dim
-        out = np.empty((len(self.possible_agents), d))
+        out = np.zeros((len(self.possible_agents), d))
         for a in self.agents:
             try:
                 x = np.asarray(actions[a], dtype=np.float64)
@@ -253,7 +286,7 @@ class FlockEnv(ParallelEnv):
         return a[None]
 
     def _dict(self, obs: np.ndarray) -> dict:
-        return {a: obs[i] for i, a in enumerate(self.agents)}
+        return {a: obs[self._index[a]] for a in self.agents}
 
     def observe(self, agent):
         return self._obs[self._index[self._check_agent(agent)]]
@@ -265,10 +298,22 @@ class FlockEnv(ParallelEnv):
         return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()])
 
     def render(self):
+        """The frame of the true state (``rgb_array``), or show it (``human``; returns None)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; make the env with "
+                                  "render_mode='rgb_array' or 'human' to get frames")
+            return None
+        if self._obs is None:
+            raise RuntimeError("render() called before reset(); call reset() first")
+        frame = self.renderer.frame(0, links=self.render_links)
+        if self._window is None:
+            return frame
+        self._window.show(frame)
         return None
 
     def close(self):
-        pass
+        if self._window is not None:
+            self._window.close()
 
 
 def parallel_env(scenario: str = "flocking", render_mode: str | None = None,

@@ -501,7 +501,7 @@ def test_numpy_integer_seed_accepted():
     same(a.reset(seed=np.int64(17)), b.reset(seed=17))
 
 
-@pytest.mark.parametrize("mode", ["rgb_array", "human", "ansi"])
+@pytest.mark.parametrize("mode", ["ansi", "rgb", "RGB_ARRAY"])
 def test_unsupported_render_mode(mode):
     with pytest.raises(ValueError, match="render_mode") as err:
         make(render_mode=mode)
