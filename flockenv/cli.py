@@ -81,8 +81,10 @@ def parse_grid(items: list[str]) -> dict:
     return grid
 
 
-def _write_json(path, doc) -> None:
+def _write_json(path, doc, args) -> None:
+    """Write ``doc`` with the command line that made it, so it can be made again."""
     if path:
+        doc = {"command": "flock " + " ".join(args.argv), **doc}
         with open(path, "w") as f:
             json.dump(doc, f, indent=2, default=float)
 
@@ -98,7 +100,7 @@ def _policy_command(args) -> int:
         doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides)
         names = list(grid)
         print(_sweep_table(doc))
-        _write_json(args.json, doc)
+        _write_json(args.json, doc, args)
         if args.plot:
             x = grid[names[0]]
             panels = {"Φ": {}, "collision events": {}}
@@ -120,7 +122,7 @@ def _policy_command(args) -> int:
     print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
           f" (mean ± 95% CI)")
     print(format_table(doc["results"]))
-    _write_json(args.json, doc)
+    _write_json(args.json, doc, args)
     if getattr(args, "plot", None):
         labels = [r["policy"] for r in doc["results"]]
         metrics = {name: (np.array([r["metrics"][k]["mean"] for r in doc["results"]]),
@@ -279,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
 
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if args.command == "scenarios":
             for name in list_scenarios():
@@ -290,9 +293,7 @@ def main(argv: list[str] | None = None) -> int:
             res = run_rollout(args.scenario, args.policy, args.episodes, args.seed,
                           parse_overrides(args.set))
             _print_rollout(res)
-            if args.json:
-                with open(args.json, "w") as f:
-                    json.dump(res, f, indent=2)
+            _write_json(args.json, res, args)
         elif args.command == "simulate":
             return _simulate(args)
         elif args.command == "train":

@@ -149,7 +149,9 @@ def test_cli_compare_and_sweep_write_tables_json_and_plots(tmp_path, capsys):
                  "--json", str(js), "--plot", str(png)]) == 0
     out = capsys.readouterr().out
     assert "| vasarhelyi |" in out and png.exists()
-    assert json.loads(js.read_text())["config"]["max_seconds"] == 6.0
+    saved = json.loads(js.read_text())
+    assert saved["config"]["max_seconds"] == 6.0 and saved["seed"] == 0
+    assert saved["command"].startswith("flock compare vasarhelyi random") and "numpy" in saved["versions"]
     js, png = tmp_path / "s.json", tmp_path / "s.png"
     assert main(["sweep", "vasarhelyi", "zero", "--param", "comm_delay=0,1", "--episodes", "2",
                  "--set", "max_seconds=6", "--json", str(js), "--plot", str(png)]) == 0
