@@ -189,8 +189,10 @@ class Simulator:
         self._broadcast(st, mask, u[:, 0], u[:, 1])
         self._merge(st, mask)
         st.alive[idx] = ~self._fault_masks(st, self.time(st))["lost"][idx]
-        pairs = self._counted_pairs(st.alive)[idx]
-        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision) & pairs
+        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
+        pairs = self._counted_pairs(st.alive)
+        if pairs is not None:
+            st.colliding[idx] &= pairs[idx]
 
     # ----------------------------------------------------------------- faults
     def _draw_faults(self, g: np.random.Generator) -> list:
@@ -258,10 +260,13 @@ class Simulator:
             if jumping.any() else None
         return out
 
-    def _counted_pairs(self, flying: np.ndarray) -> np.ndarray:
-        """(B, M, M) bool: pairs whose near passes count as collisions."""
+    def _counted_pairs(self, flying: np.ndarray) -> np.ndarray | None:
+        """(B, M, M) bool: pairs whose near passes count as collisions; None: all of them."""
+        hidden_leader = self.M > self.N and not self.cfg.target.leader_collides
+        if flying.all() and not hidden_leader:
+            return None
         ok = flying.copy()
-        if self.M > self.N and not self.cfg.target.leader_collides:  # the leader flies above
+        if hidden_leader:  # the leader flies above the flock
             ok[:, self.N:] = False
         return ok[:, :, None] & ok[:, None, :]
 
@@ -342,11 +347,15 @@ class Simulator:
         self._outages(st, u_out)
         touched, fraction, entered = metrics.segment_collisions(pos0, st.pos, c.r_collision)
         pairs = self._counted_pairs(flying)
-        touched &= pairs
-        entered &= pairs
-        fraction *= pairs
+        if pairs is not None:
+            touched &= pairs
+            entered &= pairs
+            fraction *= pairs
         alive = ~self._fault_masks(st, self.time(st))["lost"]
-        st.colliding = metrics.collision_matrix(st.pos, c.r_collision) & self._counted_pairs(alive)
+        st.colliding = metrics.collision_matrix(st.pos, c.r_collision)
+        pairs = self._counted_pairs(alive)
+        if pairs is not None:
+            st.colliding &= pairs
         newly_lost = st.alive & ~alive
         st.alive = alive
         return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered,
