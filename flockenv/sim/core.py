@@ -315,6 +315,10 @@ class Simulator:
         n_gps = np.zeros(B, np.int64)
         n_bc = np.zeros(B, np.int64)
         rows = np.arange(B)
+        # the GPS and radio schedule of this decision: (n_sub, B) masks, and which substeps have any
+        ticks = st.tick[None, :] + np.arange(1, self.n_sub + 1)[:, None]
+        gps_at, bc_at = ticks % self.gps_ticks == 0, ticks % self.comm_ticks == 0
+        gps_any, bc_any = gps_at.any(axis=1).tolist(), bc_at.any(axis=1).tolist()
 
         pos0 = st.pos.copy()
         faults = self._fault_masks(st, self.time(st))       # held for the decision
@@ -331,13 +335,13 @@ class Simulator:
             st.vel += acc * h + noise[:, s]
             st.pos += st.vel * h
             st.tick += 1
-            gps = st.tick % self.gps_ticks == 0
-            if gps.any():
+            if gps_any[s]:
+                gps = gps_at[s]
                 self._gps_fix(st, gps, gps_xi[rows, np.minimum(n_gps, self.n_gps_max - 1)],
                               faults["gps_freeze"], faults["jump"])
                 n_gps += gps
-            bc = st.tick % self.comm_ticks == 0
-            if bc.any():
+            if bc_any[s]:
+                bc = bc_at[s]
                 j = np.minimum(n_bc, self.n_bc_max - 1)
                 self._broadcast(st, bc, u_loss[rows, j], u_jit[rows, j], silent)
                 n_bc += bc

@@ -1,0 +1,259 @@
+"""Environment throughput, one table: ``python benchmarks/throughput.py [--quick]``.
+
+Rows (random actions unless stated; medians of ``--repeats`` runs, each case in a
+fresh process so its peak memory is its own):
+
+1. the PettingZoo env, one flock of 10, default scenario (noise, GPS and delay on);
+2. the SB3 VecEnv, flocks of 10, B = 1, 32, 1024;
+3. a scripted rollout, the Vásárhelyi law flying the env: N = 10 (default) and
+   N = 100 (fig8 settings), as a real-time factor;
+4. large flocks, one env, N = 1,000 and 10,000, radio range-limited;
+5. the share of PPO training wall time spent stepping the environment.
+
+Peers (VMAS, PettingZoo MPE2) run beside ours when they are importable; they are
+never dependencies.  To measure them, install them into a separate environment::
+
+    python -m venv /tmp/peers && . /tmp/peers/bin/activate
+    pip install torch==2.13.0 && pip install -e . vmas mpe2 && python benchmarks/throughput.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import resource
+import statistics
+import sys
+import time
+
+import numpy as np
+
+
+def _peak_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _timed(step, n: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        step()
+    return time.perf_counter() - t0
+
+
+def case_pettingzoo(n_steps: int) -> dict:
+    import flockenv
+
+    env = flockenv.parallel_env("flocking", max_seconds=1e6)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 2) for a in env.possible_agents} for _ in range(64)]
+    k = iter(range(10**9))
+    wall = _timed(lambda: env.step(acts[next(k) % 64]), n_steps)
+    return {"agent_steps": 10 * n_steps, "sim_agent_seconds": 10 * n_steps * 0.2, "wall": wall}
+
+
+def case_vecenv(n_steps: int, flocks: int) -> dict:
+    import flockenv
+
+    venv = flockenv.make_vec_env("flocking", num_envs=flocks, max_seconds=1e6)
+    venv.seed(0)
+    venv.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (8, venv.num_envs, 2))
+    k = iter(range(10**9))
+    wall = _timed(lambda: venv.step(actions[next(k) % 8]), n_steps)
+    return {"agent_steps": venv.num_envs * n_steps, "sim_agent_seconds": venv.num_envs * n_steps * 0.2,
+            "wall": wall}
+
+
+def case_scripted(n_steps: int, scenario: str) -> dict:
+    import baselines
+    import flockenv
+    from flockenv.engine import BatchedFlock
+
+    cfg = flockenv.make_config(scenario, max_seconds=1e6)
+    core = BatchedFlock(cfg)
+    obs = core.reset([0])
+    policy = baselines.VasarhelyiPolicy(cfg)
+    n = cfg.n_agents
+
+    def step():
+        nonlocal obs
+        obs = core.step(policy.act_batch(obs[0])[None]).obs
+
+    wall = _timed(step, n_steps)
+    return {"agent_steps": n * n_steps, "sim_agent_seconds": n * n_steps * 0.2, "wall": wall,
+            "real_time_factor": n_steps * cfg.physics.dt_decision / wall}
+
+
+def case_large(n_steps: int, n_agents: int) -> dict:
+    import flockenv
+    from flockenv.engine import BatchedFlock
+
+    cfg = flockenv.make_config("flocking", n_agents=n_agents, max_seconds=1e6, comm_range=40.0,
+                               n_neighbors=16, arena_size=10.0 * np.sqrt(n_agents) * 2,
+                               init_spacing=10.0)
+    core = BatchedFlock(cfg)
+    core.reset([0])
+    zero = np.zeros((1, n_agents, 2))
+    wall = _timed(lambda: core.step(zero), n_steps)
+    return {"agent_steps": n_agents * n_steps, "sim_agent_seconds": n_agents * n_steps * 0.2,
+            "wall": wall, "ms_per_step": 1e3 * wall / n_steps}
+
+
+def case_ppo_share(timesteps: int) -> dict:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import flockenv
+    from training.train import TrainArgs
+
+    torch.set_num_threads(1)
+    a = TrainArgs()
+    venv = flockenv.make_vec_env("flocking", num_envs=a.num_envs)
+    spent = [0.0]
+    inner = venv.step_wait
+
+    def timed_step_wait():
+        t0 = time.perf_counter()
+        out = inner()
+        spent[0] += time.perf_counter() - t0
+        return out
+
+    venv.step_wait = timed_step_wait
+    env = VecNormalize(venv, gamma=a.gamma)
+    model = PPO("MlpPolicy", env, n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs,
+                learning_rate=a.learning_rate, gamma=a.gamma, gae_lambda=a.gae_lambda,
+                policy_kwargs={"net_arch": list(a.net_arch), "log_std_init": a.log_std_init},
+                seed=0, device="cpu")
+    t0 = time.perf_counter()
+    model.learn(timesteps)
+    wall = time.perf_counter() - t0
+    return {"agent_steps": timesteps, "sim_agent_seconds": timesteps * 0.2, "wall": wall,
+            "env_share": spent[0] / wall}
+
+
+def case_vmas(n_steps: int, envs: int) -> dict:
+    import torch
+    import vmas
+
+    torch.set_num_threads(1)
+    env = vmas.make_env("flocking", num_envs=envs, device="cpu", continuous_actions=True, n_agents=10)
+    env.reset()
+    acts = [torch.rand(envs, 2) * 2 - 1 for _ in range(10)]
+    wall = _timed(lambda: env.step(acts), n_steps)
+    return {"agent_steps": 10 * envs * n_steps, "sim_agent_seconds": 10 * envs * n_steps * 0.1,
+            "wall": wall}
+
+
+def case_mpe2(n_steps: int) -> dict:
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=10, max_cycles=10**9, continuous_actions=True)
+    env.reset(seed=0)
+    wall = _timed(lambda: env.step({a: env.action_space(a).sample() for a in env.agents}), n_steps)
+    return {"agent_steps": 10 * n_steps, "sim_agent_seconds": 10 * n_steps * 0.1, "wall": wall}
+
+
+CASES = {
+    "pettingzoo N=10": (case_pettingzoo, dict(n_steps=2000)),
+    "vecenv N=10 B=1": (case_vecenv, dict(n_steps=2000, flocks=1)),
+    "vecenv N=10 B=32": (case_vecenv, dict(n_steps=300, flocks=32)),
+    "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=10, flocks=1024)),
+    "scripted N=10": (case_scripted, dict(n_steps=1000, scenario="flocking")),
+    "scripted N=100 (fig8)": (case_scripted, dict(n_steps=200, scenario="fig8")),
+    "one env N=1,000": (case_large, dict(n_steps=3, n_agents=1000)),
+    "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
+    "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
+    "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
+    "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=10, envs=1024)),
+    "peer: MPE2 simple_spread N=10": (case_mpe2, dict(n_steps=2000)),
+}
+
+#: Cases not run, and why: the dense radio tables are (N, N) per ring slot.
+SKIPPED = {
+    "one env N=10,000": "dense (N, N) radio and message tables: ~9 GB per flock at N = 10,000 "
+                        "(10 ring slots x 10^8 float64); needs neighbour lists",
+}
+
+
+def _worker(name: str, kwargs: dict, queue) -> None:
+    try:
+        fn, _ = CASES[name]
+        out = fn(**kwargs)
+        out["peak_mib"] = _peak_mib()
+        queue.put(out)
+    except ImportError as e:
+        queue.put({"skipped": f"not installed ({e.name})"})
+    except Exception as e:  # report and carry on with the other rows
+        queue.put({"skipped": f"{type(e).__name__}: {e}"})
+
+
+def run_case(name: str, kwargs: dict) -> dict:
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_worker, args=(name, kwargs, queue))
+    proc.start()
+    out = queue.get()
+    proc.join()
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="one repeat, fewer steps")
+    parser.add_argument("--only", nargs="*", help="run only the cases whose name contains these")
+    parser.add_argument("--json", help="write the table as JSON")
+    args = parser.parse_args()
+    repeats = 1 if args.quick else args.repeats
+    rows = {}
+    for name, (_, kwargs) in CASES.items():
+        if args.only and not any(s in name for s in args.only):
+            continue
+        if args.quick:
+            kwargs = {k: max(1, v // 4) if k in ("n_steps", "timesteps") and isinstance(v, int) else v
+                      for k, v in kwargs.items()}
+        runs = [run_case(name, kwargs) for _ in range(repeats)]
+        if "skipped" in runs[0]:
+            rows[name] = {"skipped": runs[0]["skipped"]}
+        else:
+            med = lambda key: statistics.median(r[key] for r in runs if key in r)  # noqa: E731
+            rows[name] = {"agent_steps_per_s": statistics.median(r["agent_steps"] / r["wall"] for r in runs),
+                          "sim_agent_s_per_s": statistics.median(r["sim_agent_seconds"] / r["wall"]
+                                                                 for r in runs),
+                          "peak_mib": med("peak_mib")}
+            for extra in ("real_time_factor", "ms_per_step", "env_share"):
+                if extra in runs[0]:
+                    rows[name][extra] = med(extra)
+        print(f"  {name}: {rows[name]}", file=sys.stderr)
+    for name, why in SKIPPED.items():
+        if not args.only or any(s in name for s in args.only):
+            rows[name] = {"skipped": why}
+    print(f"| case | agent-steps/s | sim agent-s / s | other | peak MiB |")
+    print("|---|---|---|---|---|")
+    for name, r in rows.items():
+        if "skipped" in r:
+            print(f"| {name} | – | – | skipped: {r['skipped']} | – |")
+            continue
+        other = []
+        if "real_time_factor" in r:
+            other.append(f"{r['real_time_factor']:.0f}x real time")
+        if "ms_per_step" in r:
+            other.append(f"{r['ms_per_step']:.0f} ms / step")
+        if "env_share" in r:
+            other.append(f"env {100 * r['env_share']:.0f} % of training time")
+        print(f"| {name} | {r['agent_steps_per_s']:,.0f} | {r['sim_agent_s_per_s']:,.0f} | "
+              f"{', '.join(other)} | {r['peak_mib']:.0f} |")
+    print(f"\n(medians of {repeats} run(s) per case, each in a fresh process)")
+    if args.json:
+        from flockenv.provenance import versions
+
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "repeats": repeats, "versions": versions()}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
