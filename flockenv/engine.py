@@ -53,14 +53,15 @@ def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, 
     c, N = sim.cfg, sim.N
     x, v = st.pos[:, :N], st.vel[:, :N]
     mask = alive_mask(st, N)
+    dist = data.dist[:, :N, :N]
     iu = np.triu_indices(sim.M, 1)
-    nn_mean, nn_std = metrics.nearest_neighbor_stats(x, mask)
-    _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range, mask)
+    nn_mean, nn_std = metrics.nearest_neighbor_stats(x, mask, dist=dist)
+    _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range, mask, dist=dist)
     return {
         "time": sim.time(st).astype(float),
         "n_alive": st.alive[:, :N].sum(-1),
         "phi": metrics.velocity_correlation(v, mask),
-        "phi_local": metrics.local_velocity_correlation(x, v, c.phi_radius, mask=mask),
+        "phi_local": metrics.local_velocity_correlation(x, v, c.phi_radius, mask=mask, dist=dist),
         "collisions": data.entered[:, iu[0], iu[1]].sum(-1),
         "in_collision": st.colliding[:, iu[0], iu[1]].sum(-1),
         "collision_time": data.fraction[:, iu[0], iu[1]].sum(-1) * c.physics.dt_decision,
@@ -164,7 +165,7 @@ class BatchedFlock:
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
         N = self.N
         exits = metrics.arena_exits(st.pos[:, :N], self.sim.arena, alive_mask(st, N))
-        terms = reward_terms(self.sim, st, data.touched, exits[2])
+        terms = reward_terms(self.sim, st, data.touched, exits[2], data.dist[:, :N, :N])
         flying = data.flying[:, :N]
         if not flying.all():  # a copter lost before this step earns nothing
             terms = {k: v * flying for k, v in terms.items()}

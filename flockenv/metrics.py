@@ -9,8 +9,12 @@ there are none). They include the velocity correlation of eq. 10 and the inner
 plus nearest-neighbour, collision and cluster statistics. Conventions used
 throughout: a mean over an empty set (of pairs, neighbours or agents) is 0.0,
 agents slower than ``eps`` have a zero unit velocity, and no function returns
-NaN or inf except :func:`nearest_neighbor_distances` for ``N < 2``.
+NaN or inf except :func:`nearest_neighbor_distances` for ``N < 2``.  Functions
+that need pair distances accept ``dist=``, a precomputed :func:`pair_distances`
+of ``x``, so several metrics of one state share one computation.
 """
+
+import functools
 
 import numpy as np
 
@@ -39,14 +43,25 @@ def _as_states(a, name):
     return a
 
 
+@functools.lru_cache(maxsize=32)
 def _offdiag(n):
-    """Bool ``(n, n)``: True off the diagonal."""
-    return ~np.eye(n, dtype=bool)
+    """Bool ``(n, n)``: True off the diagonal (cached, read-only)."""
+    m = ~np.eye(n, dtype=bool)
+    m.flags.writeable = False
+    return m
 
 
+@functools.lru_cache(maxsize=32)
 def _upper(n):
-    """Bool ``(n, n)``: True strictly above the diagonal (pairs i < j)."""
-    return np.triu(np.ones((n, n), dtype=bool), k=1)
+    """Bool ``(n, n)``: True strictly above the diagonal (pairs i < j; cached, read-only)."""
+    m = np.triu(np.ones((n, n), dtype=bool), k=1)
+    m.flags.writeable = False
+    return m
+
+
+def _distances(x, dist):
+    """``dist`` if given (a precomputed :func:`pair_distances` of ``x``), else computed."""
+    return pair_distances(x) if dist is None else dist
 
 
 def _pair_dots(u):
@@ -134,7 +149,7 @@ def pair_distances(x):
     return np.sqrt(np.sum(diff * diff, axis=-1))
 
 
-def agent_velocity_correlation(x, v, radius, *, mask=None):
+def agent_velocity_correlation(x, v, radius, *, mask=None, dist=None):
     """Per-agent mean velocity alignment with its neighbours within ``radius``.
 
     Parameters
@@ -155,14 +170,14 @@ def agent_velocity_correlation(x, v, radius, *, mask=None):
     """
     u = unit_vectors(v)
     n = u.shape[-2]
-    adj = (pair_distances(x) < radius) & _offdiag(n)
+    adj = (_distances(x, dist) < radius) & _offdiag(n)
     adj = _mask_pairs(adj, mask)
     total = np.sum(np.where(adj, _pair_dots(u), 0.0), axis=-1)
     count = adj.sum(axis=-1)
     return np.where(count > 0, total / np.maximum(count, 1), 0.0)
 
 
-def local_velocity_correlation(x, v, radius, return_count=False, mask=None):
+def local_velocity_correlation(x, v, radius, return_count=False, mask=None, dist=None):
     """Local velocity correlation: the inner (one time step) average of eq. 11.
 
     Mean of ``vhat_i . vhat_j`` over unordered pairs ``i < j`` with
@@ -188,7 +203,7 @@ def local_velocity_correlation(x, v, radius, return_count=False, mask=None):
     """
     u = unit_vectors(v)
     n = u.shape[-2]
-    adj = _mask_pairs((pair_distances(x) < radius) & _upper(n), mask)
+    adj = _mask_pairs((_distances(x, dist) < radius) & _upper(n), mask)
     total = np.sum(np.where(adj, _pair_dots(u), 0.0), axis=(-2, -1))
     count = adj.sum(axis=(-2, -1))
     value = np.asarray(np.where(count > 0, total / np.maximum(count, 1), 0.0))
@@ -197,7 +212,7 @@ def local_velocity_correlation(x, v, radius, return_count=False, mask=None):
     return value
 
 
-def nearest_neighbor_distances(x, mask=None):
+def nearest_neighbor_distances(x, mask=None, dist=None):
     """Distance from each agent to its nearest other agent.
 
     Parameters
@@ -217,11 +232,11 @@ def nearest_neighbor_distances(x, mask=None):
     if n < 2:
         return np.full(x.shape[:-1], np.inf)
     d = np.where(_mask_pairs(np.broadcast_to(_offdiag(n), x.shape[:-2] + (n, n)), mask),
-                 pair_distances(x), np.inf)
+                 _distances(x, dist), np.inf)
     return d.min(axis=-1)
 
 
-def nearest_neighbor_stats(x, mask=None):
+def nearest_neighbor_stats(x, mask=None, dist=None):
     """Mean and population std over agents of the nearest-neighbour distance.
 
     This is the inter-agent distance quantity of the paper's Fig. 6.
@@ -241,7 +256,7 @@ def nearest_neighbor_stats(x, mask=None):
     if x.shape[-2] < 2:
         zero = np.zeros(x.shape[:-2])
         return zero, zero.copy()
-    nn = nearest_neighbor_distances(x, mask)
+    nn = nearest_neighbor_distances(x, mask, dist)
     if mask is None:
         return np.asarray(nn.mean(axis=-1)), np.asarray(nn.std(axis=-1))
     m = np.asarray(mask, bool)
@@ -254,7 +269,7 @@ def nearest_neighbor_stats(x, mask=None):
     return np.asarray(np.where(enough, mean, 0.0)), np.asarray(np.where(enough, np.sqrt(var), 0.0))
 
 
-def collision_matrix(x, r):
+def collision_matrix(x, r, dist=None):
     """Pairs of agents closer than ``r``.
 
     Parameters
@@ -270,7 +285,7 @@ def collision_matrix(x, r):
         Symmetric, False on the diagonal.
     """
     x = _as_states(x, "x")
-    return (pair_distances(x) < r) & _offdiag(x.shape[-2])
+    return (_distances(x, dist) < r) & _offdiag(x.shape[-2])
 
 
 def count_collisions(x, r):
@@ -359,7 +374,7 @@ def segment_collisions(x0, x1, r):
     return touched, fraction, entered
 
 
-def clusters(x, radius, mask=None):
+def clusters(x, radius, mask=None, dist=None):
     """Connected components of the graph linking agents closer than ``radius``.
 
     Computed by vectorised min-label propagation: ``labels = min(labels, min
@@ -397,7 +412,7 @@ def clusters(x, radius, mask=None):
         zero = np.zeros(lead, dtype=np.int64)
         return np.zeros(lead + (0,), dtype=np.int64), zero, zero.copy()
 
-    adj = (pair_distances(x) < radius) & _offdiag(n)
+    adj = (_distances(x, dist) < radius) & _offdiag(n)
     adj = np.broadcast_to(_mask_pairs(adj, alive), lead + (n, n))
     idx = np.arange(n, dtype=np.int64)
     sentinel = n  # larger than any real label; masked agents keep it

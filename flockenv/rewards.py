@@ -28,15 +28,17 @@ __all__ = ["REWARD_TERMS", "reward_terms"]
 REWARD_TERMS = ("phi", "collision", "wall", "speed", "target")
 
 
-def reward_terms(sim, st, touched: np.ndarray, outside_distance: np.ndarray) -> dict[str, np.ndarray]:
-    """Each term of :data:`REWARD_TERMS` as a (B, N) array (already weighted)."""
+def reward_terms(sim, st, touched: np.ndarray, outside_distance: np.ndarray,
+                 dist: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Each term of :data:`REWARD_TERMS` as a (B, N) array (already weighted); ``dist``
+    are the agents' true pair distances, if already computed."""
     c, N = sim.cfg, sim.N
     w = c.reward
     x, v = st.pos[:, :N], st.vel[:, :N]
     alive = st.alive[:, :N]
     mask = None if alive.all() else alive  # lost copters are nobody's neighbours
     terms = {
-        "phi": w.w_phi * metrics.agent_velocity_correlation(x, v, c.phi_radius, mask=mask),
+        "phi": w.w_phi * metrics.agent_velocity_correlation(x, v, c.phi_radius, mask=mask, dist=dist),
         "collision": -w.w_collision * touched[:, :N].sum(axis=-1),
         "wall": -w.w_wall * outside_distance / c.obs.obs_pos_scale,
         "speed": -w.w_speed * np.abs(np.linalg.norm(v, axis=-1) - c.task.v_flock) / c.physics.v_max,

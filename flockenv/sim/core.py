@@ -51,6 +51,7 @@ class StepData:
     touched: np.ndarray     # (B, M, M) bool: pair was in collision during the step
     fraction: np.ndarray    # (B, M, M) share of the step the pair spent in collision
     entered: np.ndarray     # (B, M, M) bool: a collision event happened in the step
+    dist: np.ndarray        # (B, M, M) true pair distances at the end of the step
     flying: np.ndarray      # (B, M) bool: copters that flew this step (not lost before it)
     newly_lost: np.ndarray  # (B, M) bool: copters lost during this step
 
@@ -356,14 +357,15 @@ class Simulator:
             entered &= pairs
             fraction *= pairs
         alive = ~self._fault_masks(st, self.time(st))["lost"]
-        st.colliding = metrics.collision_matrix(st.pos, c.r_collision)
+        dist = metrics.pair_distances(st.pos)
+        st.colliding = metrics.collision_matrix(st.pos, c.r_collision, dist=dist)
         pairs = self._counted_pairs(alive)
         if pairs is not None:
             st.colliding &= pairs
         newly_lost = st.alive & ~alive
         st.alive = alive
         return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered,
-                        flying=flying, newly_lost=newly_lost)
+                        dist=dist, flying=flying, newly_lost=newly_lost)
 
     # ---------------------------------------------------------------- sensing
     def _gps_fix(self, st: SimState, mask: np.ndarray, xi: np.ndarray,
