@@ -38,6 +38,7 @@ import numpy as np
 
 from flockenv import metrics
 from flockenv.config import FAULT_KINDS, FlockConfig
+from flockenv.sim import kernels
 from flockenv.sim.state import SimState
 
 __all__ = ["Simulator", "StepData"]
@@ -70,11 +71,6 @@ def _start_array(name: str, a, shape: tuple) -> np.ndarray:
     return a
 
 
-def _rows(mask: np.ndarray, ndim: int) -> np.ndarray:
-    """Reshape a (B,) mask to broadcast over an array of ``ndim`` dims."""
-    return mask.reshape((-1,) + (1,) * (ndim - 1))
-
-
 class Simulator:
     """Batched dynamics, sensing and radio for ``batch_size`` flocks of one config."""
 
@@ -103,7 +99,6 @@ class Simulator:
         M, D = self.M, self.D
         self._n_normal = self.n_sub * M * D + self.n_gps_max * 2 * M * D
         self._n_uniform = self.n_bc_max * 2 * M * M + 2 * M
-        self._offdiag = ~np.eye(M, dtype=bool)
         self._loss_distance = r.packet_loss_distance or r.comm_range
         g = c.gps
         p = self.gps_ticks * self.h
@@ -112,6 +107,7 @@ class Simulator:
                        g.gps_vel_sigma * math.sqrt(1 - self._gps_a[1] ** 2))
         self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
+        self._no_jump = np.zeros((self.B, M, D))
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:
@@ -187,9 +183,16 @@ class Simulator:
         st.outage_until[idx] = -np.inf
         mask = np.zeros(self.B, bool)
         mask[idx] = True
-        self._broadcast(st, mask, u[:, 0], u[:, 1])
+        faults = self._fault_masks(st, self.time(st))
+        silent = faults["radio_off"] | faults["lost"]
+        r = c.radio
+        for b in idx:  # every copter broadcasts its first fix at t = 0
+            kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
+                              silent, u[b, 0], u[b, 1], r.comm_range, r.comm_delay, r.comm_jitter,
+                              r.packet_loss, self._loss_distance, r.packet_loss_exponent,
+                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_head)
         self._merge(st, mask)
-        st.alive[idx] = ~self._fault_masks(st, self.time(st))["lost"][idx]
+        st.alive[idx] = ~faults["lost"][idx]
         st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
         pairs = self._counted_pairs(st.alive)
         if pairs is not None:
@@ -313,39 +316,23 @@ class Simulator:
         u_loss = uniform[:, :k].reshape(B, self.n_bc_max, M, M)
         u_jit = uniform[:, k:2 * k].reshape(B, self.n_bc_max, M, M)
         u_out = uniform[:, 2 * k:].reshape(B, 2, M)
-        n_gps = np.zeros(B, np.int64)
-        n_bc = np.zeros(B, np.int64)
-        rows = np.arange(B)
-        # the GPS and radio schedule of this decision: (n_sub, B) masks, and which substeps have any
-        ticks = st.tick[None, :] + np.arange(1, self.n_sub + 1)[:, None]
-        gps_at, bc_at = ticks % self.gps_ticks == 0, ticks % self.comm_ticks == 0
-        gps_any, bc_any = gps_at.any(axis=1).tolist(), bc_at.any(axis=1).tolist()
-
         pos0 = st.pos.copy()
         faults = self._fault_masks(st, self.time(st))       # held for the decision
         flying = ~faults["lost"]
         if not flying.all():  # lost copters have landed: they stay where they are
             st.vel *= flying[..., None]
-            noise = noise * flying[:, None, :, None]
         silent = faults["radio_off"] | ~flying
-        inv_tau, a_max = 1.0 / c.physics.tau_ctrl, c.physics.a_max
-        for s in range(self.n_sub):
-            acc = (v_cmd - st.vel - st.gps_err_vel) * inv_tau
-            an = np.sqrt(np.einsum("bmd,bmd->bm", acc, acc))[..., None]
-            acc *= np.minimum(1.0, a_max / np.maximum(an, 1e-300)) * flying[..., None]
-            st.vel += acc * h + noise[:, s]
-            st.pos += st.vel * h
-            st.tick += 1
-            if gps_any[s]:
-                gps = gps_at[s]
-                self._gps_fix(st, gps, gps_xi[rows, np.minimum(n_gps, self.n_gps_max - 1)],
-                              faults["gps_freeze"], faults["jump"])
-                n_gps += gps
-            if bc_any[s]:
-                bc = bc_at[s]
-                j = np.minimum(n_bc, self.n_bc_max - 1)
-                self._broadcast(st, bc, u_loss[rows, j], u_jit[rows, j], silent)
-                n_bc += bc
+        jump = faults["jump"] if faults["jump"] is not None else self._no_jump
+        r = c.radio
+        (ap, av), (bp, bv) = self._gps_a, self._gps_b
+        kernels.substeps(
+            st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
+            st.fix_time, st.tick, noise, gps_xi, u_loss, u_jit, flying, silent,
+            faults["gps_freeze"], jump, st.outage_until, h, 1.0 / c.physics.tau_ctrl,
+            c.physics.a_max, self.gps_ticks, self.comm_ticks, ap, bp, av, bv, r.comm_range,
+            r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
+            r.packet_loss_exponent, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
+            st.ring_head)
 
         everyone = np.ones(B, bool)
         self._merge(st, everyone)
@@ -368,47 +355,6 @@ class Simulator:
                         dist=dist, flying=flying, newly_lost=newly_lost)
 
     # ---------------------------------------------------------------- sensing
-    def _gps_fix(self, st: SimState, mask: np.ndarray, xi: np.ndarray,
-                 frozen: np.ndarray | None = None, jump: np.ndarray | None = None) -> None:
-        """Advance the GPS error of the flocks in ``mask`` and take a new fix; ``frozen``
-        (B, M) receivers keep their last fix, ``jump`` (B, M, D) offsets the new one."""
-        (ap, av), (bp, bv) = self._gps_a, self._gps_b
-        m = _rows(mask, 3)
-        st.gps_err_pos = np.where(m, ap * st.gps_err_pos + bp * xi[:, 0], st.gps_err_pos)
-        st.gps_err_vel = np.where(m, av * st.gps_err_vel + bv * xi[:, 1], st.gps_err_vel)
-        if frozen is not None and frozen.any():
-            m = m & ~frozen[..., None]
-        new_pos = st.pos + st.gps_err_pos if jump is None else st.pos + st.gps_err_pos + jump
-        st.fix_pos = np.where(m, new_pos, st.fix_pos)
-        st.fix_vel = np.where(m, st.vel + st.gps_err_vel, st.fix_vel)
-        st.fix_time = np.where(mask, self.time(st), st.fix_time)
-
-    def _broadcast(self, st: SimState, mask: np.ndarray, u_loss: np.ndarray, u_jit: np.ndarray,
-                   silent: np.ndarray | None = None) -> None:
-        """Every copter of the flocks in ``mask`` broadcasts its latest fix; ``silent``
-        (B, M) copters neither send nor receive."""
-        r = self.cfg.radio
-        idx = np.flatnonzero(mask)
-        t = self.time(st)[idx]
-        d = metrics.pair_distances(st.pos[idx])            # [b, receiver, sender]
-        delivered = (d <= r.comm_range) & self._offdiag
-        delivered &= (st.outage_until[idx] <= t[:, None])[:, None, :]
-        if silent is not None and silent.any():
-            quiet = silent[idx]
-            delivered &= ~quiet[:, :, None] & ~quiet[:, None, :]
-        if r.packet_loss > 0:
-            p = r.packet_loss if r.packet_loss_exponent == 0 else \
-                r.packet_loss * (d / max(self._loss_distance, 1e-9)) ** r.packet_loss_exponent
-            delivered &= u_loss[idx] >= p
-        arrival = st.fix_time[idx, None, None] + r.comm_delay + (2 * u_jit[idx] - 1) * r.comm_jitter
-        arrival = np.where(delivered, np.maximum(arrival, t[:, None, None]), np.inf)
-        slot = st.ring_head[idx]
-        st.ring_arrival[slot, idx] = arrival
-        st.ring_pos[slot, idx] = st.fix_pos[idx]
-        st.ring_vel[slot, idx] = st.fix_vel[idx]
-        st.ring_time[slot, idx] = st.fix_time[idx]
-        st.ring_head[idx] = (slot + 1) % self.L
-
     def _merge(self, st: SimState, mask: np.ndarray) -> None:
         """Each receiver keeps, per sender, the newest fix that has arrived by now."""
         idx = np.flatnonzero(mask)
