@@ -26,7 +26,8 @@ pairs in Python.  One decision step advances every flock of the batch by
 
 Every random number of flock ``b`` comes from its own generator ``state.rngs[b]``,
 drawn in one block per decision, so a flock's trajectory does not depend on the
-batch it runs in.
+batch it runs in.  Steps 1-3 run in the compiled loop of :mod:`flockenv.sim.kernels`;
+the rest is vectorised numpy.
 """
 
 from __future__ import annotations
