@@ -102,11 +102,11 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         order = np.take_along_axis(part, np.argsort(np.take_along_axis(dist, part, -1), -1), -1)
     else:
         order = np.argsort(dist, axis=-1, kind="stable")[..., :K]
-    ok = np.take_along_axis(valid, order, -1)                             # (B, N, K)
+    pick = (np.arange(B)[:, None, None], np.arange(N)[None, :, None], order)  # (B, N, K)
+    ok = valid[pick]
     okd = ok[..., None]
-    gp = np.take_along_axis(rel_p, order[..., None], 2)
-    gv = np.take_along_axis(rel_v, order[..., None], 2)
-    age = t[:, None, None] - np.take_along_axis(mt, order, -1)
+    gp, gv = rel_p[pick], rel_v[pick]
+    age = t[:, None, None] - mt[pick]
     out[..., layout["neighbor_rel_pos"]] = np.where(okd, gp / ps, 0.0).reshape(B, N, K * D)
     out[..., layout["neighbor_rel_vel"]] = np.where(okd, gv / vs, 0.0).reshape(B, N, K * D)
     out[..., layout["neighbor_age"]] = np.where(ok, age / ags, 0.0)
