@@ -12,6 +12,10 @@ class Policy(ABC):
 
     name = ""
 
+    def reset(self, seeds) -> None:
+        """Called by batched rollouts with the seed of each flock in the batch (rows of
+        ``act_batch`` are then flock-major); stateless policies ignore it."""
+
     @abstractmethod
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """(M, obs_dim) observations -> (M, dim) actions in [-1, 1]."""

@@ -13,6 +13,7 @@ class _BoxPolicy(Policy):
     def __init__(self, env_or_config, seed: int | None = None):
         cfg = getattr(env_or_config, "config", env_or_config)
         self.dim = cfg.physics.dim
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -23,11 +24,24 @@ class _BoxPolicy(Policy):
 
 
 class RandomPolicy(_BoxPolicy):
-    """Actions uniform in the box [-1, 1]^dim, from its own seeded generator."""
+    """Actions uniform in the box [-1, 1]^dim, from its own seeded generator.
+
+    In a batched rollout (after ``reset(seeds)``) each flock draws from its own
+    generator, seeded by the policy's seed and the flock's, so a flock's actions do
+    not depend on the batch it flies in.
+    """
 
     name = "random"
+    _flocks: list = []
+
+    def reset(self, seeds) -> None:
+        base = [] if self.seed is None else [int(self.seed)]
+        self._flocks = [np.random.default_rng([*base, int(s)]) for s in seeds]
 
     def _actions(self, m: int) -> np.ndarray:
+        if self._flocks and m % len(self._flocks) == 0:
+            n = m // len(self._flocks)
+            return np.concatenate([g.uniform(-1.0, 1.0, (n, self.dim)) for g in self._flocks])
         return self.rng.uniform(-1.0, 1.0, (m, self.dim))
 
 

@@ -97,7 +97,8 @@ def _policy_command(args) -> int:
     if args.command == "sweep":
         policies = args.policies or ["pretrained", "vasarhelyi", "random"]
         grid = parse_grid(args.param)
-        doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides)
+        doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides,
+                    backend=args.backend, address=args.address)
         names = list(grid)
         print(_sweep_table(doc))
         _write_json(args.json, doc, args)
@@ -247,6 +248,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
 
+    def backend_args(p):
+        p.add_argument("--backend", default="local", choices=["local", "ray"],
+                       help="run each (setting, seed) cell here or as a Ray task")
+        p.add_argument("--address", default=None,
+                       help="with --backend ray: join the Ray cluster at this address "
+                            "(default: start a local instance)")
+
     def policy_run_args(p, many: bool):
         if many:
             p.add_argument("policies", nargs="*", metavar="POLICY",
@@ -270,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",
                    help="a parameter and its values (give one or two)")
     p.add_argument("--plot", metavar="FILE", help="Φ and collisions against the parameter (PNG)")
+    backend_args(p)
 
     from flockenv.reproduce import EXPERIMENTS
 
@@ -279,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer seeds, shorter runs (about a minute)")
     p.add_argument("--out", default="reproduction", help="folder for the figures and results")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
+    backend_args(p)
 
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
@@ -309,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
             from flockenv.reproduce import reproduce
 
             doc = reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
-                            seeds=args.seeds)
+                            seeds=args.seeds, backend=args.backend, address=args.address)
             print((Path(args.out) / "results.md").read_text(), end="")
             print(f"figures, results.json and results.md in {args.out}/")
     except ValueError as e:

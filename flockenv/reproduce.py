@@ -262,12 +262,37 @@ def execute(run: Run, progress=None) -> Rollout:
                    progress=None if progress is None else (lambda _k: progress(step)))
 
 
-def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: int | None = None,
-              show_progress: bool = True) -> dict:
-    """Run the experiments ``which`` (ids of :data:`EXPERIMENTS`, or "all") and write the
-    figures, ``results.json`` and ``results.md`` into ``out``.  Returns the results dict."""
+def _execute_seed(cell) -> Rollout:
+    """A Ray cell: one seed of one run."""
+    run, seed = cell
+    return execute(Run(run.key, run.config, [seed], run.law, run.record))
+
+
+def _fly_all(plans: dict, backend: str, address, show_progress: bool) -> dict:
+    """Every run of every plan: {run key: Rollout}.  On Ray each (run, seed) is a task,
+    and the per-seed results are joined back into one batch per run."""
     from tqdm import tqdm
 
+    runs = [r for rs in plans.values() for r in rs]
+    if backend == "local":
+        total = sum(r.cost for r in runs)
+        with tqdm(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
+                  desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
+            return {r.key: execute(r, bar.update) for r in runs}
+    from flockenv.backends import run_cells
+
+    cells = [(r, s) for r in runs for s in r.seeds]
+    parts = iter(run_cells(_execute_seed, cells, backend, address, desc="reproduce",
+                           progress=show_progress))
+    return {r.key: Rollout.join([next(parts) for _ in r.seeds]) for r in runs}
+
+
+def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: int | None = None,
+              show_progress: bool = True, backend: str = "local", address: str | None = None) -> dict:
+    """Run the experiments ``which`` (ids of :data:`EXPERIMENTS`, or "all") and write the
+    figures, ``results.json`` and ``results.md`` into ``out``.  Returns the results dict.
+    ``backend="ray"`` runs every (setting, seed) as a Ray task (:mod:`flockenv.backends`);
+    the numbers are identical to the local backend's."""
     from flockenv.provenance import versions
 
     ids = list(EXPERIMENTS) if "all" in which else list(dict.fromkeys(which))
@@ -280,23 +305,19 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plans = {i: EXPERIMENTS[i][0](quick, k) for i in ids}
-    total = sum(r.cost for runs in plans.values() for r in runs)
     t0 = time.perf_counter()
+    done = _fly_all(plans, backend, address, show_progress)
     results: dict[str, dict] = {}
-    with tqdm(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
-              desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
-        for i, runs in plans.items():
-            bar.set_postfix_str(i)
-            done = {r.key: execute(r, bar.update) for r in runs}
-            res = EXPERIMENTS[i][1](done, out)
-            results[i] = {
-                "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
-                "values": res.values, "figure": res.figure,
-                "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
-                          "wall_seconds": done[r.key].wall_seconds} for r in runs],
-            }
+    for i, runs in plans.items():
+        res = EXPERIMENTS[i][1]({r.key: done[r.key] for r in runs}, out)
+        results[i] = {
+            "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
+            "values": res.values, "figure": res.figure,
+            "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
+                      "wall_seconds": done[r.key].wall_seconds} for r in runs],
+        }
     wall = time.perf_counter() - t0
-    doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall,
+    doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall, "backend": backend,
            "versions": versions(),
            "command": "flock reproduce " + " ".join(ids) + (" --quick" if quick else "")
                       + (f" --seeds {seeds}" if seeds is not None else "")}

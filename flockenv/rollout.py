@@ -31,6 +31,23 @@ class Rollout:
     velocities: np.ndarray | None = None  # (T + 1, B, M, D)
     extra: dict = field(default_factory=dict)
 
+    @classmethod
+    def join(cls, parts: list) -> "Rollout":
+        """One rollout of the batches of ``parts`` (same config, same length), in order."""
+        if len(parts) == 1:
+            return parts[0]
+
+        def cat(arrays, axis):
+            return None if arrays[0] is None else np.concatenate(arrays, axis=axis)
+
+        return cls(config=parts[0].config, seeds=[s for p in parts for s in p.seeds],
+                   times=parts[0].times,
+                   metrics={k: cat([p.metrics[k] for p in parts], 1) for k in parts[0].metrics},
+                   summaries=[s for p in parts for s in p.summaries],
+                   wall_seconds=sum(p.wall_seconds for p in parts),
+                   positions=cat([p.positions for p in parts], 1),
+                   velocities=cat([p.velocities for p in parts], 1))
+
     def summary_mean(self) -> dict:
         keys = self.summaries[0].keys()
         return {k: float(np.mean([s[k] for s in self.summaries])) for k in keys}
@@ -44,6 +61,8 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
     if not seeds:
         raise ValueError("seeds must hold at least one seed")
     core = BatchedFlock(config, batch_size=len(seeds))
+    if hasattr(policy, "reset"):
+        policy.reset(seeds)
     obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
     B, N, D, T = core.B, core.N, core.D, config.n_steps
     steps: dict[str, list] = {}

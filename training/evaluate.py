@@ -45,20 +45,29 @@ def confidence(values) -> tuple[float, float]:
     return float(x.mean()), float(half)
 
 
+def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int = 0) -> list[dict]:
+    """The episode summary of ``policy`` on each seed (one episode per seed); a random
+    policy is seeded with ``policy_seed``."""
+    return rollout(config, load_policy(policy, config, seed=policy_seed), list(seeds)).summaries
+
+
+def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float) -> dict:
+    per_episode = {k: [s[k] for s in summaries] for k in METRICS}
+    return {
+        "policy": policy_label(policy), "spec": policy, "episodes": len(summaries), "seed": seed,
+        "wall_seconds": wall,
+        "metrics": {k: dict(zip(("mean", "ci95"), confidence(v))) for k, v in per_episode.items()},
+        "per_episode": per_episode,
+    }
+
+
 def evaluate(policy: str, config: FlockConfig, episodes: int = 10, seed: int = 0) -> dict:
     """Fly ``episodes`` episodes of ``policy`` on seeds ``seed ...``; metrics with CIs."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
-    pol = load_policy(policy, config, seed=seed)
     t0 = time.perf_counter()
-    res = rollout(config, pol, range(seed, seed + episodes))
-    per_episode = {k: [s[k] for s in res.summaries] for k in METRICS}
-    return {
-        "policy": policy_label(policy), "spec": policy, "episodes": episodes, "seed": seed,
-        "wall_seconds": time.perf_counter() - t0,
-        "metrics": {k: dict(zip(("mean", "ci95"), confidence(v))) for k, v in per_episode.items()},
-        "per_episode": per_episode,
-    }
+    summaries = episode_summaries(policy, config, range(seed, seed + episodes), seed)
+    return _with_intervals(policy, summaries, seed, time.perf_counter() - t0)
 
 
 def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0) -> dict:
@@ -68,28 +77,46 @@ def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0) ->
             "seed": seed, "versions": versions(), "results": results}
 
 
+def _sweep_cell(cell) -> list[dict]:
+    """One cell of a sweep: (scenario, overrides, policy, seeds, base seed) -> summaries."""
+    scenario, overrides, policy, seeds, base = cell
+    return episode_summaries(policy, make_config(scenario, **overrides), seeds, base)
+
+
 def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
-          overrides: dict | None = None, progress: bool = True) -> dict:
-    """Each policy at every point of ``grid`` ({param: [values]}, one or two params)."""
-    from tqdm import tqdm
+          overrides: dict | None = None, progress: bool = True, backend: str = "local",
+          address: str | None = None) -> dict:
+    """Each policy at every point of ``grid`` ({param: [values]}, one or two params).
+
+    With ``backend="ray"`` every (point, policy, seed) cell is one Ray task (see
+    :mod:`flockenv.backends`); locally a (point, policy) flies all its seeds in one
+    batch.  Both give identical numbers: every episode depends only on its seed.
+    """
+    from flockenv.backends import run_cells
 
     if not 1 <= len(grid) <= 2:
         raise ValueError(f"a sweep takes one or two parameters (got {list(grid)})")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1 (got {episodes})")
     names = list(grid)
-    points = list(itertools.product(*(grid[n] for n in names)))
+    seeds = list(range(seed, seed + episodes))
+    chunks = [[s] for s in seeds] if backend == "ray" else [seeds]
+    settings = [dict(zip(names, point)) for point in itertools.product(*(grid[n] for n in names))]
+    configs = [make_config(scenario, **{**(overrides or {}), **s}) for s in settings]  # validate first
+    cells = [(scenario, {**(overrides or {}), **s}, p, c, seed) for s in settings for p in policies
+             for c in chunks]
+    t0 = time.perf_counter()
+    done = iter(run_cells(_sweep_cell, cells, backend, address, desc="sweep", progress=progress))
     rows = []
-    with tqdm(total=len(points) * len(policies), desc="sweep", disable=not progress,
-              mininterval=1.0) as bar:
-        for point in points:
-            setting = dict(zip(names, point))
-            config = make_config(scenario, **{**(overrides or {}), **setting})
-            for p in policies:
-                r = evaluate(p, config, episodes, seed)
-                rows.append({**setting, "policy": r["policy"], "metrics": r["metrics"],
-                             "config": config.to_dict()})
-                bar.update(1)
+    for setting, config in zip(settings, configs):
+        for p in policies:
+            summaries = [s for _ in chunks for s in next(done)]
+            r = _with_intervals(p, summaries, seed, 0.0)
+            rows.append({**setting, "policy": r["policy"], "metrics": r["metrics"],
+                         "per_episode": r["per_episode"], "config": config.to_dict()})
     return {"scenario": scenario, "grid": {n: list(grid[n]) for n in names}, "episodes": episodes,
-            "seed": seed, "overrides": overrides or {}, "versions": versions(), "rows": rows}
+            "seed": seed, "overrides": overrides or {}, "backend": backend,
+            "wall_seconds": time.perf_counter() - t0, "versions": versions(), "rows": rows}
 
 
 def format_table(results: list[dict], keys=tuple(METRICS)) -> str:

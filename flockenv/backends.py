@@ -1,0 +1,67 @@
+"""Where independent cells of work run: in this process, or as Ray tasks.
+
+``run_cells(fn, cells, backend="ray")`` runs ``fn(cell)`` for every cell and returns
+the results in the order of ``cells``, with a progress bar over finished cells.  On
+Ray each cell is a task: without ``address`` a local Ray instance is started (and
+stopped afterwards), with it the cluster at that address is joined.  A task that
+fails or whose worker dies is retried ``retries`` times; cells that still fail are
+reported together in one error, never left out of the results.  Ray is an optional
+extra (``pip install -e ".[ray]"``).
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["BACKENDS", "run_cells"]
+
+BACKENDS = ("local", "ray")
+
+
+def run_cells(fn, cells: list, backend: str = "local", address: str | None = None,
+              retries: int = 2, desc: str = "cells", progress: bool = True) -> list:
+    from tqdm import tqdm
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)} (got {backend!r})")
+    if address is not None and backend != "ray":
+        raise ValueError("address is only used with backend='ray'")
+    cells = list(cells)
+    bar = tqdm(total=len(cells), desc=desc, disable=not progress, mininterval=1.0, file=sys.stderr)
+    if backend == "local":
+        results = []
+        for cell in cells:
+            results.append(fn(cell))
+            bar.update(1)
+        bar.close()
+        return results
+
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("backend 'ray' needs Ray: pip install -e \".[ray]\"") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                 configure_logging=False)
+    try:
+        task = ray.remote(max_retries=retries, retry_exceptions=True)(fn)
+        refs = [task.remote(cell) for cell in cells]
+        where = {ref: i for i, ref in enumerate(refs)}
+        results, failed, pending = [None] * len(cells), {}, list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                try:
+                    results[where[ref]] = ray.get(ref)
+                except Exception as e:  # after its retries
+                    failed[where[ref]] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                bar.update(1)
+    finally:
+        bar.close()
+        if started:
+            ray.shutdown()
+    if failed:
+        lines = "; ".join(f"cell {i} {cells[i]!r}: {why}" for i, why in sorted(failed.items()))
+        raise RuntimeError(f"{len(failed)} of {len(cells)} cells failed after {retries} retries: {lines}")
+    return results
