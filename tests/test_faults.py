@@ -139,6 +139,7 @@ def test_analytic_flock_flies_on_when_30_percent_are_lost():
 
 
 def test_vec_env_lost_slot_terminates_once_then_spectates():
+    pytest.importorskip("stable_baselines3")
     venv = flockenv.make_vec_env(num_envs=2, max_seconds=4, faults=[(3, "lost", 2.0)])
     venv.seed(0)
     venv.reset()
@@ -193,6 +194,7 @@ def test_faulty_runs_are_deterministic():
 
 
 def test_compare_takes_a_fault_setting(capsys):
+    pytest.importorskip("stable_baselines3")  # the pretrained policy
     from flockenv.cli import main
 
     assert main(["compare", "vasarhelyi", "pretrained", "--episodes", "2", "--set", "max_seconds=20",
