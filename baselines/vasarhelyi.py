@@ -272,7 +272,7 @@ class VasarhelyiPolicy(Policy):
 
     def _line(self, rel, mask, com, r0):
         """Point between the two line neighbours along the fitted line, or the nearest end."""
-        N, D = self.N, self.D
+        N = self.N
         pts = np.concatenate([np.zeros_like(com)[:, None], rel], axis=1) - com[:, None]
         w = np.concatenate([np.ones((len(com), 1)), mask.astype(float)], axis=1)
         cov = np.einsum("mk,mkd,mke->mde", w, pts, pts)

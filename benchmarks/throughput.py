@@ -231,7 +231,7 @@ def main() -> int:
     for name, why in SKIPPED.items():
         if not args.only or any(s in name for s in args.only):
             rows[name] = {"skipped": why}
-    print(f"| case | agent-steps/s | sim agent-s / s | other | peak MiB |")
+    print("| case | agent-steps/s | sim agent-s / s | other | peak MiB |")
     print("|---|---|---|---|---|")
     for name, r in rows.items():
         if "skipped" in r:

@@ -5,7 +5,6 @@
     flock sweep --param comm_delay=0,1,2  policies across a parameter grid
     flock train --timesteps 10000000      PPO with parameter sharing
     flock reproduce all --quick           the paper's figures with the analytic law
-    flock rollout --policy vasarhelyi     fly a scripted policy
     flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flock scenarios | flock config S      list scenarios, print a validated config
 """
@@ -21,8 +20,6 @@ from pathlib import Path
 import numpy as np
 
 import flockenv
-from flockenv.provenance import versions
-from flockenv.rollout import rollout
 from flockenv.scenarios import list_scenarios, make_config, scenario_description
 
 def parse_overrides(items: list[str]) -> dict:
@@ -38,36 +35,6 @@ def parse_overrides(items: list[str]) -> dict:
             value = text  # a bare word such as ring
         out[key.strip()] = value
     return out
-
-
-def run_rollout(scenario: str, policy: str, episodes: int, seed: int, overrides: dict) -> dict:
-    """Fly ``episodes`` episodes (seeds ``seed, seed + 1, ...``) of a scripted policy."""
-    from baselines import make_policy
-
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1 (got {episodes})")
-    cfg = make_config(scenario, **overrides)
-    kwargs = {"seed": seed} if policy == "random" else {}
-    res = rollout(cfg, make_policy(policy, cfg, **kwargs), range(seed, seed + episodes))
-    keys = res.summaries[0].keys()
-    return {
-        "scenario": scenario, "policy": policy, "seed": seed, "episodes": episodes,
-        "config": cfg.to_dict(), "versions": versions(),
-        "wall_seconds": res.wall_seconds,
-        "real_time_factor": cfg.max_seconds * episodes / res.wall_seconds,
-        "episodes_summary": res.summaries,
-        "mean": res.summary_mean(),
-        "std": {k: float(np.std([s[k] for s in res.summaries])) for k in keys},
-    }
-
-
-def _print_rollout(res: dict) -> None:
-    print(f"scenario {res['scenario']}  policy {res['policy']}  episodes {res['episodes']}  "
-          f"seed {res['seed']}  ({res['wall_seconds']:.2f} s wall, "
-          f"{res['real_time_factor']:.0f}x real time)")
-    width = max(map(len, res["mean"]))
-    for k, m in res["mean"].items():
-        print(f"  {k:<{width}}  {m:12.4f}  ± {res['std'][k]:.4f}")
 
 
 def parse_grid(items: list[str]) -> dict:
@@ -212,14 +179,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", default="flocking")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
 
-    p = sub.add_parser("rollout", help="fly a scripted policy and print the episode metrics")
-    p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
-    p.add_argument("--policy", default="vasarhelyi", choices=["vasarhelyi", "random", "zero"])
-    p.add_argument("--episodes", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
-    p.add_argument("--json", metavar="FILE", help="also write the results, config and versions")
-
     p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace")
     p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
     p.add_argument("--policy", default="vasarhelyi",
@@ -270,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("evaluate", help="episode metrics of one policy")
     policy_run_args(p, many=False)
-    p = sub.add_parser("compare", help="several policies on identical seeds, with 95% CIs")
+    p = sub.add_parser("compare", help="several policies on identical seeds, with 95%% CIs")
     policy_run_args(p, many=True)
     p.add_argument("--plot", metavar="FILE", help="bar chart of the comparison (PNG)")
     p = sub.add_parser("sweep", help="policies across a grid of one or two parameters")
@@ -299,11 +258,6 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "config":
             cfg = make_config(args.scenario, **parse_overrides(args.set))
             print(json.dumps(cfg.to_dict(), indent=2))
-        elif args.command == "rollout":
-            res = run_rollout(args.scenario, args.policy, args.episodes, args.seed,
-                          parse_overrides(args.set))
-            _print_rollout(res)
-            _write_json(args.json, res, args)
         elif args.command == "simulate":
             return _simulate(args)
         elif args.command == "train":
@@ -318,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "reproduce":
             from flockenv.reproduce import reproduce
 
-            doc = reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
+            reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
                             seeds=args.seeds, backend=args.backend, address=args.address)
             print((Path(args.out) / "results.md").read_text(), end="")
             print(f"figures, results.json and results.md in {args.out}/")

@@ -105,7 +105,7 @@ def trajectory_periods(positions, times, phi, periods, *, arena=None, title="", 
         ax.set_title(f"{t0:.0f}-{t1:.0f} s", fontsize=10)
     ax = fig.add_subplot(2, 1, 2)
     ax.plot(times, phi, color="k", lw=0.8)
-    for t0, t1 in periods:
+    for t0, _ in periods:
         ax.axvline(t0, color="tab:blue", lw=0.6)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("Φ")

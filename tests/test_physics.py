@@ -66,7 +66,7 @@ def test_desired_speed_is_capped_at_v_max():
 
 
 def test_velocity_noise_has_diffusion_strength():
-    sigma, h = 0.5, 0.01
+    sigma = 0.5
     cfg = flockenv.make_config("flocking", n_agents=50, noise_sigma=sigma, tau_ctrl=1e9,
                                gps_sigma=0.0, gps_vel_sigma=0.0, arena_shape="none",
                                init_speed=0.0, dt_decision=1.0, max_seconds=10)

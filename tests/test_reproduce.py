@@ -85,3 +85,11 @@ def test_full_reproduction(tmp_path):
     # near 0.75 here, short of the paper's "high"; see the README)
     v = exp["fig8"]["values"]
     assert v["rise_from_1_r0"] > 0.3 and v["spread_beyond_3_r0"] < 0.1
+
+
+@pytest.mark.parametrize("argv", [["--help"], *([c, "--help"] for c in (
+    "scenarios", "config", "simulate", "train", "evaluate", "compare", "sweep", "reproduce"))])
+def test_every_help_page_renders(argv, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(argv)
+    assert done.value.code == 0 and "usage: flock" in capsys.readouterr().out

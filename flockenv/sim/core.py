@@ -49,7 +49,6 @@ __all__ = ["Simulator", "StepData"]
 class StepData:
     """What one decision step produced besides the new state."""
 
-    pos_start: np.ndarray   # (B, M, D) true positions at the start of the step
     touched: np.ndarray     # (B, M, M) bool: pair was in collision during the step
     fraction: np.ndarray    # (B, M, M) share of the step the pair spent in collision
     entered: np.ndarray     # (B, M, M) bool: a collision event happened in the step
@@ -305,7 +304,7 @@ class Simulator:
         ``st`` is updated in place (its arrays are owned by the state; use
         ``st.copy()`` to branch).  ``v_des`` is clipped to ``v_max`` in norm.
         """
-        B, M, D, N, h = self.B, self.M, self.D, self.N, self.h
+        B, M, D, h = self.B, self.M, self.D, self.h
         c = self.cfg
         v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
         normal = np.stack([g.standard_normal(self._n_normal) for g in st.rngs])
@@ -352,7 +351,7 @@ class Simulator:
             st.colliding &= pairs
         newly_lost = st.alive & ~alive
         st.alive = alive
-        return StepData(pos_start=pos0, touched=touched, fraction=fraction, entered=entered,
+        return StepData(touched=touched, fraction=fraction, entered=entered,
                         dist=dist, flying=flying, newly_lost=newly_lost)
 
     # ---------------------------------------------------------------- sensing
