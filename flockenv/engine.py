@@ -16,7 +16,7 @@ from flockenv import metrics
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout, observe
 from flockenv.rewards import REWARD_TERMS, reward_terms
-from flockenv.sim.core import Simulator, StepData
+from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS"]
 
@@ -48,32 +48,23 @@ def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, 
     """Flock metrics of one step, each (B,), from the true states.
 
     ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.  Lost
-    copters (faults) are left out of every metric.
+    copters (faults) are left out of every metric.  The pairwise ones come from the
+    simulator's pair pass (held to the :mod:`flockenv.metrics` definitions by the tests).
     """
-    c, N = sim.cfg, sim.N
-    x, v = st.pos[:, :N], st.vel[:, :N]
-    mask = alive_mask(st, N)
-    dist = data.dist[:, :N, :N]
-    iu = np.triu_indices(sim.M, 1)
-    nn_mean, nn_std = metrics.nearest_neighbor_stats(x, mask, dist=dist)
-    _, n_clusters, largest = metrics.clusters(x, c.radio.comm_range, mask, dist=dist)
-    return {
-        "time": sim.time(st).astype(float),
-        "n_alive": st.alive[:, :N].sum(-1),
-        "phi": metrics.velocity_correlation(v, mask),
-        "phi_local": metrics.local_velocity_correlation(x, v, c.phi_radius, mask=mask, dist=dist),
-        "collisions": data.entered[:, iu[0], iu[1]].sum(-1),
-        "in_collision": st.colliding[:, iu[0], iu[1]].sum(-1),
-        "collision_time": data.fraction[:, iu[0], iu[1]].sum(-1) * c.physics.dt_decision,
-        "agents_in_collision": data.touched[:, :N].any(-1).sum(-1),
-        "nn_mean": nn_mean,
-        "nn_std": nn_std,
+    N = sim.N
+    m = {"time": sim.time(st).astype(float), "n_alive": st.alive[:, :N].sum(-1)}
+    m.update(zip(PAIR_METRICS, data.flock.T))
+    m["n_clusters"] = m["n_clusters"].astype(np.int64)
+    m["largest_cluster"] = m["largest_cluster"].astype(np.int64)
+    m.update({
+        "collisions": data.events,
+        "in_collision": st.colliding.sum(-1) // 2,
+        "collision_time": data.pair_time * sim.cfg.physics.dt_decision,
+        "agents_in_collision": (data.touched[:, :N] > 0).sum(-1),
         "n_outside": exits[0],
         "max_outside": exits[1],
-        "n_clusters": n_clusters,
-        "largest_cluster": largest,
-        "mean_speed": metrics.mean_speed(v, mask),
-    }
+    })
+    return {k: m[k] for k in STEP_METRICS}
 
 
 def alive_mask(st, n_agents: int):
@@ -165,7 +156,7 @@ class BatchedFlock:
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
         N = self.N
         exits = metrics.arena_exits(st.pos[:, :N], self.sim.arena, alive_mask(st, N))
-        terms = reward_terms(self.sim, st, data.touched, exits[2], data.dist[:, :N, :N])
+        terms = reward_terms(self.sim, st, data, exits[2])
         flying = data.flying[:, :N]
         if not flying.all():  # a copter lost before this step earns nothing
             terms = {k: v * flying for k, v in terms.items()}
@@ -174,6 +165,6 @@ class BatchedFlock:
         self.steps += 1
         self.stats.add(m, reward, self.cfg.physics.dt_decision)
         return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=m,
-                          agent_collisions=data.touched[:, :N].sum(-1),
+                          agent_collisions=data.touched[:, :N],
                           truncated=self.steps >= self.cfg.n_steps,
                           terminated=data.newly_lost[:, :N], alive=st.alive[:, :N].copy())

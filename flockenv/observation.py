@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from flockenv.config import FlockConfig
+from flockenv.sim import kernels
 
 __all__ = ["obs_layout", "observe"]
 
@@ -92,25 +93,10 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return _without_lost(out, st, N)
-    mt = st.msg_time[:, :N, :N]
-    valid = mt > (t - c.radio.timeout)[:, None, None]
-    rel_p = st.msg_pos[:, :N, :N] - own_p[:, :, None]
-    rel_v = st.msg_vel[:, :N, :N] - own_v[:, :, None]
-    dist = np.where(valid, np.sqrt(np.einsum("bijd,bijd->bij", rel_p, rel_p)), np.inf)
-    if K < N - 1:
-        part = np.argpartition(dist, K - 1, axis=-1)[..., :K]
-        order = np.take_along_axis(part, np.argsort(np.take_along_axis(dist, part, -1), -1), -1)
-    else:
-        order = np.argsort(dist, axis=-1, kind="stable")[..., :K]
-    pick = (np.arange(B)[:, None, None], np.arange(N)[None, :, None], order)  # (B, N, K)
-    ok = valid[pick]
-    okd = ok[..., None]
-    gp, gv = rel_p[pick], rel_v[pick]
-    age = t[:, None, None] - mt[pick]
-    out[..., layout["neighbor_rel_pos"]] = np.where(okd, gp / ps, 0.0).reshape(B, N, K * D)
-    out[..., layout["neighbor_rel_vel"]] = np.where(okd, gv / vs, 0.0).reshape(B, N, K * D)
-    out[..., layout["neighbor_age"]] = np.where(ok, age / ags, 0.0)
-    out[..., layout["neighbor_mask"]] = ok
+    kernels.neighbor_slots(out, st.msg_pos, st.msg_vel, st.msg_time, own_p, own_v, t,
+                           c.radio.timeout, N, K, ps, vs, ags, layout["neighbor_rel_pos"].start,
+                           layout["neighbor_rel_vel"].start, layout["neighbor_age"].start,
+                           layout["neighbor_mask"].start)
     return _without_lost(out, st, N)
 
 

@@ -248,7 +248,7 @@ class Renderer:
                          else sim.path.position(sim.time(st)[b]))
         tips = self.world_to_pixel(xy + _project(st.vel[b]) * self.arrow_seconds)
         self._arrows(draw, px[alive], tips[alive])
-        self._copters(draw, px, alive, st.colliding[b].any(-1) & alive, n)
+        self._copters(draw, px, alive, (st.colliding[b] > 0) & alive, n)
         phi = float(metrics.velocity_correlation(st.vel[b, :n][alive[:n]]))
         events = int(flock.stats.sums["collision_events"][b])
         self._readout(draw, f"t {sim.time(st)[b]:.1f} s   Φ {phi:.2f}   collisions {events}")

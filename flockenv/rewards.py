@@ -21,25 +21,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from flockenv import metrics
 
 __all__ = ["REWARD_TERMS", "reward_terms"]
 
 REWARD_TERMS = ("phi", "collision", "wall", "speed", "target")
 
 
-def reward_terms(sim, st, touched: np.ndarray, outside_distance: np.ndarray,
-                 dist: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Each term of :data:`REWARD_TERMS` as a (B, N) array (already weighted); ``dist``
-    are the agents' true pair distances, if already computed."""
+def reward_terms(sim, st, data, outside_distance: np.ndarray) -> dict[str, np.ndarray]:
+    """Each term of :data:`REWARD_TERMS` as a (B, N) array (already weighted), from the
+    simulator's :class:`~flockenv.sim.core.StepData` of the step and the agents' distances
+    outside the flight area."""
     c, N = sim.cfg, sim.N
     w = c.reward
     x, v = st.pos[:, :N], st.vel[:, :N]
-    alive = st.alive[:, :N]
-    mask = None if alive.all() else alive  # lost copters are nobody's neighbours
     terms = {
-        "phi": w.w_phi * metrics.agent_velocity_correlation(x, v, c.phi_radius, mask=mask, dist=dist),
-        "collision": -w.w_collision * touched[:, :N].sum(axis=-1),
+        "phi": w.w_phi * data.phi_agent,  # lost copters are nobody's neighbours
+        "collision": -w.w_collision * data.touched[:, :N],
         "wall": -w.w_wall * outside_distance / c.obs.obs_pos_scale,
         "speed": -w.w_speed * np.abs(np.linalg.norm(v, axis=-1) - c.task.v_flock) / c.physics.v_max,
     }

@@ -26,8 +26,9 @@ pairs in Python.  One decision step advances every flock of the batch by
 
 Every random number of flock ``b`` comes from its own generator ``state.rngs[b]``,
 drawn in one block per decision, so a flock's trajectory does not depend on the
-batch it runs in.  Steps 1-3 run in the compiled loop of :mod:`flockenv.sim.kernels`;
-the rest is vectorised numpy.
+batch it runs in.  Steps 1-4 run in the compiled loops of :mod:`flockenv.sim.kernels`:
+the physics, GPS and broadcasts of a decision, the merge of arrived messages, and one
+pass over the pairs that also yields the flock metrics of the end state.
 """
 
 from __future__ import annotations
@@ -42,19 +43,26 @@ from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim import kernels
 from flockenv.sim.state import SimState
 
-__all__ = ["Simulator", "StepData"]
+__all__ = ["Simulator", "StepData", "PAIR_METRICS"]
 
 
 @dataclass
 class StepData:
-    """What one decision step produced besides the new state."""
+    """What one decision step produced besides the new state (pair results of the
+    compiled pair pass, :func:`flockenv.sim.kernels.pair_pass`)."""
 
-    touched: np.ndarray     # (B, M, M) bool: pair was in collision during the step
-    fraction: np.ndarray    # (B, M, M) share of the step the pair spent in collision
-    entered: np.ndarray     # (B, M, M) bool: a collision event happened in the step
-    dist: np.ndarray        # (B, M, M) true pair distances at the end of the step
+    touched: np.ndarray     # (B, M) int: copters each copter was in collision with during the step
+    events: np.ndarray      # (B,) int: collision events (a pair coming within r_collision)
+    pair_time: np.ndarray   # (B,) summed share of the step that pairs spent in collision
+    phi_agent: np.ndarray   # (B, N) each agent's mean alignment with neighbours within phi_radius
+    flock: np.ndarray       # (B, len(PAIR_METRICS)) flock metrics of the true end state
     flying: np.ndarray      # (B, M) bool: copters that flew this step (not lost before it)
     newly_lost: np.ndarray  # (B, M) bool: copters lost during this step
+
+
+#: The columns of ``StepData.flock`` (definitions in :mod:`flockenv.metrics`).
+PAIR_METRICS = ("phi", "phi_local", "nn_mean", "nn_std", "n_clusters", "largest_cluster",
+                "mean_speed")
 
 
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
@@ -125,7 +133,7 @@ class Simulator:
             ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
             ring_head=np.zeros(B, dtype=np.int64), msg_pos=z(B, M, M, D),
             msg_vel=z(B, M, M, D), msg_time=np.full((B, M, M), -np.inf),
-            outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M, M), bool),
+            outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
             fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)), rngs=[None] * B)
@@ -181,8 +189,6 @@ class Simulator:
         st.msg_pos[idx] = 0.0
         st.msg_vel[idx] = 0.0
         st.outage_until[idx] = -np.inf
-        mask = np.zeros(self.B, bool)
-        mask[idx] = True
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
         r = c.radio
@@ -191,12 +197,11 @@ class Simulator:
                               silent, u[b, 0], u[b, 1], r.comm_range, r.comm_delay, r.comm_jitter,
                               r.packet_loss, self._loss_distance, r.packet_loss_exponent,
                               st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_head)
-        self._merge(st, mask)
+        self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
-        st.colliding[idx] = metrics.collision_matrix(st.pos[idx], c.r_collision)
-        pairs = self._counted_pairs(st.alive)
-        if pairs is not None:
-            st.colliding[idx] &= pairs[idx]
+        near = metrics.collision_matrix(st.pos[idx], c.r_collision)
+        ok = self._counted(st.alive)[idx]
+        st.colliding[idx] = (near & ok[:, :, None] & ok[:, None, :]).sum(-1)
 
     # ----------------------------------------------------------------- faults
     def _draw_faults(self, g: np.random.Generator) -> list:
@@ -264,15 +269,12 @@ class Simulator:
             if jumping.any() else None
         return out
 
-    def _counted_pairs(self, flying: np.ndarray) -> np.ndarray | None:
-        """(B, M, M) bool: pairs whose near passes count as collisions; None: all of them."""
-        hidden_leader = self.M > self.N and not self.cfg.target.leader_collides
-        if flying.all() and not hidden_leader:
-            return None
+    def _counted(self, flying: np.ndarray) -> np.ndarray:
+        """(B, M) bool: copters whose near passes count as collisions (both of a pair must)."""
         ok = flying.copy()
-        if hidden_leader:  # the leader flies above the flock
-            ok[:, self.N:] = False
-        return ok[:, :, None] & ok[:, None, :]
+        if self.M > self.N and not self.cfg.target.leader_collides:
+            ok[:, self.N:] = False  # the leader flies above the flock
+        return ok
 
     def _start_center(self) -> np.ndarray:
         c = self.cfg
@@ -334,45 +336,27 @@ class Simulator:
             r.packet_loss_exponent, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
             st.ring_head)
 
-        everyone = np.ones(B, bool)
-        self._merge(st, everyone)
+        self._merge(st, np.arange(B))
         self._outages(st, u_out)
-        touched, fraction, entered = metrics.segment_collisions(pos0, st.pos, c.r_collision)
-        pairs = self._counted_pairs(flying)
-        if pairs is not None:
-            touched &= pairs
-            entered &= pairs
-            fraction *= pairs
         alive = ~self._fault_masks(st, self.time(st))["lost"]
-        dist = metrics.pair_distances(st.pos)
-        st.colliding = metrics.collision_matrix(st.pos, c.r_collision, dist=dist)
-        pairs = self._counted_pairs(alive)
-        if pairs is not None:
-            st.colliding &= pairs
-        newly_lost = st.alive & ~alive
+        N = self.N
+        data = StepData(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
+                        pair_time=np.empty(B), phi_agent=np.empty((B, N)),
+                        flock=np.empty((B, len(PAIR_METRICS))), flying=flying,
+                        newly_lost=st.alive & ~alive)
+        kernels.pair_pass(pos0, st.pos, st.vel, N, c.r_collision, self._counted(flying),
+                          self._counted(alive), alive[:, :N], c.phi_radius, c.radio.comm_range,
+                          data.touched, data.events, data.pair_time, st.colliding,
+                          data.phi_agent, data.flock)
         st.alive = alive
-        return StepData(touched=touched, fraction=fraction, entered=entered,
-                        dist=dist, flying=flying, newly_lost=newly_lost)
+        return data
 
     # ---------------------------------------------------------------- sensing
-    def _merge(self, st: SimState, mask: np.ndarray) -> None:
-        """Each receiver keeps, per sender, the newest fix that has arrived by now."""
-        idx = np.flatnonzero(mask)
-        t = self.time(st)[idx]
-        # (L, b, i, j); the tolerance keeps t_fix + comm_delay == now from rounding either way
-        arrived = st.ring_arrival[:, idx] <= t[None, :, None, None] + 1e-6 * self.h
-        key = np.where(arrived, st.ring_time[:, idx, None, None], -np.inf)
-        best = np.argmax(key, axis=0)                                        # (b, i, j)
-        best_time = np.take_along_axis(key, best[None], axis=0)[0]
-        upd = best_time > st.msg_time[idx]
-        if not upd.any():
-            return
-        b = idx[:, None, None]
-        j = np.arange(self.M)[None, None, :]
-        st.msg_time[idx] = np.where(upd, best_time, st.msg_time[idx])
-        u = upd[..., None]
-        st.msg_pos[idx] = np.where(u, st.ring_pos[best, b, j], st.msg_pos[idx])
-        st.msg_vel[idx] = np.where(u, st.ring_vel[best, b, j], st.msg_vel[idx])
+    def _merge(self, st: SimState, flocks: np.ndarray) -> None:
+        """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
+        # the tolerance keeps t_fix + comm_delay == now from rounding either way
+        kernels.merge(flocks, self.time(st), 1e-6 * self.h, st.ring_arrival, st.ring_pos,
+                      st.ring_vel, st.ring_time, st.msg_pos, st.msg_vel, st.msg_time)
 
     def _outages(self, st: SimState, u: np.ndarray) -> None:
         """Radios fall silent at ``outage_rate`` for exponentially distributed times."""

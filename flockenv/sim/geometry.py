@@ -1,7 +1,7 @@
 """Arena and obstacle geometry, plus waypoint paths, for the flocking simulator.
 
-Everything here is pure numpy and vectorised over any number of leading
-dimensions: a batch of points ``p`` has shape ``(..., dim)`` and every query
+Everything here is vectorised over any number of leading dimensions (the arena
+wall is a compiled loop over the points): a batch of points ``p`` has shape ``(..., dim)`` and every query
 returns arrays of shape ``(...)`` (scalars per point) and ``(..., dim)``
 (vectors per point), always with dtype ``float64``.
 
@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
@@ -242,40 +243,11 @@ class Arena:
         lead = p.shape[:-1]
         if self.shape == "none":
             return np.full(lead, np.inf), np.zeros(p.shape)
-
-        d = p - self._center
-        if self.shape == "square":
-            h = 0.5 * float(self.size)
-            q = np.abs(d) - h  # > 0 along axes where the point is beyond a face
-            is_out = np.any(q > 0.0, axis=-1)
-            # outside: nearest point is the clamp onto the box
-            qpos = np.maximum(q, 0.0)
-            out_dist = np.sqrt(np.sum(qpos * qpos, axis=-1))
-            vec_out = np.clip(d, -h, h) - d
-            # inside: nearest face is along the axis with the largest q
-            k = np.argmax(q, axis=-1)
-            qk = np.take_along_axis(q, k[..., None], axis=-1)[..., 0]
-            dk = np.take_along_axis(d, k[..., None], axis=-1)[..., 0]
-            sgn = np.where(dk < 0.0, -1.0, 1.0)
-            onehot = np.arange(self.dim) == k[..., None]
-            vec_in = onehot * (sgn * (-qk))[..., None]
-            sd = np.where(is_out, -out_dist, -qk)
-            vec = np.where(is_out[..., None], vec_out, vec_in)
-            return sd, vec
-
-        r = np.sqrt(np.sum(d * d, axis=-1))
-        u = _unit(d, r)
-        sd_outer = float(self.size) - r
-        vec_outer = u * sd_outer[..., None]
-        if self.shape == "circle":
-            return sd_outer, vec_outer
-        # ring
-        sd_inner = r - float(self.inner_radius)
-        vec_inner = -u * sd_inner[..., None]
-        use_inner = sd_inner < sd_outer
-        sd = np.where(use_inner, sd_inner, sd_outer)
-        vec = np.where(use_inner[..., None], vec_inner, vec_outer)
-        return sd, vec
+        flat = np.ascontiguousarray(p).reshape(-1, self.dim)
+        sd, vec = np.empty(len(flat)), np.empty(flat.shape)
+        _wall_kernel(flat, ARENA_SHAPES.index(self.shape), self._center, float(self.size),
+                     float(self.inner_radius), sd, vec)
+        return sd.reshape(lead), vec.reshape(p.shape)
 
     # ------------------------------------------------------------------
     def _circle_terms(self, p):
@@ -347,6 +319,8 @@ class Arena:
         """
         p = _as_points(p, self.dim)
         sd_w, vec_w = self.wall(p)
+        if not self.has_obstacles:
+            return sd_w, vec_w
         sd_o, vec_o = self.obstacles(p)
         use_o = sd_o < sd_w
         sd = np.where(use_o, sd_o, sd_w)
@@ -361,6 +335,54 @@ class Arena:
     def contains(self, p):
         """Boolean ``(...)``: point is in the free flight area (boundary included)."""
         return ~self.outside(p)[0]
+
+
+@numba.njit(cache=True)
+def _wall_kernel(p, shape, center, size, inner, sd, vec):
+    """Arena.wall for points ``p`` (n, D), shape index into ARENA_SHAPES (not "none").
+
+    Square: outside, the nearest point is the clamp onto the box; inside, the nearest
+    face is along the axis where the point is closest to it (the first on ties).
+    Circle and ring: radial, +x at the centre.
+    """
+    n, D = p.shape
+    for m in range(n):
+        if shape == 3:  # square
+            h = 0.5 * size
+            out2 = 0.0
+            k_best = 0
+            q_best = -np.inf
+            for k in range(D):
+                d = p[m, k] - center[k]
+                q = abs(d) - h
+                if q > 0.0:
+                    out2 += q * q
+                if q > q_best:
+                    q_best, k_best = q, k
+            if q_best > 0.0:  # outside
+                sd[m] = -math.sqrt(out2)
+                for k in range(D):
+                    d = p[m, k] - center[k]
+                    vec[m, k] = min(max(d, -h), h) - d
+            else:
+                sd[m] = -q_best
+                d = p[m, k_best] - center[k_best]
+                for k in range(D):
+                    vec[m, k] = 0.0
+                vec[m, k_best] = (-1.0 if d < 0.0 else 1.0) * (-q_best)
+            continue
+        r2 = 0.0
+        for k in range(D):
+            d = p[m, k] - center[k]
+            r2 += d * d
+        r = math.sqrt(r2)
+        sd_o = size - r
+        use_inner = shape == 2 and r - inner < sd_o
+        s = r - inner if use_inner else sd_o
+        sd[m] = s
+        for k in range(D):
+            u = (p[m, k] - center[k]) / r if r > 0.0 else (1.0 if k == 0 else 0.0)
+            vec[m, k] = -u * s if use_inner else u * s
 
 
 # --------------------------------------------------------------------------

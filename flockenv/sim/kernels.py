@@ -104,3 +104,236 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                           loss_distance, loss_exponent, ring_arrival, ring_pos, ring_vel,
                           ring_time, ring_head)
                 n_bc += 1
+
+
+@numba.njit(cache=True)
+def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time):
+    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``."""
+    L, _, M, _ = ring_arrival.shape
+    D = ring_pos.shape[3]
+    for b in flocks:
+        now = t[b] + tol
+        for i in range(M):
+            for j in range(M):
+                best = -np.inf
+                slot = -1
+                for s in range(L):
+                    if ring_arrival[s, b, i, j] <= now and ring_time[s, b] > best:
+                        best = ring_time[s, b]
+                        slot = s
+                if slot >= 0 and best > msg_time[b, i, j]:
+                    msg_time[b, i, j] = best
+                    for k in range(D):
+                        msg_pos[b, i, j, k] = ring_pos[slot, b, j, k]
+                        msg_vel[b, i, j, k] = ring_vel[slot, b, j, k]
+
+
+@numba.njit(cache=True)
+def _segment(x0, x1, b, i, j, r2):
+    """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
+    than r, inside at the start, inside at the end); see metrics.segment_collisions."""
+    D = x0.shape[2]
+    a = 0.0
+    bb = 0.0
+    c = 0.0
+    e = 0.0
+    for k in range(D):
+        p0 = x0[b, j, k] - x0[b, i, k]
+        p1 = x1[b, j, k] - x1[b, i, k]
+        dp = p1 - p0
+        a += dp * dp
+        bb += p0 * dp
+        c += p0 * p0
+        e += p1 * p1
+    bb *= 2.0
+    c -= r2
+    inside0 = c < 0.0
+    inside1 = e < r2
+    if a > 0.0:
+        frac = 0.0
+        disc = bb * bb - 4.0 * a * c
+        if disc > 0.0:
+            sq = math.sqrt(disc)
+            q = -0.5 * (bb + (sq if bb >= 0.0 else -sq))
+            s_a = q / a
+            s_b = c / q
+            lo = max(min(s_a, s_b), 0.0)
+            hi = min(max(s_a, s_b), 1.0)
+            frac = min(max(hi - lo, 0.0), 1.0)
+    else:
+        frac = 1.0 if inside0 else 0.0
+    return frac, inside0, inside1
+
+
+@numba.njit(cache=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True)
+def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agents, phi_radius,
+              link_radius, touched, events, fraction, colliding, phi_agent, out):
+    """Everything pairwise of one decision, per flock, in one pass over the pairs.
+
+    Collisions over all ``M`` copters, between pairs whose both copters are
+    ``counted_fly`` (during the step) or ``counted_alive`` (at its end): ``touched``
+    (B, M) partners each touched, ``events`` (B,) collision events, ``fraction`` (B,)
+    summed share of the step pairs spent in collision, ``colliding`` (B, M) partners
+    closer than ``r_collision`` now.  Flock metrics of the ``agents`` (B, N) mask of the
+    first ``n_agents``: ``phi_agent`` (B, N) and, in ``out`` (B, 7), Φ, Φ_local, mean and
+    std of the nearest-neighbour distance, clusters within ``link_radius``, the largest
+    one's size and the mean speed (the definitions of :mod:`flockenv.metrics`).
+    """
+    B, M, D = x.shape
+    N = n_agents
+    r2 = r_collision * r_collision
+    u = np.zeros((N, D))
+    nn = np.empty(N)
+    count = np.zeros(N, np.int64)
+    parent = np.empty(N, np.int64)
+    size = np.zeros(N, np.int64)
+    for b in range(B):
+        ev = 0
+        fr = 0.0
+        for m in range(M):
+            touched[b, m] = 0
+            colliding[b, m] = 0
+        n_alive = 0
+        speed_sum = 0.0
+        su = np.zeros(D)
+        suu = 0.0
+        for i in range(N):
+            nn[i] = np.inf
+            count[i] = 0
+            phi_agent[b, i] = 0.0
+            parent[i] = i
+            size[i] = 0
+            s2 = 0.0
+            for k in range(D):
+                s2 += v[b, i, k] * v[b, i, k]
+            s = math.sqrt(s2)
+            for k in range(D):
+                u[i, k] = v[b, i, k] / s if s >= 1e-9 else 0.0
+            if agents[b, i]:
+                n_alive += 1
+                speed_sum += s
+                for k in range(D):
+                    su[k] += u[i, k]
+                    suu += u[i, k] * u[i, k]
+        local_sum = 0.0
+        local_n = 0
+        for i in range(M):
+            for j in range(i + 1, M):
+                if counted_fly[b, i] and counted_fly[b, j]:
+                    frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
+                    if frac > 0.0 or inside0 or inside1:
+                        touched[b, i] += 1
+                        touched[b, j] += 1
+                        if not inside0:
+                            ev += 1
+                    fr += frac
+                d2 = 0.0
+                for k in range(D):
+                    diff = x[b, j, k] - x[b, i, k]
+                    d2 += diff * diff
+                d = math.sqrt(d2)
+                if d < r_collision and counted_alive[b, i] and counted_alive[b, j]:
+                    colliding[b, i] += 1
+                    colliding[b, j] += 1
+                if j >= N or not (agents[b, i] and agents[b, j]):
+                    continue
+                if d < nn[i]:
+                    nn[i] = d
+                if d < nn[j]:
+                    nn[j] = d
+                if d < phi_radius:
+                    dot = 0.0
+                    for k in range(D):
+                        dot += u[i, k] * u[j, k]
+                    phi_agent[b, i] += dot
+                    phi_agent[b, j] += dot
+                    count[i] += 1
+                    count[j] += 1
+                    local_sum += dot
+                    local_n += 1
+                if d < link_radius:
+                    ri, rj = _root(parent, i), _root(parent, j)
+                    if ri != rj:
+                        parent[max(ri, rj)] = min(ri, rj)
+        events[b] = ev
+        fraction[b] = fr
+        nn_sum = 0.0
+        n_clusters = 0
+        for i in range(N):
+            if count[i] > 0:
+                phi_agent[b, i] /= count[i]
+            if agents[b, i]:
+                if nn[i] < np.inf:
+                    nn_sum += nn[i]
+                r = _root(parent, i)
+                size[r] += 1
+                if r == i:
+                    n_clusters += 1
+        nn_mean = nn_sum / max(n_alive, 1)
+        var = 0.0
+        for i in range(N):
+            if agents[b, i] and nn[i] < np.inf:
+                var += (nn[i] - nn_mean) ** 2
+        var /= max(n_alive, 1)
+        pair_sum2 = -suu
+        for k in range(D):
+            pair_sum2 += su[k] * su[k]
+        out[b, 0] = pair_sum2 / max(n_alive * (n_alive - 1), 1) if n_alive >= 2 else 0.0
+        out[b, 1] = local_sum / local_n if local_n > 0 else 0.0
+        out[b, 2] = nn_mean if n_alive >= 2 else 0.0
+        out[b, 3] = math.sqrt(var) if n_alive >= 2 else 0.0
+        out[b, 4] = n_clusters
+        out[b, 5] = size.max() if N > 0 else 0
+        out[b, 6] = speed_sum / max(n_alive, 1)
+
+
+@numba.njit(cache=True)
+def neighbor_slots(out, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout, n_agents, k_slots,
+                   pos_scale, vel_scale, age_scale, off_pos, off_vel, off_age, off_mask):
+    """The neighbour fields of every agent's observation, written into ``out`` (B, N, obs).
+
+    Agent i's slots hold, nearest first by measured distance, the senders j < N whose
+    latest message is younger than ``timeout``: message position and velocity relative
+    to i's own fix, the message age, and mask 1; unused slots stay 0.
+    """
+    B = out.shape[0]
+    N, K, D = n_agents, k_slots, own_p.shape[2]
+    dist = np.empty(N)
+    order = np.empty(N, np.int64)
+    for b in range(B):
+        oldest = t[b] - timeout
+        for i in range(N):
+            n = 0
+            for j in range(N):
+                if msg_time[b, i, j] > oldest:
+                    d2 = 0.0
+                    for k in range(D):
+                        diff = msg_pos[b, i, j, k] - own_p[b, i, k]
+                        d2 += diff * diff
+                    d = math.sqrt(d2)
+                    # insertion into the sorted prefix (stable: equal distances keep j order)
+                    p = min(n, K)
+                    while p > 0 and dist[p - 1] > d:
+                        if p < K:
+                            dist[p] = dist[p - 1]
+                            order[p] = order[p - 1]
+                        p -= 1
+                    if p < K:
+                        dist[p] = d
+                        order[p] = j
+                    n += 1
+            for s in range(min(n, K)):
+                j = order[s]
+                for k in range(D):
+                    out[b, i, off_pos + s * D + k] = (msg_pos[b, i, j, k] - own_p[b, i, k]) / pos_scale
+                    out[b, i, off_vel + s * D + k] = (msg_vel[b, i, j, k] - own_v[b, i, k]) / vel_scale
+                out[b, i, off_age + s] = (t[b] - msg_time[b, i, j]) / age_scale
+                out[b, i, off_mask + s] = 1.0

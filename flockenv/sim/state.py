@@ -34,7 +34,7 @@ class SimState:
     msg_vel: np.ndarray       # (B, M, M, D)
     msg_time: np.ndarray      # (B, M, M) fix time of that message; -inf = none yet
     outage_until: np.ndarray  # (B, M) radio silent while time < outage_until
-    colliding: np.ndarray     # (B, M, M) bool: pair within r_collision at the last check
+    colliding: np.ndarray     # (B, M) int: copters each is closer than r_collision to, at the last check
     alive: np.ndarray         # (B, M) bool: not lost (faults)
     fault_agent: np.ndarray   # (B, F) int: copter of each fault (padded faults never start)
     fault_kind: np.ndarray    # (B, F) int: index into config.FAULT_KINDS

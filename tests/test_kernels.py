@@ -1,0 +1,119 @@
+"""The compiled pair pass gives exactly the flock metrics of :mod:`flockenv.metrics`.
+
+The simulator computes collisions, alignment, nearest neighbours and clusters in one
+compiled pass over the pairs; :mod:`flockenv.metrics` is the numpy definition of
+each.  These tests hold the two to the same numbers on random states, with lost
+copters, a hidden leader, zero velocities and infinite radii.
+"""
+
+import numpy as np
+import pytest
+
+from flockenv import metrics
+from flockenv.sim import kernels
+from flockenv.sim.core import PAIR_METRICS
+
+
+def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius):
+    B, M, _ = x.shape
+    touched, colliding = np.empty((B, M), np.int64), np.empty((B, M), np.int64)
+    events, frac = np.empty(B, np.int64), np.empty(B)
+    phi_agent, out = np.empty((B, n_agents)), np.empty((B, len(PAIR_METRICS)))
+    kernels.pair_pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius,
+                      touched, events, frac, colliding, phi_agent, out)
+    return touched, events, frac, colliding, phi_agent, dict(zip(PAIR_METRICS, out.T))
+
+
+def _case(seed):
+    g = np.random.default_rng(seed)
+    B, D = int(g.integers(1, 4)), int(g.integers(2, 4))
+    N = int(g.integers(1, 12))
+    M = N + int(g.integers(0, 2))
+    x0 = g.uniform(0, 6, (B, M, D))
+    x = x0 + g.normal(0, 1.5, (B, M, D))
+    v = g.normal(0, 1, (B, M, D))
+    v[g.random((B, M)) < 0.15] = 0.0
+    fly = g.random((B, M)) < 0.85
+    alive = fly & (g.random((B, M)) < 0.9)
+    if seed % 3 == 0:
+        fly[:] = alive[:] = True
+    phi_radius = [np.inf, 2.5, 4.0][seed % 3]
+    link_radius = [3.0, np.inf, 1.5][seed % 3]
+    return x0, x, v, N, 1.0, fly, alive, phi_radius, link_radius
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_pair_pass_matches_the_numpy_metrics(seed):
+    x0, x, v, N, r, fly, alive, phi_radius, link_radius = _case(seed)
+    agents = alive[:, :N]
+    touched, events, frac, colliding, phi_agent, flock = _pass(
+        x0, x, v, N, r, fly, alive, agents, phi_radius, link_radius)
+
+    pair_fly = fly[:, :, None] & fly[:, None, :]
+    t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, r)
+    iu = np.triu_indices(x.shape[1], 1)
+    np.testing.assert_array_equal(touched, (t_ref & pair_fly).sum(-1))
+    np.testing.assert_array_equal(events, (e_ref & pair_fly)[:, iu[0], iu[1]].sum(-1))
+    np.testing.assert_allclose(frac, (f_ref * pair_fly)[:, iu[0], iu[1]].sum(-1), atol=1e-12)
+    pair_alive = alive[:, :, None] & alive[:, None, :]
+    np.testing.assert_array_equal(colliding, (metrics.collision_matrix(x, r) & pair_alive).sum(-1))
+
+    xa, va = x[:, :N], v[:, :N]
+    np.testing.assert_allclose(
+        phi_agent, metrics.agent_velocity_correlation(xa, va, phi_radius, mask=agents), atol=1e-12)
+    ref = {
+        "phi": metrics.velocity_correlation(va, agents),
+        "phi_local": metrics.local_velocity_correlation(xa, va, phi_radius, mask=agents),
+        "mean_speed": metrics.mean_speed(va, agents),
+    }
+    ref["nn_mean"], ref["nn_std"] = metrics.nearest_neighbor_stats(xa, agents)
+    _, ref["n_clusters"], ref["largest_cluster"] = metrics.clusters(xa, link_radius, agents)
+    for k in PAIR_METRICS:
+        np.testing.assert_allclose(flock[k], ref[k], atol=1e-12, err_msg=k)
+
+
+def test_pair_pass_unmasked_equals_the_unmasked_definitions():
+    """With every copter flying, the masked and the unmasked numpy forms agree with it."""
+    x0, x, v, N, r, fly, alive, phi_radius, link_radius = _case(3)
+    _, _, _, _, phi_agent, flock = _pass(x0, x, v, N, r, fly, alive, alive[:, :N],
+                                         phi_radius, link_radius)
+    xa, va = x[:, :N], v[:, :N]
+    mean, std = metrics.nearest_neighbor_stats(xa)
+    np.testing.assert_allclose(flock["nn_mean"], mean, atol=1e-12)
+    np.testing.assert_allclose(flock["nn_std"], std, atol=1e-12)
+    np.testing.assert_allclose(flock["phi"], metrics.velocity_correlation(va), atol=1e-12)
+    np.testing.assert_allclose(phi_agent, metrics.agent_velocity_correlation(xa, va, phi_radius),
+                               atol=1e-12)
+
+
+def test_engine_step_metrics_match_the_definitions_on_a_flight():
+    """A whole env step: every reported metric equals its numpy definition on the true state."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    cfg = make_config("flocking", n_agents=12, init_spacing=1.2)  # dense start: collisions
+    core = BatchedFlock(cfg, 3)
+    core.reset([0, 1, 2])
+    g = np.random.default_rng(0)
+    seen = 0
+    for _ in range(15):
+        x0 = core.state.pos[:, :12].copy()
+        tr = core.step(g.uniform(-1, 1, (3, 12, 2)))
+        x, v = core.state.pos[:, :12], core.state.vel[:, :12]
+        t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, cfg.r_collision)
+        iu = np.triu_indices(12, 1)
+        np.testing.assert_array_equal(tr.metrics["collisions"], e_ref[:, iu[0], iu[1]].sum(-1))
+        np.testing.assert_array_equal(tr.agent_collisions, t_ref.sum(-1))
+        np.testing.assert_allclose(tr.metrics["collision_time"],
+                                   f_ref[:, iu[0], iu[1]].sum(-1) * cfg.physics.dt_decision)
+        np.testing.assert_allclose(tr.metrics["phi"], metrics.velocity_correlation(v))
+        np.testing.assert_allclose(tr.metrics["phi_local"],
+                                   metrics.local_velocity_correlation(x, v, cfg.phi_radius))
+        np.testing.assert_allclose(tr.terms["phi"], cfg.reward.w_phi *
+                                   metrics.agent_velocity_correlation(x, v, cfg.phi_radius))
+        np.testing.assert_array_equal(tr.metrics["in_collision"],
+                                      metrics.count_collisions(x, cfg.r_collision))
+        np.testing.assert_array_equal(tr.metrics["n_clusters"],
+                                      metrics.clusters(x, cfg.radio.comm_range)[1])
+        seen += int(tr.metrics["collisions"].sum())
+    assert seen > 0  # the check covered collision events
