@@ -44,27 +44,41 @@ class Transition:
     alive: np.ndarray          # (B, N) bool: the agent is still flying
 
 
-def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> dict[str, np.ndarray]:
-    """Flock metrics of one step, each (B,), from the true states.
+#: The step metrics that are counts.
+INT_METRICS = ("n_alive", "collisions", "in_collision", "agents_in_collision", "n_outside",
+               "n_clusters", "largest_cluster")
+
+
+def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> np.ndarray:
+    """Flock metrics of one step, (B, len(STEP_METRICS)), from the true states.
 
     ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.  Lost
     copters (faults) are left out of every metric.  The pairwise ones come from the
     simulator's pair pass (held to the :mod:`flockenv.metrics` definitions by the tests).
     """
     N = sim.N
-    m = {"time": sim.time(st).astype(float), "n_alive": st.alive[:, :N].sum(-1)}
-    m.update(zip(PAIR_METRICS, data.flock.T))
-    m["n_clusters"] = m["n_clusters"].astype(np.int64)
-    m["largest_cluster"] = m["largest_cluster"].astype(np.int64)
-    m.update({
-        "collisions": data.events,
-        "in_collision": st.colliding.sum(-1) // 2,
-        "collision_time": data.pair_time * sim.cfg.physics.dt_decision,
-        "agents_in_collision": (data.touched[:, :N] > 0).sum(-1),
-        "n_outside": exits[0],
-        "max_outside": exits[1],
-    })
-    return {k: m[k] for k in STEP_METRICS}
+    table = np.empty((sim.B, len(STEP_METRICS)))
+    col = _COLUMNS
+    table[:, col["time"]] = sim.time(st)
+    table[:, col["n_alive"]] = st.alive[:, :N].sum(-1)
+    table[:, _PAIR_COLUMNS] = data.flock
+    table[:, col["collisions"]] = data.events
+    table[:, col["in_collision"]] = st.colliding.sum(-1) // 2
+    table[:, col["collision_time"]] = data.pair_time * sim.cfg.physics.dt_decision
+    table[:, col["agents_in_collision"]] = (data.touched[:, :N] > 0).sum(-1)
+    table[:, col["n_outside"]] = exits[0]
+    table[:, col["max_outside"]] = exits[1]
+    return table
+
+
+def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
+    """:data:`STEP_METRICS` name -> (B,) column of a :func:`step_metrics` table (counts as int)."""
+    return {k: table[:, i].astype(np.int64) if k in INT_METRICS else table[:, i]
+            for i, k in enumerate(STEP_METRICS)}
+
+
+_COLUMNS = {k: i for i, k in enumerate(STEP_METRICS)}
+_PAIR_COLUMNS = [_COLUMNS[k] for k in PAIR_METRICS]
 
 
 def alive_mask(st, n_agents: int):
@@ -78,29 +92,42 @@ class EpisodeStats:
 
     _MEANS = {"phi_mean": "phi", "phi_local_mean": "phi_local", "nn_mean": "nn_mean",
               "nn_std": "nn_std", "mean_speed": "mean_speed"}
+    _SUMS = {"collision_events": "collisions", "collision_time": "collision_time"}
+    # time means of these counts per flying copter
+    _PER_ALIVE = {"collision_ratio": "agents_in_collision", "outside_fraction": "n_outside",
+                  "largest_cluster_fraction": "largest_cluster"}
 
-    def __init__(self, batch_size: int, n_agents: int):
-        self.N = n_agents
-        self.sums = {k: np.zeros(batch_size) for k in SUMMARY_METRICS}
+    def __init__(self, batch_size: int, n_agents: int, dt: float):
+        self.N, self.dt = n_agents, dt
+        self._col = {k: STEP_METRICS.index(k) for k in STEP_METRICS}
+        self._per_alive = [self._col[k] for k in self._PER_ALIVE.values()]
+        self.steps = np.zeros(batch_size)
+        self.total = np.zeros((batch_size, len(STEP_METRICS)))   # sums of the step metrics
+        self.ratios = np.zeros((batch_size, len(self._PER_ALIVE) + 1))  # ... and of x / n_alive
+        self.max_outside = np.zeros(batch_size)
 
     def reset(self, idx) -> None:
-        for a in self.sums.values():
+        for a in (self.steps, self.total, self.ratios, self.max_outside):
             a[idx] = 0.0
 
-    def add(self, m: dict, reward: np.ndarray, dt: float) -> None:
-        s = self.sums
-        s["steps"] += 1
-        s["seconds"] += dt
-        for k, src in self._MEANS.items():
-            s[k] += m[src]
-        s["collision_events"] += m["collisions"]
-        s["collision_time"] += m["collision_time"]
-        n = np.maximum(m["n_alive"], 1)
-        s["collision_ratio"] += m["agents_in_collision"] / n
-        s["outside_fraction"] += m["n_outside"] / n
-        s["max_outside_distance"] = np.maximum(s["max_outside_distance"], m["max_outside"])
-        s["largest_cluster_fraction"] += m["largest_cluster"] / n
-        s["return_mean"] += reward.sum(-1) / n
+    def add(self, table: np.ndarray, reward: np.ndarray) -> None:
+        """Add one step: ``table`` (B, len(STEP_METRICS)), ``reward`` (B, N)."""
+        self.steps += 1
+        self.total += table
+        n = np.maximum(table[:, 1:2], 1)  # n_alive
+        self.ratios[:, :-1] += table[:, self._per_alive] / n
+        self.ratios[:, -1] += reward.sum(-1) / n[:, 0]
+        np.maximum(self.max_outside, table[:, self._col["max_outside"]], out=self.max_outside)
+
+    @property
+    def sums(self) -> dict[str, np.ndarray]:
+        """Per summary metric, the (B,) running sum (``max_outside_distance``: the maximum)."""
+        col, dt = self._col, self.dt
+        s = {"steps": self.steps, "seconds": self.steps * dt}
+        s.update({k: self.total[:, col[src]] for k, src in {**self._MEANS, **self._SUMS}.items()})
+        s.update(zip([*self._PER_ALIVE, "return_mean"], self.ratios.T))
+        s["max_outside_distance"] = self.max_outside
+        return {k: s[k] for k in SUMMARY_METRICS}
 
     def summary(self, b: int) -> dict[str, float]:
         """The episode summary of flock ``b`` (time means of the step metrics)."""
@@ -129,7 +156,7 @@ class BatchedFlock:
         self.obs_dim = next(reversed(self.layout.values())).stop
         self.state = None
         self.steps = np.zeros(self.B, dtype=np.int64)
-        self.stats = EpisodeStats(self.B, self.N)
+        self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision)
 
     def reset(self, seeds, pos=None, vel=None) -> np.ndarray:
         """Reset every flock; returns (B, N, obs_dim) observations.
@@ -161,10 +188,10 @@ class BatchedFlock:
         if not flying.all():  # a copter lost before this step earns nothing
             terms = {k: v * flying for k, v in terms.items()}
         reward = sum(terms[k] for k in REWARD_TERMS)
-        m = step_metrics(self.sim, st, data, exits)
+        table = step_metrics(self.sim, st, data, exits)
         self.steps += 1
-        self.stats.add(m, reward, self.cfg.physics.dt_decision)
-        return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=m,
+        self.stats.add(table, reward)
+        return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=metrics_dict(table),
                           agent_collisions=data.touched[:, :N],
                           truncated=self.steps >= self.cfg.n_steps,
                           terminated=data.newly_lost[:, :N], alive=st.alive[:, :N].copy())

@@ -216,6 +216,9 @@ class FlockEnv(ParallelEnv):
         obs = tr.obs[0]
         self._obs = obs
         flock = {k: v[0].item() for k, v in tr.metrics.items()}
+        terms = np.stack([v[0] for v in tr.terms.values()], -1).tolist()  # [agent][term]
+        collisions = tr.agent_collisions[0].tolist()
+        reward = tr.reward[0].tolist()
         truncated = bool(tr.truncated[0])
         agents, ix = self.agents, self._index
         lost = {a: bool(tr.terminated[0, ix[a]]) for a in agents}
@@ -225,14 +228,14 @@ class FlockEnv(ParallelEnv):
         for a in agents:
             i = ix[a]
             info = dict(flock)
-            info["agent_collisions"] = int(tr.agent_collisions[0, i])
-            info["reward_terms"] = {k: float(v[0, i]) for k, v in tr.terms.items()}
+            info["agent_collisions"] = collisions[i]
+            info["reward_terms"] = dict(zip(tr.terms, terms[i]))
             if lost[a]:
                 info["lost"] = True
             if summary is not None:
                 info["episode"] = dict(summary)
             infos[a] = info
-        rewards = {a: float(tr.reward[0, ix[a]]) for a in agents}
+        rewards = {a: reward[ix[a]] for a in agents}
         terminations = lost
         truncations = {a: truncated and not lost[a] for a in agents}
         observations = self._dict(obs)
@@ -256,6 +259,14 @@ class FlockEnv(ParallelEnv):
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
         d = self.config.physics.dim
         out = np.zeros((len(self.possible_agents), d))
+        try:  # the common case in one go; anything odd gets the per-agent checks below
+            x = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
+        except (TypeError, ValueError):
+            x = None
+        if x is not None and x.shape == (len(self.agents), d) and np.isfinite(x).all():
+            out[[self._index[a] for a in self.agents]] = x
+            n = np.linalg.norm(out, axis=-1, keepdims=True)
+            return out / np.maximum(n, 1.0)
         for a in self.agents:
             try:
                 x = np.asarray(actions[a], dtype=np.float64)

@@ -32,7 +32,6 @@ from __future__ import annotations
 import numpy as np
 
 from flockenv.config import FlockConfig
-from flockenv.sim import kernels
 
 __all__ = ["obs_layout", "observe"]
 
@@ -93,7 +92,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return _without_lost(out, st, N)
-    kernels.neighbor_slots(out, st.msg_pos, st.msg_vel, st.msg_time, own_p, own_v, t,
+    sim.loops["neighbor_slots"](out, st.msg_pos, st.msg_vel, st.msg_time, own_p, own_v, t,
                            c.radio.timeout, N, K, ps, vs, ags, layout["neighbor_rel_pos"].start,
                            layout["neighbor_rel_vel"].start, layout["neighbor_age"].start,
                            layout["neighbor_mask"].start)

@@ -128,13 +128,16 @@ def test_default_config_draws_no_faults():
 
 
 def test_analytic_flock_flies_on_when_30_percent_are_lost():
+    """The survivors fly on safely and stay locally aligned.  (Global order is not assured:
+    in some flights the survivors split into groups that fly apart, as in unfaulted flights.)"""
     cfg = flockenv.make_config("flocking", max_seconds=120, fault_lost_fraction=0.3, fault_lost_at=30.0)
     from flockenv.rollout import rollout
 
-    res = rollout(cfg, baselines.VasarhelyiPolicy(cfg), range(4))
+    res = rollout(cfg, baselines.VasarhelyiPolicy(cfg), range(8))
     assert all(s["collision_events"] == 0 for s in res.summaries)
-    late = res.metrics["phi"][res.times > 60]
-    assert late.mean() > 0.7
+    late = res.times > 60
+    assert res.metrics["phi_local"][late].mean() > 0.65
+    assert (res.metrics["mean_speed"][late].mean(0) > 1.2).all()
     assert (res.metrics["n_alive"][-1] == 7).all()
 
 

@@ -117,3 +117,62 @@ def test_engine_step_metrics_match_the_definitions_on_a_flight():
                                       metrics.clusters(x, cfg.radio.comm_range)[1])
         seen += int(tr.metrics["collisions"].sum())
     assert seen > 0  # the check covered collision events
+
+
+def test_stream_normals_and_uniforms_have_their_laws():
+    """The counter-based stream: normals match N(0, 1) to the tails, uniforms U(0, 1),
+    and consecutive numbers are uncorrelated."""
+    from scipy import stats
+
+    key = np.array([12345], np.uint64)
+    normal, uniform = np.empty((1, 1_000_000)), np.empty((1, 200_000))
+    kernels.draw(key, np.zeros(1, np.uint64), normal, uniform)
+    x, u = normal[0], uniform[0]
+    assert abs(x.mean()) < 0.005 and abs(x.std() - 1) < 0.005
+    assert stats.kstest(x, "norm").pvalue > 1e-3
+    for t in (1.0, 2.0, 3.0, 3.8):  # 3.8 is beyond the ziggurat's base strip (R = 3.654)
+        expected = 2 * stats.norm.sf(t)
+        assert abs((np.abs(x) > t).mean() - expected) < 5 * np.sqrt(expected / x.size) + 1e-6
+    assert stats.kstest(u, "uniform").pvalue > 1e-3 and u.min() >= 0 and u.max() < 1
+    assert abs(np.corrcoef(x[:-1], x[1:])[0, 1]) < 0.005
+
+
+def test_stream_depends_on_key_and_counter_only():
+    keys = np.array([7, 8, 9], np.uint64)
+    a_n, a_u = np.empty((3, 50)), np.empty((3, 30))
+    counter = np.zeros(3, np.uint64)
+    kernels.draw(keys, counter, a_n, a_u)
+    kernels.draw(keys, counter, a_n, a_u)  # the second block
+    b_n, b_u = np.empty((1, 50)), np.empty((1, 30))
+    one = np.zeros(1, np.uint64)
+    kernels.draw(keys[1:2], one, b_n, b_u)
+    kernels.draw(keys[1:2], one, b_n, b_u)
+    np.testing.assert_array_equal(a_n[1], b_n[0])  # same numbers alone or in a batch
+    np.testing.assert_array_equal(a_u[1], b_u[0])
+    assert counter[1] == one[0] and not np.array_equal(a_n[0], a_n[1])
+    par = kernels._LOOPS["draw"][1]  # the multi-core build draws the same numbers
+    c_n, c_u, c = np.empty((3, 50)), np.empty((3, 30)), np.zeros(3, np.uint64)
+    par(keys, c, c_n, c_u)
+    par(keys, c, c_n, c_u)
+    np.testing.assert_array_equal(c_n, a_n)
+    np.testing.assert_array_equal(c_u, a_u)
+
+
+def test_multi_core_build_flies_flocks_exactly_as_the_serial_one():
+    """Large batches run the loops across cores; each flock still flies bit for bit as
+    alone in a batch of one (the serial build)."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    B = kernels.PARALLEL_BATCH
+    cfg = make_config("flocking", packet_loss=0.2, comm_jitter=0.05)
+    big, small = BatchedFlock(cfg, B), BatchedFlock(cfg, 1)
+    big.reset(range(100, 100 + B))
+    small.reset([100 + B - 3])
+    g = np.random.default_rng(1)
+    for _ in range(30):
+        a = g.uniform(-1, 1, (B, cfg.n_agents, 2))
+        tb, ts = big.step(a), small.step(a[B - 3:B - 2])
+        np.testing.assert_array_equal(tb.obs[B - 3], ts.obs[0])
+        np.testing.assert_array_equal(tb.reward[B - 3], ts.reward[0])
+    np.testing.assert_array_equal(big.state.msg_pos[B - 3], small.state.msg_pos[0])

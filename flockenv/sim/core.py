@@ -24,9 +24,11 @@ pairs in Python.  One decision step advances every flock of the batch by
    than ``r_collision``, and a collision *event* is counted when a pair that was not
    in collision at the start comes within ``r_collision``.  Nothing is resolved.
 
-Every random number of flock ``b`` comes from its own generator ``state.rngs[b]``,
-drawn in one block per decision, so a flock's trajectory does not depend on the
-batch it runs in.  Steps 1-4 run in the compiled loops of :mod:`flockenv.sim.kernels`:
+Every random number of flock ``b`` comes from its own seed: its start is drawn from
+``numpy.random.default_rng(seed)``, which also draws the key of the flock's own stream
+(``state.rng_key[b]``, a counter-based generator in :mod:`flockenv.sim.kernels`) for
+everything after, in one block per decision.  So a flock's trajectory depends on its
+seed alone, never on the batch it runs in.  Steps 1-4 run in the compiled loops of :mod:`flockenv.sim.kernels`:
 the physics, GPS and broadcasts of a decision, the merge of arrived messages, and one
 pass over the pairs that also yields the flock metrics of the end state.
 """
@@ -116,6 +118,10 @@ class Simulator:
         self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
+        self.loops = kernels.for_batch(self.B)
+        # each decision's random numbers, drawn in place from every flock's generator
+        self._normal = np.empty((self.B, self._n_normal))
+        self._uniform = np.empty((self.B, self._n_uniform))
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:
@@ -136,7 +142,8 @@ class Simulator:
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
-            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)), rngs=[None] * B)
+            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
+            rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64))
         self.reset_flocks(st, np.arange(B), seeds, pos, vel)
         return st
 
@@ -155,9 +162,10 @@ class Simulator:
                     for name, a in (("positions", pos), ("velocities", vel)))
         c, M, D = self.cfg, self.M, self.D
         start = self._start_center()
+        gens = []
         for b, seed in zip(idx, seeds):
             g = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            st.rngs[b] = g
+            gens.append(g)
             cells = int(math.ceil(M ** (1.0 / D) - 1e-9))
             pick = g.permutation(cells ** D)[:M]
             grid = np.stack(np.unravel_index(pick, (cells,) * D), axis=-1).astype(float)
@@ -172,12 +180,13 @@ class Simulator:
         if vel is not None:
             st.vel[idx, :self.N] = vel
         u = np.zeros((self.B, 2, M, M))
-        for b in idx:  # GPS errors start stationary; the broadcast at t = 0 draws too
-            g = st.rngs[b]
+        for b, g in zip(idx, gens):  # GPS errors start stationary; the broadcast at t = 0 draws too
             st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
             st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
             u[b] = g.random((2, M, M))
             self._set_faults(st, b, self._draw_faults(g))
+            st.rng_key[b] = g.integers(0, 2 ** 64, dtype=np.uint64)  # the stream of the flight
+        st.rng_counter[idx] = 0
         st.tick[idx] = 0
         st.fix_pos[idx] = st.pos[idx] + st.gps_err_pos[idx]
         st.fix_vel[idx] = st.vel[idx] + st.gps_err_vel[idx]
@@ -309,10 +318,10 @@ class Simulator:
         B, M, D, h = self.B, self.M, self.D, self.h
         c = self.cfg
         v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
-        normal = np.stack([g.standard_normal(self._n_normal) for g in st.rngs])
-        uniform = np.stack([g.random(self._n_uniform) for g in st.rngs])
+        normal, uniform = self._normal, self._uniform
+        self.loops["draw"](st.rng_key, st.rng_counter, normal, uniform)
         k = self.n_sub * M * D
-        noise = normal[:, :k].reshape(B, self.n_sub, M, D) * self._noise
+        noise = normal[:, :k].reshape(B, self.n_sub, M, D)
         gps_xi = normal[:, k:].reshape(B, self.n_gps_max, 2, M, D)
         k = self.n_bc_max * M * M
         u_loss = uniform[:, :k].reshape(B, self.n_bc_max, M, M)
@@ -327,9 +336,9 @@ class Simulator:
         jump = faults["jump"] if faults["jump"] is not None else self._no_jump
         r = c.radio
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
-        kernels.substeps(
+        self.loops["substeps"](
             st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
-            st.fix_time, st.tick, noise, gps_xi, u_loss, u_jit, flying, silent,
+            st.fix_time, st.tick, noise, self._noise, gps_xi, u_loss, u_jit, flying, silent,
             faults["gps_freeze"], jump, st.outage_until, h, 1.0 / c.physics.tau_ctrl,
             c.physics.a_max, self.gps_ticks, self.comm_ticks, ap, bp, av, bv, r.comm_range,
             r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
@@ -344,7 +353,7 @@ class Simulator:
                         pair_time=np.empty(B), phi_agent=np.empty((B, N)),
                         flock=np.empty((B, len(PAIR_METRICS))), flying=flying,
                         newly_lost=st.alive & ~alive)
-        kernels.pair_pass(pos0, st.pos, st.vel, N, c.r_collision, self._counted(flying),
+        self.loops["pair_pass"](pos0, st.pos, st.vel, N, c.r_collision, self._counted(flying),
                           self._counted(alive), alive[:, :N], c.phi_radius, c.radio.comm_range,
                           data.touched, data.events, data.pair_time, st.colliding,
                           data.phi_agent, data.flock)
@@ -355,7 +364,7 @@ class Simulator:
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         # the tolerance keeps t_fix + comm_delay == now from rounding either way
-        kernels.merge(flocks, self.time(st), 1e-6 * self.h, st.ring_arrival, st.ring_pos,
+        self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_arrival, st.ring_pos,
                       st.ring_vel, st.ring_time, st.msg_pos, st.msg_vel, st.msg_time)
 
     def _outages(self, st: SimState, u: np.ndarray) -> None:

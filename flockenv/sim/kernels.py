@@ -10,11 +10,12 @@ arithmetic is the model of :mod:`flockenv.sim.core`, written out per copter.
 from __future__ import annotations
 
 import math
+import types
 
 import numba
 import numpy as np
 
-__all__ = ["substeps", "broadcast"]
+__all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slots", "for_batch"]
 
 
 @numba.njit(cache=True)
@@ -57,19 +58,19 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, u_los
     ring_head[b] = (slot + 1) % ring_arrival.shape[0]
 
 
-@numba.njit(cache=True)
 def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
-             noise, gps_xi, u_loss, u_jit, flying, silent, frozen, jump, outage_until,
+             noise, noise_scale, gps_xi, u_loss, u_jit, flying, silent, frozen, jump, outage_until,
              h, inv_tau, a_max, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent,
              ring_arrival, ring_pos, ring_vel, ring_time, ring_head):
-    """One decision of every flock, in place.  ``noise`` (B, n_sub, M, D) is pre-scaled;
+    """One decision of every flock, in place.  ``noise`` (B, n_sub, M, D) are standard
+    normals, scaled by ``noise_scale``;
     ``gps_xi`` (B, n_gps, 2, M, D) and ``u_loss``/``u_jit`` (B, n_bc, M, M) are consumed
     in order, one block per GPS fix and per broadcast."""
     B, M, D = pos.shape
     n_sub = noise.shape[1]
-    acc = np.empty(D)
-    for b in range(B):
+    for b in numba.prange(B):
+        acc = np.empty(D)
         n_gps = 0
         n_bc = 0
         for s in range(n_sub):
@@ -82,7 +83,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                     a2 += acc[k] * acc[k]
                 scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
                 for k in range(D):
-                    vel[b, m, k] += acc[k] * scale * h + noise[b, s, m, k]
+                    vel[b, m, k] += acc[k] * scale * h + noise_scale * noise[b, s, m, k]
                     pos[b, m, k] += vel[b, m, k] * h
             tick[b] += 1
             t = tick[b] * h
@@ -106,12 +107,12 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 n_bc += 1
 
 
-@numba.njit(cache=True)
 def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``."""
     L, _, M, _ = ring_arrival.shape
     D = ring_pos.shape[3]
-    for b in flocks:
+    for q in numba.prange(len(flocks)):
+        b = flocks[q]
         now = t[b] + tol
         for i in range(M):
             for j in range(M):
@@ -173,7 +174,6 @@ def _root(parent, i):
     return i
 
 
-@numba.njit(cache=True)
 def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agents, phi_radius,
               link_radius, touched, events, fraction, colliding, phi_agent, out):
     """Everything pairwise of one decision, per flock, in one pass over the pairs.
@@ -190,12 +190,12 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     B, M, D = x.shape
     N = n_agents
     r2 = r_collision * r_collision
-    u = np.zeros((N, D))
-    nn = np.empty(N)
-    count = np.zeros(N, np.int64)
-    parent = np.empty(N, np.int64)
-    size = np.zeros(N, np.int64)
-    for b in range(B):
+    for b in numba.prange(B):
+        u = np.zeros((N, D))
+        nn = np.empty(N)
+        count = np.zeros(N, np.int64)
+        parent = np.empty(N, np.int64)
+        size = np.zeros(N, np.int64)
         ev = 0
         fr = 0.0
         for m in range(M):
@@ -295,7 +295,6 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
         out[b, 6] = speed_sum / max(n_alive, 1)
 
 
-@numba.njit(cache=True)
 def neighbor_slots(out, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout, n_agents, k_slots,
                    pos_scale, vel_scale, age_scale, off_pos, off_vel, off_age, off_mask):
     """The neighbour fields of every agent's observation, written into ``out`` (B, N, obs).
@@ -306,9 +305,9 @@ def neighbor_slots(out, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout, n_
     """
     B = out.shape[0]
     N, K, D = n_agents, k_slots, own_p.shape[2]
-    dist = np.empty(N)
-    order = np.empty(N, np.int64)
-    for b in range(B):
+    for b in numba.prange(B):
+        dist = np.empty(N)
+        order = np.empty(N, np.int64)
         oldest = t[b] - timeout
         for i in range(N):
             n = 0
@@ -337,3 +336,121 @@ def neighbor_slots(out, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout, n_
                     out[b, i, off_vel + s * D + k] = (msg_vel[b, i, j, k] - own_v[b, i, k]) / vel_scale
                 out[b, i, off_age + s] = (t[b] - msg_time[b, i, j]) / age_scale
                 out[b, i, off_mask + s] = 1.0
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+@numba.njit(cache=True, inline="always")
+def _word(key, n):
+    """The n-th 64-bit word of stream ``key``: SplitMix64 (Steele, Lea and Flood 2014),
+    a counter-based generator, so any word of a flock's stream is a pure function of
+    (key, n) and flocks are independent of the batch they run in."""
+    z = key + (n + np.uint64(1)) * _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return z ^ (z >> np.uint64(31))
+
+
+@numba.njit(cache=True, inline="always")
+def _unit_float(w):
+    """A word as a double in [0, 1)."""
+    return (w >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+def _ziggurat_tables():
+    """The 256-layer ziggurat of the standard normal (Marsaglia and Tsang 2000), for
+    52-bit integer draws: acceptance bounds ``ki``, widths ``wi`` and heights ``fi``."""
+    dn = tn = 3.6541528853610088
+    vn = 4.92867323399e-3
+    m = 2.0 ** 52
+    ki, wi, fi = np.zeros(256, np.uint64), np.zeros(256), np.zeros(256)
+    q = vn / math.exp(-0.5 * dn * dn)
+    ki[0], ki[1] = np.uint64((dn / q) * m), 0
+    wi[0], wi[255] = q / m, dn / m
+    fi[0], fi[255] = 1.0, math.exp(-0.5 * dn * dn)
+    for i in range(254, 0, -1):
+        dn = math.sqrt(-2.0 * math.log(vn / dn + math.exp(-0.5 * dn * dn)))
+        ki[i + 1] = np.uint64((dn / tn) * m)
+        tn = dn
+        fi[i] = math.exp(-0.5 * dn * dn)
+        wi[i] = dn / m
+    return ki, wi, fi
+
+
+_ZIG_R = 3.6541528853610088
+_ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
+
+
+@numba.njit(cache=True)
+def _normal(key, c):
+    """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
+    One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
+    the tail."""
+    ki, wi, fi = _ZIG_KI, _ZIG_WI, _ZIG_FI
+    while True:
+        r = _word(key, c)
+        c += np.uint64(1)
+        idx = int(r & np.uint64(0xFF))
+        r >>= np.uint64(8)
+        negative = (r & np.uint64(1)) != np.uint64(0)
+        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+        x = rabs * wi[idx]
+        if negative:
+            x = -x
+        if rabs < ki[idx]:
+            return x, c
+        if idx == 0:  # the tail beyond R
+            while True:
+                xx = -math.log1p(-_unit_float(_word(key, c))) / _ZIG_R
+                yy = -math.log1p(-_unit_float(_word(key, c + np.uint64(1))))
+                c += np.uint64(2)
+                if yy + yy > xx * xx:
+                    return (-(_ZIG_R + xx) if negative else _ZIG_R + xx), c
+        else:
+            u = _unit_float(_word(key, c))
+            c += np.uint64(1)
+            if (fi[idx - 1] - fi[idx]) * u + fi[idx] < math.exp(-0.5 * x * x):
+                return x, c
+
+
+def draw(key, counter, normal, uniform):
+    """Fill flock b's rows of ``normal`` (standard normals) and ``uniform`` ([0, 1)) with
+    the next words of its stream ``key[b]``, from word ``counter[b]`` on; advance
+    ``counter``.  Each flock's numbers depend only on its key and counter."""
+    B, n_normal = normal.shape
+    n_uniform = uniform.shape[1]
+    for b in numba.prange(B):
+        k, c = key[b], counter[b]
+        for i in range(n_normal):
+            normal[b, i], c = _normal(k, c)
+        for i in range(n_uniform):
+            uniform[b, i] = _unit_float(_word(k, c + np.uint64(i)))
+        counter[b] = c + np.uint64(n_uniform)
+
+
+# The loops over flocks, each compiled twice from one source: serially for small
+# batches (no thread start-up per call) and across cores for large ones.
+PARALLEL_BATCH = 64
+
+
+def _parallel(f):
+    """``f`` compiled across cores, under its own name (so its disk cache is its own)."""
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
+                           f.__closure__)
+    g.__qualname__ = g.__name__
+    return numba.njit(cache=True, parallel=True)(g)
+
+
+_LOOPS = {f.__name__: (numba.njit(cache=True)(f), _parallel(f))
+          for f in (draw, substeps, merge, pair_pass, neighbor_slots)}
+draw, substeps, merge, pair_pass, neighbor_slots = (
+    _LOOPS[k][0] for k in ("draw", "substeps", "merge", "pair_pass", "neighbor_slots"))
+
+
+def for_batch(batch_size: int) -> dict:
+    """Name -> the compiled loop to use for ``batch_size`` flocks."""
+    par = int(batch_size >= PARALLEL_BATCH and numba.config.NUMBA_NUM_THREADS > 1)
+    return {k: v[par] for k, v in _LOOPS.items()}

@@ -41,12 +41,13 @@ class SimState:
     fault_start: np.ndarray   # (B, F) s
     fault_end: np.ndarray     # (B, F) s
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
-    rngs: list                # B numpy Generators, one per flock
+    rng_key: np.ndarray       # (B,) uint64: each flock's random stream (drawn from its seed)
+    rng_counter: np.ndarray   # (B,) uint64: words of that stream used so far
 
     @property
     def batch_size(self) -> int:
         return self.pos.shape[0]
 
     def copy(self) -> "SimState":
-        """An independent deep copy (arrays and generators), to branch a rollout."""
+        """An independent deep copy, to branch a rollout (the copy draws the same numbers)."""
         return copy.deepcopy(self)
