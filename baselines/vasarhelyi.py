@@ -38,6 +38,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from baselines.base import Policy
@@ -128,6 +129,29 @@ class VasarhelyiParams:
                 raise ValueError(f"{f.name} must be {'> 0' if positive else '>= 0'} (got {v!r})")
 
 
+@numba.njit(cache=True)
+def _pair_sums(rel, rv, mask, r0, r1, r2):
+    """Per agent m, over its neighbour slots k (mask): the eq. 1 sum
+    ``sum_k min(r1, r0 - r_k) e_k`` over neighbours closer than r0 (``e_k`` the unit
+    vector to neighbour k), and the eq. 2 sum ``sum_k v_k / max(r_k - (r0 - r2), r1)^2``."""
+    M, K, D = rel.shape
+    push, slip = np.zeros((M, D)), np.zeros((M, D))
+    for m in range(M):
+        for k in range(K):
+            if not mask[m, k]:
+                continue
+            d2 = 0.0
+            for c in range(D):
+                d2 += rel[m, k, c] * rel[m, k, c]
+            d = math.sqrt(d2)
+            spring = min(r1[m], r0[m] - d) / max(d, 1e-9) if d < r0[m] else 0.0
+            gain = 1.0 / max(d - (r0[m] - r2[m]), r1[m]) ** 2
+            for c in range(D):
+                push[m, c] += spring * rel[m, k, c]
+                slip[m, c] += gain * rv[m, k, c]
+    return push, slip
+
+
 def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.where(n > eps, v / np.maximum(n, eps), 0.0)
@@ -194,15 +218,10 @@ class VasarhelyiPolicy(Policy):
         r0 = (self._field(obs, "r0")[:, 0] * ps if "r0" in self.layout
               else np.full(len(obs), self.r0))[:, None]
         r1, r2 = p.r1_frac * r0, p.r2_frac * r0
-        dist = np.linalg.norm(rel, axis=-1)
-        e_ij = rel / np.maximum(dist, 1e-9)[..., None]
-
-        # eq. 1: capped half-spring repulsion
-        spring = np.where(mask & (dist < r0), np.minimum(r1, r0 - dist), 0.0)
-        a_pot = -p.D * np.einsum("mk,mkd->md", spring, e_ij)
-        # eq. 2: viscous friction on the velocity difference
-        gain = np.where(mask, 1.0 / np.maximum(dist - (r0 - r2), r1) ** 2, 0.0)
-        a_slip = p.C_frict * np.einsum("mk,mkd->md", gain, rv)
+        # eq. 1: capped half-spring repulsion; eq. 2: viscous friction on the velocity difference
+        push, slip = _pair_sums(rel, rv, mask, r0[:, 0], r1[:, 0], r2[:, 0])
+        a_pot = -p.D * push
+        a_slip = p.C_frict * slip
         # eq. 3: self-propulsion
         v_spp = self.v_flock * _unit(v)
         # eqs. 4-5: walls (and obstacles) as shill agents

@@ -137,6 +137,7 @@ class Simulator:
             fix_vel=z(B, M, D), fix_time=z(B),
             ring_arrival=np.full((L, B, M, M), np.inf), ring_pos=z(L, B, M, D),
             ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
+            ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
             ring_head=np.zeros(B, dtype=np.int64), msg_pos=z(B, M, M, D),
             msg_vel=z(B, M, M, D), msg_time=np.full((B, M, M), -np.inf),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
@@ -193,6 +194,8 @@ class Simulator:
         st.fix_time[idx] = 0.0
         st.ring_arrival[:, idx] = np.inf
         st.ring_time[:, idx] = -np.inf
+        st.ring_first[:, idx] = np.inf
+        st.ring_last[:, idx] = -np.inf
         st.ring_head[idx] = 0
         st.msg_time[idx] = -np.inf
         st.msg_pos[idx] = 0.0
@@ -205,7 +208,8 @@ class Simulator:
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
                               silent, u[b, 0], u[b, 1], r.comm_range, r.comm_delay, r.comm_jitter,
                               r.packet_loss, self._loss_distance, r.packet_loss_exponent,
-                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_head)
+                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
+                              st.ring_last, st.ring_head)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         near = metrics.collision_matrix(st.pos[idx], c.r_collision)
@@ -343,7 +347,7 @@ class Simulator:
             c.physics.a_max, self.gps_ticks, self.comm_ticks, ap, bp, av, bv, r.comm_range,
             r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
             r.packet_loss_exponent, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-            st.ring_head)
+            st.ring_first, st.ring_last, st.ring_head)
 
         self._merge(st, np.arange(B))
         self._outages(st, u_out)
@@ -365,7 +369,8 @@ class Simulator:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         # the tolerance keeps t_fix + comm_delay == now from rounding either way
         self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_arrival, st.ring_pos,
-                      st.ring_vel, st.ring_time, st.msg_pos, st.msg_vel, st.msg_time)
+                            st.ring_vel, st.ring_time, st.ring_first, st.ring_last, st.msg_pos, st.msg_vel,
+                            st.msg_time)
 
     def _outages(self, st: SimState, u: np.ndarray) -> None:
         """Radios fall silent at ``outage_rate`` for exponentially distributed times."""

@@ -21,7 +21,8 @@ __all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slot
 @numba.njit(cache=True)
 def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, u_loss, u_jit,
               comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent,
-              ring_arrival, ring_pos, ring_vel, ring_time, ring_head):
+              ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
+              ring_head):
     """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
 
     Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
@@ -31,6 +32,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, u_los
     """
     M, D = pos.shape[1], pos.shape[2]
     slot = ring_head[b]
+    first, last = np.inf, -np.inf
     for i in range(M):
         for j in range(M):
             arrival = np.inf
@@ -49,12 +51,14 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, u_los
                         lost = u_loss[i, j] < p
                     if not lost:
                         arrival = max(fix_time[b] + delay + (2.0 * u_jit[i, j] - 1.0) * jitter, t)
+                        first, last = min(first, arrival), max(last, arrival)
             ring_arrival[slot, b, i, j] = arrival
     for m in range(M):
         for k in range(D):
             ring_pos[slot, b, m, k] = fix_pos[b, m, k]
             ring_vel[slot, b, m, k] = fix_vel[b, m, k]
     ring_time[slot, b] = fix_time[b]
+    ring_first[slot, b], ring_last[slot, b] = first, last
     ring_head[b] = (slot + 1) % ring_arrival.shape[0]
 
 
@@ -62,7 +66,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
              noise, noise_scale, gps_xi, u_loss, u_jit, flying, silent, frozen, jump, outage_until,
              h, inv_tau, a_max, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent,
-             ring_arrival, ring_pos, ring_vel, ring_time, ring_head):
+             ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last, ring_head):
     """One decision of every flock, in place.  ``noise`` (B, n_sub, M, D) are standard
     normals, scaled by ``noise_scale``;
     ``gps_xi`` (B, n_gps, 2, M, D) and ``u_loss``/``u_jit`` (B, n_bc, M, M) are consumed
@@ -103,22 +107,35 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent,
                           u_loss[b, j], u_jit[b, j], comm_range, delay, jitter, packet_loss,
                           loss_distance, loss_exponent, ring_arrival, ring_pos, ring_vel,
-                          ring_time, ring_head)
+                          ring_time, ring_first, ring_last, ring_head)
                 n_bc += 1
 
 
-def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time):
-    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``."""
+def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
+          msg_pos, msg_vel, msg_time):
+    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``.
+
+    Only broadcasts with arrivals due are looked at: ``ring_first`` and ``ring_last`` are
+    each one's first and last arrival; once all of them are merged ``ring_last`` becomes
+    -inf and the broadcast is done.
+    """
     L, _, M, _ = ring_arrival.shape
     D = ring_pos.shape[3]
     for q in numba.prange(len(flocks)):
         b = flocks[q]
         now = t[b] + tol
-        for i in range(M):
+        due = np.empty(L, np.int64)
+        n_due = 0
+        for s in range(L):
+            if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
+                due[n_due] = s
+                n_due += 1
+        for i in range(M if n_due else 0):
             for j in range(M):
                 best = -np.inf
                 slot = -1
-                for s in range(L):
+                for q_s in range(n_due):
+                    s = due[q_s]
                     if ring_arrival[s, b, i, j] <= now and ring_time[s, b] > best:
                         best = ring_time[s, b]
                         slot = s
@@ -127,6 +144,9 @@ def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, msg_pos, 
                     for k in range(D):
                         msg_pos[b, i, j, k] = ring_pos[slot, b, j, k]
                         msg_vel[b, i, j, k] = ring_vel[slot, b, j, k]
+        for s in range(L):
+            if ring_last[s, b] <= now:
+                ring_last[s, b] = -np.inf
 
 
 @numba.njit(cache=True)

@@ -29,6 +29,8 @@ class SimState:
     ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the sender's fix
     ring_vel: np.ndarray      # (L, B, M, D)
     ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
+    ring_first: np.ndarray    # (L, B) first arrival of each broadcast
+    ring_last: np.ndarray     # (L, B) last arrival of each broadcast still to merge; -inf = done
     ring_head: np.ndarray     # (B,) int64: next slot to write
     msg_pos: np.ndarray       # (B, M, M, D) latest message each receiver holds from each sender
     msg_vel: np.ndarray       # (B, M, M, D)
