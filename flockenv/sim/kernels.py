@@ -453,7 +453,7 @@ def draw(key, counter, normal, uniform):
 
 # The loops over flocks, each compiled twice from one source: serially for small
 # batches (no thread start-up per call) and across cores for large ones.
-PARALLEL_BATCH = 64
+PARALLEL_BATCH = 256
 
 
 def _parallel(f):
