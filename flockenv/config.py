@@ -171,6 +171,10 @@ class RadioConfig(_Section):
     comm_timeout: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
                                     doc="messages older than this are forgotten (s); None = "
                                         "max(2, comm_delay + comm_jitter + 1)")
+    comm_capacity: int = _p(128, lo=1, kind="int",
+                            doc="senders a copter hears per broadcast (the nearest) and keeps "
+                                "messages of (the latest heard); flocks up to comm_capacity + 1 "
+                                "are never limited")
     packet_loss: float = _p(0.0, lo=0.0, hi=1.0, doc="loss probability at packet_loss_distance")
     packet_loss_distance: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
                                             doc="reference distance d_loss (m); None = comm_range")

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from flockenv.config import FlockConfig
+from flockenv.sim import kernels
 
 __all__ = ["obs_layout", "observe"]
 
@@ -69,9 +70,9 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     out[..., layout["own_velocity"]] = own_v / vs
     kind = c.target.target_kind
     if kind == "leader":
-        known = st.msg_time[:, :N, N] > -np.inf                          # (B, N)
-        tp = st.msg_pos[:, :N, N]
-        tv = st.msg_vel[:, :N, N]
+        tp, tv, tt = kernels.leader_messages(st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
+                                             st.msg_time, N, N)
+        known = tt > -np.inf                                              # (B, N)
         out[..., layout["target"]] = np.where(known[..., None], (tp - own_p) / ps, 0.0)
         out[..., layout["target_velocity"]] = np.where(known[..., None], tv / vs, 0.0)
         out[..., layout["target_mask"]] = known[..., None]
@@ -92,10 +93,10 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return _without_lost(out, st, N)
-    sim.loops["neighbor_slots"](out, st.msg_pos, st.msg_vel, st.msg_time, own_p, own_v, t,
-                           c.radio.timeout, N, K, ps, vs, ags, layout["neighbor_rel_pos"].start,
-                           layout["neighbor_rel_vel"].start, layout["neighbor_age"].start,
-                           layout["neighbor_mask"].start)
+    sim.loops["neighbor_slots"](out, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
+                                st.msg_time, own_p, own_v, t, c.radio.timeout, N, K, ps, vs, ags,
+                                layout["neighbor_rel_pos"].start, layout["neighbor_rel_vel"].start,
+                                layout["neighbor_age"].start, layout["neighbor_mask"].start)
     return _without_lost(out, st, N)
 
 

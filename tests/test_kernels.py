@@ -14,13 +14,13 @@ from flockenv.sim import kernels
 from flockenv.sim.core import PAIR_METRICS
 
 
-def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius):
+def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, grid_from=10**9):
     B, M, _ = x.shape
     touched, colliding = np.empty((B, M), np.int64), np.empty((B, M), np.int64)
     events, frac = np.empty(B, np.int64), np.empty(B)
     phi_agent, out = np.empty((B, n_agents)), np.empty((B, len(PAIR_METRICS)))
     kernels.pair_pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius,
-                      touched, events, frac, colliding, phi_agent, out)
+                      grid_from, touched, events, frac, colliding, phi_agent, out)
     return touched, events, frac, colliding, phi_agent, dict(zip(PAIR_METRICS, out.T))
 
 
@@ -29,7 +29,7 @@ def _case(seed):
     B, D = int(g.integers(1, 4)), int(g.integers(2, 4))
     N = int(g.integers(1, 12))
     M = N + int(g.integers(0, 2))
-    x0 = g.uniform(0, 6, (B, M, D))
+    x0 = g.uniform(0, 60 if seed % 4 == 1 else 6, (B, M, D))  # sparse: neighbours beyond reach
     x = x0 + g.normal(0, 1.5, (B, M, D))
     v = g.normal(0, 1, (B, M, D))
     v[g.random((B, M)) < 0.15] = 0.0
@@ -42,12 +42,14 @@ def _case(seed):
     return x0, x, v, N, 1.0, fly, alive, phi_radius, link_radius
 
 
+@pytest.mark.parametrize("grid_from", [10**9, 1], ids=["all-pairs", "grid"])
 @pytest.mark.parametrize("seed", range(40))
-def test_pair_pass_matches_the_numpy_metrics(seed):
+def test_pair_pass_matches_the_numpy_metrics(seed, grid_from):
+    """Both neighbour searches (all pairs, and the spatial hash large flocks use)."""
     x0, x, v, N, r, fly, alive, phi_radius, link_radius = _case(seed)
     agents = alive[:, :N]
     touched, events, frac, colliding, phi_agent, flock = _pass(
-        x0, x, v, N, r, fly, alive, agents, phi_radius, link_radius)
+        x0, x, v, N, r, fly, alive, agents, phi_radius, link_radius, grid_from)
 
     pair_fly = fly[:, :, None] & fly[:, None, :]
     t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, r)
@@ -176,3 +178,54 @@ def test_multi_core_build_flies_flocks_exactly_as_the_serial_one():
         np.testing.assert_array_equal(tb.obs[B - 3], ts.obs[0])
         np.testing.assert_array_equal(tb.reward[B - 3], ts.reward[0])
     np.testing.assert_array_equal(big.state.msg_pos[B - 3], small.state.msg_pos[0])
+
+
+def test_grid_radio_hears_exactly_what_all_pairs_hear():
+    """Large flocks find who hears whom with a spatial hash; the messages, observations and
+    rewards are those of the all-pairs search."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
+                      packet_loss_exponent=2.0, comm_jitter=0.1, n_neighbors=8)
+    grid, pairs = BatchedFlock(cfg, 2), BatchedFlock(cfg, 2)
+    assert grid.sim.grid_from <= 60
+    pairs.sim.grid_from = 10**9
+    grid.reset([3, 4])
+    pairs.reset([3, 4])
+    g = np.random.default_rng(0)
+    for _ in range(25):
+        a = g.uniform(-1, 1, (2, 60, 2))
+        tg, tp = grid.step(a), pairs.step(a)
+        np.testing.assert_array_equal(tg.obs, tp.obs)
+        np.testing.assert_allclose(tg.reward, tp.reward, atol=1e-12)
+        np.testing.assert_array_equal(tg.agent_collisions, tp.agent_collisions)
+    for name in ("msg_from", "msg_count", "msg_pos", "msg_time", "ring_from", "ring_arrival"):
+        np.testing.assert_array_equal(getattr(grid.state, name), getattr(pairs.state, name))
+    heard = grid.state.msg_count[:, :60]
+    assert 0 < heard.mean() < 59  # the range limit was in play
+
+
+def test_radio_capacity_keeps_the_nearest_senders():
+    """With comm_capacity C below the flock size, each copter hears the C nearest senders
+    in range and its table holds at most C."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    cfg = make_config("flocking", n_agents=30, comm_capacity=5, noise_sigma=0.0, init_speed=0.0,
+                      gps_sigma=0.0, gps_vel_sigma=0.0, comm_jitter=0.0, comm_range=35.0)
+    core = BatchedFlock(cfg, 1)
+    core.reset([0])
+    for _ in range(5):
+        tr = core.step(np.zeros((1, 30, 2)))  # hover: nobody moves
+    st, sim = core.state, core.sim
+    assert sim.C == 5 and st.msg_count.max() == 5
+    x = st.pos[0]
+    for i in range(30):
+        d = np.linalg.norm(x - x[i], axis=-1)
+        d[i] = np.inf
+        in_range = np.flatnonzero(d <= 35.0)
+        expected = in_range[np.argsort(d[in_range], kind="stable")[:5]]
+        held = st.msg_from[0, i, :st.msg_count[0, i]]
+        assert sorted(held) == sorted(expected)
+    assert tr.obs[0][:, core.layout["neighbor_mask"]].sum(-1).max() <= 5

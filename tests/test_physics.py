@@ -248,7 +248,8 @@ def test_leader_target_is_seen_through_the_radio():
     assert o[lay["target_mask"]][0] == 1.0
     st = env.core.state
     seen = o[lay["target"]] * ps + st.fix_pos[0, 3]
-    np.testing.assert_allclose(seen, st.msg_pos[0, 3, -1], atol=1e-4)
+    sim = env.core.sim
+    np.testing.assert_allclose(seen, sim.message(st, 0, 3, sim.M - 1)[0], atol=1e-4)
     assert not np.allclose(st.pos[0, -1], leader)  # the leader flies its path
 
 

@@ -40,7 +40,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flockenv import metrics
 from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim import kernels
 from flockenv.sim.state import SimState
@@ -104,11 +103,8 @@ class Simulator:
         # A broadcast must be merged before its ring slot is written again.
         latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision
         self.L = int(math.floor(latency / (self.comm_ticks * self.h))) + 2
-        self.n_gps_max = -(-self.n_sub // self.gps_ticks)
-        self.n_bc_max = -(-self.n_sub // self.comm_ticks)
         M, D = self.M, self.D
-        self._n_normal = self.n_sub * M * D + self.n_gps_max * 2 * M * D
-        self._n_uniform = self.n_bc_max * 2 * M * M + 2 * M
+        self.C = min(r.comm_capacity, max(M - 1, 1))  # messages per receiver
         self._loss_distance = r.packet_loss_distance or r.comm_range
         g = c.gps
         p = self.gps_ticks * self.h
@@ -119,9 +115,9 @@ class Simulator:
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
         self.loops = kernels.for_batch(self.B)
-        # each decision's random numbers, drawn in place from every flock's generator
-        self._normal = np.empty((self.B, self._n_normal))
-        self._uniform = np.empty((self.B, self._n_uniform))
+        self.grid_from = kernels.GRID_MIN  # flock size from which searches use a spatial hash
+        self._no_normal = np.empty((self.B, 0))
+        self._outage_u = np.empty((self.B, 2 * M))  # per decision: starts and lengths
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:
@@ -129,17 +125,19 @@ class Simulator:
 
         ``pos`` and ``vel`` (B, N, D), if given, replace the random start of the agents.
         """
-        B, M, D, L = self.B, self.M, self.D, self.L
+        B, M, D, L, C = self.B, self.M, self.D, self.L, self.C
         z = lambda *s: np.zeros(s)  # noqa: E731
         st = SimState(
             tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
             gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
             fix_vel=z(B, M, D), fix_time=z(B),
-            ring_arrival=np.full((L, B, M, M), np.inf), ring_pos=z(L, B, M, D),
+            ring_from=np.zeros((L, B, M, C), np.int32), ring_count=np.zeros((L, B, M), np.int32),
+            ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=z(L, B, M, D),
             ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
             ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
-            ring_head=np.zeros(B, dtype=np.int64), msg_pos=z(B, M, M, D),
-            msg_vel=z(B, M, M, D), msg_time=np.full((B, M, M), -np.inf),
+            ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
+            msg_count=np.zeros((B, M), np.int32), msg_pos=z(B, M, C, D), msg_vel=z(B, M, C, D),
+            msg_time=np.full((B, M, C), -np.inf),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
@@ -180,11 +178,9 @@ class Simulator:
             st.pos[idx, :self.N] = pos
         if vel is not None:
             st.vel[idx, :self.N] = vel
-        u = np.zeros((self.B, 2, M, M))
-        for b, g in zip(idx, gens):  # GPS errors start stationary; the broadcast at t = 0 draws too
+        for b, g in zip(idx, gens):  # GPS errors start stationary
             st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
             st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
-            u[b] = g.random((2, M, M))
             self._set_faults(st, b, self._draw_faults(g))
             st.rng_key[b] = g.integers(0, 2 ** 64, dtype=np.uint64)  # the stream of the flight
         st.rng_counter[idx] = 0
@@ -192,11 +188,13 @@ class Simulator:
         st.fix_pos[idx] = st.pos[idx] + st.gps_err_pos[idx]
         st.fix_vel[idx] = st.vel[idx] + st.gps_err_vel[idx]
         st.fix_time[idx] = 0.0
+        st.ring_count[:, idx] = 0
         st.ring_arrival[:, idx] = np.inf
         st.ring_time[:, idx] = -np.inf
         st.ring_first[:, idx] = np.inf
         st.ring_last[:, idx] = -np.inf
         st.ring_head[idx] = 0
+        st.msg_count[idx] = 0
         st.msg_time[idx] = -np.inf
         st.msg_pos[idx] = 0.0
         st.msg_vel[idx] = 0.0
@@ -206,15 +204,18 @@ class Simulator:
         r = c.radio
         for b in idx:  # every copter broadcasts its first fix at t = 0
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
-                              silent, u[b, 0], u[b, 1], r.comm_range, r.comm_delay, r.comm_jitter,
-                              r.packet_loss, self._loss_distance, r.packet_loss_exponent,
-                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
-                              st.ring_last, st.ring_head)
+                              silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
+                              r.comm_jitter, r.packet_loss, self._loss_distance,
+                              r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count,
+                              st.ring_arrival,
+                              st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last,
+                              st.ring_head)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
-        near = metrics.collision_matrix(st.pos[idx], c.r_collision)
+        still = st.pos[idx]
         ok = self._counted(st.alive)[idx]
-        st.colliding[idx] = (near & ok[:, :, None] & ok[:, None, :]).sum(-1)
+        pairs = self._pair_pass(still, still, st.vel[idx], ok, ok, st.alive[idx, :self.N])
+        st.colliding[idx] = pairs[4]
 
     # ----------------------------------------------------------------- faults
     def _draw_faults(self, g: np.random.Generator) -> list:
@@ -322,15 +323,6 @@ class Simulator:
         B, M, D, h = self.B, self.M, self.D, self.h
         c = self.cfg
         v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
-        normal, uniform = self._normal, self._uniform
-        self.loops["draw"](st.rng_key, st.rng_counter, normal, uniform)
-        k = self.n_sub * M * D
-        noise = normal[:, :k].reshape(B, self.n_sub, M, D)
-        gps_xi = normal[:, k:].reshape(B, self.n_gps_max, 2, M, D)
-        k = self.n_bc_max * M * M
-        u_loss = uniform[:, :k].reshape(B, self.n_bc_max, M, M)
-        u_jit = uniform[:, k:2 * k].reshape(B, self.n_bc_max, M, M)
-        u_out = uniform[:, 2 * k:].reshape(B, 2, M)
         pos0 = st.pos.copy()
         faults = self._fault_masks(st, self.time(st))       # held for the decision
         flying = ~faults["lost"]
@@ -342,35 +334,56 @@ class Simulator:
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
         self.loops["substeps"](
             st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
-            st.fix_time, st.tick, noise, self._noise, gps_xi, u_loss, u_jit, flying, silent,
+            st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying, silent,
             faults["gps_freeze"], jump, st.outage_until, h, 1.0 / c.physics.tau_ctrl,
-            c.physics.a_max, self.gps_ticks, self.comm_ticks, ap, bp, av, bv, r.comm_range,
-            r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
-            r.packet_loss_exponent, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-            st.ring_first, st.ring_last, st.ring_head)
+            c.physics.a_max, self.n_sub, self.gps_ticks, self.comm_ticks, ap, bp, av, bv,
+            r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
+            r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count, st.ring_arrival,
+            st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last, st.ring_head)
 
         self._merge(st, np.arange(B))
-        self._outages(st, u_out)
+        if self._outage_p > 0:
+            self.loops["draw"](st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
+            self._outages(st, self._outage_u.reshape(B, 2, M))
         alive = ~self._fault_masks(st, self.time(st))["lost"]
-        N = self.N
-        data = StepData(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
-                        pair_time=np.empty(B), phi_agent=np.empty((B, N)),
-                        flock=np.empty((B, len(PAIR_METRICS))), flying=flying,
-                        newly_lost=st.alive & ~alive)
-        self.loops["pair_pass"](pos0, st.pos, st.vel, N, c.r_collision, self._counted(flying),
-                          self._counted(alive), alive[:, :N], c.phi_radius, c.radio.comm_range,
-                          data.touched, data.events, data.pair_time, st.colliding,
-                          data.phi_agent, data.flock)
+        touched, events, pair_time, flock, colliding, phi_agent = self._pair_pass(
+            pos0, st.pos, st.vel, self._counted(flying), self._counted(alive), alive[:, :self.N])
+        st.colliding = colliding
+        data = StepData(touched=touched, events=events, pair_time=pair_time, phi_agent=phi_agent,
+                        flock=flock, flying=flying, newly_lost=st.alive & ~alive)
         st.alive = alive
         return data
+
+    def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents):
+        """:func:`kernels.pair_pass` of a batch of flocks (any number): (touched, events,
+        pair_time, flock metrics, colliding, phi_agent)."""
+        c, (B, M), N = self.cfg, x.shape[:2], self.N
+        out = (np.empty((B, M), np.int64), np.empty(B, np.int64), np.empty(B),
+               np.empty((B, len(PAIR_METRICS))), np.empty((B, M), np.int64), np.empty((B, N)))
+        touched, events, pair_time, flock, colliding, phi_agent = out
+        self.loops["pair_pass"](x0, x, v, N, c.r_collision, counted_fly, counted_alive, agents,
+                                c.phi_radius, c.radio.comm_range, self.grid_from, touched, events,
+                                pair_time, colliding, phi_agent, flock)
+        return out
 
     # ---------------------------------------------------------------- sensing
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         # the tolerance keeps t_fix + comm_delay == now from rounding either way
-        self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_arrival, st.ring_pos,
-                            st.ring_vel, st.ring_time, st.ring_first, st.ring_last, st.msg_pos, st.msg_vel,
+        self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_from, st.ring_count,
+                            st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
+                            st.ring_last, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
                             st.msg_time)
+
+    def message(self, st: SimState, b: int, receiver: int, sender: int):
+        """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``
+        in flock ``b``, or None."""
+        n = st.msg_count[b, receiver]
+        e = np.flatnonzero(st.msg_from[b, receiver, :n] == sender)
+        if not e.size:
+            return None
+        e = e[0]
+        return st.msg_pos[b, receiver, e], st.msg_vel[b, receiver, e], float(st.msg_time[b, receiver, e])
 
     def _outages(self, st: SimState, u: np.ndarray) -> None:
         """Radios fall silent at ``outage_rate`` for exponentially distributed times."""

@@ -3,8 +3,18 @@
 :func:`substeps` flies every flock through one decision interval: the velocity
 controller at every physics step, the GPS fixes and the radio broadcasts at their
 ticks.  :func:`broadcast` is the one broadcast both :func:`substeps` and a reset
-use.  All random numbers come in pre-drawn from each flock's own generator; the
-arithmetic is the model of :mod:`flockenv.sim.core`, written out per copter.
+use; :func:`merge` moves arrived broadcasts into each receiver's message table;
+:func:`pair_pass` does everything pairwise; :func:`neighbor_slots` fills the
+observations.  The arithmetic is the model of :mod:`flockenv.sim.core`, written out
+per copter.  Random numbers come from each flock's own counter-based stream.
+
+Message storage grows with neighbours, not with N squared: a broadcast keeps, per
+receiver, the list of senders it heard (at most ``C``, the nearest), and each receiver
+keeps the latest message of at most ``C`` senders (the most recently heard), both
+sorted by sender.  With ``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is
+exactly "every receiver keeps the newest message of every sender".  Neighbour
+searches use a spatial hash from ``grid_from`` copters on (:data:`GRID_MIN` in the
+simulator) and all pairs below; both find the same pairs.
 """
 
 from __future__ import annotations
@@ -15,347 +25,12 @@ import types
 import numba
 import numpy as np
 
-__all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slots", "for_batch"]
+__all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slots",
+           "leader_messages", "for_batch", "GRID_MIN"]
 
-
-@numba.njit(cache=True)
-def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, u_loss, u_jit,
-              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent,
-              ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
-              ring_head):
-    """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
-
-    Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
-    radio is not in an outage, neither is ``silent``, and the packet is not lost
-    (``u_loss[i, j] < P(d)`` loses it).  It arrives at ``fix_time + delay +
-    (2 u_jit - 1) jitter``, never before ``t``.
-    """
-    M, D = pos.shape[1], pos.shape[2]
-    slot = ring_head[b]
-    first, last = np.inf, -np.inf
-    for i in range(M):
-        for j in range(M):
-            arrival = np.inf
-            if i != j and not silent[b, i] and not silent[b, j] and outage_until[b, j] <= t:
-                d2 = 0.0
-                for k in range(D):
-                    diff = pos[b, j, k] - pos[b, i, k]
-                    d2 += diff * diff
-                d = math.sqrt(d2)
-                if d <= comm_range:
-                    lost = False
-                    if packet_loss > 0.0:
-                        p = packet_loss
-                        if loss_exponent != 0.0:
-                            p = packet_loss * (d / max(loss_distance, 1e-9)) ** loss_exponent
-                        lost = u_loss[i, j] < p
-                    if not lost:
-                        arrival = max(fix_time[b] + delay + (2.0 * u_jit[i, j] - 1.0) * jitter, t)
-                        first, last = min(first, arrival), max(last, arrival)
-            ring_arrival[slot, b, i, j] = arrival
-    for m in range(M):
-        for k in range(D):
-            ring_pos[slot, b, m, k] = fix_pos[b, m, k]
-            ring_vel[slot, b, m, k] = fix_vel[b, m, k]
-    ring_time[slot, b] = fix_time[b]
-    ring_first[slot, b], ring_last[slot, b] = first, last
-    ring_head[b] = (slot + 1) % ring_arrival.shape[0]
-
-
-def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
-             noise, noise_scale, gps_xi, u_loss, u_jit, flying, silent, frozen, jump, outage_until,
-             h, inv_tau, a_max, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
-             comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent,
-             ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last, ring_head):
-    """One decision of every flock, in place.  ``noise`` (B, n_sub, M, D) are standard
-    normals, scaled by ``noise_scale``;
-    ``gps_xi`` (B, n_gps, 2, M, D) and ``u_loss``/``u_jit`` (B, n_bc, M, M) are consumed
-    in order, one block per GPS fix and per broadcast."""
-    B, M, D = pos.shape
-    n_sub = noise.shape[1]
-    for b in numba.prange(B):
-        acc = np.empty(D)
-        n_gps = 0
-        n_bc = 0
-        for s in range(n_sub):
-            for m in range(M):
-                if not flying[b, m]:  # a lost copter has landed
-                    continue
-                a2 = 0.0
-                for k in range(D):
-                    acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
-                    a2 += acc[k] * acc[k]
-                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
-                for k in range(D):
-                    vel[b, m, k] += acc[k] * scale * h + noise_scale * noise[b, s, m, k]
-                    pos[b, m, k] += vel[b, m, k] * h
-            tick[b] += 1
-            t = tick[b] * h
-            if tick[b] % gps_ticks == 0:
-                g = min(n_gps, gps_xi.shape[1] - 1)
-                for m in range(M):
-                    for k in range(D):
-                        gps_err_pos[b, m, k] = gps_a * gps_err_pos[b, m, k] + gps_b * gps_xi[b, g, 0, m, k]
-                        gps_err_vel[b, m, k] = gps_va * gps_err_vel[b, m, k] + gps_vb * gps_xi[b, g, 1, m, k]
-                        if not frozen[b, m]:
-                            fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
-                            fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
-                fix_time[b] = t
-                n_gps += 1
-            if tick[b] % comm_ticks == 0:
-                j = min(n_bc, u_loss.shape[1] - 1)
-                broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent,
-                          u_loss[b, j], u_jit[b, j], comm_range, delay, jitter, packet_loss,
-                          loss_distance, loss_exponent, ring_arrival, ring_pos, ring_vel,
-                          ring_time, ring_first, ring_last, ring_head)
-                n_bc += 1
-
-
-def merge(flocks, t, tol, ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
-          msg_pos, msg_vel, msg_time):
-    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``.
-
-    Only broadcasts with arrivals due are looked at: ``ring_first`` and ``ring_last`` are
-    each one's first and last arrival; once all of them are merged ``ring_last`` becomes
-    -inf and the broadcast is done.
-    """
-    L, _, M, _ = ring_arrival.shape
-    D = ring_pos.shape[3]
-    for q in numba.prange(len(flocks)):
-        b = flocks[q]
-        now = t[b] + tol
-        due = np.empty(L, np.int64)
-        n_due = 0
-        for s in range(L):
-            if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
-                due[n_due] = s
-                n_due += 1
-        for i in range(M if n_due else 0):
-            for j in range(M):
-                best = -np.inf
-                slot = -1
-                for q_s in range(n_due):
-                    s = due[q_s]
-                    if ring_arrival[s, b, i, j] <= now and ring_time[s, b] > best:
-                        best = ring_time[s, b]
-                        slot = s
-                if slot >= 0 and best > msg_time[b, i, j]:
-                    msg_time[b, i, j] = best
-                    for k in range(D):
-                        msg_pos[b, i, j, k] = ring_pos[slot, b, j, k]
-                        msg_vel[b, i, j, k] = ring_vel[slot, b, j, k]
-        for s in range(L):
-            if ring_last[s, b] <= now:
-                ring_last[s, b] = -np.inf
-
-
-@numba.njit(cache=True)
-def _segment(x0, x1, b, i, j, r2):
-    """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
-    than r, inside at the start, inside at the end); see metrics.segment_collisions."""
-    D = x0.shape[2]
-    a = 0.0
-    bb = 0.0
-    c = 0.0
-    e = 0.0
-    for k in range(D):
-        p0 = x0[b, j, k] - x0[b, i, k]
-        p1 = x1[b, j, k] - x1[b, i, k]
-        dp = p1 - p0
-        a += dp * dp
-        bb += p0 * dp
-        c += p0 * p0
-        e += p1 * p1
-    bb *= 2.0
-    c -= r2
-    inside0 = c < 0.0
-    inside1 = e < r2
-    if a > 0.0:
-        frac = 0.0
-        disc = bb * bb - 4.0 * a * c
-        if disc > 0.0:
-            sq = math.sqrt(disc)
-            q = -0.5 * (bb + (sq if bb >= 0.0 else -sq))
-            s_a = q / a
-            s_b = c / q
-            lo = max(min(s_a, s_b), 0.0)
-            hi = min(max(s_a, s_b), 1.0)
-            frac = min(max(hi - lo, 0.0), 1.0)
-    else:
-        frac = 1.0 if inside0 else 0.0
-    return frac, inside0, inside1
-
-
-@numba.njit(cache=True)
-def _root(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agents, phi_radius,
-              link_radius, touched, events, fraction, colliding, phi_agent, out):
-    """Everything pairwise of one decision, per flock, in one pass over the pairs.
-
-    Collisions over all ``M`` copters, between pairs whose both copters are
-    ``counted_fly`` (during the step) or ``counted_alive`` (at its end): ``touched``
-    (B, M) partners each touched, ``events`` (B,) collision events, ``fraction`` (B,)
-    summed share of the step pairs spent in collision, ``colliding`` (B, M) partners
-    closer than ``r_collision`` now.  Flock metrics of the ``agents`` (B, N) mask of the
-    first ``n_agents``: ``phi_agent`` (B, N) and, in ``out`` (B, 7), Φ, Φ_local, mean and
-    std of the nearest-neighbour distance, clusters within ``link_radius``, the largest
-    one's size and the mean speed (the definitions of :mod:`flockenv.metrics`).
-    """
-    B, M, D = x.shape
-    N = n_agents
-    r2 = r_collision * r_collision
-    for b in numba.prange(B):
-        u = np.zeros((N, D))
-        nn = np.empty(N)
-        count = np.zeros(N, np.int64)
-        parent = np.empty(N, np.int64)
-        size = np.zeros(N, np.int64)
-        ev = 0
-        fr = 0.0
-        for m in range(M):
-            touched[b, m] = 0
-            colliding[b, m] = 0
-        n_alive = 0
-        speed_sum = 0.0
-        su = np.zeros(D)
-        suu = 0.0
-        for i in range(N):
-            nn[i] = np.inf
-            count[i] = 0
-            phi_agent[b, i] = 0.0
-            parent[i] = i
-            size[i] = 0
-            s2 = 0.0
-            for k in range(D):
-                s2 += v[b, i, k] * v[b, i, k]
-            s = math.sqrt(s2)
-            for k in range(D):
-                u[i, k] = v[b, i, k] / s if s >= 1e-9 else 0.0
-            if agents[b, i]:
-                n_alive += 1
-                speed_sum += s
-                for k in range(D):
-                    su[k] += u[i, k]
-                    suu += u[i, k] * u[i, k]
-        local_sum = 0.0
-        local_n = 0
-        for i in range(M):
-            for j in range(i + 1, M):
-                if counted_fly[b, i] and counted_fly[b, j]:
-                    frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
-                    if frac > 0.0 or inside0 or inside1:
-                        touched[b, i] += 1
-                        touched[b, j] += 1
-                        if not inside0:
-                            ev += 1
-                    fr += frac
-                d2 = 0.0
-                for k in range(D):
-                    diff = x[b, j, k] - x[b, i, k]
-                    d2 += diff * diff
-                d = math.sqrt(d2)
-                if d < r_collision and counted_alive[b, i] and counted_alive[b, j]:
-                    colliding[b, i] += 1
-                    colliding[b, j] += 1
-                if j >= N or not (agents[b, i] and agents[b, j]):
-                    continue
-                if d < nn[i]:
-                    nn[i] = d
-                if d < nn[j]:
-                    nn[j] = d
-                if d < phi_radius:
-                    dot = 0.0
-                    for k in range(D):
-                        dot += u[i, k] * u[j, k]
-                    phi_agent[b, i] += dot
-                    phi_agent[b, j] += dot
-                    count[i] += 1
-                    count[j] += 1
-                    local_sum += dot
-                    local_n += 1
-                if d < link_radius:
-                    ri, rj = _root(parent, i), _root(parent, j)
-                    if ri != rj:
-                        parent[max(ri, rj)] = min(ri, rj)
-        events[b] = ev
-        fraction[b] = fr
-        nn_sum = 0.0
-        n_clusters = 0
-        for i in range(N):
-            if count[i] > 0:
-                phi_agent[b, i] /= count[i]
-            if agents[b, i]:
-                if nn[i] < np.inf:
-                    nn_sum += nn[i]
-                r = _root(parent, i)
-                size[r] += 1
-                if r == i:
-                    n_clusters += 1
-        nn_mean = nn_sum / max(n_alive, 1)
-        var = 0.0
-        for i in range(N):
-            if agents[b, i] and nn[i] < np.inf:
-                var += (nn[i] - nn_mean) ** 2
-        var /= max(n_alive, 1)
-        pair_sum2 = -suu
-        for k in range(D):
-            pair_sum2 += su[k] * su[k]
-        out[b, 0] = pair_sum2 / max(n_alive * (n_alive - 1), 1) if n_alive >= 2 else 0.0
-        out[b, 1] = local_sum / local_n if local_n > 0 else 0.0
-        out[b, 2] = nn_mean if n_alive >= 2 else 0.0
-        out[b, 3] = math.sqrt(var) if n_alive >= 2 else 0.0
-        out[b, 4] = n_clusters
-        out[b, 5] = size.max() if N > 0 else 0
-        out[b, 6] = speed_sum / max(n_alive, 1)
-
-
-def neighbor_slots(out, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout, n_agents, k_slots,
-                   pos_scale, vel_scale, age_scale, off_pos, off_vel, off_age, off_mask):
-    """The neighbour fields of every agent's observation, written into ``out`` (B, N, obs).
-
-    Agent i's slots hold, nearest first by measured distance, the senders j < N whose
-    latest message is younger than ``timeout``: message position and velocity relative
-    to i's own fix, the message age, and mask 1; unused slots stay 0.
-    """
-    B = out.shape[0]
-    N, K, D = n_agents, k_slots, own_p.shape[2]
-    for b in numba.prange(B):
-        dist = np.empty(N)
-        order = np.empty(N, np.int64)
-        oldest = t[b] - timeout
-        for i in range(N):
-            n = 0
-            for j in range(N):
-                if msg_time[b, i, j] > oldest:
-                    d2 = 0.0
-                    for k in range(D):
-                        diff = msg_pos[b, i, j, k] - own_p[b, i, k]
-                        d2 += diff * diff
-                    d = math.sqrt(d2)
-                    # insertion into the sorted prefix (stable: equal distances keep j order)
-                    p = min(n, K)
-                    while p > 0 and dist[p - 1] > d:
-                        if p < K:
-                            dist[p] = dist[p - 1]
-                            order[p] = order[p - 1]
-                        p -= 1
-                    if p < K:
-                        dist[p] = d
-                        order[p] = j
-                    n += 1
-            for s in range(min(n, K)):
-                j = order[s]
-                for k in range(D):
-                    out[b, i, off_pos + s * D + k] = (msg_pos[b, i, j, k] - own_p[b, i, k]) / pos_scale
-                    out[b, i, off_vel + s * D + k] = (msg_vel[b, i, j, k] - own_v[b, i, k]) / vel_scale
-                out[b, i, off_age + s] = (t[b] - msg_time[b, i, j]) / age_scale
-                out[b, i, off_mask + s] = 1.0
+#: Flock size from which neighbour searches use the spatial hash.
+GRID_MIN = 48
+_HASH = np.array([73856093, 19349663, 83492791], np.int64)
 
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -449,6 +124,571 @@ def draw(key, counter, normal, uniform):
         for i in range(n_uniform):
             uniform[b, i] = _unit_float(_word(k, c + np.uint64(i)))
         counter[b] = c + np.uint64(n_uniform)
+
+
+@numba.njit(cache=True)
+def _grid(x, cell):
+    """Spatial hash of the points ``x`` (n, D) in cubes of side ``cell``: each point's
+    cube, and the points grouped by hash bucket (``order[start[h]:start[h + 1]]``)."""
+    n, D = x.shape
+    H = 16
+    while H < 2 * n:
+        H *= 2
+    mask = H - 1
+    cells = np.empty((n, D), np.int64)
+    start = np.zeros(H + 1, np.int64)
+    bucket = np.empty(n, np.int64)
+    for i in range(n):
+        h = 0
+        for k in range(D):
+            cells[i, k] = int(math.floor(x[i, k] / cell))
+            h ^= cells[i, k] * _HASH[k]
+        bucket[i] = h & mask
+        start[bucket[i] + 1] += 1
+    for h in range(H):
+        start[h + 1] += start[h]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[bucket[i]]] = i
+        fill[bucket[i]] += 1
+    return cells, start, order, mask
+
+
+@numba.njit(cache=True)
+def _no_grid(D):
+    return np.zeros((0, D), np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64), 0
+
+
+@numba.njit(cache=True)
+def _candidates(i, n, grid_on, cells, start, order, mask, cand, buckets):
+    """The points that may lie within one cube side of point i (all n without a grid),
+    written into ``cand``; returns how many."""
+    if not grid_on:
+        for j in range(n):
+            cand[j] = j
+        return n
+    D = cells.shape[1]
+    nb = 0
+    for off in range(3 ** D):
+        h = 0
+        o = off
+        for k in range(D):
+            h ^= (cells[i, k] + o % 3 - 1) * _HASH[k]
+            o //= 3
+        h &= mask
+        seen = False
+        for q in range(nb):
+            if buckets[q] == h:
+                seen = True
+                break
+        if not seen:
+            buckets[nb] = h
+            nb += 1
+    c = 0
+    for q in range(nb):
+        for e in range(start[buckets[q]], start[buckets[q] + 1]):
+            cand[c] = order[e]
+            c += 1
+    return c
+
+
+@numba.njit(cache=True)
+def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, counter,
+              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
+              ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
+              ring_last, ring_head):
+    """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
+
+    Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
+    radio is not in an outage, neither is ``silent``, and the packet is not lost (a
+    uniform below ``P(d)`` loses it).  It arrives at ``fix_time + delay + (2u - 1)
+    jitter``, never before ``t``.  The two uniforms of pair (i, j) are words
+    ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
+    on the order in which pairs are found.  Of more than ``C`` senders heard, the
+    receiver keeps the nearest ``C``.
+    """
+    M, D = pos.shape[1], pos.shape[2]
+    C = ring_from.shape[3]
+    slot = ring_head[b]
+    k_b = key[b]
+    base = counter[b]
+    counter[b] += np.uint64(2 * M * M)
+    x = pos[b]
+    grid_on = M >= grid_from and comm_range < np.inf
+    if grid_on:
+        cells, start, order, mask = _grid(x, comm_range)
+    else:
+        cells, start, order, mask = _no_grid(D)
+    cand = np.empty(M, np.int64)
+    buckets = np.empty(3 ** D, np.int64)
+    heard = np.empty(M, np.int64)
+    dist = np.empty(M)
+    arrive = np.empty(M)
+    sends = np.empty(M, np.bool_)
+    for j in range(M):
+        sends[j] = not silent[b, j] and outage_until[b, j] <= t
+    first, last = np.inf, -np.inf
+    for i in range(M):
+        n = 0
+        if not silent[b, i]:
+            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets)
+            for q in range(n_cand):
+                j = cand[q]
+                if j == i or not sends[j]:
+                    continue
+                d2 = 0.0
+                for k in range(D):
+                    diff = x[j, k] - x[i, k]
+                    d2 += diff * diff
+                d = math.sqrt(d2)
+                if d > comm_range:
+                    continue
+                w = base + np.uint64(2 * (i * M + j))
+                if packet_loss > 0.0:
+                    p = packet_loss
+                    if loss_exponent != 0.0:
+                        p = packet_loss * (d / max(loss_distance, 1e-9)) ** loss_exponent
+                    if _unit_float(_word(k_b, w)) < p:
+                        continue
+                u = _unit_float(_word(k_b, w + np.uint64(1)))
+                heard[n] = j
+                dist[n] = d
+                arrive[n] = max(fix_time[b] + delay + (2.0 * u - 1.0) * jitter, t)
+                n += 1
+            shuffled = grid_on  # all pairs come in sender order, the grid's do not
+            if n > C:  # the nearest C
+                near = np.argsort(dist[:n], kind="mergesort")[:C]
+                heard[:C], arrive[:C] = heard[near].copy(), arrive[near].copy()
+                n, shuffled = C, True
+        by_sender = np.argsort(heard[:n]) if shuffled else np.arange(n)
+        for q in range(n):
+            e = by_sender[q]
+            ring_from[slot, b, i, q] = heard[e]
+            ring_arrival[slot, b, i, q] = arrive[e]
+            first, last = min(first, arrive[e]), max(last, arrive[e])
+        ring_count[slot, b, i] = n
+    for m in range(M):
+        for k in range(D):
+            ring_pos[slot, b, m, k] = fix_pos[b, m, k]
+            ring_vel[slot, b, m, k] = fix_vel[b, m, k]
+    ring_time[slot, b] = fix_time[b]
+    ring_first[slot, b], ring_last[slot, b] = first, last
+    ring_head[b] = (slot + 1) % ring_from.shape[0]
+
+
+def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
+             key, counter, noise_scale, flying, silent, frozen, jump, outage_until,
+             h, inv_tau, a_max, n_sub, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
+             comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
+             ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
+             ring_last, ring_head):
+    """One decision (``n_sub`` physics steps) of every flock, in place.  The diffusion
+    noise (scaled by ``noise_scale``) and the GPS error innovations are drawn in order
+    from each flock's stream ``key[b]``, from word ``counter[b]`` on."""
+    B, M, D = pos.shape
+    for b in numba.prange(B):
+        acc = np.empty(D)
+        k_b = key[b]
+        c = counter[b]
+        for s in range(n_sub):
+            for m in range(M):
+                if not flying[b, m]:  # a lost copter has landed
+                    continue
+                a2 = 0.0
+                for k in range(D):
+                    acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                    a2 += acc[k] * acc[k]
+                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                for k in range(D):
+                    z, c = _normal(k_b, c)
+                    vel[b, m, k] += acc[k] * scale * h + noise_scale * z
+                    pos[b, m, k] += vel[b, m, k] * h
+            tick[b] += 1
+            t = tick[b] * h
+            if tick[b] % gps_ticks == 0:
+                for m in range(M):
+                    for k in range(D):
+                        z, c = _normal(k_b, c)
+                        gps_err_pos[b, m, k] = gps_a * gps_err_pos[b, m, k] + gps_b * z
+                        z, c = _normal(k_b, c)
+                        gps_err_vel[b, m, k] = gps_va * gps_err_vel[b, m, k] + gps_vb * z
+                        if not frozen[b, m]:
+                            fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
+                            fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
+                fix_time[b] = t
+            if tick[b] % comm_ticks == 0:
+                counter[b] = c
+                broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key,
+                          counter, comm_range, delay, jitter, packet_loss, loss_distance,
+                          loss_exponent, grid_from, ring_from, ring_count, ring_arrival, ring_pos, ring_vel,
+                          ring_time, ring_first, ring_last, ring_head)
+                c = counter[b]
+        counter[b] = c
+
+
+def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time,
+          ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``
+    (of at most ``C`` senders: the most recently heard).
+
+    Only broadcasts with arrivals due are looked at: ``ring_first`` and ``ring_last`` are
+    each one's first and last arrival; once all of them are merged ``ring_last`` becomes
+    -inf and the broadcast is done.  The table and the broadcasts' lists are sorted by
+    sender, so a receiver's new table is one merge of sorted lists.
+    """
+    L, _, M, C = ring_from.shape
+    D = ring_pos.shape[3]
+    big = np.iinfo(np.int64).max
+    for q in numba.prange(len(flocks)):
+        b = flocks[q]
+        now = t[b] + tol
+        due = np.empty(L, np.int64)
+        n_due = 0
+        for s in range(L):
+            if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
+                due[n_due] = s
+                n_due += 1
+        if n_due == 0:
+            continue
+        head = np.empty(n_due, np.int64)
+        n_max = C * (n_due + 1)
+        new_from = np.empty(n_max, np.int64)
+        new_time = np.empty(n_max)
+        new_src = np.empty(n_max, np.int64)   # ring slot, or -1: the old table entry ...
+        new_idx = np.empty(n_max, np.int64)   # ... of this index
+        keep = np.empty(n_max, np.bool_)
+        old_pos = np.empty((C, D))
+        old_vel = np.empty((C, D))
+        for i in range(M):
+            fresh = False
+            for qs in range(n_due):
+                s = due[qs]
+                for e in range(ring_count[s, b, i]):
+                    if ring_arrival[s, b, i, e] <= now:
+                        fresh = True
+                        break
+                if fresh:
+                    break
+            if not fresh:
+                continue
+            cnt = msg_count[b, i]
+            tp = 0
+            head[:] = 0
+            n = 0
+            while True:
+                j_min = big
+                if tp < cnt:
+                    j_min = msg_from[b, i, tp]
+                for qs in range(n_due):
+                    s = due[qs]
+                    while head[qs] < ring_count[s, b, i] and ring_arrival[s, b, i, head[qs]] > now:
+                        head[qs] += 1
+                    if head[qs] < ring_count[s, b, i]:
+                        j_min = min(j_min, ring_from[s, b, i, head[qs]])
+                if j_min == big:
+                    break
+                best, src, idx = -np.inf, -1, -1
+                if tp < cnt and msg_from[b, i, tp] == j_min:
+                    best, idx = msg_time[b, i, tp], tp
+                    tp += 1
+                for qs in range(n_due):
+                    s = due[qs]
+                    if head[qs] < ring_count[s, b, i] and ring_from[s, b, i, head[qs]] == j_min:
+                        if ring_time[s, b] > best:
+                            best, src = ring_time[s, b], s
+                        head[qs] += 1
+                new_from[n], new_time[n], new_src[n], new_idx[n] = j_min, best, src, idx
+                keep[n] = True
+                n += 1
+            for _ in range(n - C):  # over capacity: forget the oldest messages
+                oldest = -1
+                for e in range(n):
+                    if keep[e] and (oldest < 0 or new_time[e] < new_time[oldest]):
+                        oldest = e
+                keep[oldest] = False
+            for e in range(cnt):
+                for k in range(D):
+                    old_pos[e, k] = msg_pos[b, i, e, k]
+                    old_vel[e, k] = msg_vel[b, i, e, k]
+            w = 0
+            for e in range(n):
+                if not keep[e]:
+                    continue
+                j = new_from[e]
+                msg_from[b, i, w] = j
+                msg_time[b, i, w] = new_time[e]
+                for k in range(D):
+                    if new_src[e] < 0:
+                        msg_pos[b, i, w, k] = old_pos[new_idx[e], k]
+                        msg_vel[b, i, w, k] = old_vel[new_idx[e], k]
+                    else:
+                        msg_pos[b, i, w, k] = ring_pos[new_src[e], b, j, k]
+                        msg_vel[b, i, w, k] = ring_vel[new_src[e], b, j, k]
+                w += 1
+            msg_count[b, i] = w
+        for s in range(L):
+            if ring_last[s, b] <= now:
+                ring_last[s, b] = -np.inf
+
+
+@numba.njit(cache=True)
+def _segment(x0, x1, b, i, j, r2):
+    """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
+    than r, inside at the start, inside at the end); see metrics.segment_collisions."""
+    D = x0.shape[2]
+    a = 0.0
+    bb = 0.0
+    c = 0.0
+    e = 0.0
+    for k in range(D):
+        p0 = x0[b, j, k] - x0[b, i, k]
+        p1 = x1[b, j, k] - x1[b, i, k]
+        dp = p1 - p0
+        a += dp * dp
+        bb += p0 * dp
+        c += p0 * p0
+        e += p1 * p1
+    bb *= 2.0
+    c -= r2
+    inside0 = c < 0.0
+    inside1 = e < r2
+    if a > 0.0:
+        frac = 0.0
+        disc = bb * bb - 4.0 * a * c
+        if disc > 0.0:
+            sq = math.sqrt(disc)
+            q = -0.5 * (bb + (sq if bb >= 0.0 else -sq))
+            s_a = q / a
+            s_b = c / q
+            lo = max(min(s_a, s_b), 0.0)
+            hi = min(max(s_a, s_b), 1.0)
+            frac = min(max(hi - lo, 0.0), 1.0)
+    else:
+        frac = 1.0 if inside0 else 0.0
+    return frac, inside0, inside1
+
+
+@numba.njit(cache=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agents, phi_radius,
+              link_radius, grid_from, touched, events, fraction, colliding, phi_agent, out):
+    """Everything pairwise of one decision, per flock, in one pass over the pairs.
+
+    Collisions over all ``M`` copters, between pairs whose both copters are
+    ``counted_fly`` (during the step) or ``counted_alive`` (at its end): ``touched``
+    (B, M) partners each touched, ``events`` (B,) collision events, ``fraction`` (B,)
+    summed share of the step pairs spent in collision, ``colliding`` (B, M) partners
+    closer than ``r_collision`` now.  Flock metrics of the ``agents`` (B, N) mask of the
+    first ``n_agents``: ``phi_agent`` (B, N) and, in ``out`` (B, 7), Φ, Φ_local, mean and
+    std of the nearest-neighbour distance, clusters within ``link_radius``, the largest
+    one's size and the mean speed (the definitions of :mod:`flockenv.metrics`).
+    """
+    B, M, D = x.shape
+    N = n_agents
+    r2 = r_collision * r_collision
+    for b in numba.prange(B):
+        u = np.zeros((N, D))
+        nn = np.empty(N)
+        count = np.zeros(N, np.int64)
+        parent = np.empty(N, np.int64)
+        size = np.zeros(N, np.int64)
+        ev = 0
+        fr = 0.0
+        for m in range(M):
+            touched[b, m] = 0
+            colliding[b, m] = 0
+        n_alive = 0
+        speed_sum = 0.0
+        su = np.zeros(D)
+        suu = 0.0
+        for i in range(N):
+            nn[i] = np.inf
+            count[i] = 0
+            phi_agent[b, i] = 0.0
+            parent[i] = i
+            size[i] = 0
+            s2 = 0.0
+            for k in range(D):
+                s2 += v[b, i, k] * v[b, i, k]
+            s = math.sqrt(s2)
+            for k in range(D):
+                u[i, k] = v[b, i, k] / s if s >= 1e-9 else 0.0
+            if agents[b, i]:
+                n_alive += 1
+                speed_sum += s
+                for k in range(D):
+                    su[k] += u[i, k]
+                    suu += u[i, k] * u[i, k]
+        local_sum = 0.0
+        local_n = 0
+        # pairs farther apart than `reach` at the end of the step contribute nothing
+        # (no collision during it, no alignment, no link), so a grid can skip them
+        disp = 0.0
+        for m in range(M):
+            d2 = 0.0
+            for k in range(D):
+                diff = x[b, m, k] - x0[b, m, k]
+                d2 += diff * diff
+            disp = max(disp, math.sqrt(d2))
+        reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
+        grid_on = M >= grid_from and reach < np.inf
+        if grid_on:
+            cells, start, order, mask = _grid(x[b], reach)
+        else:
+            cells, start, order, mask = _no_grid(D)
+        cand = np.empty(M, np.int64)
+        buckets = np.empty(3 ** D, np.int64)
+        for i in range(M):
+            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets)
+            for q in range(n_cand):
+                j = cand[q]
+                if j <= i:
+                    continue
+                if counted_fly[b, i] and counted_fly[b, j]:
+                    frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
+                    if frac > 0.0 or inside0 or inside1:
+                        touched[b, i] += 1
+                        touched[b, j] += 1
+                        if not inside0:
+                            ev += 1
+                    fr += frac
+                d2 = 0.0
+                for k in range(D):
+                    diff = x[b, j, k] - x[b, i, k]
+                    d2 += diff * diff
+                d = math.sqrt(d2)
+                if d < r_collision and counted_alive[b, i] and counted_alive[b, j]:
+                    colliding[b, i] += 1
+                    colliding[b, j] += 1
+                if j >= N or not (agents[b, i] and agents[b, j]):
+                    continue
+                if d < nn[i]:
+                    nn[i] = d
+                if d < nn[j]:
+                    nn[j] = d
+                if d < phi_radius:
+                    dot = 0.0
+                    for k in range(D):
+                        dot += u[i, k] * u[j, k]
+                    phi_agent[b, i] += dot
+                    phi_agent[b, j] += dot
+                    count[i] += 1
+                    count[j] += 1
+                    local_sum += dot
+                    local_n += 1
+                if d < link_radius:
+                    ri, rj = _root(parent, i), _root(parent, j)
+                    if ri != rj:
+                        parent[max(ri, rj)] = min(ri, rj)
+        events[b] = ev
+        fraction[b] = fr
+        if grid_on:  # a nearest neighbour beyond `reach` may lie outside the searched cells
+            for i in range(N):
+                if agents[b, i] and nn[i] > reach:
+                    for j in range(N):
+                        if j != i and agents[b, j]:
+                            d2 = 0.0
+                            for k in range(D):
+                                diff = x[b, j, k] - x[b, i, k]
+                                d2 += diff * diff
+                            nn[i] = min(nn[i], math.sqrt(d2))
+        nn_sum = 0.0
+        n_clusters = 0
+        for i in range(N):
+            if count[i] > 0:
+                phi_agent[b, i] /= count[i]
+            if agents[b, i]:
+                if nn[i] < np.inf:
+                    nn_sum += nn[i]
+                r = _root(parent, i)
+                size[r] += 1
+                if r == i:
+                    n_clusters += 1
+        nn_mean = nn_sum / max(n_alive, 1)
+        var = 0.0
+        for i in range(N):
+            if agents[b, i] and nn[i] < np.inf:
+                var += (nn[i] - nn_mean) ** 2
+        var /= max(n_alive, 1)
+        pair_sum2 = -suu
+        for k in range(D):
+            pair_sum2 += su[k] * su[k]
+        out[b, 0] = pair_sum2 / max(n_alive * (n_alive - 1), 1) if n_alive >= 2 else 0.0
+        out[b, 1] = local_sum / local_n if local_n > 0 else 0.0
+        out[b, 2] = nn_mean if n_alive >= 2 else 0.0
+        out[b, 3] = math.sqrt(var) if n_alive >= 2 else 0.0
+        out[b, 4] = n_clusters
+        out[b, 5] = size.max() if N > 0 else 0
+        out[b, 6] = speed_sum / max(n_alive, 1)
+
+
+def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout,
+                   n_agents, k_slots, pos_scale, vel_scale, age_scale, off_pos, off_vel, off_age,
+                   off_mask):
+    """The neighbour fields of every agent's observation, written into ``out`` (B, N, obs).
+
+    Agent i's slots hold, nearest first by measured distance, the senders j < N whose
+    latest message is younger than ``timeout``: message position and velocity relative
+    to i's own fix, the message age, and mask 1; unused slots stay 0.
+    """
+    B = out.shape[0]
+    N, K, D = n_agents, k_slots, own_p.shape[2]
+    C = msg_from.shape[2]
+    for b in numba.prange(B):
+        dist = np.empty(C)
+        order = np.empty(C, np.int64)
+        oldest = t[b] - timeout
+        for i in range(N):
+            n = 0
+            for e in range(msg_count[b, i]):
+                if msg_from[b, i, e] >= N or msg_time[b, i, e] <= oldest:
+                    continue
+                d2 = 0.0
+                for k in range(D):
+                    diff = msg_pos[b, i, e, k] - own_p[b, i, k]
+                    d2 += diff * diff
+                d = math.sqrt(d2)
+                # insertion into the sorted prefix (stable: equal distances keep sender order)
+                p = min(n, K)
+                while p > 0 and dist[p - 1] > d:
+                    if p < K:
+                        dist[p] = dist[p - 1]
+                        order[p] = order[p - 1]
+                    p -= 1
+                if p < K:
+                    dist[p] = d
+                    order[p] = e
+                n += 1
+            for s in range(min(n, K)):
+                e = order[s]
+                for k in range(D):
+                    out[b, i, off_pos + s * D + k] = (msg_pos[b, i, e, k] - own_p[b, i, k]) / pos_scale
+                    out[b, i, off_vel + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
+                out[b, i, off_age + s] = (t[b] - msg_time[b, i, e]) / age_scale
+                out[b, i, off_mask + s] = 1.0
+
+
+@numba.njit(cache=True)
+def leader_messages(msg_from, msg_count, msg_pos, msg_vel, msg_time, leader, n_agents):
+    """(B, N, D) position and velocity, and (B, N) time, of each agent's latest message
+    from copter ``leader`` (time -inf: none)."""
+    B, D = msg_from.shape[0], msg_pos.shape[3]
+    pos, vel = np.zeros((B, n_agents, D)), np.zeros((B, n_agents, D))
+    time = np.full((B, n_agents), -np.inf)
+    for b in range(B):
+        for i in range(n_agents):
+            for e in range(msg_count[b, i]):
+                if msg_from[b, i, e] == leader:
+                    pos[b, i], vel[b, i], time[b, i] = msg_pos[b, i, e], msg_vel[b, i, e], msg_time[b, i, e]
+                    break
+    return pos, vel, time
 
 
 # The loops over flocks, each compiled twice from one source: serially for small

@@ -13,8 +13,9 @@ class SimState:
     """Everything that evolves, for a batch of ``B`` independent flocks of ``M`` copters.
 
     ``M = n_agents + n_leaders``: a leader copter, when the target is one, is the last
-    index.  Message tables are indexed ``[batch, receiver, sender]``.  Times are in
-    seconds since each flock's own reset (``tick * dt_physics``).
+    index.  ``C`` is the radio capacity (``min(comm_capacity, M - 1)``): message tables
+    are indexed ``[batch, receiver, entry]`` with the sender of each entry in
+    ``msg_from``.  Times are in seconds since each flock's own reset (``tick * dt_physics``).
     """
 
     tick: np.ndarray          # (B,) int64: physics steps since reset
@@ -25,16 +26,20 @@ class SimState:
     fix_pos: np.ndarray       # (B, M, D) latest GPS fix (measured position), held
     fix_vel: np.ndarray       # (B, M, D) latest GPS fix (measured velocity), held
     fix_time: np.ndarray      # (B,) time of the latest fix
-    ring_arrival: np.ndarray  # (L, B, M, M) arrival time of each broadcast at each receiver; inf = never
-    ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the sender's fix
+    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast, ascending
+    ring_count: np.ndarray    # (L, B, M) int32: how many
+    ring_arrival: np.ndarray  # (L, B, M, C) their arrival times (inf beyond the count)
+    ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the senders' fixes
     ring_vel: np.ndarray      # (L, B, M, D)
     ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
     ring_first: np.ndarray    # (L, B) first arrival of each broadcast
     ring_last: np.ndarray     # (L, B) last arrival of each broadcast still to merge; -inf = done
     ring_head: np.ndarray     # (B,) int64: next slot to write
-    msg_pos: np.ndarray       # (B, M, M, D) latest message each receiver holds from each sender
-    msg_vel: np.ndarray       # (B, M, M, D)
-    msg_time: np.ndarray      # (B, M, M) fix time of that message; -inf = none yet
+    msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds, ascending
+    msg_count: np.ndarray     # (B, M) int32: how many
+    msg_pos: np.ndarray       # (B, M, C, D) those messages
+    msg_vel: np.ndarray       # (B, M, C, D)
+    msg_time: np.ndarray      # (B, M, C) their fix times
     outage_until: np.ndarray  # (B, M) radio silent while time < outage_until
     colliding: np.ndarray     # (B, M) int: copters each is closer than r_collision to, at the last check
     alive: np.ndarray         # (B, M) bool: not lost (faults)
