@@ -7,7 +7,8 @@ fresh process so its peak memory is its own):
 2. the SB3 VecEnv, flocks of 10, B = 1, 32, 1024;
 3. a scripted rollout, the Vásárhelyi law flying the env: N = 10 (default) and
    N = 100 (fig8 settings), as a real-time factor;
-4. large flocks, one env, N = 1,000 and 10,000, radio range-limited;
+4. large flocks, one env, N = 1,000 and 10,000, radio range-limited (and the growth
+   of the time per step between them);
 5. the share of PPO training wall time spent stepping the environment.
 
 Peers (VMAS, PettingZoo MPE2) run beside ours when they are importable; they are
@@ -34,7 +35,11 @@ def _peak_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _timed(step, n: int) -> float:
+def _timed(step, n: int, warmup: int = 2) -> float:
+    """Wall time of ``n`` calls of ``step``, after ``warmup`` untimed ones (the first call
+    loads the compiled loops from numba's disk cache)."""
+    for _ in range(warmup):
+        step()
     t0 = time.perf_counter()
     for _ in range(n):
         step()
@@ -163,20 +168,14 @@ CASES = {
     "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=10, flocks=1024)),
     "scripted N=10": (case_scripted, dict(n_steps=1000, scenario="flocking")),
     "scripted N=100 (fig8)": (case_scripted, dict(n_steps=200, scenario="fig8")),
-    "one env N=1,000": (case_large, dict(n_steps=3, n_agents=1000)),
+    "one env N=1,000": (case_large, dict(n_steps=20, n_agents=1000)),
+    "one env N=10,000": (case_large, dict(n_steps=4, n_agents=10_000)),
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
     "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
     "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
     "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=10, envs=1024)),
     "peer: MPE2 simple_spread N=10": (case_mpe2, dict(n_steps=2000)),
 }
-
-#: Cases not run, and why: the dense radio tables are (N, N) per ring slot.
-SKIPPED = {
-    "one env N=10,000": "dense (N, N) radio and message tables: ~9 GB per flock at N = 10,000 "
-                        "(10 ring slots x 10^8 float64); needs neighbour lists",
-}
-
 
 def _worker(name: str, kwargs: dict, queue) -> None:
     try:
@@ -228,9 +227,6 @@ def main() -> int:
                 if extra in runs[0]:
                     rows[name][extra] = med(extra)
         print(f"  {name}: {rows[name]}", file=sys.stderr)
-    for name, why in SKIPPED.items():
-        if not args.only or any(s in name for s in args.only):
-            rows[name] = {"skipped": why}
     print("| case | agent-steps/s | sim agent-s / s | other | peak MiB |")
     print("|---|---|---|---|---|")
     for name, r in rows.items():
@@ -246,6 +242,9 @@ def main() -> int:
             other.append(f"env {100 * r['env_share']:.0f} % of training time")
         print(f"| {name} | {r['agent_steps_per_s']:,.0f} | {r['sim_agent_s_per_s']:,.0f} | "
               f"{', '.join(other)} | {r['peak_mib']:.0f} |")
+    big, small = rows.get("one env N=10,000", {}), rows.get("one env N=1,000", {})
+    if "ms_per_step" in big and "ms_per_step" in small:
+        print(f"\nN = 1,000 -> 10,000: {big['ms_per_step'] / small['ms_per_step']:.1f}x the time per step")
     print(f"\n(medians of {repeats} run(s) per case, each in a fresh process)")
     if args.json:
         from flockenv.provenance import versions
