@@ -135,6 +135,7 @@ class Simulator:
             ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=z(L, B, M, D),
             ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
             ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
+            merged_until=np.full(B, -np.inf),
             ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
             msg_count=np.zeros((B, M), np.int32), msg_pos=z(B, M, C, D), msg_vel=z(B, M, C, D),
             msg_time=np.full((B, M, C), -np.inf),
@@ -193,6 +194,7 @@ class Simulator:
         st.ring_time[:, idx] = -np.inf
         st.ring_first[:, idx] = np.inf
         st.ring_last[:, idx] = -np.inf
+        st.merged_until[idx] = -np.inf
         st.ring_head[idx] = 0
         st.msg_count[idx] = 0
         st.msg_time[idx] = -np.inf
@@ -372,8 +374,8 @@ class Simulator:
         # the tolerance keeps t_fix + comm_delay == now from rounding either way
         self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_from, st.ring_count,
                             st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
-                            st.ring_last, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
-                            st.msg_time)
+                            st.ring_last, st.merged_until, st.msg_from, st.msg_count,
+                            st.msg_pos, st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``

@@ -328,21 +328,22 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
 
 
 def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time,
-          ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+          ring_first, ring_last, merged_until, msg_from, msg_count, msg_pos, msg_vel, msg_time):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``
     (of at most ``C`` senders: the most recently heard).
 
-    Only broadcasts with arrivals due are looked at: ``ring_first`` and ``ring_last`` are
-    each one's first and last arrival; once all of them are merged ``ring_last`` becomes
-    -inf and the broadcast is done.  The table and the broadcasts' lists are sorted by
-    sender, so a receiver's new table is one merge of sorted lists.
+    Only arrivals since the last merge (``merged_until``) are new, and only broadcasts with
+    arrivals due are looked at: ``ring_first`` and ``ring_last`` are each one's first and
+    last arrival; once all of them are merged ``ring_last`` becomes -inf and the broadcast
+    is done.  A receiver's new arrivals, sorted by sender, merge into its sorted table.
     """
     L, _, M, C = ring_from.shape
     D = ring_pos.shape[3]
-    big = np.iinfo(np.int64).max
     for q in numba.prange(len(flocks)):
         b = flocks[q]
         now = t[b] + tol
+        since = merged_until[b]
+        merged_until[b] = now
         due = np.empty(L, np.int64)
         n_due = 0
         for s in range(L):
@@ -351,8 +352,10 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                 n_due += 1
         if n_due == 0:
             continue
-        head = np.empty(n_due, np.int64)
-        n_max = C * (n_due + 1)
+        got_from = np.empty(L * C, np.int64)
+        got_time = np.empty(L * C)
+        got_slot = np.empty(L * C, np.int64)
+        n_max = C + L * C
         new_from = np.empty(n_max, np.int64)
         new_time = np.empty(n_max)
         new_src = np.empty(n_max, np.int64)   # ring slot, or -1: the old table entry ...
@@ -361,44 +364,37 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
         old_pos = np.empty((C, D))
         old_vel = np.empty((C, D))
         for i in range(M):
-            fresh = False
+            n_got = 0
             for qs in range(n_due):
                 s = due[qs]
                 for e in range(ring_count[s, b, i]):
-                    if ring_arrival[s, b, i, e] <= now:
-                        fresh = True
-                        break
-                if fresh:
-                    break
-            if not fresh:
+                    a = ring_arrival[s, b, i, e]
+                    if since < a <= now:
+                        got_from[n_got] = ring_from[s, b, i, e]
+                        got_time[n_got] = ring_time[s, b]
+                        got_slot[n_got] = s
+                        n_got += 1
+            if n_got == 0:
                 continue
+            by = np.argsort(got_from[:n_got], kind="mergesort")  # by sender, then slot order
             cnt = msg_count[b, i]
             tp = 0
-            head[:] = 0
+            g = 0
             n = 0
-            while True:
-                j_min = big
-                if tp < cnt:
-                    j_min = msg_from[b, i, tp]
-                for qs in range(n_due):
-                    s = due[qs]
-                    while head[qs] < ring_count[s, b, i] and ring_arrival[s, b, i, head[qs]] > now:
-                        head[qs] += 1
-                    if head[qs] < ring_count[s, b, i]:
-                        j_min = min(j_min, ring_from[s, b, i, head[qs]])
-                if j_min == big:
-                    break
+            while tp < cnt or g < n_got:
+                j_old = msg_from[b, i, tp] if tp < cnt else M
+                j_new = got_from[by[g]] if g < n_got else M
+                j = min(j_old, j_new)
                 best, src, idx = -np.inf, -1, -1
-                if tp < cnt and msg_from[b, i, tp] == j_min:
+                if j_old == j:
                     best, idx = msg_time[b, i, tp], tp
                     tp += 1
-                for qs in range(n_due):
-                    s = due[qs]
-                    if head[qs] < ring_count[s, b, i] and ring_from[s, b, i, head[qs]] == j_min:
-                        if ring_time[s, b] > best:
-                            best, src = ring_time[s, b], s
-                        head[qs] += 1
-                new_from[n], new_time[n], new_src[n], new_idx[n] = j_min, best, src, idx
+                while g < n_got and got_from[by[g]] == j:
+                    e = by[g]
+                    if got_time[e] > best:
+                        best, src = got_time[e], got_slot[e]
+                    g += 1
+                new_from[n], new_time[n], new_src[n], new_idx[n] = j, best, src, idx
                 keep[n] = True
                 n += 1
             for _ in range(n - C):  # over capacity: forget the oldest messages

@@ -35,6 +35,7 @@ class SimState:
     ring_first: np.ndarray    # (L, B) first arrival of each broadcast
     ring_last: np.ndarray     # (L, B) last arrival of each broadcast still to merge; -inf = done
     ring_head: np.ndarray     # (B,) int64: next slot to write
+    merged_until: np.ndarray  # (B,) time up to which arrivals are merged into the tables
     msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds, ascending
     msg_count: np.ndarray     # (B, M) int32: how many
     msg_pos: np.ndarray       # (B, M, C, D) those messages
