@@ -204,6 +204,7 @@ class Simulator:
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
         r = c.radio
+        work_i, work_f = np.empty((4, max(M, 27)), np.int64), np.empty((2, M))
         for b in idx:  # every copter broadcasts its first fix at t = 0
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
                               silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
@@ -211,7 +212,7 @@ class Simulator:
                               r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count,
                               st.ring_arrival,
                               st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last,
-                              st.ring_head)
+                              st.ring_head, work_i, work_f)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]
@@ -341,7 +342,8 @@ class Simulator:
             c.physics.a_max, self.n_sub, self.gps_ticks, self.comm_ticks, ap, bp, av, bv,
             r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
             r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count, st.ring_arrival,
-            st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last, st.ring_head)
+            st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last,
+            st.ring_head)
 
         self._merge(st, np.arange(B))
         if self._outage_p > 0:
@@ -373,8 +375,8 @@ class Simulator:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         # the tolerance keeps t_fix + comm_delay == now from rounding either way
         self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_from, st.ring_count,
-                            st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
-                            st.ring_last, st.merged_until, st.msg_from, st.msg_count,
+                            st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
+                            st.ring_first, st.ring_last, st.merged_until, st.msg_from, st.msg_count,
                             st.msg_pos, st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):

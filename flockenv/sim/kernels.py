@@ -194,10 +194,25 @@ def _candidates(i, n, grid_on, cells, start, order, mask, cand, buckets):
 
 
 @numba.njit(cache=True)
+def _order_by(keys, n, by):
+    """``by[:n]`` = the indices 0..n-1 in ascending (stable) order of ``keys[:n]``; an
+    insertion sort for short lists (no allocation), a merge sort for long ones."""
+    if n > 48:
+        by[:n] = np.argsort(keys[:n], kind="mergesort")
+        return
+    for q in range(n):
+        e = q
+        while e > 0 and keys[by[e - 1]] > keys[q]:
+            by[e] = by[e - 1]
+            e -= 1
+        by[e] = q
+
+
+@numba.njit(cache=True)
 def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, counter,
               comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
               ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
-              ring_last, ring_head):
+              ring_last, ring_head, work_i, work_f):
     """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
 
     Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
@@ -206,7 +221,8 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     jitter``, never before ``t``.  The two uniforms of pair (i, j) are words
     ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
     on the order in which pairs are found.  Of more than ``C`` senders heard, the
-    receiver keeps the nearest ``C``.
+    receiver keeps the nearest ``C``.  ``work_i`` (4, max(M, 27)) and ``work_f`` (2, M)
+    are scratch space.
     """
     M, D = pos.shape[1], pos.shape[2]
     C = ring_from.shape[3]
@@ -220,22 +236,17 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
         cells, start, order, mask = _grid(x, comm_range)
     else:
         cells, start, order, mask = _no_grid(D)
-    cand = np.empty(M, np.int64)
-    buckets = np.empty(3 ** D, np.int64)
-    heard = np.empty(M, np.int64)
-    dist = np.empty(M)
-    arrive = np.empty(M)
-    sends = np.empty(M, np.bool_)
-    for j in range(M):
-        sends[j] = not silent[b, j] and outage_until[b, j] <= t
+    cand, heard, buckets, by = work_i[0], work_i[1], work_i[2], work_i[3]
+    dist, arrive = work_f[0], work_f[1]
     first, last = np.inf, -np.inf
     for i in range(M):
         n = 0
         if not silent[b, i]:
-            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets)
+            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets) \
+                if grid_on else M
             for q in range(n_cand):
-                j = cand[q]
-                if j == i or not sends[j]:
+                j = cand[q] if grid_on else q
+                if j == i or silent[b, j] or outage_until[b, j] > t:
                     continue
                 d2 = 0.0
                 for k in range(D):
@@ -261,9 +272,13 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
                 near = np.argsort(dist[:n], kind="mergesort")[:C]
                 heard[:C], arrive[:C] = heard[near].copy(), arrive[near].copy()
                 n, shuffled = C, True
-        by_sender = np.argsort(heard[:n]) if shuffled else np.arange(n)
+        if shuffled:
+            _order_by(heard, n, by)
+        else:
+            for q in range(n):
+                by[q] = q
         for q in range(n):
-            e = by_sender[q]
+            e = by[q]
             ring_from[slot, b, i, q] = heard[e]
             ring_arrival[slot, b, i, q] = arrive[e]
             first, last = min(first, arrive[e]), max(last, arrive[e])
@@ -289,6 +304,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
     B, M, D = pos.shape
     for b in numba.prange(B):
         acc = np.empty(D)
+        work_i, work_f = np.empty((4, max(M, 27)), np.int64), np.empty((2, M))
         k_b = key[b]
         c = counter[b]
         for s in range(n_sub):
@@ -321,8 +337,8 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 counter[b] = c
                 broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key,
                           counter, comm_range, delay, jitter, packet_loss, loss_distance,
-                          loss_exponent, grid_from, ring_from, ring_count, ring_arrival, ring_pos, ring_vel,
-                          ring_time, ring_first, ring_last, ring_head)
+                          loss_exponent, grid_from, ring_from, ring_count, ring_arrival, ring_pos,
+                          ring_vel, ring_time, ring_first, ring_last, ring_head, work_i, work_f)
                 c = counter[b]
         counter[b] = c
 
@@ -335,92 +351,115 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
     Only arrivals since the last merge (``merged_until``) are new, and only broadcasts with
     arrivals due are looked at: ``ring_first`` and ``ring_last`` are each one's first and
     last arrival; once all of them are merged ``ring_last`` becomes -inf and the broadcast
-    is done.  A receiver's new arrivals, sorted by sender, merge into its sorted table.
+    is done.  Arrivals from senders already in a receiver's table update it in place; new
+    senders are merged into the sorted table.
     """
     L, _, M, C = ring_from.shape
     D = ring_pos.shape[3]
-    for q in numba.prange(len(flocks)):
+    F, n_max = len(flocks), C + L * C
+    # scratch, one row per flock: what arrived, and the merged table before it is written
+    got_from = np.empty((F, L * C), np.int64)
+    got_slot = np.empty((F, L * C), np.int64)
+    by = np.empty((F, L * C), np.int64)
+    got_time = np.empty((F, L * C))
+    new_from = np.empty((F, n_max), np.int64)
+    new_src = np.empty((F, n_max), np.int64)
+    new_idx = np.empty((F, n_max), np.int64)
+    new_time, keep = np.empty((F, n_max)), np.empty((F, n_max), np.bool_)
+    old_pos, old_vel = np.empty((F, C, D)), np.empty((F, C, D))
+    for q in numba.prange(F):
         b = flocks[q]
         now = t[b] + tol
         since = merged_until[b]
         merged_until[b] = now
-        due = np.empty(L, np.int64)
         n_due = 0
         for s in range(L):
             if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
-                due[n_due] = s
                 n_due += 1
         if n_due == 0:
             continue
-        got_from = np.empty(L * C, np.int64)
-        got_time = np.empty(L * C)
-        got_slot = np.empty(L * C, np.int64)
-        n_max = C + L * C
-        new_from = np.empty(n_max, np.int64)
-        new_time = np.empty(n_max)
-        new_src = np.empty(n_max, np.int64)   # ring slot, or -1: the old table entry ...
-        new_idx = np.empty(n_max, np.int64)   # ... of this index
-        keep = np.empty(n_max, np.bool_)
-        old_pos = np.empty((C, D))
-        old_vel = np.empty((C, D))
         for i in range(M):
             n_got = 0
-            for qs in range(n_due):
-                s = due[qs]
+            for s in range(L):
+                if ring_last[s, b] == -np.inf or ring_first[s, b] > now:
+                    continue
                 for e in range(ring_count[s, b, i]):
                     a = ring_arrival[s, b, i, e]
                     if since < a <= now:
-                        got_from[n_got] = ring_from[s, b, i, e]
-                        got_time[n_got] = ring_time[s, b]
-                        got_slot[n_got] = s
+                        got_from[q, n_got] = ring_from[s, b, i, e]
+                        got_time[q, n_got] = ring_time[s, b]
+                        got_slot[q, n_got] = s
                         n_got += 1
             if n_got == 0:
                 continue
-            by = np.argsort(got_from[:n_got], kind="mergesort")  # by sender, then slot order
             cnt = msg_count[b, i]
+            # senders already in the table are updated in place (the usual case) ...
+            missing = False
+            for e in range(n_got):
+                j = got_from[q, e]
+                lo, hi = 0, cnt
+                while lo < hi:  # binary search of the sorted table
+                    mid = (lo + hi) // 2
+                    if msg_from[b, i, mid] < j:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                if lo < cnt and msg_from[b, i, lo] == j:
+                    if got_time[q, e] > msg_time[b, i, lo]:
+                        s = got_slot[q, e]
+                        msg_time[b, i, lo] = got_time[q, e]
+                        for k in range(D):
+                            msg_pos[b, i, lo, k] = ring_pos[s, b, j, k]
+                            msg_vel[b, i, lo, k] = ring_vel[s, b, j, k]
+                else:
+                    missing = True
+            if not missing:
+                continue
+            # ... new senders: one merge of the sorted arrivals into the sorted table
+            _order_by(got_from[q], n_got, by[q])  # by sender, then slot order
             tp = 0
             g = 0
             n = 0
             while tp < cnt or g < n_got:
                 j_old = msg_from[b, i, tp] if tp < cnt else M
-                j_new = got_from[by[g]] if g < n_got else M
+                j_new = got_from[q, by[q, g]] if g < n_got else M
                 j = min(j_old, j_new)
                 best, src, idx = -np.inf, -1, -1
                 if j_old == j:
                     best, idx = msg_time[b, i, tp], tp
                     tp += 1
-                while g < n_got and got_from[by[g]] == j:
-                    e = by[g]
-                    if got_time[e] > best:
-                        best, src = got_time[e], got_slot[e]
+                while g < n_got and got_from[q, by[q, g]] == j:
+                    e = by[q, g]
+                    if got_time[q, e] > best:
+                        best, src = got_time[q, e], got_slot[q, e]
                     g += 1
-                new_from[n], new_time[n], new_src[n], new_idx[n] = j, best, src, idx
-                keep[n] = True
+                new_from[q, n], new_time[q, n], new_src[q, n], new_idx[q, n] = j, best, src, idx
+                keep[q, n] = True
                 n += 1
             for _ in range(n - C):  # over capacity: forget the oldest messages
                 oldest = -1
                 for e in range(n):
-                    if keep[e] and (oldest < 0 or new_time[e] < new_time[oldest]):
+                    if keep[q, e] and (oldest < 0 or new_time[q, e] < new_time[q, oldest]):
                         oldest = e
-                keep[oldest] = False
+                keep[q, oldest] = False
             for e in range(cnt):
                 for k in range(D):
-                    old_pos[e, k] = msg_pos[b, i, e, k]
-                    old_vel[e, k] = msg_vel[b, i, e, k]
+                    old_pos[q, e, k] = msg_pos[b, i, e, k]
+                    old_vel[q, e, k] = msg_vel[b, i, e, k]
             w = 0
             for e in range(n):
-                if not keep[e]:
+                if not keep[q, e]:
                     continue
-                j = new_from[e]
+                j = new_from[q, e]
                 msg_from[b, i, w] = j
-                msg_time[b, i, w] = new_time[e]
+                msg_time[b, i, w] = new_time[q, e]
                 for k in range(D):
-                    if new_src[e] < 0:
-                        msg_pos[b, i, w, k] = old_pos[new_idx[e], k]
-                        msg_vel[b, i, w, k] = old_vel[new_idx[e], k]
+                    if new_src[q, e] < 0:
+                        msg_pos[b, i, w, k] = old_pos[q, new_idx[q, e], k]
+                        msg_vel[b, i, w, k] = old_vel[q, new_idx[q, e], k]
                     else:
-                        msg_pos[b, i, w, k] = ring_pos[new_src[e], b, j, k]
-                        msg_vel[b, i, w, k] = ring_vel[new_src[e], b, j, k]
+                        msg_pos[b, i, w, k] = ring_pos[new_src[q, e], b, j, k]
+                        msg_vel[b, i, w, k] = ring_vel[new_src[q, e], b, j, k]
                 w += 1
             msg_count[b, i] = w
         for s in range(L):
