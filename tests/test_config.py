@@ -146,6 +146,8 @@ INVALID = [
     ("comm_rate=0", dict(comm_rate=0), "comm_rate"),
     ("comm_timeout<delay+jitter", dict(comm_delay=0.4, comm_jitter=0.2, comm_timeout=0.5),
      "comm_timeout"),
+    ("comm_capacity=0", dict(comm_capacity=0), "comm_capacity"),
+    ("comm_capacity=2.5", dict(comm_capacity=2.5), "comm_capacity"),
     ("packet_loss=1.5", dict(packet_loss=1.5), "packet_loss"),
     ("packet_loss=-0.1", dict(packet_loss=-0.1), "packet_loss"),
     ("r_collision=0", dict(r_collision=0), "r_collision"),
