@@ -361,6 +361,8 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
     got_from = np.empty((F, L * C), np.int64)
     got_slot = np.empty((F, L * C), np.int64)
     by = np.empty((F, L * C), np.int64)
+    run_lo, run_hi, head = (np.empty((F, L), np.int64), np.empty((F, L), np.int64),
+                            np.empty((F, L), np.int64))
     got_time = np.empty((F, L * C))
     new_from = np.empty((F, n_max), np.int64)
     new_src = np.empty((F, n_max), np.int64)
@@ -380,9 +382,11 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
             continue
         for i in range(M):
             n_got = 0
+            n_runs = 0
             for s in range(L):
                 if ring_last[s, b] == -np.inf or ring_first[s, b] > now:
                     continue
+                run_lo[q, n_runs] = n_got
                 for e in range(ring_count[s, b, i]):
                     a = ring_arrival[s, b, i, e]
                     if since < a <= now:
@@ -390,33 +394,43 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                         got_time[q, n_got] = ring_time[s, b]
                         got_slot[q, n_got] = s
                         n_got += 1
+                if n_got > run_lo[q, n_runs]:
+                    run_hi[q, n_runs] = n_got
+                    n_runs += 1
             if n_got == 0:
                 continue
             cnt = msg_count[b, i]
+            # each broadcast's arrivals are sorted by sender: merge the runs (then slot order)
+            for r in range(n_runs):
+                head[q, r] = run_lo[q, r]
+            for g in range(n_got):
+                best = -1
+                for r in range(n_runs):
+                    if head[q, r] < run_hi[q, r] and (
+                            best < 0 or got_from[q, head[q, r]] < got_from[q, head[q, best]]):
+                        best = r
+                by[q, g] = head[q, best]
+                head[q, best] += 1
             # senders already in the table are updated in place (the usual case) ...
             missing = False
-            for e in range(n_got):
+            tp = 0
+            for g in range(n_got):
+                e = by[q, g]
                 j = got_from[q, e]
-                lo, hi = 0, cnt
-                while lo < hi:  # binary search of the sorted table
-                    mid = (lo + hi) // 2
-                    if msg_from[b, i, mid] < j:
-                        lo = mid + 1
-                    else:
-                        hi = mid
-                if lo < cnt and msg_from[b, i, lo] == j:
-                    if got_time[q, e] > msg_time[b, i, lo]:
+                while tp < cnt and msg_from[b, i, tp] < j:
+                    tp += 1
+                if tp < cnt and msg_from[b, i, tp] == j:
+                    if got_time[q, e] > msg_time[b, i, tp]:
                         s = got_slot[q, e]
-                        msg_time[b, i, lo] = got_time[q, e]
+                        msg_time[b, i, tp] = got_time[q, e]
                         for k in range(D):
-                            msg_pos[b, i, lo, k] = ring_pos[s, b, j, k]
-                            msg_vel[b, i, lo, k] = ring_vel[s, b, j, k]
+                            msg_pos[b, i, tp, k] = ring_pos[s, b, j, k]
+                            msg_vel[b, i, tp, k] = ring_vel[s, b, j, k]
                 else:
                     missing = True
             if not missing:
                 continue
             # ... new senders: one merge of the sorted arrivals into the sorted table
-            _order_by(got_from[q], n_got, by[q])  # by sender, then slot order
             tp = 0
             g = 0
             n = 0
