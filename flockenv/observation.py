@@ -79,7 +79,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     else:
         tp, tv = sim.target_state(st)  # static point, arena centre or pre-loaded path
         out[..., layout["target"]] = (tp[:, None] - own_p) / ps
-        out[..., layout["target_velocity"]] = np.broadcast_to(tv[:, None] / vs, (B, N, D))
+        out[..., layout["target_velocity"]] = tv[:, None] / vs
     if "wall" in layout:
         sd, vec = sim.arena.wall(own_p)
         out[..., layout["wall"]] = vec / ps

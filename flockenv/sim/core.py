@@ -114,6 +114,9 @@ class Simulator:
         self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
+        fixed = c.target_position if c.target.target_kind == "point" else c.center
+        self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
+                                    for a in (fixed, np.zeros(D)))
         self.loops = kernels.for_batch(self.B)
         self.grid_from = kernels.GRID_MIN  # flock size from which searches use a spatial hash
         self._no_normal = np.empty((self.B, 0))
@@ -408,6 +411,4 @@ class Simulator:
         if kind == "path":
             t = self.time(st)
             return self.path.position(t), self.path.velocity(t)
-        p = c.target_position if kind == "point" else c.center
-        p = np.broadcast_to(np.asarray(p, float), (self.B, self.D))
-        return p, np.zeros((self.B, self.D))
+        return self._static_target  # read-only views: a fixed point, not moving
