@@ -3,7 +3,7 @@
     flock compare [POLICY ...]            learned vs analytic vs random on identical seeds
     flock evaluate POLICY                 episode metrics of one policy
     flock sweep --param comm_delay=0,1,2  policies across a parameter grid
-    flock train --timesteps 10000000      PPO with parameter sharing
+    flock train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
     flock reproduce all --quick           the paper's figures with the analytic law
     flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flock scenarios | flock config S      list scenarios, print a validated config
@@ -197,15 +197,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=480, help="frame width and height in pixels")
     p.add_argument("--no-links", action="store_true", help="do not draw the communication links")
 
-    p = sub.add_parser("train", help="train a shared policy with PPO (needs the train extra)")
+    p = sub.add_parser("train", help="train a shared policy with PPO (needs the train extra; "
+                                     "--algo rllib-ppo needs the rllib extra)")
     p.add_argument("--scenario", default="flocking")
-    p.add_argument("--algo", default="ppo", choices=["ppo"])
+    p.add_argument("--algo", default="ppo", choices=["ppo", "rllib-ppo"],
+                   help="ppo: stable-baselines3; rllib-ppo: RLlib, env runners on Ray (default ppo)")
     p.add_argument("--timesteps", type=int, default=2_000_000, help="agent-steps to train for")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/ppo-flocking", help="run folder")
+    p.add_argument("--out", default=None, help="run folder (default runs/ALGO-flocking)")
     p.add_argument("--num-envs", type=int, default=16, help="flocks stepped together")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--num-env-runners", type=int, default=None, metavar="N",
+                   help="rllib-ppo only: Ray actors that sample, each with its share of "
+                        "--num-envs (0: sample in this process; default 1)")
+    p.add_argument("--address", default=None,
+                   help="rllib-ppo only: join the Ray cluster at this address, e.g. auto or "
+                        "HOST:6379, so that env runners can run on its other machines "
+                        "(default: start a local instance)")
 
     def backend_args(p):
         p.add_argument("--backend", default="local", choices=["local", "ray"],
@@ -264,9 +273,12 @@ def main(argv: list[str] | None = None) -> int:
             from training.train import TrainArgs, train
 
             out = train(TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
-                                  seed=args.seed, out=args.out, num_envs=args.num_envs,
-                                  overrides=parse_overrides(args.set), resume=args.resume))
-            print(f"model, normalisation, run.json and curve.png in {out}/")
+                                  seed=args.seed, out=args.out or f"runs/{args.algo}-flocking",
+                                  num_envs=args.num_envs, overrides=parse_overrides(args.set),
+                                  resume=args.resume, num_env_runners=args.num_env_runners,
+                                  address=args.address))
+            saved = "checkpoint" if args.algo == "rllib-ppo" else "model, normalisation"
+            print(f"{saved}, run.json and curve.png in {out}/")
         elif args.command in ("evaluate", "compare", "sweep"):
             return _policy_command(args)
         elif args.command == "reproduce":

@@ -8,7 +8,7 @@ from importlib import metadata
 __all__ = ["versions"]
 
 _PACKAGES = ("flockenv", "numpy", "gymnasium", "pettingzoo", "matplotlib", "torch",
-             "stable-baselines3")
+             "stable-baselines3", "ray", "numba")
 
 
 def versions() -> dict:

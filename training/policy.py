@@ -2,10 +2,12 @@
 
 ``load_policy(spec, config)`` accepts ``vasarhelyi``, ``random``, ``zero``,
 ``pretrained`` (the PPO policy shipped with the package) or the path of a run
-folder written by ``flock train`` (or of its ``model.zip``).
+folder written by ``flock train`` (or of its ``model.zip``): its ``run.json``
+says which algorithm made it, stable-baselines3 (:class:`LearnedPolicy`) or
+RLlib (``--algo rllib-ppo``, :class:`RLlibPolicy`).
 
 A trained model can fly a flock of another size: its observation has K neighbour
-slots (nearest first), and :class:`LearnedPolicy` maps the evaluated flock's
+slots (nearest first), and :class:`TrainedPolicy` maps the evaluated flock's
 observation onto them, keeping the K nearest neighbours when more are heard and
 leaving slots empty (mask 0) when fewer are.  Every other field must exist in
 both scenarios with the same size.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import json
 import pickle
 import zipfile
+from abc import abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +29,8 @@ from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 from flockenv.scenarios import make_config
 
-__all__ = ["PRETRAINED", "LearnedPolicy", "load_policy", "policy_label"]
+__all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
+           "policy_label", "read_run"]
 
 PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
 _NEIGHBOR_FIELDS = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_age", "neighbor_mask")
@@ -36,7 +40,12 @@ def policy_label(spec: str) -> str:
     if spec in ("vasarhelyi", "random", "zero", "pretrained"):
         return spec
     p = Path(spec)
-    return f"ppo:{p.parent.name if p.suffix == '.zip' else p.name}"
+    folder = p.parent if p.suffix == ".zip" else p
+    try:
+        algo = json.loads((folder / "run.json").read_text())["args"]["algo"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        algo = "ppo"
+    return f"{'rllib' if algo == 'rllib-ppo' else 'ppo'}:{folder.name}"
 
 
 def load_policy(spec: str, config: FlockConfig, seed: int = 0):
@@ -49,7 +58,28 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0):
     if not path.exists():
         raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
                          f"nor an existing model path")
+    folder = path.parent if path.suffix == ".zip" else path
+    if (folder / "run.json").exists() and read_run(folder)["args"]["algo"] == "rllib-ppo":
+        return RLlibPolicy(folder, config)
     return LearnedPolicy(path, config)
+
+
+def read_run(folder) -> dict:
+    """The ``run.json`` of a run folder, checked: it holds the scenario and config the
+    model was trained on (``model_config``, a :class:`FlockConfig`, is added) and the
+    training algorithm (``args.algo``: ``ppo`` when the record predates the field)."""
+    run_json = Path(folder) / "run.json"
+    if not run_json.exists():
+        raise ValueError(f"{run_json} is missing: it records the config the model was trained on")
+    try:
+        run = json.loads(run_json.read_text())
+        run["model_config"] = make_config(run["scenario"], **_flat_overrides(run["config"]))
+        run.setdefault("args", {}).setdefault("algo", "ppo")
+        if run["args"]["algo"] not in ("ppo", "rllib-ppo"):
+            raise ValueError(f"unknown algo {run['args']['algo']!r}")
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as e:
+        raise ValueError(f"{run_json} is not a valid run record: {e}") from None
+    return run
 
 
 def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig) -> np.ndarray:
@@ -82,8 +112,41 @@ def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig) -> np.ndarray:
     return index
 
 
-class LearnedPolicy(Policy):
-    """A model trained by ``flock train``, with its observation normalisation."""
+class TrainedPolicy(Policy):
+    """What every policy of a run folder shares: the run record, the config the model
+    was trained on, and the mapping of the evaluated flock's observation onto the
+    model's input.  Subclasses load the model and turn model inputs into actions
+    (:meth:`_act`)."""
+
+    def _bind(self, folder: Path, run: dict, config: FlockConfig, input_shape, source) -> None:
+        model_cfg = run["model_config"]
+        expected = (next(reversed(obs_layout(model_cfg).values())).stop,)
+        if tuple(input_shape) != expected:
+            raise ValueError(f"{source} takes observations of shape {tuple(input_shape)} but its "
+                             f"run.json describes {expected}: the files do not belong together")
+        self.run, self.model_config, self.config = run, model_cfg, config
+        self.index = _remap(model_cfg, config)
+        self.obs_dim = next(reversed(obs_layout(config).values())).stop
+        self.path = folder
+
+    def model_input(self, obs: np.ndarray) -> np.ndarray:
+        """(M, obs_dim) observations of the evaluated flock -> (M, model obs_dim)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
+        return np.where(self.index >= 0, obs[:, np.maximum(self.index, 0)], 0.0).astype(np.float32)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip(self._act(self.model_input(obs)), -1.0, 1.0)
+
+    @abstractmethod
+    def _act(self, x: np.ndarray) -> np.ndarray:
+        """(M, model obs_dim) model inputs -> (M, dim) actions (clipped by act_batch)."""
+
+
+class LearnedPolicy(TrainedPolicy):
+    """A model trained by ``flock train`` (stable-baselines3), with its observation
+    normalisation."""
 
     name = "ppo"
 
@@ -93,43 +156,72 @@ class LearnedPolicy(Policy):
         path = Path(path)
         folder = path.parent if path.suffix == ".zip" else path
         model_zip = path if path.suffix == ".zip" else path / "model.zip"
-        run_json = folder / "run.json"
         if not model_zip.exists():
             raise ValueError(f"no model at {model_zip} (expected a run folder of flock train)")
-        if not run_json.exists():
-            raise ValueError(f"{run_json} is missing: it records the config the model was trained on")
-        try:
-            run = json.loads(run_json.read_text())
-            model_cfg = make_config(run["scenario"], **_flat_overrides(run["config"]))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{run_json} is not a valid run record: {e}") from None
+        run = read_run(folder)
         try:
             self.model = PPO.load(model_zip, device="cpu")
         except (zipfile.BadZipFile, ValueError, KeyError, RuntimeError, EOFError) as e:
             raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: {e}") from None
-        expected = (next(reversed(obs_layout(model_cfg).values())).stop,)
-        if self.model.observation_space.shape != expected:
-            raise ValueError(f"{model_zip} takes observations of shape {self.model.observation_space.shape}"
-                             f" but its run.json describes {expected}: the files do not belong together")
+        self._bind(folder, run, config, self.model.observation_space.shape, model_zip)
         self.norm = None
         norm_path = folder / "vecnormalize.pkl"
         if norm_path.exists():
             with open(norm_path, "rb") as f:
                 self.norm = pickle.load(f)
-        self.model_config, self.config = model_cfg, config
-        self.index = _remap(model_cfg, config)
-        self.obs_dim = next(reversed(obs_layout(config).values())).stop
-        self.path = folder
 
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
-        x = np.where(self.index >= 0, obs[:, np.maximum(self.index, 0)], 0.0).astype(np.float32)
+    def _act(self, x: np.ndarray) -> np.ndarray:
         if self.norm is not None:
             x = self.norm.normalize_obs(x)
         actions, _ = self.model.predict(x, deterministic=True)
-        return np.clip(actions, -1.0, 1.0)
+        return actions
+
+
+class RLlibPolicy(TrainedPolicy):
+    """A policy trained by ``flock train --algo rllib-ppo``: the shared RLModule of its
+    checkpoint, loaded without starting Ray, behind the observation filter it was
+    trained with (the same :meth:`training.rllib.SharedObsFilter.normalize`), acting
+    with the mean of its action distribution."""
+
+    name = "rllib-ppo"
+
+    def __init__(self, path, config: FlockConfig):
+        folder = Path(path)
+        run = read_run(folder)
+        try:
+            from ray.rllib.core.rl_module.rl_module import RLModule
+
+            from training.rllib import (CHECKPOINT, SharedObsFilter, filter_path, module_path,
+                                        quiet_rllib)
+        except ImportError as e:
+            raise ValueError(f"{folder} is an RLlib run; loading it needs RLlib: "
+                             f"pip install -e \".[rllib]\" ({e})") from None
+        checkpoint = (folder / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
+        if not module_path(checkpoint).is_dir():
+            raise ValueError(f"no RLlib checkpoint with a module at {module_path(checkpoint)} "
+                             f"(expected a run folder of flock train --algo rllib-ppo)")
+        try:  # unpickling arbitrary checkpoint files can fail in many ways; report them all
+            with quiet_rllib():
+                self.module = RLModule.from_checkpoint(module_path(checkpoint))
+                self.filter = (SharedObsFilter.from_checkpoint(filter_path(checkpoint))
+                               if run["args"].get("normalize", True) else None)
+        except Exception as e:
+            raise ValueError(f"{checkpoint} is not a readable RLlib checkpoint: "
+                             f"{type(e).__name__}: {e}") from None
+        self.module.eval()
+        self._dist = self.module.get_inference_action_dist_cls()
+        self._bind(folder, run, config, self.module.observation_space.shape, checkpoint)
+
+    def _act(self, x: np.ndarray) -> np.ndarray:
+        import torch
+        from ray.rllib.core import Columns
+
+        if self.filter is not None:
+            x = self.filter.normalize(x)
+        with torch.no_grad():
+            out = self.module.forward_inference({Columns.OBS: torch.from_numpy(x)})
+            dist = self._dist.from_logits(out[Columns.ACTION_DIST_INPUTS]).to_deterministic()
+            return dist.sample().numpy()
 
 
 def _flat_overrides(nested: dict) -> dict:

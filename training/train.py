@@ -2,6 +2,9 @@
 
     flock train --scenario flocking --timesteps 2000000 --seed 0 --out runs/ppo-flocking
 
+(``--algo rllib-ppo`` trains the same kind of policy on RLlib instead: see
+:mod:`training.rllib`; :func:`train` dispatches on ``TrainArgs.algo``.)
+
 Reads top to bottom: arguments, environment, model, callbacks, learning, saving.
 The run folder then holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the
 observation and reward normalisation it was trained with), ``run.json`` (flock
@@ -18,7 +21,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["TrainArgs", "train"]
+__all__ = ["ALGOS", "TrainArgs", "train"]
+
+#: ``ppo``: stable-baselines3 (the ``train`` extra); ``rllib-ppo``: RLlib (the ``rllib`` extra).
+ALGOS = ("ppo", "rllib-ppo")
 
 
 @dataclass
@@ -51,17 +57,61 @@ class TrainArgs:
     checkpoint_every: int = 500_000
     threads: int = 1               # torch on 2 cores: one thread is faster
     progress: bool = True
+    # rllib-ppo only.  Ray actors that sample, each with its share of the num_envs flocks
+    # (0: the driver samples itself).  None means 1: sampling in an actor, as on a cluster, and
+    # it runs on any machine; on a 2-core one 0, 1, 2 gave 7.6k, 6.7k, 10.3k agent-steps/s.
+    num_env_runners: int | None = None
+    address: str | None = None     # join the Ray cluster there (None: a local instance)
 
     def __post_init__(self):
-        if self.algo != "ppo":
-            raise ValueError(f"algo must be 'ppo' (got {self.algo!r})")
-        for name in ("timesteps", "num_envs", "n_steps", "batch_size", "n_epochs", "threads"):
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {list(ALGOS)} (got {self.algo!r})")
+        for name in ("timesteps", "num_envs", "n_steps", "batch_size", "n_epochs", "threads",
+                     "checkpoint_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1 (got {v!r})")
+        if self.algo != "rllib-ppo":
+            given = [n for n in ("num_env_runners", "address") if getattr(self, n) is not None]
+            if given:
+                raise ValueError(f"{' and '.join(given)} only apply to algo='rllib-ppo' "
+                                 f"(got algo={self.algo!r})")
+        v = self.num_env_runners
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+            raise ValueError(f"num_env_runners must be an integer >= 0 (got {v!r})")
+        if self.address is not None and (not isinstance(self.address, str) or not self.address):
+            raise ValueError(f"address must be a non-empty string such as 'auto' or "
+                             f"'HOST:6379' (got {self.address!r})")
 
 
 def train(args: TrainArgs) -> Path:
+    """Train as ``args.algo`` says; returns the run folder."""
+    _check_run_folder(args)
+    if args.algo == "rllib-ppo":
+        try:
+            from training.rllib import train_rllib
+        except ImportError as e:
+            raise ValueError(f"algo 'rllib-ppo' needs RLlib: pip install -e \".[rllib]\" "
+                             f"({e})") from None
+        return train_rllib(args)
+    return train_sb3(args)
+
+
+def _check_run_folder(args: TrainArgs) -> None:
+    """A run folder holds one algorithm's run: refuse to mix them."""
+    record = Path(args.out) / "run.json"
+    if not record.exists():
+        return
+    try:
+        algo = json.loads(record.read_text())["args"].get("algo", "ppo")
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        return  # not a run record this code wrote; leave it to the trainer
+    if algo != args.algo:
+        raise ValueError(f"{args.out} holds a run of algo {algo!r}; choose another out folder "
+                         f"for algo {args.algo!r}")
+
+
+def train_sb3(args: TrainArgs) -> Path:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -133,8 +183,12 @@ def train(args: TrainArgs) -> Path:
 
 def command_line(args: TrainArgs) -> str:
     sets = " ".join(f"--set {k}={v}" for k, v in args.overrides.items())
+    extra = "".join([
+        f" --num-envs {args.num_envs}" if args.num_envs != TrainArgs.num_envs else "",
+        f" --num-env-runners {args.num_env_runners}" if args.num_env_runners is not None else "",
+        f" --address {args.address}" if args.address is not None else ""])
     return (f"flock train --scenario {args.scenario} --algo {args.algo} --timesteps {args.timesteps} "
-            f"--seed {args.seed} --out {args.out} {sets}").strip()
+            f"--seed {args.seed} --out {args.out}{extra} {sets}").strip()
 
 
 def plot_curve(run_dir) -> Path | None:
