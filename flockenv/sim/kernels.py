@@ -79,7 +79,7 @@ _ZIG_R = 3.6541528853610088
 _ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _normal(key, c):
     """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
     One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
@@ -481,7 +481,7 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                 ring_last[s, b] = -np.inf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _segment(x0, x1, b, i, j, r2):
     """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
     than r, inside at the start, inside at the end); see metrics.segment_collisions."""
