@@ -381,6 +381,33 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
         if n_due == 0:
             continue
         for i in range(M):
+            # arrivals from senders already in the table update it in place (the usual
+            # case): each broadcast's list and the table are sorted by sender, one walk each
+            cnt = msg_count[b, i]
+            missing = False
+            for s in range(L):
+                if ring_last[s, b] == -np.inf or ring_first[s, b] > now:
+                    continue
+                tp = 0
+                for e in range(ring_count[s, b, i]):
+                    a = ring_arrival[s, b, i, e]
+                    if not since < a <= now:
+                        continue
+                    j = ring_from[s, b, i, e]
+                    while tp < cnt and msg_from[b, i, tp] < j:
+                        tp += 1
+                    if tp < cnt and msg_from[b, i, tp] == j:
+                        if ring_time[s, b] > msg_time[b, i, tp]:
+                            msg_time[b, i, tp] = ring_time[s, b]
+                            for k in range(D):
+                                msg_pos[b, i, tp, k] = ring_pos[s, b, j, k]
+                                msg_vel[b, i, tp, k] = ring_vel[s, b, j, k]
+                    else:
+                        missing = True
+            if not missing:
+                continue
+            # new senders: gather the arrivals, merge the broadcasts' sorted runs (then slot
+            # order), and merge them into the table
             n_got = 0
             n_runs = 0
             for s in range(L):
@@ -397,10 +424,6 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                 if n_got > run_lo[q, n_runs]:
                     run_hi[q, n_runs] = n_got
                     n_runs += 1
-            if n_got == 0:
-                continue
-            cnt = msg_count[b, i]
-            # each broadcast's arrivals are sorted by sender: merge the runs (then slot order)
             for r in range(n_runs):
                 head[q, r] = run_lo[q, r]
             for g in range(n_got):
@@ -411,26 +434,6 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                         best = r
                 by[q, g] = head[q, best]
                 head[q, best] += 1
-            # senders already in the table are updated in place (the usual case) ...
-            missing = False
-            tp = 0
-            for g in range(n_got):
-                e = by[q, g]
-                j = got_from[q, e]
-                while tp < cnt and msg_from[b, i, tp] < j:
-                    tp += 1
-                if tp < cnt and msg_from[b, i, tp] == j:
-                    if got_time[q, e] > msg_time[b, i, tp]:
-                        s = got_slot[q, e]
-                        msg_time[b, i, tp] = got_time[q, e]
-                        for k in range(D):
-                            msg_pos[b, i, tp, k] = ring_pos[s, b, j, k]
-                            msg_vel[b, i, tp, k] = ring_vel[s, b, j, k]
-                else:
-                    missing = True
-            if not missing:
-                continue
-            # ... new senders: one merge of the sorted arrivals into the sorted table
             tp = 0
             g = 0
             n = 0
