@@ -61,7 +61,7 @@ def obs_layout(cfg: FlockConfig) -> dict[str, slice]:
 def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     """(B, N, obs_dim) float32 observations of every agent of every flock."""
     c = sim.cfg
-    B, N, D, K = sim.B, sim.N, sim.D, c.n_neighbors
+    B, N, K = sim.B, sim.N, c.n_neighbors
     ps, vs, ags = c.obs.obs_pos_scale, c.physics.v_max, c.obs.obs_age_scale
     t = sim.time(st)
     own_p, own_v = st.fix_pos[:, :N], st.fix_vel[:, :N]

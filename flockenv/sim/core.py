@@ -326,7 +326,7 @@ class Simulator:
         ``st`` is updated in place (its arrays are owned by the state; use
         ``st.copy()`` to branch).  ``v_des`` is clipped to ``v_max`` in norm.
         """
-        B, M, D, h = self.B, self.M, self.D, self.h
+        B, M, h = self.B, self.M, self.h
         c = self.cfg
         v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()

@@ -363,6 +363,7 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
     by = np.empty((F, L * C), np.int64)
     run_lo, run_hi, head = (np.empty((F, L), np.int64), np.empty((F, L), np.int64),
                             np.empty((F, L), np.int64))
+    due = np.empty((F, L), np.int64)
     got_time = np.empty((F, L * C))
     new_from = np.empty((F, n_max), np.int64)
     new_src = np.empty((F, n_max), np.int64)
@@ -377,6 +378,7 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
         n_due = 0
         for s in range(L):
             if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
+                due[q, n_due] = s
                 n_due += 1
         if n_due == 0:
             continue
@@ -385,9 +387,8 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
             # case): each broadcast's list and the table are sorted by sender, one walk each
             cnt = msg_count[b, i]
             missing = False
-            for s in range(L):
-                if ring_last[s, b] == -np.inf or ring_first[s, b] > now:
-                    continue
+            for d in range(n_due):
+                s = due[q, d]
                 tp = 0
                 for e in range(ring_count[s, b, i]):
                     a = ring_arrival[s, b, i, e]
@@ -410,9 +411,8 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
             # order), and merge them into the table
             n_got = 0
             n_runs = 0
-            for s in range(L):
-                if ring_last[s, b] == -np.inf or ring_first[s, b] > now:
-                    continue
+            for d in range(n_due):
+                s = due[q, d]
                 run_lo[q, n_runs] = n_got
                 for e in range(ring_count[s, b, i]):
                     a = ring_arrival[s, b, i, e]
