@@ -37,6 +37,7 @@ def configs(draw):
         comm_jitter=draw(st.sampled_from([0.0, 0.3])),
         comm_range=draw(st.sampled_from([0.0, 15.0, 80.0, float("inf")])),
         packet_loss=draw(st.sampled_from([0.0, 0.5, 1.0])),
+        comm_capacity=draw(st.sampled_from([1, 3, 128])),
         outage_rate=draw(st.sampled_from([0.0, 0.5])),
         init_speed=draw(st.sampled_from([0.0, 3.0])),
         init_spacing=draw(st.sampled_from([0.5, 10.0])),
