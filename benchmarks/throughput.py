@@ -117,6 +117,8 @@ def case_ppo_share(timesteps: int) -> dict:
     torch.set_num_threads(1)
     a = TrainArgs()
     venv = flockenv.make_vec_env("flocking", num_envs=a.num_envs)
+    venv.reset()  # load the compiled loops from the disk cache before the clock starts
+    venv.step(np.zeros((venv.num_envs, 2), np.float32))
     spent = [0.0]
     inner = venv.step_wait
 

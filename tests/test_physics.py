@@ -294,7 +294,7 @@ def test_step_infos_match_the_metrics_of_the_true_state():
 
 def test_a_message_never_arrives_before_it_is_sent():
     cfg = flockenv.make_config("flocking", comm_delay=0.0, comm_jitter=0.3, comm_rate=5.0,
-                               noise_sigma=0.0, max_seconds=20)
+                               noise_sigma=0.0, max_seconds=20, packet_loss=0.3)
     core = BatchedFlock(cfg, batch_size=5)
     core.reset(range(5))
     for _ in range(20):
@@ -303,5 +303,8 @@ def test_a_message_never_arrives_before_it_is_sent():
         arrival = st.ring_arrival[np.isfinite(st.ring_arrival)]
         sent = np.broadcast_to(st.ring_time[:, :, None, None], st.ring_arrival.shape)
         assert np.all(arrival >= sent[np.isfinite(st.ring_arrival)] - 1e-12)
+        # each broadcast lists exactly the senders heard: nothing left of an older one
+        unused = np.arange(st.ring_arrival.shape[-1]) >= st.ring_count[..., None]
+        assert np.all(np.isinf(st.ring_arrival[unused]))
         age = core.observe()[..., core.layout["neighbor_age"]]
         assert age.min() >= 0.0

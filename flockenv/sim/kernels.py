@@ -241,6 +241,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     first, last = np.inf, -np.inf
     for i in range(M):
         n = 0
+        shuffled = False
         if not silent[b, i]:
             n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets) \
                 if grid_on else M
@@ -282,6 +283,8 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
             ring_from[slot, b, i, q] = heard[e]
             ring_arrival[slot, b, i, q] = arrive[e]
             first, last = min(first, arrive[e]), max(last, arrive[e])
+        for q in range(n, ring_count[slot, b, i]):  # what the slot's last broadcast left
+            ring_arrival[slot, b, i, q] = np.inf
         ring_count[slot, b, i] = n
     for m in range(M):
         for k in range(D):
