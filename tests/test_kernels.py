@@ -189,8 +189,7 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear():
     cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
                       packet_loss_exponent=2.0, comm_jitter=0.1, n_neighbors=8)
     grid, pairs = BatchedFlock(cfg, 2), BatchedFlock(cfg, 2)
-    assert grid.sim.grid_from <= 60
-    pairs.sim.grid_from = 10**9
+    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9  # this flock both ways
     grid.reset([3, 4])
     pairs.reset([3, 4])
     g = np.random.default_rng(0)

@@ -29,7 +29,7 @@ __all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slot
            "leader_messages", "for_batch", "GRID_MIN"]
 
 #: Flock size from which neighbour searches use the spatial hash.
-GRID_MIN = 48
+GRID_MIN = 128
 _HASH = np.array([73856093, 19349663, 83492791], np.int64)
 
 
@@ -161,35 +161,34 @@ def _no_grid(D):
 
 
 @numba.njit(cache=True)
-def _candidates(i, n, grid_on, cells, start, order, mask, cand, buckets):
-    """The points that may lie within one cube side of point i (all n without a grid),
-    written into ``cand``; returns how many."""
+def _candidates(i, n, grid_on, cells, start, order, mask, cand, target):
+    """The points in point i's cube and the cubes next to it (all n without a grid),
+    written into ``cand``; returns how many.  A point counts only in its own cube, so
+    cubes that share a hash bucket never repeat it."""
     if not grid_on:
         for j in range(n):
             cand[j] = j
         return n
     D = cells.shape[1]
-    nb = 0
+    c = 0
     for off in range(3 ** D):
         h = 0
         o = off
         for k in range(D):
-            h ^= (cells[i, k] + o % 3 - 1) * _HASH[k]
+            target[k] = cells[i, k] + o % 3 - 1
+            h ^= target[k] * _HASH[k]
             o //= 3
         h &= mask
-        seen = False
-        for q in range(nb):
-            if buckets[q] == h:
-                seen = True
-                break
-        if not seen:
-            buckets[nb] = h
-            nb += 1
-    c = 0
-    for q in range(nb):
-        for e in range(start[buckets[q]], start[buckets[q] + 1]):
-            cand[c] = order[e]
-            c += 1
+        for e in range(start[h], start[h + 1]):
+            j = order[e]
+            same = True
+            for k in range(D):
+                if cells[j, k] != target[k]:
+                    same = False
+                    break
+            if same:
+                cand[c] = j
+                c += 1
     return c
 
 
@@ -221,7 +220,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     jitter``, never before ``t``.  The two uniforms of pair (i, j) are words
     ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
     on the order in which pairs are found.  Of more than ``C`` senders heard, the
-    receiver keeps the nearest ``C``.  ``work_i`` (4, max(M, 27)) and ``work_f`` (2, M)
+    receiver keeps the nearest ``C``.  ``work_i`` (4, max(M, 3)) and ``work_f`` (2, M)
     are scratch space.
     """
     M, D = pos.shape[1], pos.shape[2]
@@ -236,14 +235,14 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
         cells, start, order, mask = _grid(x, comm_range)
     else:
         cells, start, order, mask = _no_grid(D)
-    cand, heard, buckets, by = work_i[0], work_i[1], work_i[2], work_i[3]
+    cand, heard, target, by = work_i[0], work_i[1], work_i[2], work_i[3]
     dist, arrive = work_f[0], work_f[1]
     first, last = np.inf, -np.inf
     for i in range(M):
         n = 0
         shuffled = False
         if not silent[b, i]:
-            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets) \
+            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
                 if grid_on else M
             for q in range(n_cand):
                 j = cand[q] if grid_on else q
@@ -307,7 +306,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
     B, M, D = pos.shape
     for b in numba.prange(B):
         acc = np.empty(D)
-        work_i, work_f = np.empty((4, max(M, 27)), np.int64), np.empty((2, M))
+        work_i, work_f = np.empty((4, max(M, 3)), np.int64), np.empty((2, M))
         k_b = key[b]
         c = counter[b]
         for s in range(n_sub):
@@ -599,9 +598,9 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
         else:
             cells, start, order, mask = _no_grid(D)
         cand = np.empty(M, np.int64)
-        buckets = np.empty(3 ** D, np.int64)
+        target = np.empty(D, np.int64)
         for i in range(M):
-            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, buckets)
+            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target)
             for q in range(n_cand):
                 j = cand[q]
                 if j <= i:
