@@ -207,7 +207,7 @@ class Simulator:
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
         r = c.radio
-        work_i, work_f = np.empty((4, max(M, 27)), np.int64), np.empty((2, M))
+        work_i, work_f = np.empty((4, max(M, 3)), np.int64), np.empty((2, M))
         for b in idx:  # every copter broadcasts its first fix at t = 0
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
                               silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
