@@ -228,3 +228,24 @@ def test_radio_capacity_keeps_the_nearest_senders():
         held = st.msg_from[0, i, :st.msg_count[0, i]]
         assert sorted(held) == sorted(expected)
     assert tr.obs[0][:, core.layout["neighbor_mask"]].sum(-1).max() <= 5
+
+
+@pytest.mark.parametrize("comm_range", [0.0, 1e-9, 25.0])
+def test_grid_search_copes_with_any_radius(comm_range):
+    """A radio range of zero or next to nothing, far from the origin, under the spatial hash:
+    the same messages as all pairs (none, for a zero range)."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    cfg = make_config("flocking", n_agents=20, comm_range=comm_range, arena_shape="none",
+                      init_center=(1e6, -1e6), init_spacing=1e-3 if comm_range < 1 else 10.0)
+    grid, pairs = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
+    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9
+    grid.reset([0])
+    pairs.reset([0])
+    for _ in range(5):
+        tg, tp = grid.step(np.zeros((1, 20, 2))), pairs.step(np.zeros((1, 20, 2)))
+        np.testing.assert_array_equal(tg.obs, tp.obs)
+    np.testing.assert_array_equal(grid.state.msg_count, pairs.state.msg_count)
+    if comm_range == 0.0:
+        assert grid.state.msg_count.max() == 0

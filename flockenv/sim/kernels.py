@@ -128,9 +128,18 @@ def draw(key, counter, normal, uniform):
 
 @numba.njit(cache=True)
 def _grid(x, cell):
-    """Spatial hash of the points ``x`` (n, D) in cubes of side ``cell``: each point's
-    cube, and the points grouped by hash bucket (``order[start[h]:start[h + 1]]``)."""
+    """Spatial hash of the points ``x`` (n, D) in cubes of side at least ``cell``: each
+    point's cube, and the points grouped by hash bucket (``order[start[h]:start[h + 1]]``).
+    Cubes are counted from the points' lower corner and are never smaller than 2**-20 of
+    the points' extent, so cube indices stay small whatever the radius (a larger cube only
+    adds candidates)."""
     n, D = x.shape
+    lo = np.empty(D)
+    extent = 0.0
+    for k in range(D):
+        lo[k] = x[:, k].min() if n else 0.0
+        extent = max(extent, (x[:, k].max() - lo[k]) if n else 0.0)
+    cell = max(cell, extent * 2.0 ** -20, 1e-300)
     H = 16
     while H < 2 * n:
         H *= 2
@@ -141,7 +150,7 @@ def _grid(x, cell):
     for i in range(n):
         h = 0
         for k in range(D):
-            cells[i, k] = int(math.floor(x[i, k] / cell))
+            cells[i, k] = int(math.floor((x[i, k] - lo[k]) / cell))
             h ^= cells[i, k] * _HASH[k]
         bucket[i] = h & mask
         start[bucket[i] + 1] += 1
