@@ -8,6 +8,7 @@ of one; the vectorised env for stable-baselines3 is a batch of many.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,11 +38,16 @@ class Transition:
     obs: np.ndarray            # (B, N, obs_dim) float32
     reward: np.ndarray         # (B, N) float64
     terms: dict                # term -> (B, N)
-    metrics: dict              # name -> (B,)
+    table: np.ndarray          # (B, len(STEP_METRICS)): the step metrics (see ``metrics``)
     agent_collisions: np.ndarray  # (B, N) int: copters each agent touched in the step
     truncated: np.ndarray      # (B,) bool: the episode reached max_seconds
     terminated: np.ndarray     # (B, N) bool: the agent was lost in this step (faults)
     alive: np.ndarray          # (B, N) bool: the agent is still flying
+
+    @functools.cached_property
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Step metric name -> (B,), built when asked for (the VecEnv never asks)."""
+        return metrics_dict(self.table)
 
 
 #: The step metrics that are counts.
@@ -191,7 +197,7 @@ class BatchedFlock:
         table = step_metrics(self.sim, st, data, exits)
         self.steps += 1
         self.stats.add(table, reward)
-        return Transition(obs=self.observe(), reward=reward, terms=terms, metrics=metrics_dict(table),
+        return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,
                           agent_collisions=data.touched[:, :N],
                           truncated=self.steps >= self.cfg.n_steps,
                           terminated=data.newly_lost[:, :N], alive=st.alive[:, :N].copy())

@@ -46,4 +46,4 @@ def reward_terms(sim, st, data, outside_distance: np.ndarray) -> dict[str, np.nd
         tp, _ = sim.target_state(st)
         d = np.linalg.norm(x - tp[:, None], axis=-1)
         terms["target"] = -w.w_target * np.maximum(0.0, d - c.target_radius) / c.obs.obs_pos_scale
-    return {k: terms[k].astype(np.float64) for k in REWARD_TERMS}
+    return {k: np.asarray(terms[k], dtype=np.float64) for k in REWARD_TERMS}

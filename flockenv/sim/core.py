@@ -71,6 +71,13 @@ def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
     return v * np.minimum(1.0, vmax / np.maximum(n, 1e-300))
 
 
+def _no_faults(B: int, M: int) -> dict:
+    """The fault masks of flocks without faults (read-only)."""
+    none = np.zeros((B, M), bool)
+    none.flags.writeable = False
+    return {**{k: none for k in FAULT_KINDS}, "jump": None}
+
+
 def _start_array(name: str, a, shape: tuple) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.shape != shape:
@@ -114,6 +121,7 @@ class Simulator:
         self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
+        self._no_faults = _no_faults(self.B, M)
         fixed = c.target_position if c.target.target_kind == "point" else c.center
         self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
                                     for a in (fixed, np.zeros(D)))
@@ -277,8 +285,7 @@ class Simulator:
         and ``"jump"``, the (B, M, D) GPS offset in force."""
         B, M = st.pos.shape[:2]
         if st.fault_start.shape[1] == 0:
-            none = np.zeros((B, M), bool)
-            return {**{k: none for k in FAULT_KINDS}, "jump": None}
+            return self._no_faults if B == self.B else _no_faults(B, M)
         tt = t[:, None] + 1e-9
         active = (st.fault_start <= tt) & (tt < st.fault_end)                  # (B, F)
         onehot = st.fault_agent[..., None] == np.arange(M)                      # (B, F, M)
@@ -328,7 +335,9 @@ class Simulator:
         """
         B, M, h = self.B, self.M, self.h
         c = self.cfg
-        v_cmd = np.concatenate([_clip_norm(v_des, c.physics.v_max), self.leader_command(st)], axis=1)
+        v_cmd = _clip_norm(v_des, c.physics.v_max)
+        if M > self.N:
+            v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()
         faults = self._fault_masks(st, self.time(st))       # held for the decision
         flying = ~faults["lost"]
