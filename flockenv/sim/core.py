@@ -221,15 +221,14 @@ class Simulator:
                               silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
                               r.comm_jitter, r.packet_loss, self._loss_distance,
                               r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count,
-                              st.ring_arrival,
-                              st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last,
-                              st.ring_head, work_i, work_f)
+                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
+                              st.ring_first, st.ring_last, st.ring_head, work_i, work_f)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]
         ok = self._counted(st.alive)[idx]
-        pairs = self._pair_pass(still, still, st.vel[idx], ok, ok, st.alive[idx, :self.N])
-        st.colliding[idx] = pairs[4]
+        *_, colliding, _ = self._pair_pass(still, still, st.vel[idx], ok, ok, st.alive[idx, :self.N])
+        st.colliding[idx] = colliding
 
     # ----------------------------------------------------------------- faults
     def _draw_faults(self, g: np.random.Generator) -> list:
