@@ -130,25 +130,29 @@ class VasarhelyiParams:
 
 
 @numba.njit(cache=True)
-def _pair_sums(rel, rv, mask, r0, r1, r2):
+def _pair_sums(rel, rv, mask, pos_scale, vel_scale, r0, r1, r2):
     """Per agent m, over its neighbour slots k (mask): the eq. 1 sum
     ``sum_k min(r1, r0 - r_k) e_k`` over neighbours closer than r0 (``e_k`` the unit
-    vector to neighbour k), and the eq. 2 sum ``sum_k v_k / max(r_k - (r0 - r2), r1)^2``."""
+    vector to neighbour k), and the eq. 2 sum ``sum_k v_k / max(r_k - (r0 - r2), r1)^2``.
+    ``rel`` and ``rv`` are the observation's scaled fields (any float type), taken back
+    to metres and m/s here in double precision."""
     M, K, D = rel.shape
     push, slip = np.zeros((M, D)), np.zeros((M, D))
+    x = np.empty(D)
     for m in range(M):
         for k in range(K):
             if not mask[m, k]:
                 continue
             d2 = 0.0
             for c in range(D):
-                d2 += rel[m, k, c] * rel[m, k, c]
+                x[c] = np.float64(rel[m, k, c]) * pos_scale
+                d2 += x[c] * x[c]
             d = math.sqrt(d2)
             spring = min(r1[m], r0[m] - d) / max(d, 1e-9) if d < r0[m] else 0.0
             gain = 1.0 / max(d - (r0[m] - r2[m]), r1[m]) ** 2
             for c in range(D):
-                push[m, c] += spring * rel[m, k, c]
-                slip[m, c] += gain * rv[m, k, c]
+                push[m, c] += spring * x[c]
+                slip[m, c] += gain * (np.float64(rv[m, k, c]) * vel_scale)
     return push, slip
 
 
@@ -198,28 +202,32 @@ class VasarhelyiPolicy(Policy):
     # ------------------------------------------------------------------ api
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """(M, obs_dim) observations -> (M, dim) actions (desired velocity / v_max)."""
-        obs = np.asarray(obs, dtype=np.float64)
+        obs = np.asarray(obs)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
+        if obs.dtype.kind != "f":
+            obs = obs.astype(np.float64)
         return self.desired_velocity(obs) / self.v_max
 
     # ------------------------------------------------------------------ law
-    def _field(self, obs, name, shape=None):
+    def _field(self, obs, name, shape=None, raw=False):
+        """Field ``name`` of the observations, in double precision unless ``raw``."""
         x = obs[:, self.layout[name]]
+        x = x if raw else x.astype(np.float64, copy=False)
         return x if shape is None else x.reshape((len(obs),) + shape)
 
     def desired_velocity(self, obs: np.ndarray) -> np.ndarray:
         """Eq. 9 for every row of ``obs``: (M, dim) desired velocities in m/s."""
         p, ps, vs, K, D = self.params, self.pos_scale, self.v_max, self.K, self.D
         v = self._field(obs, "own_velocity") * vs
-        rel = self._field(obs, "neighbor_rel_pos", (K, D)) * ps      # x_ij
-        rv = self._field(obs, "neighbor_rel_vel", (K, D)) * vs       # v_ij
-        mask = self._field(obs, "neighbor_mask") > 0.5
+        rel_obs = self._field(obs, "neighbor_rel_pos", (K, D), raw=True)  # x_ij / ps
+        rv_obs = self._field(obs, "neighbor_rel_vel", (K, D), raw=True)   # v_ij / vs
+        mask = self._field(obs, "neighbor_mask", raw=True) > 0.5
         r0 = (self._field(obs, "r0")[:, 0] * ps if "r0" in self.layout
               else np.full(len(obs), self.r0))[:, None]
         r1, r2 = p.r1_frac * r0, p.r2_frac * r0
         # eq. 1: capped half-spring repulsion; eq. 2: viscous friction on the velocity difference
-        push, slip = _pair_sums(rel, rv, mask, r0[:, 0], r1[:, 0], r2[:, 0])
+        push, slip = _pair_sums(rel_obs, rv_obs, mask, ps, vs, r0[:, 0], r1[:, 0], r2[:, 0])
         a_pot = -p.D * push
         a_slip = p.C_frict * slip
         # eq. 3: self-propulsion
@@ -232,7 +240,10 @@ class VasarhelyiPolicy(Policy):
                 inward = -np.sign(sd)[:, None] * _unit(self._field(obs, name) * ps)
                 f = transfer(margin - sd, 0.0, p.d_wall)[:, None]
                 a_wall += p.C_shill * f * (self.v_shill * inward - v)
-        v_track = self._track(obs, v, rel, rv, mask, r0) if self.tracking else 0.0
+        v_track = 0.0
+        if self.tracking:
+            v_track = self._track(obs, v, rel_obs.astype(np.float64) * ps,
+                                  rv_obs.astype(np.float64) * vs, mask, r0)
 
         v_des = v + (v_spp + v_track - v) * (p.dt_pred / p.tau) + (a_pot + a_slip + a_wall) * p.dt_pred
         return _cap(v_des, self.v_limit)
