@@ -258,28 +258,30 @@ class FlockEnv(ParallelEnv):
         if missing:
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
         d = self.config.physics.dim
-        out = np.zeros((len(self.possible_agents), d))
         try:  # the common case in one go; anything odd gets the per-agent checks below
             x = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
         except (TypeError, ValueError):
             x = None
-        if x is not None and x.shape == (len(self.agents), d) and np.isfinite(x).all():
-            out[[self._index[a] for a in self.agents]] = x
-            n = np.linalg.norm(out, axis=-1, keepdims=True)
-            return out / np.maximum(n, 1.0)
-        for a in self.agents:
-            try:
-                x = np.asarray(actions[a], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action for {a} must be a numeric array of shape ({d},) "
-                                 f"(got {actions[a]!r})") from None
-            if x.shape != (d,):
-                raise ValueError(f"action for {a} must have shape ({d},) (got shape {x.shape})")
-            if not np.all(np.isfinite(x)):
-                raise ValueError(f"action for {a} must be finite (got {x.tolist()})")
-            out[self._index[a]] = x
+        if x is None or x.shape != (len(self.agents), d) or not np.isfinite(x).all():
+            x = np.stack([self._action(a, actions[a], d) for a in self.agents])
+        out = np.zeros((len(self.possible_agents), d))
+        out[[self._index[a] for a in self.agents]] = x
         n = np.linalg.norm(out, axis=-1, keepdims=True)
         return out / np.maximum(n, 1.0)
+
+    @staticmethod
+    def _action(agent: str, action, d: int) -> np.ndarray:
+        """One agent's action as a (d,) array, or the error that names what is wrong."""
+        try:
+            x = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action for {agent} must be a numeric array of shape ({d},) "
+                             f"(got {action!r})") from None
+        if x.shape != (d,):
+            raise ValueError(f"action for {agent} must have shape ({d},) (got shape {x.shape})")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"action for {agent} must be finite (got {x.tolist()})")
+        return x
 
     def _start_option(self, options: Mapping, key: str):
         """``options[key]`` as a (1, N, D) array, or None; raises naming the key."""
