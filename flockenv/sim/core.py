@@ -113,6 +113,7 @@ class Simulator:
         M, D = self.M, self.D
         self.C = min(r.comm_capacity, max(M - 1, 1))  # messages per receiver
         self._loss_distance = r.packet_loss_distance or r.comm_range
+        self._tol = 1e-6 * self.h  # merges at t + tol: t_fix + comm_delay == t never rounds late
         g = c.gps
         p = self.gps_ticks * self.h
         self._gps_a = (math.exp(-p / g.gps_tau), math.exp(-p / g.gps_vel_tau))
@@ -143,10 +144,10 @@ class Simulator:
             gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
             fix_vel=z(B, M, D), fix_time=z(B),
             ring_from=np.zeros((L, B, M, C), np.int32), ring_count=np.zeros((L, B, M), np.int32),
+            ring_done=np.zeros((L, B, M), np.int32),
             ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=z(L, B, M, D),
             ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
             ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
-            merged_until=np.full(B, -np.inf),
             ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
             msg_count=np.zeros((B, M), np.int32), msg_pos=z(B, M, C, D), msg_vel=z(B, M, C, D),
             msg_time=np.full((B, M, C), -np.inf),
@@ -205,7 +206,7 @@ class Simulator:
         st.ring_time[:, idx] = -np.inf
         st.ring_first[:, idx] = np.inf
         st.ring_last[:, idx] = -np.inf
-        st.merged_until[idx] = -np.inf
+        st.ring_done[:, idx] = 0
         st.ring_head[idx] = 0
         st.msg_count[idx] = 0
         st.msg_time[idx] = -np.inf
@@ -215,12 +216,13 @@ class Simulator:
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
         r = c.radio
-        work_i, work_f = np.empty((4, max(M, 3)), np.int64), np.empty((2, M))
+        work_i, work_f = np.empty((6, M + 3), np.int64), np.empty((2, M))
         for b in idx:  # every copter broadcasts its first fix at t = 0
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
                               silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
                               r.comm_jitter, r.packet_loss, self._loss_distance,
-                              r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count,
+                              r.packet_loss_exponent, self.grid_from, self.h, self.n_sub,
+                              self._tol, st.ring_from, st.ring_count, st.ring_done,
                               st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
                               st.ring_first, st.ring_last, st.ring_head, work_i, work_f)
         self._merge(st, idx)
@@ -352,9 +354,9 @@ class Simulator:
             faults["gps_freeze"], jump, st.outage_until, h, 1.0 / c.physics.tau_ctrl,
             c.physics.a_max, self.n_sub, self.gps_ticks, self.comm_ticks, ap, bp, av, bv,
             r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
-            r.packet_loss_exponent, self.grid_from, st.ring_from, st.ring_count, st.ring_arrival,
-            st.ring_pos, st.ring_vel, st.ring_time, st.ring_first, st.ring_last,
-            st.ring_head)
+            r.packet_loss_exponent, self.grid_from, self._tol, st.ring_from, st.ring_count,
+            st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
+            st.ring_last, st.ring_head)
 
         self._merge(st, np.arange(B))
         if self._outage_p > 0:
@@ -384,10 +386,9 @@ class Simulator:
     # ---------------------------------------------------------------- sensing
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
-        # the tolerance keeps t_fix + comm_delay == now from rounding either way
-        self.loops["merge"](flocks, self.time(st), 1e-6 * self.h, st.ring_from, st.ring_count,
-                            st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-                            st.ring_first, st.ring_last, st.merged_until, st.msg_from, st.msg_count,
+        self.loops["merge"](flocks, self.time(st), self._tol, st.ring_from, st.ring_count,
+                            st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
+                            st.ring_first, st.ring_last, st.msg_from, st.msg_count,
                             st.msg_pos, st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):

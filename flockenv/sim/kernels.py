@@ -10,9 +10,9 @@ per copter.  Random numbers come from each flock's own counter-based stream.
 
 Message storage grows with neighbours, not with N squared: a broadcast keeps, per
 receiver, the list of senders it heard (at most ``C``, the nearest), and each receiver
-keeps the latest message of at most ``C`` senders (the most recently heard), both
-sorted by sender.  With ``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is
-exactly "every receiver keeps the newest message of every sender".  Neighbour
+keeps the latest message of at most ``C`` senders (the most recently heard).  With
+``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is exactly "every receiver
+keeps the newest message of every sender".  Neighbour
 searches use a spatial hash from ``grid_from`` copters on (:data:`GRID_MIN` in the
 simulator) and all pairs below; both find the same pairs.
 """
@@ -202,25 +202,69 @@ def _candidates(i, n, grid_on, cells, start, order, mask, cand, target):
 
 
 @numba.njit(cache=True)
-def _order_by(keys, n, by):
-    """``by[:n]`` = the indices 0..n-1 in ascending (stable) order of ``keys[:n]``; an
-    insertion sort for short lists (no allocation), a merge sort for long ones."""
+def _order_by(keys, ids, n, by):
+    """``by[:n]`` = the indices 0..n-1 in ascending order of ``(keys, ids)`` (``ids``
+    distinct); an insertion sort for short lists (no allocation), merge sorts for long ones."""
     if n > 48:
-        by[:n] = np.argsort(keys[:n], kind="mergesort")
+        o = np.argsort(ids[:n])
+        by[:n] = o[np.argsort(keys[:n][o], kind="mergesort")]
         return
     for q in range(n):
         e = q
-        while e > 0 and keys[by[e - 1]] > keys[q]:
+        while e > 0 and (keys[by[e - 1]] > keys[q] or
+                         (keys[by[e - 1]] == keys[q] and ids[by[e - 1]] > ids[q])):
             by[e] = by[e - 1]
             e -= 1
         by[e] = q
 
 
+@numba.njit(cache=True, inline="always")
+def _merge_index(a, h, n_sub, tol):
+    """The first decision k whose merge (at time ``k n_sub h``, plus ``tol``) takes in an
+    arrival at ``a``: the same float comparison as :func:`merge`'s."""
+    k = max(int(math.ceil((a - tol) / (n_sub * h))), 0)
+    while k > 0 and a <= float((k - 1) * n_sub) * h + tol:
+        k -= 1
+    while a > float(k * n_sub) * h + tol:
+        k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _order_by_merge(arrive, n, h, n_sub, tol, when, count, by):
+    """``by[:n]``: the indices 0..n-1 grouped by the merge that takes each arrival in,
+    earliest first, in list order within a group (a counting sort; ``when`` and ``count``
+    are scratch of at least n + 1)."""
+    if n == 0:
+        return
+    lo, hi = 1 << 62, 0
+    for e in range(n):
+        when[e] = _merge_index(arrive[e], h, n_sub, tol)
+        lo, hi = min(lo, when[e]), max(hi, when[e])
+    groups = hi - lo + 1
+    if groups == 1:
+        for e in range(n):
+            by[e] = e
+        return
+    if groups > n:  # spread thin: sort
+        by[:n] = np.argsort(when[:n], kind="mergesort")
+        return
+    count[:groups + 1] = 0
+    for e in range(n):
+        count[when[e] - lo + 1] += 1
+    for g in range(groups):
+        count[g + 1] += count[g]
+    for e in range(n):
+        g = when[e] - lo
+        by[count[g]] = e
+        count[g] += 1
+
+
 @numba.njit(cache=True)
 def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, counter,
               comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
-              ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
-              ring_last, ring_head, work_i, work_f):
+              h, n_sub, tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel,
+              ring_time, ring_first, ring_last, ring_head, work_i, work_f):
     """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
 
     Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
@@ -229,8 +273,9 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     jitter``, never before ``t``.  The two uniforms of pair (i, j) are words
     ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
     on the order in which pairs are found.  Of more than ``C`` senders heard, the
-    receiver keeps the nearest ``C``.  ``work_i`` (4, max(M, 3)) and ``work_f`` (2, M)
-    are scratch space.
+    receiver keeps the nearest ``C``.  Each receiver's list is ordered by the merge that
+    will take it in (:func:`_merge_index`), so a merge reads each arrival once.
+    ``work_i`` (6, M + 3) and ``work_f`` (2, M) are scratch space.
     """
     M, D = pos.shape[1], pos.shape[2]
     C = ring_from.shape[3]
@@ -244,12 +289,12 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
         cells, start, order, mask = _grid(x, comm_range)
     else:
         cells, start, order, mask = _no_grid(D)
-    cand, heard, target, by = work_i[0], work_i[1], work_i[2], work_i[3]
+    cand, heard, target, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3], work_i[4],
+                                            work_i[5])
     dist, arrive = work_f[0], work_f[1]
     first, last = np.inf, -np.inf
     for i in range(M):
         n = 0
-        shuffled = False
         if not silent[b, i]:
             n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
                 if grid_on else M
@@ -276,16 +321,12 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
                 dist[n] = d
                 arrive[n] = max(fix_time[b] + delay + (2.0 * u - 1.0) * jitter, t)
                 n += 1
-            shuffled = grid_on  # all pairs come in sender order, the grid's do not
-            if n > C:  # the nearest C
-                near = np.argsort(dist[:n], kind="mergesort")[:C]
-                heard[:C], arrive[:C] = heard[near].copy(), arrive[near].copy()
-                n, shuffled = C, True
-        if shuffled:
-            _order_by(heard, n, by)
-        else:
-            for q in range(n):
-                by[q] = q
+            if n > C:  # the nearest C (equally near: the lower sender)
+                _order_by(dist, heard, n, by)
+                near = by[:C].copy()
+                heard[:C], arrive[:C] = heard[near], arrive[near]
+                n = C
+        _order_by_merge(arrive, n, h, n_sub, tol, when, count, by)
         for q in range(n):
             e = by[q]
             ring_from[slot, b, i, q] = heard[e]
@@ -294,6 +335,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
         for q in range(n, ring_count[slot, b, i]):  # what the slot's last broadcast left
             ring_arrival[slot, b, i, q] = np.inf
         ring_count[slot, b, i] = n
+        ring_done[slot, b, i] = 0
     for m in range(M):
         for k in range(D):
             ring_pos[slot, b, m, k] = fix_pos[b, m, k]
@@ -307,15 +349,15 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
              key, counter, noise_scale, flying, silent, frozen, jump, outage_until,
              h, inv_tau, a_max, n_sub, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
-             ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
-             ring_last, ring_head):
+             tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel, ring_time,
+             ring_first, ring_last, ring_head):
     """One decision (``n_sub`` physics steps) of every flock, in place.  The diffusion
     noise (scaled by ``noise_scale``) and the GPS error innovations are drawn in order
     from each flock's stream ``key[b]``, from word ``counter[b]`` on."""
     B, M, D = pos.shape
     for b in numba.prange(B):
         acc = np.empty(D)
-        work_i, work_f = np.empty((4, max(M, 3)), np.int64), np.empty((2, M))
+        work_i, work_f = np.empty((6, M + 3), np.int64), np.empty((2, M))
         k_b = key[b]
         c = counter[b]
         for s in range(n_sub):
@@ -348,44 +390,34 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 counter[b] = c
                 broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key,
                           counter, comm_range, delay, jitter, packet_loss, loss_distance,
-                          loss_exponent, grid_from, ring_from, ring_count, ring_arrival, ring_pos,
-                          ring_vel, ring_time, ring_first, ring_last, ring_head, work_i, work_f)
+                          loss_exponent, grid_from, h, n_sub, tol, ring_from, ring_count,
+                          ring_done, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
+                          ring_last, ring_head, work_i, work_f)
                 c = counter[b]
         counter[b] = c
 
 
-def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_vel, ring_time,
-          ring_first, ring_last, merged_until, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+def merge(flocks, t, tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel,
+          ring_time, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``
     (of at most ``C`` senders: the most recently heard).
 
-    Only arrivals since the last merge (``merged_until``) are new, and only broadcasts with
-    arrivals due are looked at: ``ring_first`` and ``ring_last`` are each one's first and
-    last arrival; once all of them are merged ``ring_last`` becomes -inf and the broadcast
-    is done.  Arrivals from senders already in a receiver's table update it in place; new
-    senders are merged into the sorted table.
+    Each broadcast's lists are in arrival order and ``ring_done`` counts what of each is
+    merged, so every arrival is read once.  Only broadcasts with arrivals due are looked
+    at: ``ring_first`` and ``ring_last`` are each one's first and last arrival; once all
+    of them are merged ``ring_last`` becomes -inf and the broadcast is done.  A table
+    holds its senders in no particular order (what reads it orders by itself); a new
+    sender is appended, and a full table forgets its oldest message (equally old: the
+    lower sender's), or the new one if that is older still.
     """
     L, _, M, C = ring_from.shape
     D = ring_pos.shape[3]
-    F, n_max = len(flocks), C + L * C
-    # scratch, one row per flock: what arrived, and the merged table before it is written
-    got_from = np.empty((F, L * C), np.int64)
-    got_slot = np.empty((F, L * C), np.int64)
-    by = np.empty((F, L * C), np.int64)
-    run_lo, run_hi, head = (np.empty((F, L), np.int64), np.empty((F, L), np.int64),
-                            np.empty((F, L), np.int64))
+    F = len(flocks)
+    where = np.full((F, M), -1, np.int64)  # per flock: sender -> its entry in the table at hand
     due = np.empty((F, L), np.int64)
-    got_time = np.empty((F, L * C))
-    new_from = np.empty((F, n_max), np.int64)
-    new_src = np.empty((F, n_max), np.int64)
-    new_idx = np.empty((F, n_max), np.int64)
-    new_time, keep = np.empty((F, n_max)), np.empty((F, n_max), np.bool_)
-    old_pos, old_vel = np.empty((F, C, D)), np.empty((F, C, D))
     for q in numba.prange(F):
         b = flocks[q]
         now = t[b] + tol
-        since = merged_until[b]
-        merged_until[b] = now
         n_due = 0
         for s in range(L):
             if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
@@ -393,103 +425,52 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_arrival, ring_pos, ring_ve
                 n_due += 1
         if n_due == 0:
             continue
+        at = where[q]
         for i in range(M):
-            # arrivals from senders already in the table update it in place (the usual
-            # case): each broadcast's list and the table are sorted by sender, one walk each
             cnt = msg_count[b, i]
-            missing = False
+            mapped = False
             for d in range(n_due):
                 s = due[q, d]
-                tp = 0
-                for e in range(ring_count[s, b, i]):
-                    a = ring_arrival[s, b, i, e]
-                    if not since < a <= now:
-                        continue
-                    j = ring_from[s, b, i, e]
-                    while tp < cnt and msg_from[b, i, tp] < j:
-                        tp += 1
-                    if tp < cnt and msg_from[b, i, tp] == j:
-                        if ring_time[s, b] > msg_time[b, i, tp]:
-                            msg_time[b, i, tp] = ring_time[s, b]
-                            for k in range(D):
-                                msg_pos[b, i, tp, k] = ring_pos[s, b, j, k]
-                                msg_vel[b, i, tp, k] = ring_vel[s, b, j, k]
-                    else:
-                        missing = True
-            if not missing:
-                continue
-            # new senders: gather the arrivals, merge the broadcasts' sorted runs (then slot
-            # order), and merge them into the table
-            n_got = 0
-            n_runs = 0
-            for d in range(n_due):
-                s = due[q, d]
-                run_lo[q, n_runs] = n_got
-                for e in range(ring_count[s, b, i]):
-                    a = ring_arrival[s, b, i, e]
-                    if since < a <= now:
-                        got_from[q, n_got] = ring_from[s, b, i, e]
-                        got_time[q, n_got] = ring_time[s, b]
-                        got_slot[q, n_got] = s
-                        n_got += 1
-                if n_got > run_lo[q, n_runs]:
-                    run_hi[q, n_runs] = n_got
-                    n_runs += 1
-            for r in range(n_runs):
-                head[q, r] = run_lo[q, r]
-            for g in range(n_got):
-                best = -1
-                for r in range(n_runs):
-                    if head[q, r] < run_hi[q, r] and (
-                            best < 0 or got_from[q, head[q, r]] < got_from[q, head[q, best]]):
-                        best = r
-                by[q, g] = head[q, best]
-                head[q, best] += 1
-            tp = 0
-            g = 0
-            n = 0
-            while tp < cnt or g < n_got:
-                j_old = msg_from[b, i, tp] if tp < cnt else M
-                j_new = got_from[q, by[q, g]] if g < n_got else M
-                j = min(j_old, j_new)
-                best, src, idx = -np.inf, -1, -1
-                if j_old == j:
-                    best, idx = msg_time[b, i, tp], tp
-                    tp += 1
-                while g < n_got and got_from[q, by[q, g]] == j:
-                    e = by[q, g]
-                    if got_time[q, e] > best:
-                        best, src = got_time[q, e], got_slot[q, e]
-                    g += 1
-                new_from[q, n], new_time[q, n], new_src[q, n], new_idx[q, n] = j, best, src, idx
-                keep[q, n] = True
-                n += 1
-            for _ in range(n - C):  # over capacity: forget the oldest messages
-                oldest = -1
-                for e in range(n):
-                    if keep[q, e] and (oldest < 0 or new_time[q, e] < new_time[q, oldest]):
-                        oldest = e
-                keep[q, oldest] = False
-            for e in range(cnt):
-                for k in range(D):
-                    old_pos[q, e, k] = msg_pos[b, i, e, k]
-                    old_vel[q, e, k] = msg_vel[b, i, e, k]
-            w = 0
-            for e in range(n):
-                if not keep[q, e]:
+                e_s, n_s = ring_done[s, b, i], ring_count[s, b, i]
+                if e_s >= n_s or ring_arrival[s, b, i, e_s] > now:
                     continue
-                j = new_from[q, e]
-                msg_from[b, i, w] = j
-                msg_time[b, i, w] = new_time[q, e]
-                for k in range(D):
-                    if new_src[q, e] < 0:
-                        msg_pos[b, i, w, k] = old_pos[q, new_idx[q, e], k]
-                        msg_vel[b, i, w, k] = old_vel[q, new_idx[q, e], k]
-                    else:
-                        msg_pos[b, i, w, k] = ring_pos[new_src[q, e], b, j, k]
-                        msg_vel[b, i, w, k] = ring_vel[new_src[q, e], b, j, k]
-                w += 1
-            msg_count[b, i] = w
+                if not mapped:
+                    for e in range(cnt):
+                        at[msg_from[b, i, e]] = e
+                    mapped = True
+                tm = ring_time[s, b]
+                while e_s < n_s and ring_arrival[s, b, i, e_s] <= now:
+                    j = ring_from[s, b, i, e_s]
+                    e_s += 1
+                    e = at[j]
+                    if e < 0:
+                        if cnt < C:
+                            e = cnt
+                            cnt += 1
+                        else:  # full: the oldest message goes
+                            e = 0
+                            for f in range(1, C):
+                                if msg_time[b, i, f] < msg_time[b, i, e] or (
+                                        msg_time[b, i, f] == msg_time[b, i, e]
+                                        and msg_from[b, i, f] < msg_from[b, i, e]):
+                                    e = f
+                            if tm < msg_time[b, i, e] or (tm == msg_time[b, i, e]
+                                                          and j < msg_from[b, i, e]):
+                                continue  # ... which is the one just heard
+                            at[msg_from[b, i, e]] = -1
+                        at[j] = e
+                        msg_from[b, i, e] = j
+                        msg_time[b, i, e] = -np.inf
+                    if tm > msg_time[b, i, e]:
+                        msg_time[b, i, e] = tm
+                        for k in range(D):
+                            msg_pos[b, i, e, k] = ring_pos[s, b, j, k]
+                            msg_vel[b, i, e, k] = ring_vel[s, b, j, k]
+                ring_done[s, b, i] = e_s
+            msg_count[b, i] = cnt
+            if mapped:
+                for e in range(cnt):
+                    at[msg_from[b, i, e]] = -1
         for s in range(L):
             if ring_last[s, b] <= now:
                 ring_last[s, b] = -np.inf
@@ -718,9 +699,11 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                     diff = msg_pos[b, i, e, k] - own_p[b, i, k]
                     d2 += diff * diff
                 d = math.sqrt(d2)
-                # insertion into the sorted prefix (stable: equal distances keep sender order)
+                # insertion into the sorted prefix (equal distances: the lower sender first)
+                j = msg_from[b, i, e]
                 p = min(n, K)
-                while p > 0 and dist[p - 1] > d:
+                while p > 0 and (dist[p - 1] > d or (
+                        dist[p - 1] == d and msg_from[b, i, order[p - 1]] > j)):
                     if p < K:
                         dist[p] = dist[p - 1]
                         order[p] = order[p - 1]

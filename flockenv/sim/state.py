@@ -26,8 +26,9 @@ class SimState:
     fix_pos: np.ndarray       # (B, M, D) latest GPS fix (measured position), held
     fix_vel: np.ndarray       # (B, M, D) latest GPS fix (measured velocity), held
     fix_time: np.ndarray      # (B,) time of the latest fix
-    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast, ascending
+    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast, by arrival
     ring_count: np.ndarray    # (L, B, M) int32: how many
+    ring_done: np.ndarray     # (L, B, M) int32: how many of them are merged into the tables
     ring_arrival: np.ndarray  # (L, B, M, C) their arrival times (inf beyond the count)
     ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the senders' fixes
     ring_vel: np.ndarray      # (L, B, M, D)
@@ -35,8 +36,7 @@ class SimState:
     ring_first: np.ndarray    # (L, B) first arrival of each broadcast
     ring_last: np.ndarray     # (L, B) last arrival of each broadcast still to merge; -inf = done
     ring_head: np.ndarray     # (B,) int64: next slot to write
-    merged_until: np.ndarray  # (B,) time up to which arrivals are merged into the tables
-    msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds, ascending
+    msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds
     msg_count: np.ndarray     # (B, M) int32: how many
     msg_pos: np.ndarray       # (B, M, C, D) those messages
     msg_vel: np.ndarray       # (B, M, C, D)
