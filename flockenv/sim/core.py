@@ -216,7 +216,9 @@ class Simulator:
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
         r = c.radio
-        work_i, work_f = np.empty((6, M + 3), np.int64), np.empty((2, M))
+        W = max(M, kernels.n_merges(r.comm_delay, r.comm_jitter, self.h, self.n_sub))
+        work_i, work_f = np.empty((6, W), np.int64), np.empty((3, W))
+        no_grid = kernels._no_grid(D)
         for b in idx:  # every copter broadcasts its first fix at t = 0
             kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
                               silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
@@ -224,7 +226,8 @@ class Simulator:
                               r.packet_loss_exponent, self.grid_from, self.h, self.n_sub,
                               self._tol, st.ring_from, st.ring_count, st.ring_done,
                               st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-                              st.ring_first, st.ring_last, st.ring_head, work_i, work_f)
+                              st.ring_first, st.ring_last, st.ring_head, work_i, work_f,
+                              no_grid)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]

@@ -231,40 +231,32 @@ def _merge_index(a, h, n_sub, tol):
 
 
 @numba.njit(cache=True)
-def _order_by_merge(arrive, n, h, n_sub, tol, when, count, by):
-    """``by[:n]``: the indices 0..n-1 grouped by the merge that takes each arrival in,
-    earliest first, in list order within a group (a counting sort; ``when`` and ``count``
-    are scratch of at least n + 1)."""
-    if n == 0:
-        return
-    lo, hi = 1 << 62, 0
+def n_merges(delay, jitter, h, n_sub):
+    """How many decisions' merges the arrivals of one broadcast can spread over, at most
+    (plus slack): the size of the scratch :func:`broadcast` groups them in."""
+    return int(math.ceil((delay + jitter) / (n_sub * h))) + 5
+
+
+@numba.njit(cache=True)
+def _counting_sort(keys, n, lo, hi, count, by):
+    """``by[:n]``: the indices 0..n-1 in ascending (stable) order of ``keys[:n]``, small
+    integers in [lo, hi] (``count``: scratch of at least hi + 2)."""
+    for g in range(lo, hi + 2):
+        count[g] = 0
     for e in range(n):
-        when[e] = _merge_index(arrive[e], h, n_sub, tol)
-        lo, hi = min(lo, when[e]), max(hi, when[e])
-    groups = hi - lo + 1
-    if groups == 1:
-        for e in range(n):
-            by[e] = e
-        return
-    if groups > n:  # spread thin: sort
-        by[:n] = np.argsort(when[:n], kind="mergesort")
-        return
-    count[:groups + 1] = 0
-    for e in range(n):
-        count[when[e] - lo + 1] += 1
-    for g in range(groups):
+        count[keys[e] + 1] += 1
+    for g in range(lo, hi + 1):
         count[g + 1] += count[g]
     for e in range(n):
-        g = when[e] - lo
-        by[count[g]] = e
-        count[g] += 1
+        by[count[keys[e]]] = e
+        count[keys[e]] += 1
 
 
 @numba.njit(cache=True)
 def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, counter,
               comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
               h, n_sub, tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel,
-              ring_time, ring_first, ring_last, ring_head, work_i, work_f):
+              ring_time, ring_first, ring_last, ring_head, work_i, work_f, no_grid):
     """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
 
     Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
@@ -274,8 +266,9 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
     on the order in which pairs are found.  Of more than ``C`` senders heard, the
     receiver keeps the nearest ``C``.  Each receiver's list is ordered by the merge that
-    will take it in (:func:`_merge_index`), so a merge reads each arrival once.
-    ``work_i`` (6, M + 3) and ``work_f`` (2, M) are scratch space.
+    will take it in (see :func:`_merge_index`), so a merge reads each arrival once.
+    ``work_i`` (6, W) and ``work_f`` (3, W), with ``W = max(M, n_merges(...))``, are
+    scratch space; ``no_grid`` is :func:`_no_grid` (allocated once by the caller).
     """
     M, D = pos.shape[1], pos.shape[2]
     C = ring_from.shape[3]
@@ -285,13 +278,21 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     counter[b] += np.uint64(2 * M * M)
     x = pos[b]
     grid_on = M >= grid_from and comm_range < np.inf
-    if grid_on:
-        cells, start, order, mask = _grid(x, comm_range)
-    else:
-        cells, start, order, mask = _no_grid(D)
+    cells, start, order, mask = _grid(x, comm_range) if grid_on else no_grid
     cand, heard, target, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3], work_i[4],
                                             work_i[5])
-    dist, arrive = work_f[0], work_f[1]
+    dist, arrive, bounds = work_f[0], work_f[1], work_f[2]
+    # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
+    k0 = _merge_index(t, h, n_sub, tol)
+    n_bounds = _merge_index(max(fix_time[b] + delay + jitter, t), h, n_sub, tol) - k0 + 1
+    if n_bounds + 2 > len(bounds):  # (never: n_merges leaves room)
+        raise ValueError("broadcast: scratch too small for the arrival spread")
+    for g in range(n_bounds):
+        bounds[g] = float((k0 + g) * n_sub) * h + tol
+    # squared range, with a margin inside which the distance itself is compared
+    r2 = comm_range * comm_range
+    r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
+    loss_by_distance = packet_loss > 0.0 and loss_exponent != 0.0
     first, last = np.inf, -np.inf
     for i in range(M):
         n = 0
@@ -306,19 +307,18 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
                 for k in range(D):
                     diff = x[j, k] - x[i, k]
                     d2 += diff * diff
-                d = math.sqrt(d2)
-                if d > comm_range:
+                if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
                     continue
                 w = base + np.uint64(2 * (i * M + j))
                 if packet_loss > 0.0:
                     p = packet_loss
-                    if loss_exponent != 0.0:
-                        p = packet_loss * (d / max(loss_distance, 1e-9)) ** loss_exponent
+                    if loss_by_distance:
+                        p *= (math.sqrt(d2) / max(loss_distance, 1e-9)) ** loss_exponent
                     if _unit_float(_word(k_b, w)) < p:
                         continue
-                u = _unit_float(_word(k_b, w + np.uint64(1)))
+                u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
                 heard[n] = j
-                dist[n] = d
+                dist[n] = d2
                 arrive[n] = max(fix_time[b] + delay + (2.0 * u - 1.0) * jitter, t)
                 n += 1
             if n > C:  # the nearest C (equally near: the lower sender)
@@ -326,12 +326,19 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
                 near = by[:C].copy()
                 heard[:C], arrive[:C] = heard[near], arrive[near]
                 n = C
-        _order_by_merge(arrive, n, h, n_sub, tol, when, count, by)
-        for q in range(n):
-            e = by[q]
-            ring_from[slot, b, i, q] = heard[e]
-            ring_arrival[slot, b, i, q] = arrive[e]
+        # in the order of the merges that will take them in
+        lo, hi = n_bounds, 0
+        for e in range(n):
+            g = 0
+            for f in range(n_bounds):  # (no branches: arrivals come in random order)
+                g += arrive[e] > bounds[f]
+            when[e] = g
+            lo, hi = min(lo, g), max(hi, g)
             first, last = min(first, arrive[e]), max(last, arrive[e])
+        _counting_sort(when, n, lo, hi, count, by)
+        for q in range(n):
+            ring_from[slot, b, i, q] = heard[by[q]]
+            ring_arrival[slot, b, i, q] = arrive[by[q]]
         for q in range(n, ring_count[slot, b, i]):  # what the slot's last broadcast left
             ring_arrival[slot, b, i, q] = np.inf
         ring_count[slot, b, i] = n
@@ -355,9 +362,11 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
     noise (scaled by ``noise_scale``) and the GPS error innovations are drawn in order
     from each flock's stream ``key[b]``, from word ``counter[b]`` on."""
     B, M, D = pos.shape
+    W = max(M, n_merges(delay, jitter, h, n_sub))
+    accs, works_i, works_f = np.empty((B, D)), np.empty((B, 6, W), np.int64), np.empty((B, 3, W))
+    no_grid = _no_grid(D)
     for b in numba.prange(B):
-        acc = np.empty(D)
-        work_i, work_f = np.empty((6, M + 3), np.int64), np.empty((2, M))
+        acc, work_i, work_f = accs[b], works_i[b], works_f[b]
         k_b = key[b]
         c = counter[b]
         for s in range(n_sub):
@@ -392,7 +401,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                           counter, comm_range, delay, jitter, packet_loss, loss_distance,
                           loss_exponent, grid_from, h, n_sub, tol, ring_from, ring_count,
                           ring_done, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
-                          ring_last, ring_head, work_i, work_f)
+                          ring_last, ring_head, work_i, work_f, no_grid)
                 c = counter[b]
         counter[b] = c
 
@@ -537,12 +546,14 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     B, M, D = x.shape
     N = n_agents
     r2 = r_collision * r_collision
+    us, nns, counts, parents, sizes = (np.empty((B, N, D)), np.empty((B, N)),
+                                       np.empty((B, N), np.int64), np.empty((B, N), np.int64),
+                                       np.empty((B, N), np.int64))
+    sus, cands, targets = np.empty((B, D)), np.empty((B, M), np.int64), np.empty((B, D), np.int64)
+    no_grid = _no_grid(D)
     for b in numba.prange(B):
-        u = np.zeros((N, D))
-        nn = np.empty(N)
-        count = np.zeros(N, np.int64)
-        parent = np.empty(N, np.int64)
-        size = np.zeros(N, np.int64)
+        u, nn, count, parent, size = us[b], nns[b], counts[b], parents[b], sizes[b]
+        su, cand, target = sus[b], cands[b], targets[b]
         ev = 0
         fr = 0.0
         for m in range(M):
@@ -550,7 +561,7 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
             colliding[b, m] = 0
         n_alive = 0
         speed_sum = 0.0
-        su = np.zeros(D)
+        su[:] = 0.0
         suu = 0.0
         for i in range(N):
             nn[i] = np.inf
@@ -583,12 +594,7 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
             disp = max(disp, math.sqrt(d2))
         reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
         grid_on = M >= grid_from and reach < np.inf
-        if grid_on:
-            cells, start, order, mask = _grid(x[b], reach)
-        else:
-            cells, start, order, mask = _no_grid(D)
-        cand = np.empty(M, np.int64)
-        target = np.empty(D, np.int64)
+        cells, start, order, mask = _grid(x[b], reach) if grid_on else no_grid
         for i in range(M):
             n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target)
             for q in range(n_cand):
@@ -685,9 +691,9 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
     B = out.shape[0]
     N, K, D = n_agents, k_slots, own_p.shape[2]
     C = msg_from.shape[2]
+    dists, orders = np.empty((B, C)), np.empty((B, C), np.int64)
     for b in numba.prange(B):
-        dist = np.empty(C)
-        order = np.empty(C, np.int64)
+        dist, order = dists[b], orders[b]
         oldest = t[b] - timeout
         for i in range(N):
             n = 0
