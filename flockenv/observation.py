@@ -96,7 +96,8 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     sim.loops["neighbor_slots"](out, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
                                 st.msg_time, own_p, own_v, t, c.radio.timeout, N, K, ps, vs, ags,
                                 layout["neighbor_rel_pos"].start, layout["neighbor_rel_vel"].start,
-                                layout["neighbor_age"].start, layout["neighbor_mask"].start)
+                                layout["neighbor_age"].start, layout["neighbor_mask"].start,
+                                sim.split)
     return _without_lost(out, st, N)
 
 

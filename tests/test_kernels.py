@@ -14,13 +14,14 @@ from flockenv.sim import kernels
 from flockenv.sim.core import PAIR_METRICS
 
 
-def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, grid_from=10**9):
+def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, grid_from=10**9,
+          split=1):
     B, M, _ = x.shape
     touched, colliding = np.empty((B, M), np.int64), np.empty((B, M), np.int64)
     events, frac = np.empty(B, np.int64), np.empty(B)
     phi_agent, out = np.empty((B, n_agents)), np.empty((B, len(PAIR_METRICS)))
     kernels.pair_pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius,
-                      grid_from, touched, events, frac, colliding, phi_agent, out)
+                      grid_from, split, touched, events, frac, colliding, phi_agent, out)
     return touched, events, frac, colliding, phi_agent, dict(zip(PAIR_METRICS, out.T))
 
 
@@ -42,14 +43,16 @@ def _case(seed):
     return x0, x, v, N, 1.0, fly, alive, phi_radius, link_radius
 
 
-@pytest.mark.parametrize("grid_from", [10**9, 1], ids=["all-pairs", "grid"])
+@pytest.mark.parametrize("grid_from, split", [(10**9, 1), (1, 1), (1, 3), (10**9, 4)],
+                         ids=["all-pairs", "grid", "grid-in-parts", "all-pairs-in-parts"])
 @pytest.mark.parametrize("seed", range(40))
-def test_pair_pass_matches_the_numpy_metrics(seed, grid_from):
-    """Both neighbour searches (all pairs, and the spatial hash large flocks use)."""
+def test_pair_pass_matches_the_numpy_metrics(seed, grid_from, split):
+    """Both neighbour searches (all pairs, and the spatial hash large flocks use), with
+    each flock's pairs in one part or shared out in several (as for large flocks)."""
     x0, x, v, N, r, fly, alive, phi_radius, link_radius = _case(seed)
     agents = alive[:, :N]
     touched, events, frac, colliding, phi_agent, flock = _pass(
-        x0, x, v, N, r, fly, alive, agents, phi_radius, link_radius, grid_from)
+        x0, x, v, N, r, fly, alive, agents, phi_radius, link_radius, grid_from, split)
 
     pair_fly = fly[:, :, None] & fly[:, None, :]
     t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, r)
@@ -180,6 +183,33 @@ def test_multi_core_build_flies_flocks_exactly_as_the_serial_one():
     np.testing.assert_array_equal(big.state.msg_pos[B - 3], small.state.msg_pos[0])
 
 
+def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
+    """A flock of SPLIT_MIN copters or more has its copters shared out in parts (across
+    cores): the same flight, messages and observations as in one part on one core; only
+    the pair sums (rewards, metrics) add up in another order."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    n = kernels.SPLIT_MIN
+    cfg = make_config("flocking", n_agents=n, comm_range=30.0, packet_loss=0.2, comm_capacity=24,
+                      n_neighbors=6, arena_size=1000.0, init_spacing=8.0)
+    parts, whole = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
+    assert parts.sim.split == kernels.SPLIT_PARTS > 1
+    whole.sim.loops, whole.sim.split = {k: v[0] for k, v in kernels._LOOPS.items()}, 1
+    parts.reset([5])
+    whole.reset([5])
+    g = np.random.default_rng(2)
+    for _ in range(12):
+        a = g.uniform(-1, 1, (1, n, 2))
+        tp, tw = parts.step(a), whole.step(a)
+        np.testing.assert_array_equal(tp.obs, tw.obs)
+        np.testing.assert_allclose(tp.reward, tw.reward, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tp.table, tw.table, rtol=1e-12, atol=1e-12)
+    for name in ("pos", "vel", "msg_count", "msg_from", "msg_pos", "msg_time", "ring_count"):
+        np.testing.assert_array_equal(getattr(parts.state, name), getattr(whole.state, name))
+    assert 0 < parts.state.msg_count.mean() < 24  # the range limit and capacity in play
+
+
 def test_grid_radio_hears_exactly_what_all_pairs_hear():
     """Large flocks find who hears whom with a spatial hash; the messages, observations and
     rewards are those of the all-pairs search."""
@@ -278,7 +308,7 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     msg_from[0, 0], msg_time[0, 0], msg_count[0, 0] = (1, 2), (1.0, 0.5), 2
 
     def merge(t):
-        kernels.merge(np.array([0]), np.array([t]), 1e-9, ring_from, ring_count, ring_done,
+        kernels.merge(np.array([0]), np.array([t]), 1e-9, 1, ring_from, ring_count, ring_done,
                       ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
                       msg_from, msg_count, msg_pos, msg_vel, msg_time)
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}

@@ -28,9 +28,13 @@ Every random number of flock ``b`` comes from its own seed: its start is drawn f
 ``numpy.random.default_rng(seed)``, which also draws the key of the flock's own stream
 (``state.rng_key[b]``, a counter-based generator in :mod:`flockenv.sim.kernels`) for
 everything after, in one block per decision.  So a flock's trajectory depends on its
-seed alone, never on the batch it runs in.  Steps 1-4 run in the compiled loops of :mod:`flockenv.sim.kernels`:
-the physics, GPS and broadcasts of a decision, the merge of arrived messages, and one
-pass over the pairs that also yields the flock metrics of the end state.
+seed alone, never on the batch it runs in.  Steps 1-4 run in the compiled loops of
+:mod:`flockenv.sim.kernels`: the physics, GPS and broadcasts of a decision, who heard
+each broadcast, the merge of arrived messages, and one pass over the pairs that also
+yields the flock metrics of the end state.  Large batches run them across cores, flock
+by flock; flocks of ``kernels.SPLIT_MIN`` copters or more share their copters out among
+the cores (the same flight; the pair sums of rewards and metrics add up in another
+order, the same on every machine).
 """
 
 from __future__ import annotations
@@ -126,7 +130,11 @@ class Simulator:
         fixed = c.target_position if c.target.target_kind == "point" else c.center
         self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
                                     for a in (fixed, np.zeros(D)))
-        self.loops = kernels.for_batch(self.B)
+        self.loops, self.split = kernels.for_batch(self.B, M)
+        E = -(-self.n_sub // self.comm_ticks)  # broadcasts in a decision, at most
+        self._n_sent = np.zeros(self.B, np.int64)  # what each decision's broadcasts need
+        self._sent = (np.zeros((E, self.B, M, D)), np.zeros((E, self.B)),
+                      np.zeros((E, self.B), np.uint64), np.zeros((E, self.B), np.int64))
         self.grid_from = kernels.GRID_MIN  # flock size from which searches use a spatial hash
         self._no_normal = np.empty((self.B, 0))
         self._outage_u = np.empty((self.B, 2 * M))  # per decision: starts and lengths
@@ -215,19 +223,11 @@ class Simulator:
         st.outage_until[idx] = -np.inf
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
-        r = c.radio
-        W = max(M, kernels.n_merges(r.comm_delay, r.comm_jitter, self.h, self.n_sub))
-        work_i, work_f = np.empty((6, W), np.int64), np.empty((3, W))
-        no_grid = kernels._no_grid(D)
-        for b in idx:  # every copter broadcasts its first fix at t = 0
-            kernels.broadcast(b, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.outage_until,
-                              silent, st.rng_key, st.rng_counter, r.comm_range, r.comm_delay,
-                              r.comm_jitter, r.packet_loss, self._loss_distance,
-                              r.packet_loss_exponent, self.grid_from, self.h, self.n_sub,
-                              self._tol, st.ring_from, st.ring_count, st.ring_done,
-                              st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-                              st.ring_first, st.ring_last, st.ring_head, work_i, work_f,
-                              no_grid)
+        self._n_sent[:] = 0
+        kernels.send(idx, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.rng_counter,
+                     st.ring_pos, st.ring_vel, st.ring_time, st.ring_head, self._n_sent,
+                     *self._sent)  # every copter broadcasts its first fix at t = 0
+        self._hear(st, silent)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]
@@ -349,18 +349,14 @@ class Simulator:
             st.vel *= flying[..., None]
         silent = faults["radio_off"] | ~flying
         jump = faults["jump"] if faults["jump"] is not None else self._no_jump
-        r = c.radio
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
         self.loops["substeps"](
             st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
-            st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying, silent,
-            faults["gps_freeze"], jump, st.outage_until, h, 1.0 / c.physics.tau_ctrl,
-            c.physics.a_max, self.n_sub, self.gps_ticks, self.comm_ticks, ap, bp, av, bv,
-            r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss, self._loss_distance,
-            r.packet_loss_exponent, self.grid_from, self._tol, st.ring_from, st.ring_count,
-            st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time, st.ring_first,
-            st.ring_last, st.ring_head)
-
+            st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying,
+            faults["gps_freeze"], jump, h, 1.0 / c.physics.tau_ctrl, c.physics.a_max, self.n_sub,
+            self.gps_ticks, self.comm_ticks, ap, bp, av, bv, st.ring_pos, st.ring_vel,
+            st.ring_time, st.ring_head, self._n_sent, *self._sent)
+        self._hear(st, silent)
         self._merge(st, np.arange(B))
         if self._outage_p > 0:
             self.loops["draw"](st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
@@ -382,16 +378,26 @@ class Simulator:
                np.empty((B, len(PAIR_METRICS))), np.empty((B, M), np.int64), np.empty((B, N)))
         touched, events, pair_time, flock, colliding, phi_agent = out
         self.loops["pair_pass"](x0, x, v, N, c.r_collision, counted_fly, counted_alive, agents,
-                                c.phi_radius, c.radio.comm_range, self.grid_from, touched, events,
-                                pair_time, colliding, phi_agent, flock)
+                                c.phi_radius, c.radio.comm_range, self.grid_from, self.split,
+                                touched, events, pair_time, colliding, phi_agent, flock)
         return out
 
     # ---------------------------------------------------------------- sensing
+    def _hear(self, st: SimState, silent: np.ndarray) -> None:
+        """Who heard the broadcasts just sent, and when (:func:`kernels.hear`)."""
+        r = self.cfg.radio
+        self.loops["hear"](self._n_sent, *self._sent, st.outage_until, silent, st.rng_key,
+                           r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss,
+                           self._loss_distance, r.packet_loss_exponent, self.grid_from, self.h,
+                           self.n_sub, self._tol, self.split, st.ring_from, st.ring_count,
+                           st.ring_done, st.ring_arrival, st.ring_time, st.ring_first,
+                           st.ring_last)
+
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
-        self.loops["merge"](flocks, self.time(st), self._tol, st.ring_from, st.ring_count,
-                            st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel, st.ring_time,
-                            st.ring_first, st.ring_last, st.msg_from, st.msg_count,
+        self.loops["merge"](flocks, self.time(st), self._tol, self.split, st.ring_from,
+                            st.ring_count, st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel,
+                            st.ring_time, st.ring_first, st.ring_last, st.msg_from, st.msg_count,
                             st.msg_pos, st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):

@@ -25,8 +25,8 @@ import types
 import numba
 import numpy as np
 
-__all__ = ["draw", "substeps", "broadcast", "merge", "pair_pass", "neighbor_slots",
-           "leader_messages", "for_batch", "GRID_MIN"]
+__all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
+           "leader_messages", "for_batch", "GRID_MIN", "SPLIT_MIN"]
 
 #: Flock size from which neighbour searches use the spatial hash.
 GRID_MIN = 128
@@ -252,41 +252,57 @@ def _counting_sort(keys, n, lo, hi, count, by):
         count[keys[e]] += 1
 
 
-@numba.njit(cache=True)
-def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, counter,
-              comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
-              h, n_sub, tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel,
-              ring_time, ring_first, ring_last, ring_head, work_i, work_f, no_grid):
-    """Flock ``b`` broadcasts every copter's latest fix at time ``t`` into its next ring slot.
-
-    Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
-    radio is not in an outage, neither is ``silent``, and the packet is not lost (a
-    uniform below ``P(d)`` loses it).  It arrives at ``fix_time + delay + (2u - 1)
-    jitter``, never before ``t``.  The two uniforms of pair (i, j) are words
-    ``2 (i M + j)`` and ``+ 1`` of a block of the flock's stream, so they do not depend
-    on the order in which pairs are found.  Of more than ``C`` senders heard, the
-    receiver keeps the nearest ``C``.  Each receiver's list is ordered by the merge that
-    will take it in (see :func:`_merge_index`), so a merge reads each arrival once.
-    ``work_i`` (6, W) and ``work_f`` (3, W), with ``W = max(M, n_merges(...))``, are
-    scratch space; ``no_grid`` is :func:`_no_grid` (allocated once by the caller).
-    """
-    M, D = pos.shape[1], pos.shape[2]
-    C = ring_from.shape[3]
+@numba.njit(cache=True, inline="always")
+def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time,
+          ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
+    """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
+    ring slot, and what :func:`hear` needs is noted (the true positions, the time and the
+    first of the ``2 M**2`` words of stream it draws from, starting at ``c``); returns the
+    next free word."""
+    e = n_sent[b]
+    n_sent[b] += 1
     slot = ring_head[b]
-    k_b = key[b]
-    base = counter[b]
-    counter[b] += np.uint64(2 * M * M)
-    x = pos[b]
-    grid_on = M >= grid_from and comm_range < np.inf
-    cells, start, order, mask = _grid(x, comm_range) if grid_on else no_grid
+    D = pos.shape[2]
+    for m in range(M):
+        for k in range(D):
+            sent_x[e, b, m, k] = pos[b, m, k]
+            ring_pos[slot, b, m, k] = fix_pos[b, m, k]
+            ring_vel[slot, b, m, k] = fix_vel[b, m, k]
+    ring_time[slot, b] = fix_time[b]
+    sent_t[e, b], sent_base[e, b], sent_slot[e, b] = t, c, slot
+    ring_head[b] = (slot + 1) % ring_pos.shape[0]
+    return c + np.uint64(2 * M * M)
+
+
+@numba.njit(cache=True)
+def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel, ring_time,
+         ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
+    """:func:`_send` for each of ``flocks`` (a reset's first broadcast)."""
+    M = pos.shape[1]
+    for b in flocks:
+        counter[b] = _send(b, t, counter[b], M, pos, fix_pos, fix_vel, fix_time, ring_pos,
+                           ring_vel, ring_time, ring_head, n_sent, sent_x, sent_t, sent_base,
+                           sent_slot)
+
+
+@numba.njit(cache=True)
+def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
+          jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
+          ring_from, ring_count, ring_done, ring_arrival, work_i, work_f):
+    """Receivers ``i0 .. i1 - 1`` of flock ``b`` hear the broadcast of ring ``slot`` (sent
+    at time ``t`` from true positions ``x``, carrying fixes of time ``fix_t``): their lists
+    of senders heard and arrival times.  Returns (first, last) arrival.  See :func:`hear`."""
+    M, D = x.shape
+    C = ring_from.shape[3]
+    cells, start, order, mask = grid
     cand, heard, target, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3], work_i[4],
                                             work_i[5])
     dist, arrive, bounds = work_f[0], work_f[1], work_f[2]
     # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
     k0 = _merge_index(t, h, n_sub, tol)
-    n_bounds = _merge_index(max(fix_time[b] + delay + jitter, t), h, n_sub, tol) - k0 + 1
+    n_bounds = _merge_index(max(fix_t + delay + jitter, t), h, n_sub, tol) - k0 + 1
     if n_bounds + 2 > len(bounds):  # (never: n_merges leaves room)
-        raise ValueError("broadcast: scratch too small for the arrival spread")
+        raise ValueError("hear: scratch too small for the arrival spread")
     for g in range(n_bounds):
         bounds[g] = float((k0 + g) * n_sub) * h + tol
     # squared range, with a margin inside which the distance itself is compared
@@ -294,7 +310,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
     r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
     loss_by_distance = packet_loss > 0.0 and loss_exponent != 0.0
     first, last = np.inf, -np.inf
-    for i in range(M):
+    for i in range(i0, i1):
         n = 0
         if not silent[b, i]:
             n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
@@ -319,7 +335,7 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
                 u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
                 heard[n] = j
                 dist[n] = d2
-                arrive[n] = max(fix_time[b] + delay + (2.0 * u - 1.0) * jitter, t)
+                arrive[n] = max(fix_t + delay + (2.0 * u - 1.0) * jitter, t)
                 n += 1
             if n > C:  # the nearest C (equally near: the lower sender)
                 _order_by(dist, heard, n, by)
@@ -343,32 +359,76 @@ def broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key, 
             ring_arrival[slot, b, i, q] = np.inf
         ring_count[slot, b, i] = n
         ring_done[slot, b, i] = 0
-    for m in range(M):
-        for k in range(D):
-            ring_pos[slot, b, m, k] = fix_pos[b, m, k]
-            ring_vel[slot, b, m, k] = fix_vel[b, m, k]
-    ring_time[slot, b] = fix_time[b]
-    ring_first[slot, b], ring_last[slot, b] = first, last
-    ring_head[b] = (slot + 1) % ring_from.shape[0]
+    return first, last
+
+
+def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key, comm_range,
+         delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from, h, n_sub, tol,
+         split, ring_from, ring_count, ring_done, ring_arrival, ring_time, ring_first, ring_last):
+    """Who heard each broadcast :func:`_send` noted (``n_sent[b]`` of flock b), and when.
+
+    Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
+    radio is not in an outage, neither is ``silent``, and the packet is not lost (a
+    uniform below ``P(d)`` loses it).  It arrives at ``fix_time + delay + (2u - 1)
+    jitter``, never before it was sent.  The two uniforms of pair (i, j) are words
+    ``2 (i M + j)`` and ``+ 1`` of the broadcast's block of the flock's stream, so they do
+    not depend on the order in which pairs are found.  Of more than ``C`` senders heard,
+    the receiver keeps the nearest ``C``.  Each receiver's list is ordered by the merge
+    that will take it in (see :func:`_merge_index`), so a merge reads each arrival once.
+    With ``split`` > 1 the receivers of each flock are shared out in that many parts.
+    """
+    E, B, M, D = sent_x.shape
+    W = max(M, n_merges(delay, jitter, h, n_sub))
+    grid_on = M >= grid_from and comm_range < np.inf
+    no_grid = _no_grid(D)
+    if split == 1:  # a broadcast an item
+        works_i, works_f = np.empty((E * B, 6, W), np.int64), np.empty((E * B, 3, W))
+        for q in numba.prange(E * B):
+            b, e = q // E, q % E
+            if e >= n_sent[b]:
+                continue
+            slot = sent_slot[e, b]
+            x = sent_x[e, b]
+            grid = _grid(x, comm_range) if grid_on else no_grid
+            ring_first[slot, b], ring_last[slot, b] = _hear(
+                b, 0, M, sent_t[e, b], x, ring_time[slot, b], key[b], sent_base[e, b], slot,
+                outage_until, silent, comm_range, delay, jitter, packet_loss, loss_distance,
+                loss_exponent, h, n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done,
+                ring_arrival, works_i[q], works_f[q])
+        return
+    works_i, works_f = np.empty((split, 6, W), np.int64), np.empty((split, 3, W))
+    firsts, lasts = np.empty(split), np.empty(split)
+    for b in range(B):
+        for e in range(n_sent[b]):
+            slot = sent_slot[e, b]
+            x = sent_x[e, b]
+            grid = _grid(x, comm_range) if grid_on else no_grid
+            for part in numba.prange(split):
+                firsts[part], lasts[part] = _hear(
+                    b, part * M // split, (part + 1) * M // split, sent_t[e, b], x,
+                    ring_time[slot, b], key[b], sent_base[e, b], slot, outage_until, silent,
+                    comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h,
+                    n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done, ring_arrival,
+                    works_i[part], works_f[part])
+            ring_first[slot, b], ring_last[slot, b] = firsts.min(), lasts.max()
 
 
 def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
-             key, counter, noise_scale, flying, silent, frozen, jump, outage_until,
-             h, inv_tau, a_max, n_sub, gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb,
-             comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from,
-             tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel, ring_time,
-             ring_first, ring_last, ring_head):
-    """One decision (``n_sub`` physics steps) of every flock, in place.  The diffusion
-    noise (scaled by ``noise_scale``) and the GPS error innovations are drawn in order
-    from each flock's stream ``key[b]``, from word ``counter[b]`` on."""
+             key, counter, noise_scale, flying, frozen, jump, h, inv_tau, a_max, n_sub,
+             gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb, ring_pos, ring_vel, ring_time,
+             ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
+    """One decision (``n_sub`` physics steps) of every flock, in place: the velocity
+    controller, the GPS fixes and, at the radio's ticks, the broadcasts (:func:`_send`;
+    :func:`hear` works out who heard them).  The diffusion noise (scaled by
+    ``noise_scale``) and the GPS error innovations are drawn in order from each flock's
+    stream ``key[b]``, from word ``counter[b]`` on, each broadcast taking a block."""
     B, M, D = pos.shape
-    W = max(M, n_merges(delay, jitter, h, n_sub))
-    accs, works_i, works_f = np.empty((B, D)), np.empty((B, 6, W), np.int64), np.empty((B, 3, W))
-    no_grid = _no_grid(D)
+    accs = np.empty((B, D))
     for b in numba.prange(B):
-        acc, work_i, work_f = accs[b], works_i[b], works_f[b]
+        acc = accs[b]
         k_b = key[b]
         c = counter[b]
+        n_sent[b] = 0
         for s in range(n_sub):
             for m in range(M):
                 if not flying[b, m]:  # a lost copter has landed
@@ -396,18 +456,68 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                             fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
                 fix_time[b] = t
             if tick[b] % comm_ticks == 0:
-                counter[b] = c
-                broadcast(b, t, pos, fix_pos, fix_vel, fix_time, outage_until, silent, key,
-                          counter, comm_range, delay, jitter, packet_loss, loss_distance,
-                          loss_exponent, grid_from, h, n_sub, tol, ring_from, ring_count,
-                          ring_done, ring_arrival, ring_pos, ring_vel, ring_time, ring_first,
-                          ring_last, ring_head, work_i, work_f, no_grid)
-                c = counter[b]
+                c = _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel,
+                          ring_time, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot)
         counter[b] = c
 
 
-def merge(flocks, t, tol, ring_from, ring_count, ring_done, ring_arrival, ring_pos, ring_vel,
-          ring_time, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+@numba.njit(cache=True)
+def _merge_rows(b, i0, i1, now, due, n_due, at, ring_from, ring_count, ring_done, ring_arrival,
+                ring_pos, ring_vel, ring_time, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+    """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b``, from the broadcasts
+    ``due[:n_due]``; ``at`` (M,) is scratch, all -1 (and left so)."""
+    C = msg_from.shape[2]
+    D = ring_pos.shape[3]
+    for i in range(i0, i1):
+        cnt = msg_count[b, i]
+        mapped = False
+        for d in range(n_due):
+            s = due[d]
+            e_s, n_s = ring_done[s, b, i], ring_count[s, b, i]
+            if e_s >= n_s or ring_arrival[s, b, i, e_s] > now:
+                continue
+            if not mapped:
+                for e in range(cnt):
+                    at[msg_from[b, i, e]] = e
+                mapped = True
+            tm = ring_time[s, b]
+            while e_s < n_s and ring_arrival[s, b, i, e_s] <= now:
+                j = ring_from[s, b, i, e_s]
+                e_s += 1
+                e = at[j]
+                if e < 0:
+                    if cnt < C:
+                        e = cnt
+                        cnt += 1
+                    else:  # full: the oldest message goes
+                        e = 0
+                        for f in range(1, C):
+                            if msg_time[b, i, f] < msg_time[b, i, e] or (
+                                    msg_time[b, i, f] == msg_time[b, i, e]
+                                    and msg_from[b, i, f] < msg_from[b, i, e]):
+                                e = f
+                        if tm < msg_time[b, i, e] or (tm == msg_time[b, i, e]
+                                                      and j < msg_from[b, i, e]):
+                            continue  # ... which is the one just heard
+                        at[msg_from[b, i, e]] = -1
+                    at[j] = e
+                    msg_from[b, i, e] = j
+                    msg_time[b, i, e] = -np.inf
+                if tm > msg_time[b, i, e]:
+                    msg_time[b, i, e] = tm
+                    for k in range(D):
+                        msg_pos[b, i, e, k] = ring_pos[s, b, j, k]
+                        msg_vel[b, i, e, k] = ring_vel[s, b, j, k]
+            ring_done[s, b, i] = e_s
+        msg_count[b, i] = cnt
+        if mapped:
+            for e in range(cnt):
+                at[msg_from[b, i, e]] = -1
+
+
+def merge(flocks, t, tol, split, ring_from, ring_count, ring_done, ring_arrival, ring_pos,
+          ring_vel, ring_time, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel,
+          msg_time):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``
     (of at most ``C`` senders: the most recently heard).
 
@@ -417,71 +527,40 @@ def merge(flocks, t, tol, ring_from, ring_count, ring_done, ring_arrival, ring_p
     of them are merged ``ring_last`` becomes -inf and the broadcast is done.  A table
     holds its senders in no particular order (what reads it orders by itself); a new
     sender is appended, and a full table forgets its oldest message (equally old: the
-    lower sender's), or the new one if that is older still.
+    lower sender's), or the new one if that is older still.  With ``split`` > 1 the
+    receivers of each flock are shared out in that many parts.
     """
     L, _, M, C = ring_from.shape
-    D = ring_pos.shape[3]
     F = len(flocks)
-    where = np.full((F, M), -1, np.int64)  # per flock: sender -> its entry in the table at hand
-    due = np.empty((F, L), np.int64)
-    for q in numba.prange(F):
+    due, n_due = np.empty((F, L), np.int64), np.zeros(F, np.int64)
+    for q in range(F):
         b = flocks[q]
-        now = t[b] + tol
-        n_due = 0
         for s in range(L):
-            if ring_last[s, b] > -np.inf and ring_first[s, b] <= now:
-                due[q, n_due] = s
-                n_due += 1
-        if n_due == 0:
-            continue
-        at = where[q]
-        for i in range(M):
-            cnt = msg_count[b, i]
-            mapped = False
-            for d in range(n_due):
-                s = due[q, d]
-                e_s, n_s = ring_done[s, b, i], ring_count[s, b, i]
-                if e_s >= n_s or ring_arrival[s, b, i, e_s] > now:
-                    continue
-                if not mapped:
-                    for e in range(cnt):
-                        at[msg_from[b, i, e]] = e
-                    mapped = True
-                tm = ring_time[s, b]
-                while e_s < n_s and ring_arrival[s, b, i, e_s] <= now:
-                    j = ring_from[s, b, i, e_s]
-                    e_s += 1
-                    e = at[j]
-                    if e < 0:
-                        if cnt < C:
-                            e = cnt
-                            cnt += 1
-                        else:  # full: the oldest message goes
-                            e = 0
-                            for f in range(1, C):
-                                if msg_time[b, i, f] < msg_time[b, i, e] or (
-                                        msg_time[b, i, f] == msg_time[b, i, e]
-                                        and msg_from[b, i, f] < msg_from[b, i, e]):
-                                    e = f
-                            if tm < msg_time[b, i, e] or (tm == msg_time[b, i, e]
-                                                          and j < msg_from[b, i, e]):
-                                continue  # ... which is the one just heard
-                            at[msg_from[b, i, e]] = -1
-                        at[j] = e
-                        msg_from[b, i, e] = j
-                        msg_time[b, i, e] = -np.inf
-                    if tm > msg_time[b, i, e]:
-                        msg_time[b, i, e] = tm
-                        for k in range(D):
-                            msg_pos[b, i, e, k] = ring_pos[s, b, j, k]
-                            msg_vel[b, i, e, k] = ring_vel[s, b, j, k]
-                ring_done[s, b, i] = e_s
-            msg_count[b, i] = cnt
-            if mapped:
-                for e in range(cnt):
-                    at[msg_from[b, i, e]] = -1
+            if ring_last[s, b] > -np.inf and ring_first[s, b] <= t[b] + tol:
+                due[q, n_due[q]] = s
+                n_due[q] += 1
+    if split == 1:
+        at = np.full((F, M), -1, np.int64)  # per flock: sender -> its entry in the table at hand
+        for q in numba.prange(F):
+            b = flocks[q]
+            if n_due[q]:
+                _merge_rows(b, 0, M, t[b] + tol, due[q], n_due[q], at[q], ring_from, ring_count,
+                            ring_done, ring_arrival, ring_pos, ring_vel, ring_time, msg_from,
+                            msg_count, msg_pos, msg_vel, msg_time)
+    else:
+        at = np.full((split, M), -1, np.int64)
+        for q in range(F):
+            b = flocks[q]
+            if n_due[q]:
+                for part in numba.prange(split):
+                    _merge_rows(b, part * M // split, (part + 1) * M // split, t[b] + tol, due[q],
+                                n_due[q], at[part], ring_from, ring_count, ring_done,
+                                ring_arrival, ring_pos, ring_vel, ring_time, msg_from,
+                                msg_count, msg_pos, msg_vel, msg_time)
+    for q in range(F):
+        b = flocks[q]
         for s in range(L):
-            if ring_last[s, b] <= now:
+            if ring_last[s, b] <= t[b] + tol:
                 ring_last[s, b] = -np.inf
 
 
@@ -530,8 +609,190 @@ def _root(parent, i):
     return i
 
 
+@numba.njit(cache=True)
+def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, grid_from, u,
+                no_grid):
+    """The per-flock part of :func:`pair_pass` before the pairs: unit velocities ``u``,
+    the radius pairs must be within to count (``reach``) and the grid over it; returns
+    (grid_on, grid, reach, the reach of a collision during the step, n_alive, speed_sum,
+    Φ's pair sum)."""
+    M, D = x.shape[1], x.shape[2]
+    n_alive = 0
+    speed_sum = 0.0
+    suu = 0.0
+    su0 = su1 = su2 = 0.0  # the sum of the unit velocities (D <= 3)
+    for i in range(N):
+        s2 = 0.0
+        for k in range(D):
+            s2 += v[b, i, k] * v[b, i, k]
+        s = math.sqrt(s2)
+        for k in range(D):
+            u[i, k] = v[b, i, k] / s if s >= 1e-9 else 0.0
+        if agents[b, i]:
+            n_alive += 1
+            speed_sum += s
+            su0 += u[i, 0]
+            su1 += u[i, 1] if D > 1 else 0.0
+            su2 += u[i, 2] if D > 2 else 0.0
+            for k in range(D):
+                suu += u[i, k] * u[i, k]
+    pair_sum = -suu + su0 * su0
+    if D > 1:
+        pair_sum += su1 * su1
+    if D > 2:
+        pair_sum += su2 * su2
+    # pairs farther apart than `reach` at the end of the step contribute nothing
+    # (no collision during it, no alignment, no link), so a grid can skip them
+    disp = 0.0
+    for m in range(M):
+        d2 = 0.0
+        for k in range(D):
+            diff = x[b, m, k] - x0[b, m, k]
+            d2 += diff * diff
+        disp = max(disp, math.sqrt(d2))
+    reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
+    grid_on = M >= grid_from and reach < np.inf
+    grid = _grid(x[b], reach) if grid_on else no_grid
+    return grid_on, grid, reach, r_collision + 2.0 * disp, n_alive, speed_sum, pair_sum
+
+
+@numba.njit(cache=True)
+def _pair_init(M, N, touched, colliding, nn, phi, count, parent):
+    for m in range(M):
+        touched[m] = 0
+        colliding[m] = 0
+    for i in range(N):
+        nn[i] = np.inf
+        phi[i] = 0.0
+        count[i] = 0
+        parent[i] = i
+
+
+@numba.njit(cache=True, inline="always")
+def _squared(r):
+    """``r`` squared, less and more a margin: distances whose square falls between are
+    compared by their root, so ``d2 < lo or (d2 < hi and sqrt(d2) < r)`` is ``d < r``."""
+    r2 = r * r
+    return r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
+
+
+@numba.njit(cache=True, inline="always")
+def _closer(d2, r, r2):
+    """``sqrt(d2) < r``, mostly without the root (``r2``: :func:`_squared` of r)."""
+    return d2 < r2[0] or (d2 < r2[1] and math.sqrt(d2) < r)
+
+
+@numba.njit(cache=True)
+def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive, agents,
+               phi_radius, link_radius, u, grid_on, grid, cand, target, touched, colliding, nn2,
+               phi, count, parent, sums):
+    """The pairs (i, j > i) of flock ``b`` with i in ``i0 .. i1 - 1``, added into the
+    per-copter arrays given (``nn2``: squared nearest distances) and ``sums`` (events, time
+    fraction, Φ_local sum and count).  A pair farther apart at the end of the step than
+    ``seg_reach`` (r_collision plus the longest way any copter flew, twice) cannot have
+    come within r_collision during it."""
+    M, D = x.shape[1], x.shape[2]
+    cells, start, order, mask = grid
+    r2 = r_collision * r_collision
+    seg2, col2, phi2, link2 = (_squared(seg_reach), _squared(r_collision), _squared(phi_radius),
+                               _squared(link_radius))
+    ev, fr, local_sum, local_n = 0, 0.0, 0.0, 0
+    for i in range(i0, i1):
+        n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target)
+        for q in range(n_cand):
+            j = cand[q]
+            if j <= i:
+                continue
+            d2 = 0.0
+            for k in range(D):
+                diff = x[b, j, k] - x[b, i, k]
+                d2 += diff * diff
+            if counted_fly[b, i] and counted_fly[b, j] and d2 <= seg2[1]:
+                frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
+                if frac > 0.0 or inside0 or inside1:
+                    touched[i] += 1
+                    touched[j] += 1
+                    if not inside0:
+                        ev += 1
+                fr += frac
+            if counted_alive[b, i] and counted_alive[b, j] and _closer(d2, r_collision, col2):
+                colliding[i] += 1
+                colliding[j] += 1
+            if j >= N or not (agents[b, i] and agents[b, j]):
+                continue
+            if d2 < nn2[i]:
+                nn2[i] = d2
+            if d2 < nn2[j]:
+                nn2[j] = d2
+            if _closer(d2, phi_radius, phi2):
+                dot = 0.0
+                for k in range(D):
+                    dot += u[i, k] * u[j, k]
+                phi[i] += dot
+                phi[j] += dot
+                count[i] += 1
+                count[j] += 1
+                local_sum += dot
+                local_n += 1
+            if _closer(d2, link_radius, link2):
+                ri, rj = _root(parent, i), _root(parent, j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
+    sums[0] += ev
+    sums[1] += fr
+    sums[2] += local_sum
+    sums[3] += local_n
+
+
+@numba.njit(cache=True)
+def _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums, nn, count,
+                 parent, size, events, fraction, phi_agent, out):
+    """The per-flock part of :func:`pair_pass` after the pairs."""
+    D = x.shape[2]
+    events[b] = int(sums[0])
+    fraction[b] = sums[1]
+    for i in range(N):
+        nn[i] = math.sqrt(nn[i])  # the root of the least square is the least root
+    if grid_on:  # a nearest neighbour beyond `reach` may lie outside the searched cells
+        for i in range(N):
+            if agents[b, i] and nn[i] > reach:
+                for j in range(N):
+                    if j != i and agents[b, j]:
+                        d2 = 0.0
+                        for k in range(D):
+                            diff = x[b, j, k] - x[b, i, k]
+                            d2 += diff * diff
+                        nn[i] = min(nn[i], math.sqrt(d2))
+    nn_sum = 0.0
+    n_clusters = 0
+    size[:N] = 0
+    for i in range(N):
+        if count[i] > 0:
+            phi_agent[b, i] /= count[i]
+        if agents[b, i]:
+            if nn[i] < np.inf:
+                nn_sum += nn[i]
+            r = _root(parent, i)
+            size[r] += 1
+            if r == i:
+                n_clusters += 1
+    nn_mean = nn_sum / max(n_alive, 1)
+    var = 0.0
+    for i in range(N):
+        if agents[b, i] and nn[i] < np.inf:
+            var += (nn[i] - nn_mean) ** 2
+    var /= max(n_alive, 1)
+    out[b, 0] = pair_sum / max(n_alive * (n_alive - 1), 1) if n_alive >= 2 else 0.0
+    out[b, 1] = sums[2] / sums[3] if sums[3] > 0 else 0.0
+    out[b, 2] = nn_mean if n_alive >= 2 else 0.0
+    out[b, 3] = math.sqrt(var) if n_alive >= 2 else 0.0
+    out[b, 4] = n_clusters
+    out[b, 5] = size[:N].max() if N > 0 else 0
+    out[b, 6] = speed_sum / max(n_alive, 1)
+
+
 def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agents, phi_radius,
-              link_radius, grid_from, touched, events, fraction, colliding, phi_agent, out):
+              link_radius, grid_from, split, touched, events, fraction, colliding, phi_agent, out):
     """Everything pairwise of one decision, per flock, in one pass over the pairs.
 
     Collisions over all ``M`` copters, between pairs whose both copters are
@@ -541,161 +802,87 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     closer than ``r_collision`` now.  Flock metrics of the ``agents`` (B, N) mask of the
     first ``n_agents``: ``phi_agent`` (B, N) and, in ``out`` (B, 7), Φ, Φ_local, mean and
     std of the nearest-neighbour distance, clusters within ``link_radius``, the largest
-    one's size and the mean speed (the definitions of :mod:`flockenv.metrics`).
+    one's size and the mean speed (the definitions of :mod:`flockenv.metrics`).  With
+    ``split`` > 1 each flock's pairs are shared out in that many parts, each adding into
+    arrays of its own, summed after.
     """
     B, M, D = x.shape
     N = n_agents
-    r2 = r_collision * r_collision
-    us, nns, counts, parents, sizes = (np.empty((B, N, D)), np.empty((B, N)),
-                                       np.empty((B, N), np.int64), np.empty((B, N), np.int64),
-                                       np.empty((B, N), np.int64))
-    sus, cands, targets = np.empty((B, D)), np.empty((B, M), np.int64), np.empty((B, D), np.int64)
+    P = split
+    us, nns = np.empty((B, N, D)), np.empty((B, N))
+    counts, parents, sizes = (np.empty((B, N), np.int64), np.empty((B, N), np.int64),
+                              np.empty((B, N), np.int64))
+    cands, targets = np.empty((B * P, M), np.int64), np.empty((B * P, D), np.int64)
+    sums = np.zeros((B, P, 4))
     no_grid = _no_grid(D)
-    for b in numba.prange(B):
-        u, nn, count, parent, size = us[b], nns[b], counts[b], parents[b], sizes[b]
-        su, cand, target = sus[b], cands[b], targets[b]
-        ev = 0
-        fr = 0.0
-        for m in range(M):
-            touched[b, m] = 0
-            colliding[b, m] = 0
-        n_alive = 0
-        speed_sum = 0.0
-        su[:] = 0.0
-        suu = 0.0
-        for i in range(N):
-            nn[i] = np.inf
-            count[i] = 0
-            phi_agent[b, i] = 0.0
-            parent[i] = i
-            size[i] = 0
-            s2 = 0.0
-            for k in range(D):
-                s2 += v[b, i, k] * v[b, i, k]
-            s = math.sqrt(s2)
-            for k in range(D):
-                u[i, k] = v[b, i, k] / s if s >= 1e-9 else 0.0
-            if agents[b, i]:
-                n_alive += 1
-                speed_sum += s
-                for k in range(D):
-                    su[k] += u[i, k]
-                    suu += u[i, k] * u[i, k]
-        local_sum = 0.0
-        local_n = 0
-        # pairs farther apart than `reach` at the end of the step contribute nothing
-        # (no collision during it, no alignment, no link), so a grid can skip them
-        disp = 0.0
-        for m in range(M):
-            d2 = 0.0
-            for k in range(D):
-                diff = x[b, m, k] - x0[b, m, k]
-                d2 += diff * diff
-            disp = max(disp, math.sqrt(d2))
-        reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
-        grid_on = M >= grid_from and reach < np.inf
-        cells, start, order, mask = _grid(x[b], reach) if grid_on else no_grid
-        for i in range(M):
-            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target)
-            for q in range(n_cand):
-                j = cand[q]
-                if j <= i:
-                    continue
-                if counted_fly[b, i] and counted_fly[b, j]:
-                    frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
-                    if frac > 0.0 or inside0 or inside1:
-                        touched[b, i] += 1
-                        touched[b, j] += 1
-                        if not inside0:
-                            ev += 1
-                    fr += frac
-                d2 = 0.0
-                for k in range(D):
-                    diff = x[b, j, k] - x[b, i, k]
-                    d2 += diff * diff
-                d = math.sqrt(d2)
-                if d < r_collision and counted_alive[b, i] and counted_alive[b, j]:
-                    colliding[b, i] += 1
-                    colliding[b, j] += 1
-                if j >= N or not (agents[b, i] and agents[b, j]):
-                    continue
-                if d < nn[i]:
-                    nn[i] = d
-                if d < nn[j]:
-                    nn[j] = d
-                if d < phi_radius:
-                    dot = 0.0
-                    for k in range(D):
-                        dot += u[i, k] * u[j, k]
-                    phi_agent[b, i] += dot
-                    phi_agent[b, j] += dot
-                    count[i] += 1
-                    count[j] += 1
-                    local_sum += dot
-                    local_n += 1
-                if d < link_radius:
-                    ri, rj = _root(parent, i), _root(parent, j)
-                    if ri != rj:
-                        parent[max(ri, rj)] = min(ri, rj)
-        events[b] = ev
-        fraction[b] = fr
-        if grid_on:  # a nearest neighbour beyond `reach` may lie outside the searched cells
+    if P == 1:
+        for b in numba.prange(B):
+            grid_on, grid, reach, seg_reach, n_alive, speed_sum, pair_sum = _pair_setup(
+                b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, grid_from, us[b],
+                no_grid)
+            _pair_init(M, N, touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b])
+            _pair_rows(b, 0, M, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive,
+                       agents, phi_radius, link_radius, us[b], grid_on, grid, cands[b], targets[b],
+                       touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b],
+                       sums[b, 0])
+            _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums[b, 0],
+                         nns[b], counts[b], parents[b], sizes[b], events, fraction, phi_agent, out)
+        return
+    p_touched, p_colliding = np.empty((P, M), np.int64), np.empty((P, M), np.int64)
+    p_nn, p_phi = np.empty((P, N)), np.empty((P, N))
+    p_count, p_parent = np.empty((P, N), np.int64), np.empty((P, N), np.int64)
+    for b in range(B):
+        grid_on, grid, reach, seg_reach, n_alive, speed_sum, pair_sum = _pair_setup(
+            b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, grid_from, us[b], no_grid)
+        for part in numba.prange(P):
+            _pair_init(M, N, p_touched[part], p_colliding[part], p_nn[part], p_phi[part],
+                       p_count[part], p_parent[part])
+            _pair_rows(b, part * M // P, (part + 1) * M // P, x0, x, N, r_collision, seg_reach,
+                       counted_fly, counted_alive, agents, phi_radius, link_radius, us[b], grid_on,
+                       grid,
+                       cands[part], targets[part], p_touched[part], p_colliding[part],
+                       p_nn[part], p_phi[part], p_count[part], p_parent[part], sums[b, part])
+        _pair_init(M, N, touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b])
+        parent = parents[b]
+        for part in range(P):  # the parts' sums, minima and links, in part order
+            for m in range(M):
+                touched[b, m] += p_touched[part, m]
+                colliding[b, m] += p_colliding[part, m]
             for i in range(N):
-                if agents[b, i] and nn[i] > reach:
-                    for j in range(N):
-                        if j != i and agents[b, j]:
-                            d2 = 0.0
-                            for k in range(D):
-                                diff = x[b, j, k] - x[b, i, k]
-                                d2 += diff * diff
-                            nn[i] = min(nn[i], math.sqrt(d2))
-        nn_sum = 0.0
-        n_clusters = 0
-        for i in range(N):
-            if count[i] > 0:
-                phi_agent[b, i] /= count[i]
-            if agents[b, i]:
-                if nn[i] < np.inf:
-                    nn_sum += nn[i]
-                r = _root(parent, i)
-                size[r] += 1
-                if r == i:
-                    n_clusters += 1
-        nn_mean = nn_sum / max(n_alive, 1)
-        var = 0.0
-        for i in range(N):
-            if agents[b, i] and nn[i] < np.inf:
-                var += (nn[i] - nn_mean) ** 2
-        var /= max(n_alive, 1)
-        pair_sum2 = -suu
-        for k in range(D):
-            pair_sum2 += su[k] * su[k]
-        out[b, 0] = pair_sum2 / max(n_alive * (n_alive - 1), 1) if n_alive >= 2 else 0.0
-        out[b, 1] = local_sum / local_n if local_n > 0 else 0.0
-        out[b, 2] = nn_mean if n_alive >= 2 else 0.0
-        out[b, 3] = math.sqrt(var) if n_alive >= 2 else 0.0
-        out[b, 4] = n_clusters
-        out[b, 5] = size.max() if N > 0 else 0
-        out[b, 6] = speed_sum / max(n_alive, 1)
+                nns[b, i] = min(nns[b, i], p_nn[part, i])
+                phi_agent[b, i] += p_phi[part, i]
+                counts[b, i] += p_count[part, i]
+                r = _root(p_parent[part], i)
+                if r != i:
+                    ri, rr = _root(parent, i), _root(parent, r)
+                    if ri != rr:
+                        parent[max(ri, rr)] = min(ri, rr)
+            if part:
+                for k in range(4):
+                    sums[b, 0, k] += sums[b, part, k]
+        _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums[b, 0],
+                     nns[b], counts[b], parents[b], sizes[b], events, fraction, phi_agent, out)
 
 
 def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, own_v, t, timeout,
                    n_agents, k_slots, pos_scale, vel_scale, age_scale, off_pos, off_vel, off_age,
-                   off_mask):
+                   off_mask, split):
     """The neighbour fields of every agent's observation, written into ``out`` (B, N, obs).
 
     Agent i's slots hold, nearest first by measured distance, the senders j < N whose
     latest message is younger than ``timeout``: message position and velocity relative
-    to i's own fix, the message age, and mask 1; unused slots stay 0.
+    to i's own fix, the message age, and mask 1; unused slots stay 0.  With ``split`` > 1
+    the agents of each flock are shared out in that many parts.
     """
     B = out.shape[0]
     N, K, D = n_agents, k_slots, own_p.shape[2]
     C = msg_from.shape[2]
-    dists, orders = np.empty((B, C)), np.empty((B, C), np.int64)
-    for b in numba.prange(B):
-        dist, order = dists[b], orders[b]
+    dists, orders = np.empty((B * split, C)), np.empty((B * split, C), np.int64)
+    for q in numba.prange(B * split):
+        b, part = q // split, q % split
+        dist, order = dists[q], orders[q]
         oldest = t[b] - timeout
-        for i in range(N):
+        for i in range(part * N // split, (part + 1) * N // split):
             n = 0
             for e in range(msg_count[b, i]):
                 if msg_from[b, i, e] >= N or msg_time[b, i, e] <= oldest:
@@ -744,8 +931,10 @@ def leader_messages(msg_from, msg_count, msg_pos, msg_vel, msg_time, leader, n_a
 
 
 # The loops over flocks, each compiled twice from one source: serially for small
-# batches (no thread start-up per call) and across cores for large ones.
+# batches (no thread start-up per call) and across cores for large ones, or for large
+# flocks, whose copters are shared out among the cores.
 PARALLEL_BATCH = 256
+SPLIT_MIN, SPLIT_PARTS = 512, 16
 
 
 def _parallel(f):
@@ -757,12 +946,18 @@ def _parallel(f):
 
 
 _LOOPS = {f.__name__: (numba.njit(cache=True)(f), _parallel(f))
-          for f in (draw, substeps, merge, pair_pass, neighbor_slots)}
-draw, substeps, merge, pair_pass, neighbor_slots = (
-    _LOOPS[k][0] for k in ("draw", "substeps", "merge", "pair_pass", "neighbor_slots"))
+          for f in (draw, substeps, hear, merge, pair_pass, neighbor_slots)}
+draw, substeps, hear, merge, pair_pass, neighbor_slots = (
+    _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "pair_pass", "neighbor_slots"))
 
 
-def for_batch(batch_size: int) -> dict:
-    """Name -> the compiled loop to use for ``batch_size`` flocks."""
-    par = int(batch_size >= PARALLEL_BATCH and numba.config.NUMBA_NUM_THREADS > 1)
-    return {k: v[par] for k, v in _LOOPS.items()}
+def for_batch(batch_size: int, flock_size: int) -> tuple[dict, int]:
+    """(name -> the compiled loop to use, split) for ``batch_size`` flocks of
+    ``flock_size`` copters: flocks of at least :data:`SPLIT_MIN` have their copters
+    shared out in ``split`` parts, run across cores; smaller flocks run across cores
+    from :data:`PARALLEL_BATCH` flocks on."""
+    threads = numba.config.NUMBA_NUM_THREADS
+    # fixed (not the core count): the parts' float sums add up the same on every machine
+    split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
+    par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
+    return {k: v[par] for k, v in _LOOPS.items()}, split
