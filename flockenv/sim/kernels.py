@@ -424,6 +424,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
     stream ``key[b]``, from word ``counter[b]`` on, each broadcast taking a block."""
     B, M, D = pos.shape
     accs = np.empty((B, D))
+    a_max2 = a_max * a_max * (1.0 - 1e-12)  # below it the cap cannot bind
     for b in numba.prange(B):
         acc = accs[b]
         k_b = key[b]
@@ -437,7 +438,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 for k in range(D):
                     acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
-                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                scale = 1.0 if a2 < a_max2 else min(1.0, a_max / max(math.sqrt(a2), 1e-300))
                 for k in range(D):
                     z, c = _normal(k_b, c)
                     vel[b, m, k] += acc[k] * scale * h + noise_scale * z
