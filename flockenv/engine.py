@@ -11,12 +11,13 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from flockenv import metrics
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout, observe
-from flockenv.rewards import REWARD_TERMS, reward_terms
+from flockenv.rewards import reward_terms
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS"]
@@ -62,19 +63,37 @@ def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> np.ndarray
     copters (faults) are left out of every metric.  The pairwise ones come from the
     simulator's pair pass (held to the :mod:`flockenv.metrics` definitions by the tests).
     """
-    N = sim.N
     table = np.empty((sim.B, len(STEP_METRICS)))
-    col = _COLUMNS
-    table[:, col["time"]] = sim.time(st)
-    table[:, col["n_alive"]] = st.alive[:, :N].sum(-1)
-    table[:, _PAIR_COLUMNS] = data.flock
-    table[:, col["collisions"]] = data.events
-    table[:, col["in_collision"]] = st.colliding.sum(-1) // 2
-    table[:, col["collision_time"]] = data.pair_time * sim.cfg.physics.dt_decision
-    table[:, col["agents_in_collision"]] = (data.touched[:, :N] > 0).sum(-1)
-    table[:, col["n_outside"]] = exits[0]
-    table[:, col["max_outside"]] = exits[1]
+    _step_table(sim.time(st), st.alive, sim.N, data.flock, _PAIR_COLUMNS, data.events,
+                st.colliding, data.pair_time, sim.cfg.physics.dt_decision, data.touched,
+                exits[0], exits[1], table)
     return table
+
+
+@numba.njit(cache=True)
+def _step_table(time, alive, N, flock, pair_columns, events, colliding, pair_time, dt, touched,
+                n_outside, max_outside, table):
+    """The columns of :data:`STEP_METRICS`, per flock, into ``table``."""
+    B, M = colliding.shape
+    for b in range(B):
+        n_alive = 0
+        agents_touched = 0
+        for i in range(N):
+            n_alive += alive[b, i]
+            agents_touched += touched[b, i] > 0
+        pairs = 0
+        for m in range(M):
+            pairs += colliding[b, m]
+        table[b, 0] = time[b]
+        table[b, 1] = n_alive
+        for k in range(len(pair_columns)):
+            table[b, pair_columns[k]] = flock[b, k]
+        table[b, 4] = events[b]
+        table[b, 5] = pairs // 2
+        table[b, 6] = pair_time[b] * dt
+        table[b, 7] = agents_touched
+        table[b, 10] = n_outside[b]
+        table[b, 11] = max_outside[b]
 
 
 def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
@@ -84,7 +103,10 @@ def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
 
 
 _COLUMNS = {k: i for i, k in enumerate(STEP_METRICS)}
-_PAIR_COLUMNS = [_COLUMNS[k] for k in PAIR_METRICS]
+_PAIR_COLUMNS = np.array([_COLUMNS[k] for k in PAIR_METRICS])
+assert [_COLUMNS[k] for k in ("time", "n_alive", "collisions", "in_collision", "collision_time",
+                              "agents_in_collision", "n_outside", "max_outside")] == \
+    [0, 1, 4, 5, 6, 7, 10, 11]  # the columns _step_table writes by number
 
 
 def alive_mask(st, n_agents: int):
@@ -106,7 +128,7 @@ class EpisodeStats:
     def __init__(self, batch_size: int, n_agents: int, dt: float):
         self.N, self.dt = n_agents, dt
         self._col = {k: STEP_METRICS.index(k) for k in STEP_METRICS}
-        self._per_alive = [self._col[k] for k in self._PER_ALIVE.values()]
+        self._per_alive = np.array([self._col[k] for k in self._PER_ALIVE.values()])
         self.steps = np.zeros(batch_size)
         self.total = np.zeros((batch_size, len(STEP_METRICS)))   # sums of the step metrics
         self.ratios = np.zeros((batch_size, len(self._PER_ALIVE) + 1))  # ... and of x / n_alive
@@ -118,12 +140,8 @@ class EpisodeStats:
 
     def add(self, table: np.ndarray, reward: np.ndarray) -> None:
         """Add one step: ``table`` (B, len(STEP_METRICS)), ``reward`` (B, N)."""
-        self.steps += 1
-        self.total += table
-        n = np.maximum(table[:, 1:2], 1)  # n_alive
-        self.ratios[:, :-1] += table[:, self._per_alive] / n
-        self.ratios[:, -1] += reward.sum(-1) / n[:, 0]
-        np.maximum(self.max_outside, table[:, self._col["max_outside"]], out=self.max_outside)
+        _add_step(table, reward.sum(-1), self._per_alive, self._col["max_outside"], self.steps,
+                  self.total, self.ratios, self.max_outside)
 
     @property
     def sums(self) -> dict[str, np.ndarray]:
@@ -145,6 +163,21 @@ class EpisodeStats:
         s["steps"] = int(s["steps"])
         s["collision_events"] = int(s["collision_events"])
         return s
+
+
+@numba.njit(cache=True)
+def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_outside):
+    """:meth:`EpisodeStats.add`: the running sums, per flock (column 1 is n_alive)."""
+    B, K = table.shape
+    for b in range(B):
+        steps[b] += 1
+        for k in range(K):
+            total[b, k] += table[b, k]
+        n = max(table[b, 1], 1.0)
+        for j in range(len(per_alive)):
+            ratios[b, j] += table[b, per_alive[j]] / n
+        ratios[b, len(per_alive)] += reward_sum[b] / n
+        max_outside[b] = max(max_outside[b], table[b, max_col])
 
 
 class BatchedFlock:
@@ -189,11 +222,8 @@ class BatchedFlock:
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
         N = self.N
         exits = metrics.arena_exits(st.pos[:, :N], self.sim.arena, alive_mask(st, N))
-        terms = reward_terms(self.sim, st, data, exits[2])
-        flying = data.flying[:, :N]
-        if not flying.all():  # a copter lost before this step earns nothing
-            terms = {k: v * flying for k, v in terms.items()}
-        reward = sum(terms[k] for k in REWARD_TERMS)
+        # a copter lost before this step earns nothing
+        terms, reward = reward_terms(self.sim, st, data, exits[2], data.flying[:, :N])
         table = step_metrics(self.sim, st, data, exits)
         self.steps += 1
         self.stats.add(table, reward)

@@ -19,31 +19,56 @@ term           value
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numba
+import numpy as np
 
 __all__ = ["REWARD_TERMS", "reward_terms"]
 
 REWARD_TERMS = ("phi", "collision", "wall", "speed", "target")
 
 
-def reward_terms(sim, st, data, outside_distance: np.ndarray) -> dict[str, np.ndarray]:
-    """Each term of :data:`REWARD_TERMS` as a (B, N) array (already weighted), from the
-    simulator's :class:`~flockenv.sim.core.StepData` of the step and the agents' distances
-    outside the flight area."""
-    c, N = sim.cfg, sim.N
+def reward_terms(sim, st, data, outside_distance: np.ndarray, flying: np.ndarray):
+    """(terms, reward): each term of :data:`REWARD_TERMS` as a (B, N) array (already
+    weighted; 0 for an agent lost before the step, ``flying`` False) and their sum, from
+    the simulator's :class:`~flockenv.sim.core.StepData` of the step and the agents'
+    distances outside the flight area."""
+    c = sim.cfg
     w = c.reward
-    x, v = st.pos[:, :N], st.vel[:, :N]
-    terms = {
-        "phi": w.w_phi * data.phi_agent,  # lost copters are nobody's neighbours
-        "collision": -w.w_collision * data.touched[:, :N],
-        "wall": -w.w_wall * outside_distance / c.obs.obs_pos_scale,
-        "speed": -w.w_speed * np.abs(np.linalg.norm(v, axis=-1) - c.task.v_flock) / c.physics.v_max,
-    }
-    if c.target.target_kind == "none":
-        terms["target"] = np.zeros_like(terms["phi"])
-    else:
-        tp, _ = sim.target_state(st)
-        d = np.linalg.norm(x - tp[:, None], axis=-1)
-        terms["target"] = -w.w_target * np.maximum(0.0, d - c.target_radius) / c.obs.obs_pos_scale
-    return {k: np.asarray(terms[k], dtype=np.float64) for k in REWARD_TERMS}
+    B, N = outside_distance.shape
+    out, reward = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N))
+    has_target = c.target.target_kind != "none"
+    tp = sim.target_state(st)[0] if has_target else np.zeros((B, st.pos.shape[2]))
+    _terms(st.pos, st.vel, data.touched, data.phi_agent, outside_distance, flying, has_target,
+           tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, c.obs.obs_pos_scale,
+           c.physics.v_max, c.task.v_flock, c.target_radius, out, reward)
+    return dict(zip(REWARD_TERMS, out)), reward
+
+
+@numba.njit(cache=True)
+def _terms(pos, vel, touched, phi_agent, outside, flying, has_target, target, w_phi, w_collision,
+           w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out, reward):
+    """The table above, per agent, into ``out`` (terms, B, N) and ``reward`` (B, N)."""
+    B, N = reward.shape
+    D = pos.shape[2]
+    for b in range(B):
+        for i in range(N):
+            s2 = 0.0
+            d2 = 0.0
+            for k in range(D):
+                s2 += vel[b, i, k] * vel[b, i, k]
+                diff = pos[b, i, k] - target[b, k]
+                d2 += diff * diff
+            t = (w_phi * phi_agent[b, i],
+                 -w_collision * touched[b, i],
+                 -w_wall * outside[b, i] / pos_scale,
+                 -w_speed * abs(math.sqrt(s2) - v_flock) / v_max,
+                 -w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
+                 if has_target else 0.0)
+            total = 0.0
+            for k in range(len(t)):
+                v = t[k] if flying[b, i] else t[k] * 0.0
+                out[k, b, i] = v
+                total += v
+            reward[b, i] = total

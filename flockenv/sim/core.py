@@ -127,6 +127,11 @@ class Simulator:
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
         self._no_faults = _no_faults(self.B, M)
+        # what a step without faults uses (read-only): all fly, none silent, who counts
+        self._steady = {"flying": ~self._no_faults["lost"], "silent": self._no_faults["lost"],
+                        "counted": self._counted(np.ones((self.B, M), bool))}
+        for a in self._steady.values():
+            a.flags.writeable = False
         fixed = c.target_position if c.target.target_kind == "point" else c.center
         self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
                                     for a in (fixed, np.zeros(D)))
@@ -343,11 +348,15 @@ class Simulator:
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()
+        steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
         faults = self._fault_masks(st, self.time(st))       # held for the decision
-        flying = ~faults["lost"]
-        if not flying.all():  # lost copters have landed: they stay where they are
-            st.vel *= flying[..., None]
-        silent = faults["radio_off"] | ~flying
+        if steady:
+            flying, silent = self._steady["flying"], self._steady["silent"]
+        else:
+            flying = ~faults["lost"]
+            if not flying.all():  # lost copters have landed: they stay where they are
+                st.vel *= flying[..., None]
+            silent = faults["radio_off"] | ~flying
         jump = faults["jump"] if faults["jump"] is not None else self._no_jump
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
         self.loops["substeps"](
@@ -361,12 +370,18 @@ class Simulator:
         if self._outage_p > 0:
             self.loops["draw"](st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
             self._outages(st, self._outage_u.reshape(B, 2, M))
-        alive = ~self._fault_masks(st, self.time(st))["lost"]
+        if steady:
+            alive, counted, newly_lost = st.alive, self._steady["counted"], self._steady["silent"]
+            counted_alive = counted
+        else:
+            alive = ~self._fault_masks(st, self.time(st))["lost"]
+            counted, counted_alive = self._counted(flying), self._counted(alive)
+            newly_lost = st.alive & ~alive
         touched, events, pair_time, flock, colliding, phi_agent = self._pair_pass(
-            pos0, st.pos, st.vel, self._counted(flying), self._counted(alive), alive[:, :self.N])
+            pos0, st.pos, st.vel, counted, counted_alive, alive[:, :self.N])
         st.colliding = colliding
         data = StepData(touched=touched, events=events, pair_time=pair_time, phi_agent=phi_agent,
-                        flock=flock, flying=flying, newly_lost=st.alive & ~alive)
+                        flock=flock, flying=flying, newly_lost=newly_lost)
         st.alive = alive
         return data
 
