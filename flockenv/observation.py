@@ -29,6 +29,7 @@ are stored field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from flockenv.config import FlockConfig
@@ -67,7 +68,6 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     own_p, own_v = st.fix_pos[:, :N], st.fix_vel[:, :N]
     out = np.zeros((B, N, next(reversed(layout.values())).stop), dtype=np.float32)
 
-    out[..., layout["own_velocity"]] = own_v / vs
     kind = c.target.target_kind
     if kind == "leader":
         tp, tv, tt = kernels.leader_messages(st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
@@ -76,14 +76,15 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
         out[..., layout["target"]] = np.where(known[..., None], (tp - own_p) / ps, 0.0)
         out[..., layout["target_velocity"]] = np.where(known[..., None], tv / vs, 0.0)
         out[..., layout["target_mask"]] = known[..., None]
+        tp = tv = np.zeros((B, own_p.shape[2]))
     else:
         tp, tv = sim.target_state(st)  # static point, arena centre or pre-loaded path
-        out[..., layout["target"]] = (tp[:, None] - own_p) / ps
-        out[..., layout["target_velocity"]] = tv[:, None] / vs
-    if "wall" in layout:
-        sd, vec = sim.arena.wall(own_p)
-        out[..., layout["wall"]] = vec / ps
-        out[..., layout["wall_distance"]] = sd[..., None] / ps
+    has_wall = "wall" in layout
+    sd, vec = sim.arena.wall(own_p) if has_wall else (own_p[..., 0], own_p)
+    wall, wall_d = (layout["wall"].start, layout["wall_distance"].start) if has_wall else (0, 0)
+    _own_fields(out, own_p, own_v, kind != "leader", tp, tv, has_wall, sd, vec, ps, vs,
+                layout["own_velocity"].start, layout["target"].start,
+                layout["target_velocity"].start, wall, wall_d)
     if "obstacle" in layout:
         sd, vec = sim.arena.obstacles(own_p)
         out[..., layout["obstacle"]] = vec / ps
@@ -99,6 +100,26 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
                                 layout["neighbor_age"].start, layout["neighbor_mask"].start,
                                 sim.split)
     return _without_lost(out, st, N)
+
+
+@numba.njit(cache=True)
+def _own_fields(out, own_p, own_v, has_target, target, target_v, has_wall, sd, vec, pos_scale,
+                vel_scale, off_v, off_target, off_target_v, off_wall, off_wall_d):
+    """The agent's own fields (the table above) of every observation, into ``out``:
+    velocity, and the target's (B, D) position and velocity and the wall's distance ``sd``
+    and vector ``vec`` when asked for."""
+    B, N, D = own_p.shape
+    for b in range(B):
+        for i in range(N):
+            for k in range(D):
+                out[b, i, off_v + k] = own_v[b, i, k] / vel_scale
+                if has_target:
+                    out[b, i, off_target + k] = (target[b, k] - own_p[b, i, k]) / pos_scale
+                    out[b, i, off_target_v + k] = target_v[b, k] / vel_scale
+                if has_wall:
+                    out[b, i, off_wall + k] = vec[b, i, k] / pos_scale
+            if has_wall:
+                out[b, i, off_wall_d] = sd[b, i] / pos_scale
 
 
 def _without_lost(out: np.ndarray, st, n_agents: int) -> np.ndarray:
