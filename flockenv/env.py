@@ -12,6 +12,7 @@ from pettingzoo import ParallelEnv
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock
 from flockenv.scenarios import make_config
+from flockenv.sim.kernels import within_unit
 
 __all__ = ["FlockEnv", "parallel_env", "env", "episode_seed"]
 
@@ -266,8 +267,7 @@ class FlockEnv(ParallelEnv):
             x = np.stack([self._action(a, actions[a], d) for a in self.agents])
         out = np.zeros((len(self.possible_agents), d))
         out[[self._index[a] for a in self.agents]] = x
-        n = np.linalg.norm(out, axis=-1, keepdims=True)
-        return out / np.maximum(n, 1.0)
+        return within_unit(out)
 
     @staticmethod
     def _action(agent: str, action, d: int) -> np.ndarray:

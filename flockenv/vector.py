@@ -33,6 +33,7 @@ from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock
 from flockenv.env import episode_seed
 from flockenv.scenarios import make_config
+from flockenv.sim.kernels import within_unit
 
 __all__ = ["FlockVecEnv", "make_vec_env"]
 
@@ -98,8 +99,7 @@ class FlockVecEnv(VecEnv):
             raise RuntimeError("step_wait() called without step_async()")
         a, self._actions = self._actions, None
         B, N = self.n_flocks, self.n_agents
-        norm = np.linalg.norm(a, axis=-1, keepdims=True)
-        tr = self.core.step((a / np.maximum(norm, 1.0)).reshape(B, N, self.dim))
+        tr = self.core.step(within_unit(a).reshape(B, N, self.dim))
         obs = tr.obs.reshape(self.num_envs, -1)
         rewards = tr.reward.reshape(-1)
         self._returns += rewards

@@ -70,11 +70,6 @@ PAIR_METRICS = ("phi", "phi_local", "nn_mean", "nn_std", "n_clusters", "largest_
                 "mean_speed")
 
 
-def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v * np.minimum(1.0, vmax / np.maximum(n, 1e-300))
-
-
 def _no_faults(B: int, M: int) -> dict:
     """The fault masks of flocks without faults (read-only)."""
     none = np.zeros((B, M), bool)
@@ -334,7 +329,7 @@ class Simulator:
         t = self.time(st)
         goal = self.path.position(t)
         v = self.path.velocity(t) + (goal - st.fix_pos[:, self.N]) / self.cfg.target.leader_tau
-        return _clip_norm(v, self.cfg.physics.v_max)[:, None, :]
+        return kernels.clip_norm(v, self.cfg.physics.v_max)[:, None, :]
 
     def step(self, st: SimState, v_des: np.ndarray) -> StepData:
         """Advance every flock by one decision under desired velocities ``v_des`` (B, N, D).
@@ -344,7 +339,7 @@ class Simulator:
         """
         B, M, h = self.B, self.M, self.h
         c = self.cfg
-        v_cmd = _clip_norm(v_des, c.physics.v_max)
+        v_cmd = kernels.clip_norm(v_des, c.physics.v_max)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()

@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
-           "leader_messages", "for_batch", "GRID_MIN", "SPLIT_MIN"]
+           "leader_messages", "clip_norm", "within_unit", "for_batch", "GRID_MIN", "SPLIT_MIN"]
 
 #: Flock size from which neighbour searches use the spatial hash.
 GRID_MIN = 128
@@ -237,7 +237,7 @@ def n_merges(delay, jitter, h, n_sub):
     return int(math.ceil((delay + jitter) / (n_sub * h))) + 5
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _counting_sort(keys, n, lo, hi, count, by):
     """``by[:n]``: the indices 0..n-1 in ascending (stable) order of ``keys[:n]``, small
     integers in [lo, hi] (``count``: scratch of at least hi + 2)."""
@@ -602,7 +602,7 @@ def _segment(x0, x1, b, i, j, r2):
     return frac, inside0, inside1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _root(parent, i):
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -699,9 +699,10 @@ def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted
                                _squared(link_radius))
     ev, fr, local_sum, local_n = 0, 0.0, 0.0, 0
     for i in range(i0, i1):
-        n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target)
-        for q in range(n_cand):
-            j = cand[q]
+        n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
+            if grid_on else M
+        for q in range(0 if grid_on else i + 1, n_cand):
+            j = cand[q] if grid_on else q
             if j <= i:
                 continue
             d2 = 0.0
@@ -913,6 +914,40 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                     out[b, i, off_vel + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
                 out[b, i, off_age + s] = (t[b] - msg_time[b, i, e]) / age_scale
                 out[b, i, off_mask + s] = 1.0
+
+
+@numba.njit(cache=True)
+def _scale_rows(v, limit, divide, out):
+    D = v.shape[1]
+    for r in range(v.shape[0]):
+        s = v[r, 0] * v[r, 0]
+        for k in range(1, D):
+            s += v[r, k] * v[r, k]
+        n = math.sqrt(s)
+        if divide:  # v / max(|v|, limit)
+            d = max(n, limit)
+            for k in range(D):
+                out[r, k] = v[r, k] / d
+        else:  # v * min(1, limit / |v|)
+            f = min(1.0, limit / max(n, 1e-300))
+            for k in range(D):
+                out[r, k] = v[r, k] * f
+
+
+def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """``v`` (..., D) with each vector's norm clipped to ``limit`` (``v * min(1, limit/|v|)``)."""
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    out = np.empty_like(v)
+    _scale_rows(v.reshape(-1, v.shape[-1]), limit, False, out.reshape(-1, v.shape[-1]))
+    return out
+
+
+def within_unit(a: np.ndarray) -> np.ndarray:
+    """``a`` (..., D) with each vector longer than 1 scaled to norm 1 (``a / max(|a|, 1)``)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    out = np.empty_like(a)
+    _scale_rows(a.reshape(-1, a.shape[-1]), 1.0, True, out.reshape(-1, a.shape[-1]))
+    return out
 
 
 @numba.njit(cache=True)
