@@ -147,17 +147,20 @@ class Simulator:
         """
         B, M, D, L, C = self.B, self.M, self.D, self.L, self.C
         z = lambda *s: np.zeros(s)  # noqa: E731
+        # a fix's position and velocity side by side in memory (read and written together)
+        ring_fix, msg_fix = z(L, B, M, 2 * D), z(B, M, C, 2 * D)
         st = SimState(
             tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
             gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
             fix_vel=z(B, M, D), fix_time=z(B),
             ring_from=np.zeros((L, B, M, C), np.int32), ring_count=np.zeros((L, B, M), np.int32),
             ring_done=np.zeros((L, B, M), np.int32),
-            ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=z(L, B, M, D),
-            ring_vel=z(L, B, M, D), ring_time=np.full((L, B), -np.inf),
+            ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=ring_fix[..., :D],
+            ring_vel=ring_fix[..., D:], ring_time=np.full((L, B), -np.inf),
             ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
             ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
-            msg_count=np.zeros((B, M), np.int32), msg_pos=z(B, M, C, D), msg_vel=z(B, M, C, D),
+            msg_count=np.zeros((B, M), np.int32), msg_pos=msg_fix[..., :D],
+            msg_vel=msg_fix[..., D:],
             msg_time=np.full((B, M, C), -np.inf),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
