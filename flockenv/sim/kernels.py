@@ -170,6 +170,88 @@ def _no_grid(D):
 
 
 @numba.njit(cache=True)
+def _cell_list(x, cell, able):
+    """The points ``x`` (n, D) sorted into a dense grid of cubes of side at least ``cell``
+    (never more cubes than about 2 n: a flock spread thin gets larger ones, which only adds
+    candidates): each point's cube, the grid's shape, the points in cube order (``order``;
+    cube c holds ``order[start[c]:start[c + 1]]``, by index within it) with their positions
+    ``xs`` and flags ``able[order]``, so a neighbourhood reads a few runs of memory."""
+    n, D = x.shape
+    lo = np.empty(D)
+    extent = np.zeros(D)
+    for k in range(D):
+        lo[k] = x[:, k].min() if n else 0.0
+        extent[k] = (x[:, k].max() - lo[k]) if n else 0.0
+    cell = max(cell, extent.max() * 2.0 ** -20, 1e-300)
+    dims = np.empty(D, np.int64)
+    while True:
+        total = 1
+        for k in range(D):
+            dims[k] = int(extent[k] / cell) + 1
+            total *= dims[k]
+        if total <= 2 * n + 16:
+            break
+        cell *= 1.5
+    pcell = np.empty((n, D), np.int64)
+    key = np.empty(n, np.int64)
+    start = np.zeros(total + 1, np.int64)
+    for i in range(n):
+        c = 0
+        for k in range(D):
+            pcell[i, k] = min(int((x[i, k] - lo[k]) / cell), dims[k] - 1)
+            c = c * dims[k] + pcell[i, k]
+        key[i] = c
+        start[c + 1] += 1
+    for c in range(total):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    xs = np.empty((n, D))
+    oks = np.empty(n, np.bool_)
+    for i in range(n):
+        e = fill[key[i]]
+        fill[key[i]] += 1
+        order[e] = i
+        for k in range(D):
+            xs[e, k] = x[i, k]
+        oks[e] = able[i]
+    return pcell, dims, start, order, xs, oks
+
+
+@numba.njit(cache=True)
+def _no_cells(D):
+    return (np.zeros((0, D), np.int64), np.zeros(D, np.int64), np.zeros(1, np.int64),
+            np.zeros(0, np.int64), np.zeros((0, D)), np.zeros(0, np.bool_))
+
+
+@numba.njit(cache=True, inline="always")
+def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
+    """The runs of ``order`` (see :func:`_cell_list`) holding the cubes next to point i's
+    (its own included): rows along the last axis are contiguous, one run each; returns
+    how many (at most 3 ** (D - 1))."""
+    D = dims.shape[0]
+    n_runs = 0
+    last = D - 1
+    a = max(pcell[i, last] - 1, 0)
+    z = min(pcell[i, last] + 1, dims[last] - 1)
+    for off in range(3 ** last):
+        c = 0
+        o = off
+        inside = True
+        for k in range(last):
+            ck = pcell[i, k] + o % 3 - 1
+            o //= 3
+            if ck < 0 or ck >= dims[k]:
+                inside = False
+            c = c * dims[k] + ck
+        if inside:
+            run_lo[n_runs] = start[c * dims[last] + a]
+            run_hi[n_runs] = start[c * dims[last] + z + 1]
+            n_runs += 1
+    return n_runs
+
+
+@numba.njit(cache=True)
 def _candidates(i, n, grid_on, cells, start, order, mask, cand, target):
     """The points in point i's cube and the cubes next to it (all n without a grid),
     written into ``cand``; returns how many.  A point counts only in its own cube, so
@@ -294,9 +376,9 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
     of senders heard and arrival times.  Returns (first, last) arrival.  See :func:`hear`."""
     M, D = x.shape
     C = ring_from.shape[3]
-    cells, start, order, mask = grid
-    cand, heard, target, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3], work_i[4],
-                                            work_i[5])
+    pcell, dims, start, order, xs, oks = grid
+    run_lo, heard, run_hi, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3],
+                                              work_i[4], work_i[5])
     dist, arrive, bounds = work_f[0], work_f[1], work_f[2]
     # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
     k0 = _merge_index(t, h, n_sub, tol)
@@ -312,17 +394,30 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
     first, last = np.inf, -np.inf
     for i in range(i0, i1):
         n = 0
-        if not silent[b, i]:
-            n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
-                if grid_on else M
-            for q in range(n_cand):
-                j = cand[q] if grid_on else q
-                if j == i or silent[b, j] or outage_until[b, j] > t:
-                    continue
-                d2 = 0.0
-                for k in range(D):
-                    diff = x[j, k] - x[i, k]
-                    d2 += diff * diff
+        if silent[b, i]:
+            n_runs = 0
+        elif grid_on:
+            n_runs = _cell_runs(i, pcell, dims, start, run_lo, run_hi)
+        else:
+            run_lo[0], run_hi[0], n_runs = 0, M, 1
+        for r in range(n_runs):
+            for e in range(run_lo[r], run_hi[r]):
+                if grid_on:
+                    j = order[e]
+                    if j == i or not oks[e]:
+                        continue
+                    d2 = 0.0
+                    for k in range(D):
+                        diff = xs[e, k] - x[i, k]
+                        d2 += diff * diff
+                else:
+                    j = e
+                    if j == i or silent[b, j] or outage_until[b, j] > t:
+                        continue
+                    d2 = 0.0
+                    for k in range(D):
+                        diff = x[j, k] - x[i, k]
+                        d2 += diff * diff
                 if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
                     continue
                 w = base + np.uint64(2 * (i * M + j))
@@ -337,11 +432,11 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
                 dist[n] = d2
                 arrive[n] = max(fix_t + delay + (2.0 * u - 1.0) * jitter, t)
                 n += 1
-            if n > C:  # the nearest C (equally near: the lower sender)
-                _order_by(dist, heard, n, by)
-                near = by[:C].copy()
-                heard[:C], arrive[:C] = heard[near], arrive[near]
-                n = C
+        if n > C:  # the nearest C (equally near: the lower sender)
+            _order_by(dist, heard, n, by)
+            near = by[:C].copy()
+            heard[:C], arrive[:C] = heard[near], arrive[near]
+            n = C
         # in the order of the merges that will take them in
         lo, hi = n_bounds, 0
         for e in range(n):
@@ -362,6 +457,16 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
     return first, last
 
 
+@numba.njit(cache=True)
+def _able(b, t, silent, outage_until):
+    """(M,) bool: the copters of flock ``b`` whose radio sends at time ``t``."""
+    M = silent.shape[1]
+    able = np.empty(M, np.bool_)
+    for j in range(M):
+        able[j] = not silent[b, j] and outage_until[b, j] <= t
+    return able
+
+
 def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key, comm_range,
          delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from, h, n_sub, tol,
          split, ring_from, ring_count, ring_done, ring_arrival, ring_time, ring_first, ring_last):
@@ -378,9 +483,9 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
     With ``split`` > 1 the receivers of each flock are shared out in that many parts.
     """
     E, B, M, D = sent_x.shape
-    W = max(M, n_merges(delay, jitter, h, n_sub))
+    W = max(M, n_merges(delay, jitter, h, n_sub), 9)
     grid_on = M >= grid_from and comm_range < np.inf
-    no_grid = _no_grid(D)
+    no_grid = _no_cells(D)
     if split == 1:  # a broadcast an item
         works_i, works_f = np.empty((E * B, 6, W), np.int64), np.empty((E * B, 3, W))
         for q in numba.prange(E * B):
@@ -389,7 +494,8 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
                 continue
             slot = sent_slot[e, b]
             x = sent_x[e, b]
-            grid = _grid(x, comm_range) if grid_on else no_grid
+            grid = _cell_list(x, comm_range, _able(b, sent_t[e, b], silent, outage_until)) \
+                if grid_on else no_grid
             ring_first[slot, b], ring_last[slot, b] = _hear(
                 b, 0, M, sent_t[e, b], x, ring_time[slot, b], key[b], sent_base[e, b], slot,
                 outage_until, silent, comm_range, delay, jitter, packet_loss, loss_distance,
@@ -402,7 +508,8 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
         for e in range(n_sent[b]):
             slot = sent_slot[e, b]
             x = sent_x[e, b]
-            grid = _grid(x, comm_range) if grid_on else no_grid
+            grid = _cell_list(x, comm_range, _able(b, sent_t[e, b], silent, outage_until)) \
+                if grid_on else no_grid
             for part in numba.prange(split):
                 firsts[part], lasts[part] = _hear(
                     b, part * M // split, (part + 1) * M // split, sent_t[e, b], x,
