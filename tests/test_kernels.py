@@ -47,7 +47,7 @@ def _case(seed):
                          ids=["all-pairs", "grid", "grid-in-parts", "all-pairs-in-parts"])
 @pytest.mark.parametrize("seed", range(40))
 def test_pair_pass_matches_the_numpy_metrics(seed, grid_from, split):
-    """Both neighbour searches (all pairs, and the spatial hash large flocks use), with
+    """Both neighbour searches (all pairs, and the cell list large flocks use), with
     each flock's pairs in one part or shared out in several (as for large flocks)."""
     x0, x, v, N, r, fly, alive, phi_radius, link_radius = _case(seed)
     agents = alive[:, :N]
@@ -211,7 +211,7 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
 
 
 def test_grid_radio_hears_exactly_what_all_pairs_hear():
-    """Large flocks find who hears whom with a spatial hash; the messages, observations and
+    """Large flocks find who hears whom with a cell list; the messages, observations and
     rewards are those of the all-pairs search."""
     from flockenv.engine import BatchedFlock
     from flockenv.scenarios import make_config
@@ -271,7 +271,7 @@ def test_radio_capacity_keeps_the_nearest_senders():
 
 @pytest.mark.parametrize("comm_range", [0.0, 1e-9, 25.0])
 def test_grid_search_copes_with_any_radius(comm_range):
-    """A radio range of zero or next to nothing, far from the origin, under the spatial hash:
+    """A radio range of zero or next to nothing, far from the origin, with the cell list:
     the same messages as all pairs (none, for a zero range)."""
     from flockenv.engine import BatchedFlock
     from flockenv.scenarios import make_config

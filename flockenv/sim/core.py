@@ -135,7 +135,7 @@ class Simulator:
         self._n_sent = np.zeros(self.B, np.int64)  # what each decision's broadcasts need
         self._sent = (np.zeros((E, self.B, M, D)), np.zeros((E, self.B)),
                       np.zeros((E, self.B), np.uint64), np.zeros((E, self.B), np.int64))
-        self.grid_from = kernels.GRID_MIN  # flock size from which searches use a spatial hash
+        self.grid_from = kernels.GRID_MIN  # flock size from which searches use a cell list
         self._no_normal = np.empty((self.B, 0))
         self._outage_u = np.empty((self.B, 2 * M))  # per decision: starts and lengths
 

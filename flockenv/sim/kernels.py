@@ -13,7 +13,7 @@ receiver, the list of senders it heard (at most ``C``, the nearest), and each re
 keeps the latest message of at most ``C`` senders (the most recently heard).  With
 ``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is exactly "every receiver
 keeps the newest message of every sender".  Neighbour
-searches use a spatial hash from ``grid_from`` copters on (:data:`GRID_MIN` in the
+searches use a cell list from ``grid_from`` copters on (:data:`GRID_MIN` in the
 simulator) and all pairs below; both find the same pairs.
 """
 
@@ -28,9 +28,8 @@ import numpy as np
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
            "leader_messages", "clip_norm", "within_unit", "for_batch", "GRID_MIN", "SPLIT_MIN"]
 
-#: Flock size from which neighbour searches use the spatial hash.
+#: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128
-_HASH = np.array([73856093, 19349663, 83492791], np.int64)
 
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -127,49 +126,6 @@ def draw(key, counter, normal, uniform):
 
 
 @numba.njit(cache=True)
-def _grid(x, cell):
-    """Spatial hash of the points ``x`` (n, D) in cubes of side at least ``cell``: each
-    point's cube, and the points grouped by hash bucket (``order[start[h]:start[h + 1]]``).
-    Cubes are counted from the points' lower corner and are never smaller than 2**-20 of
-    the points' extent, so cube indices stay small whatever the radius (a larger cube only
-    adds candidates)."""
-    n, D = x.shape
-    lo = np.empty(D)
-    extent = 0.0
-    for k in range(D):
-        lo[k] = x[:, k].min() if n else 0.0
-        extent = max(extent, (x[:, k].max() - lo[k]) if n else 0.0)
-    cell = max(cell, extent * 2.0 ** -20, 1e-300)
-    H = 16
-    while H < 2 * n:
-        H *= 2
-    mask = H - 1
-    cells = np.empty((n, D), np.int64)
-    start = np.zeros(H + 1, np.int64)
-    bucket = np.empty(n, np.int64)
-    for i in range(n):
-        h = 0
-        for k in range(D):
-            cells[i, k] = int(math.floor((x[i, k] - lo[k]) / cell))
-            h ^= cells[i, k] * _HASH[k]
-        bucket[i] = h & mask
-        start[bucket[i] + 1] += 1
-    for h in range(H):
-        start[h + 1] += start[h]
-    fill = start[:-1].copy()
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[fill[bucket[i]]] = i
-        fill[bucket[i]] += 1
-    return cells, start, order, mask
-
-
-@numba.njit(cache=True)
-def _no_grid(D):
-    return np.zeros((0, D), np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64), 0
-
-
-@numba.njit(cache=True)
 def _cell_list(x, cell, able):
     """The points ``x`` (n, D) sorted into a dense grid of cubes of side at least ``cell``
     (never more cubes than about 2 n: a flock spread thin gets larger ones, which only adds
@@ -249,38 +205,6 @@ def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
             run_hi[n_runs] = start[c * dims[last] + z + 1]
             n_runs += 1
     return n_runs
-
-
-@numba.njit(cache=True)
-def _candidates(i, n, grid_on, cells, start, order, mask, cand, target):
-    """The points in point i's cube and the cubes next to it (all n without a grid),
-    written into ``cand``; returns how many.  A point counts only in its own cube, so
-    cubes that share a hash bucket never repeat it."""
-    if not grid_on:
-        for j in range(n):
-            cand[j] = j
-        return n
-    D = cells.shape[1]
-    c = 0
-    for off in range(3 ** D):
-        h = 0
-        o = off
-        for k in range(D):
-            target[k] = cells[i, k] + o % 3 - 1
-            h ^= target[k] * _HASH[k]
-            o //= 3
-        h &= mask
-        for e in range(start[h], start[h + 1]):
-            j = order[e]
-            same = True
-            for k in range(D):
-                if cells[j, k] != target[k]:
-                    same = False
-                    break
-            if same:
-                cand[c] = j
-                c += 1
-    return c
 
 
 @numba.njit(cache=True)
@@ -760,7 +684,7 @@ def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, gr
         disp = max(disp, math.sqrt(d2))
     reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
     grid_on = M >= grid_from and reach < np.inf
-    grid = _grid(x[b], reach) if grid_on else no_grid
+    grid = _cell_list(x[b], reach, np.ones(M, np.bool_)) if grid_on else no_grid
     return grid_on, grid, reach, r_collision + 2.0 * disp, n_alive, speed_sum, pair_sum
 
 
@@ -792,7 +716,7 @@ def _closer(d2, r, r2):
 
 @numba.njit(cache=True)
 def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive, agents,
-               phi_radius, link_radius, u, grid_on, grid, cand, target, touched, colliding, nn2,
+               phi_radius, link_radius, u, grid_on, grid, run_lo, run_hi, touched, colliding, nn2,
                phi, count, parent, sums):
     """The pairs (i, j > i) of flock ``b`` with i in ``i0 .. i1 - 1``, added into the
     per-copter arrays given (``nn2``: squared nearest distances) and ``sums`` (events, time
@@ -800,53 +724,56 @@ def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted
     ``seg_reach`` (r_collision plus the longest way any copter flew, twice) cannot have
     come within r_collision during it."""
     M, D = x.shape[1], x.shape[2]
-    cells, start, order, mask = grid
+    pcell, dims, start, order, xs, _ = grid
     r2 = r_collision * r_collision
     seg2, col2, phi2, link2 = (_squared(seg_reach), _squared(r_collision), _squared(phi_radius),
                                _squared(link_radius))
     ev, fr, local_sum, local_n = 0, 0.0, 0.0, 0
     for i in range(i0, i1):
-        n_cand = _candidates(i, M, grid_on, cells, start, order, mask, cand, target) \
-            if grid_on else M
-        for q in range(0 if grid_on else i + 1, n_cand):
-            j = cand[q] if grid_on else q
-            if j <= i:
-                continue
-            d2 = 0.0
-            for k in range(D):
-                diff = x[b, j, k] - x[b, i, k]
-                d2 += diff * diff
-            if counted_fly[b, i] and counted_fly[b, j] and d2 <= seg2[1]:
-                frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
-                if frac > 0.0 or inside0 or inside1:
-                    touched[i] += 1
-                    touched[j] += 1
-                    if not inside0:
-                        ev += 1
-                fr += frac
-            if counted_alive[b, i] and counted_alive[b, j] and _closer(d2, r_collision, col2):
-                colliding[i] += 1
-                colliding[j] += 1
-            if j >= N or not (agents[b, i] and agents[b, j]):
-                continue
-            if d2 < nn2[i]:
-                nn2[i] = d2
-            if d2 < nn2[j]:
-                nn2[j] = d2
-            if _closer(d2, phi_radius, phi2):
-                dot = 0.0
+        if grid_on:
+            n_runs = _cell_runs(i, pcell, dims, start, run_lo, run_hi)
+        else:
+            run_lo[0], run_hi[0], n_runs = i + 1, M, 1
+        for r in range(n_runs):
+            for e in range(run_lo[r], run_hi[r]):
+                j = order[e] if grid_on else e
+                if j <= i:
+                    continue
+                d2 = 0.0
                 for k in range(D):
-                    dot += u[i, k] * u[j, k]
-                phi[i] += dot
-                phi[j] += dot
-                count[i] += 1
-                count[j] += 1
-                local_sum += dot
-                local_n += 1
-            if _closer(d2, link_radius, link2):
-                ri, rj = _root(parent, i), _root(parent, j)
-                if ri != rj:
-                    parent[max(ri, rj)] = min(ri, rj)
+                    diff = (xs[e, k] if grid_on else x[b, j, k]) - x[b, i, k]
+                    d2 += diff * diff
+                if counted_fly[b, i] and counted_fly[b, j] and d2 <= seg2[1]:
+                    frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
+                    if frac > 0.0 or inside0 or inside1:
+                        touched[i] += 1
+                        touched[j] += 1
+                        if not inside0:
+                            ev += 1
+                    fr += frac
+                if counted_alive[b, i] and counted_alive[b, j] and _closer(d2, r_collision, col2):
+                    colliding[i] += 1
+                    colliding[j] += 1
+                if j >= N or not (agents[b, i] and agents[b, j]):
+                    continue
+                if d2 < nn2[i]:
+                    nn2[i] = d2
+                if d2 < nn2[j]:
+                    nn2[j] = d2
+                if _closer(d2, phi_radius, phi2):
+                    dot = 0.0
+                    for k in range(D):
+                        dot += u[i, k] * u[j, k]
+                    phi[i] += dot
+                    phi[j] += dot
+                    count[i] += 1
+                    count[j] += 1
+                    local_sum += dot
+                    local_n += 1
+                if _closer(d2, link_radius, link2):
+                    ri, rj = _root(parent, i), _root(parent, j)
+                    if ri != rj:
+                        parent[max(ri, rj)] = min(ri, rj)
     sums[0] += ev
     sums[1] += fr
     sums[2] += local_sum
@@ -921,9 +848,10 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     us, nns = np.empty((B, N, D)), np.empty((B, N))
     counts, parents, sizes = (np.empty((B, N), np.int64), np.empty((B, N), np.int64),
                               np.empty((B, N), np.int64))
-    cands, targets = np.empty((B * P, M), np.int64), np.empty((B * P, D), np.int64)
+    # the runs of the cell list each copter's neighbours lie in (at most 9)
+    cands, targets = np.empty((B * P, 9), np.int64), np.empty((B * P, 9), np.int64)
     sums = np.zeros((B, P, 4))
-    no_grid = _no_grid(D)
+    no_grid = _no_cells(D)
     if P == 1:
         for b in numba.prange(B):
             grid_on, grid, reach, seg_reach, n_alive, speed_sum, pair_sum = _pair_setup(
