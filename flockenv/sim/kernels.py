@@ -30,6 +30,10 @@ __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_s
 
 #: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128
+#: Cubes of the cell list are 1 / CELLS of the search radius, so a search covers
+#: (2 CELLS + 1) ** D cubes: less ground than 3 ** D cubes of the whole radius.
+CELLS = 2
+RUNS = (2 * CELLS + 1) ** 2  # runs of memory a search reads, at most (D <= 3)
 
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -182,21 +186,22 @@ def _no_cells(D):
 
 @numba.njit(cache=True, inline="always")
 def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
-    """The runs of ``order`` (see :func:`_cell_list`) holding the cubes next to point i's
-    (its own included): rows along the last axis are contiguous, one run each; returns
-    how many (at most 3 ** (D - 1))."""
+    """The runs of ``order`` (see :func:`_cell_list`) holding the cubes within
+    :data:`CELLS` cubes of point i's along every axis (its own included): rows along the
+    last axis are contiguous, one run each; returns how many (at most ``RUNS``)."""
     D = dims.shape[0]
     n_runs = 0
     last = D - 1
-    a = max(pcell[i, last] - 1, 0)
-    z = min(pcell[i, last] + 1, dims[last] - 1)
-    for off in range(3 ** last):
+    w = 2 * CELLS + 1
+    a = max(pcell[i, last] - CELLS, 0)
+    z = min(pcell[i, last] + CELLS, dims[last] - 1)
+    for off in range(w ** last):
         c = 0
         o = off
         inside = True
         for k in range(last):
-            ck = pcell[i, k] + o % 3 - 1
-            o //= 3
+            ck = pcell[i, k] + o % w - CELLS
+            o //= w
             if ck < 0 or ck >= dims[k]:
                 inside = False
             c = c * dims[k] + ck
@@ -407,7 +412,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
     With ``split`` > 1 the receivers of each flock are shared out in that many parts.
     """
     E, B, M, D = sent_x.shape
-    W = max(M, n_merges(delay, jitter, h, n_sub), 9)
+    W = max(M, n_merges(delay, jitter, h, n_sub), RUNS)
     grid_on = M >= grid_from and comm_range < np.inf
     no_grid = _no_cells(D)
     if split == 1:  # a broadcast an item
@@ -418,7 +423,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
                 continue
             slot = sent_slot[e, b]
             x = sent_x[e, b]
-            grid = _cell_list(x, comm_range, _able(b, sent_t[e, b], silent, outage_until)) \
+            grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
             ring_first[slot, b], ring_last[slot, b] = _hear(
                 b, 0, M, sent_t[e, b], x, ring_time[slot, b], key[b], sent_base[e, b], slot,
@@ -432,7 +437,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
         for e in range(n_sent[b]):
             slot = sent_slot[e, b]
             x = sent_x[e, b]
-            grid = _cell_list(x, comm_range, _able(b, sent_t[e, b], silent, outage_until)) \
+            grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
             for part in numba.prange(split):
                 firsts[part], lasts[part] = _hear(
@@ -684,7 +689,7 @@ def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, gr
         disp = max(disp, math.sqrt(d2))
     reach = max(max(phi_radius, link_radius), r_collision + 2.0 * disp)
     grid_on = M >= grid_from and reach < np.inf
-    grid = _cell_list(x[b], reach, np.ones(M, np.bool_)) if grid_on else no_grid
+    grid = _cell_list(x[b], reach / CELLS, np.ones(M, np.bool_)) if grid_on else no_grid
     return grid_on, grid, reach, r_collision + 2.0 * disp, n_alive, speed_sum, pair_sum
 
 
@@ -848,8 +853,8 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     us, nns = np.empty((B, N, D)), np.empty((B, N))
     counts, parents, sizes = (np.empty((B, N), np.int64), np.empty((B, N), np.int64),
                               np.empty((B, N), np.int64))
-    # the runs of the cell list each copter's neighbours lie in (at most 9)
-    cands, targets = np.empty((B * P, 9), np.int64), np.empty((B * P, 9), np.int64)
+    # the runs of the cell list each copter's neighbours lie in
+    cands, targets = np.empty((B * P, RUNS), np.int64), np.empty((B * P, RUNS), np.int64)
     sums = np.zeros((B, P, 4))
     no_grid = _no_cells(D)
     if P == 1:
