@@ -231,7 +231,7 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear():
         np.testing.assert_array_equal(tg.agent_collisions, tp.agent_collisions)
     # the same messages and broadcasts (each table and list in its own order)
     for (table, count, fields) in (("msg_from", "msg_count", ("msg_pos", "msg_vel", "msg_time")),
-                                   ("ring_from", "ring_count", ("ring_arrival",))):
+                                   ("ring_from", "ring_count", ())):
         sg, sp = grid.state, pairs.state
         np.testing.assert_array_equal(getattr(sg, count), getattr(sp, count))
         for idx in np.ndindex(getattr(sg, count).shape):
@@ -240,6 +240,7 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear():
             np.testing.assert_array_equal(getattr(sg, table)[idx][og], getattr(sp, table)[idx][op])
             for f in fields:
                 np.testing.assert_array_equal(getattr(sg, f)[idx][og], getattr(sp, f)[idx][op])
+    np.testing.assert_array_equal(grid.state.ring_upto, pairs.state.ring_upto)  # by merge
     heard = grid.state.msg_count[:, :60]
     assert 0 < heard.mean() < 59  # the range limit was in play
 
@@ -292,34 +293,39 @@ def test_grid_search_copes_with_any_radius(comm_range):
 
 def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     """Receiver 0 of 4, room for C = 2 messages, holds sender 1 (fix of t = 1.0) and sender 2
-    (t = 0.5).  Broadcast 0 (fixes of t = 0.8) brings sender 3 at t = 1.0 and sender 1 at
-    t = 1.5; broadcast 1 (fixes of t = 0.2) brings sender 2 again at t = 1.0."""
-    L, B, M, C, D = 2, 1, 4, 2, 2
+    (t = 0.5).  Broadcast 0 (fixes of t = 0.8) brings sender 3 by decision 10 and sender 1
+    by decision 15; broadcast 1 (fixes of t = 0.2) brings sender 2 again by decision 10.
+    Both were sent after decision 8 (their lists count from the merge of decision 9)."""
+    L, B, M, C, D, G = 2, 1, 4, 2, 2, 8
     ring_from, ring_count = np.zeros((L, B, M, C), np.int32), np.zeros((L, B, M), np.int32)
-    ring_done, ring_arrival = np.zeros((L, B, M), np.int32), np.full((L, B, M, C), np.inf)
+    ring_done, ring_upto = np.zeros((L, B, M), np.int32), np.zeros((L, B, M, G), np.int32)
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
     ring_vel = -ring_pos
     ring_time = np.array([[0.8], [0.2]])
-    ring_from[0, 0, 0, :2], ring_arrival[0, 0, 0, :2], ring_count[0, 0, 0] = (3, 1), (1.0, 1.5), 2
-    ring_from[1, 0, 0, 0], ring_arrival[1, 0, 0, 0], ring_count[1, 0, 0] = 2, 1.0, 1
-    ring_first, ring_last = np.array([[1.0], [1.0]]), np.array([[1.5], [1.0]])
+    ring_from[0, 0, 0, :2], ring_count[0, 0, 0] = (3, 1), 2
+    ring_upto[0, 0, 0] = (0, 1, 1, 1, 1, 1, 2, 2)  # by the merges of decisions 9, 10, ...
+    ring_from[1, 0, 0, 0], ring_count[1, 0, 0] = 2, 1
+    ring_upto[1, 0, 0] = (0, 1, 1, 1, 1, 1, 1, 1)
+    ring_k0 = np.array([[9], [9]])
+    ring_first, ring_last = np.array([[10], [10]]), np.array([[15], [10]])
     msg_from, msg_count = np.zeros((B, M, C), np.int32), np.zeros((B, M), np.int32)
     msg_pos, msg_vel, msg_time = np.zeros((B, M, C, D)), np.zeros((B, M, C, D)), np.full((B, M, C), -np.inf)
     msg_from[0, 0], msg_time[0, 0], msg_count[0, 0] = (1, 2), (1.0, 0.5), 2
 
-    def merge(t):
-        kernels.merge(np.array([0]), np.array([t]), 1e-9, 1, ring_from, ring_count, ring_done,
-                      ring_arrival, ring_pos, ring_vel, ring_time, ring_first, ring_last,
-                      msg_from, msg_count, msg_pos, msg_vel, msg_time)
+    def merge(k):  # the merge of decision k (one physics step a decision)
+        kernels.merge(np.array([0]), np.array([k]), 1, 1, ring_from, ring_done, ring_upto,
+                      ring_pos, ring_vel, ring_time, ring_k0, ring_first, ring_last, msg_from,
+                      msg_count, msg_pos, msg_vel, msg_time)
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}
 
+    assert merge(9) == {1: 1.0, 2: 0.5}  # nothing has arrived yet
     # sender 3 (0.8) replaces the oldest, sender 2 (0.5); sender 2's older fix (0.2) is dropped
-    assert merge(1.0) == {1: 1.0, 3: 0.8}
+    assert merge(10) == {1: 1.0, 3: 0.8}
     np.testing.assert_array_equal(msg_pos[0, 0, list(msg_from[0, 0]).index(3)], ring_pos[0, 0, 3])
     np.testing.assert_array_equal(ring_done[:, 0, 0], (1, 1))  # sender 1's arrival is not due
-    assert ring_last[1, 0] == -np.inf and ring_last[0, 0] == 1.5  # broadcast 1 is done
-    assert merge(1.0) == {1: 1.0, 3: 0.8}  # nothing is taken twice
-    # at t = 1.5, sender 1's fix of 0.8 is older than the one held (1.0): kept as it was
-    assert merge(1.5) == {1: 1.0, 3: 0.8}
-    assert ring_done[0, 0, 0] == 2 and ring_last[0, 0] == -np.inf
+    assert ring_last[1, 0] == -1 and ring_last[0, 0] == 15  # broadcast 1 is done
+    assert merge(10) == {1: 1.0, 3: 0.8}  # nothing is taken twice
+    # by decision 15, sender 1's fix of 0.8 is older than the one held (1.0): kept as it was
+    assert merge(15) == {1: 1.0, 3: 0.8}
+    assert ring_done[0, 0, 0] == 2 and ring_last[0, 0] == -1
     assert msg_count[0, 0] == 2

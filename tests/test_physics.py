@@ -300,11 +300,13 @@ def test_a_message_never_arrives_before_it_is_sent():
     for _ in range(20):
         core.step(np.zeros((5, 10, 2)))
         st = core.state
-        arrival = st.ring_arrival[np.isfinite(st.ring_arrival)]
-        sent = np.broadcast_to(st.ring_time[:, :, None, None], st.ring_arrival.shape)
-        assert np.all(arrival >= sent[np.isfinite(st.ring_arrival)] - 1e-12)
-        # each broadcast lists exactly the senders heard: nothing left of an older one
-        unused = np.arange(st.ring_arrival.shape[-1]) >= st.ring_count[..., None]
-        assert np.all(np.isinf(st.ring_arrival[unused]))
+        # no merge before the one at or after the sending takes anything in ...
+        live = st.ring_last >= 0
+        assert np.all(st.ring_first[live] >= st.ring_k0[live])
+        # ... and by its last merge a broadcast's every list is taken in whole
+        for s, b in zip(*np.nonzero(live)):
+            g = st.ring_last[s, b] - st.ring_k0[s, b]
+            np.testing.assert_array_equal(st.ring_upto[s, b, :, g], st.ring_count[s, b])
+            assert np.all(np.diff(st.ring_upto[s, b], axis=-1) >= 0)
         age = core.observe()[..., core.layout["neighbor_age"]]
         assert age.min() >= 0.0

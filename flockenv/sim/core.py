@@ -113,6 +113,8 @@ class Simulator:
         self.C = min(r.comm_capacity, max(M - 1, 1))  # messages per receiver
         self._loss_distance = r.packet_loss_distance or r.comm_range
         self._tol = 1e-6 * self.h  # merges at t + tol: t_fix + comm_delay == t never rounds late
+        # the merges one broadcast's arrivals spread over, at most
+        self.G = kernels.n_merges(r.comm_delay, r.comm_jitter, self.h, self.n_sub)
         g = c.gps
         p = self.gps_ticks * self.h
         self._gps_a = (math.exp(-p / g.gps_tau), math.exp(-p / g.gps_vel_tau))
@@ -155,9 +157,10 @@ class Simulator:
             fix_vel=z(B, M, D), fix_time=z(B),
             ring_from=np.zeros((L, B, M, C), np.int32), ring_count=np.zeros((L, B, M), np.int32),
             ring_done=np.zeros((L, B, M), np.int32),
-            ring_arrival=np.full((L, B, M, C), np.inf), ring_pos=ring_fix[..., :D],
+            ring_upto=np.zeros((L, B, M, self.G), np.int32), ring_pos=ring_fix[..., :D],
             ring_vel=ring_fix[..., D:], ring_time=np.full((L, B), -np.inf),
-            ring_first=np.full((L, B), np.inf), ring_last=np.full((L, B), -np.inf),
+            ring_k0=np.zeros((L, B), np.int64), ring_first=np.zeros((L, B), np.int64),
+            ring_last=np.full((L, B), -1, np.int64),
             ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
             msg_count=np.zeros((B, M), np.int32), msg_pos=msg_fix[..., :D],
             msg_vel=msg_fix[..., D:],
@@ -213,10 +216,10 @@ class Simulator:
         st.fix_vel[idx] = st.vel[idx] + st.gps_err_vel[idx]
         st.fix_time[idx] = 0.0
         st.ring_count[:, idx] = 0
-        st.ring_arrival[:, idx] = np.inf
+        st.ring_upto[:, idx] = 0
         st.ring_time[:, idx] = -np.inf
-        st.ring_first[:, idx] = np.inf
-        st.ring_last[:, idx] = -np.inf
+        st.ring_first[:, idx] = 0
+        st.ring_last[:, idx] = -1
         st.ring_done[:, idx] = 0
         st.ring_head[idx] = 0
         st.msg_count[idx] = 0
@@ -403,15 +406,15 @@ class Simulator:
                            r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss,
                            self._loss_distance, r.packet_loss_exponent, self.grid_from, self.h,
                            self.n_sub, self._tol, self.split, st.ring_from, st.ring_count,
-                           st.ring_done, st.ring_arrival, st.ring_time, st.ring_first,
+                           st.ring_done, st.ring_upto, st.ring_time, st.ring_k0, st.ring_first,
                            st.ring_last)
 
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
-        self.loops["merge"](flocks, self.time(st), self._tol, self.split, st.ring_from,
-                            st.ring_count, st.ring_done, st.ring_arrival, st.ring_pos, st.ring_vel,
-                            st.ring_time, st.ring_first, st.ring_last, st.msg_from, st.msg_count,
-                            st.msg_pos, st.msg_vel, st.msg_time)
+        self.loops["merge"](flocks, st.tick, self.n_sub, self.split, st.ring_from, st.ring_done,
+                            st.ring_upto, st.ring_pos, st.ring_vel, st.ring_time, st.ring_k0,
+                            st.ring_first, st.ring_last, st.msg_from, st.msg_count, st.msg_pos,
+                            st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``

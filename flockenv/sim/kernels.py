@@ -299,10 +299,12 @@ def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel
 @numba.njit(cache=True)
 def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
           jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
-          ring_from, ring_count, ring_done, ring_arrival, work_i, work_f):
+          ring_from, ring_count, ring_done, ring_upto, work_i, work_f):
     """Receivers ``i0 .. i1 - 1`` of flock ``b`` hear the broadcast of ring ``slot`` (sent
     at time ``t`` from true positions ``x``, carrying fixes of time ``fix_t``): their lists
-    of senders heard and arrival times.  Returns (first, last) arrival.  See :func:`hear`."""
+    of senders heard, grouped by the merge that takes each in.  Returns (k0, first, last):
+    the merge index of ``t`` and the first and last merge that take anything in (-1: none).
+    See :func:`hear`."""
     M, D = x.shape
     C = ring_from.shape[3]
     pcell, dims, start, order, xs, oks = grid
@@ -312,7 +314,7 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
     # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
     k0 = _merge_index(t, h, n_sub, tol)
     n_bounds = _merge_index(max(fix_t + delay + jitter, t), h, n_sub, tol) - k0 + 1
-    if n_bounds + 2 > len(bounds):  # (never: n_merges leaves room)
+    if n_bounds + 2 > min(len(bounds), ring_upto.shape[3]):  # (never: n_merges leaves room)
         raise ValueError("hear: scratch too small for the arrival spread")
     for g in range(n_bounds):
         bounds[g] = float((k0 + g) * n_sub) * h + tol
@@ -320,7 +322,8 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
     r2 = comm_range * comm_range
     r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
     loss_by_distance = packet_loss > 0.0 and loss_exponent != 0.0
-    first, last = np.inf, -np.inf
+    first, last = 1 << 62, -1
+    G = ring_upto.shape[3]
     for i in range(i0, i1):
         n = 0
         if silent[b, i]:
@@ -368,22 +371,25 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
             n = C
         # in the order of the merges that will take them in
         lo, hi = n_bounds, 0
+        for g in range(G):
+            ring_upto[slot, b, i, g] = 0
         for e in range(n):
             g = 0
             for f in range(n_bounds):  # (no branches: arrivals come in random order)
                 g += arrive[e] > bounds[f]
             when[e] = g
             lo, hi = min(lo, g), max(hi, g)
-            first, last = min(first, arrive[e]), max(last, arrive[e])
+            ring_upto[slot, b, i, g] += 1
         _counting_sort(when, n, lo, hi, count, by)
         for q in range(n):
             ring_from[slot, b, i, q] = heard[by[q]]
-            ring_arrival[slot, b, i, q] = arrive[by[q]]
-        for q in range(n, ring_count[slot, b, i]):  # what the slot's last broadcast left
-            ring_arrival[slot, b, i, q] = np.inf
+        for g in range(1, G):  # how much of the list merge k0 + g has taken in, all told
+            ring_upto[slot, b, i, g] += ring_upto[slot, b, i, g - 1]
         ring_count[slot, b, i] = n
         ring_done[slot, b, i] = 0
-    return first, last
+        if n:
+            first, last = min(first, k0 + lo), max(last, k0 + hi)
+    return k0, first, last
 
 
 @numba.njit(cache=True)
@@ -398,7 +404,8 @@ def _able(b, t, silent, outage_until):
 
 def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key, comm_range,
          delay, jitter, packet_loss, loss_distance, loss_exponent, grid_from, h, n_sub, tol,
-         split, ring_from, ring_count, ring_done, ring_arrival, ring_time, ring_first, ring_last):
+         split, ring_from, ring_count, ring_done, ring_upto, ring_time, ring_k0, ring_first,
+         ring_last):
     """Who heard each broadcast :func:`_send` noted (``n_sent[b]`` of flock b), and when.
 
     Receiver i hears sender j (i != j) if they are within ``comm_range``, the sender's
@@ -408,8 +415,11 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
     ``2 (i M + j)`` and ``+ 1`` of the broadcast's block of the flock's stream, so they do
     not depend on the order in which pairs are found.  Of more than ``C`` senders heard,
     the receiver keeps the nearest ``C``.  Each receiver's list is ordered by the merge
-    that will take it in (see :func:`_merge_index`), so a merge reads each arrival once.
-    With ``split`` > 1 the receivers of each flock are shared out in that many parts.
+    that will take it in (see :func:`_merge_index`): ``ring_upto[slot, b, i, g]`` entries
+    by the merge of decision ``ring_k0 + g``, so a merge reads each arrival once, and
+    no arrival time needs keeping.  ``ring_first`` and ``ring_last`` are the first and
+    last merge with anything to take in (-1: none).  With ``split`` > 1 the receivers of
+    each flock are shared out in that many parts.
     """
     E, B, M, D = sent_x.shape
     W = max(M, n_merges(delay, jitter, h, n_sub), RUNS)
@@ -425,14 +435,15 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
             x = sent_x[e, b]
             grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
-            ring_first[slot, b], ring_last[slot, b] = _hear(
+            ring_k0[slot, b], ring_first[slot, b], ring_last[slot, b] = _hear(
                 b, 0, M, sent_t[e, b], x, ring_time[slot, b], key[b], sent_base[e, b], slot,
                 outage_until, silent, comm_range, delay, jitter, packet_loss, loss_distance,
                 loss_exponent, h, n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done,
-                ring_arrival, works_i[q], works_f[q])
+                ring_upto, works_i[q], works_f[q])
         return
     works_i, works_f = np.empty((split, 6, W), np.int64), np.empty((split, 3, W))
-    firsts, lasts = np.empty(split), np.empty(split)
+    k0s, firsts, lasts = (np.empty(split, np.int64), np.empty(split, np.int64),
+                          np.empty(split, np.int64))
     for b in range(B):
         for e in range(n_sent[b]):
             slot = sent_slot[e, b]
@@ -440,13 +451,14 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
             grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
             for part in numba.prange(split):
-                firsts[part], lasts[part] = _hear(
+                k0s[part], firsts[part], lasts[part] = _hear(
                     b, part * M // split, (part + 1) * M // split, sent_t[e, b], x,
                     ring_time[slot, b], key[b], sent_base[e, b], slot, outage_until, silent,
                     comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h,
-                    n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done, ring_arrival,
+                    n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done, ring_upto,
                     works_i[part], works_f[part])
-            ring_first[slot, b], ring_last[slot, b] = firsts.min(), lasts.max()
+            ring_k0[slot, b], ring_first[slot, b], ring_last[slot, b] = (k0s[0], firsts.min(),
+                                                                         lasts.max())
 
 
 def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
@@ -499,26 +511,27 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
 
 
 @numba.njit(cache=True)
-def _merge_rows(b, i0, i1, now, due, n_due, at, ring_from, ring_count, ring_done, ring_arrival,
-                ring_pos, ring_vel, ring_time, msg_from, msg_count, msg_pos, msg_vel, msg_time):
-    """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b``, from the broadcasts
-    ``due[:n_due]``; ``at`` (M,) is scratch, all -1 (and left so)."""
+def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upto, ring_pos,
+                ring_vel, ring_time, ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+    """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b`` at decision ``k_now``, from
+    the broadcasts ``due[:n_due]``; ``at`` (M,) is scratch, all -1 (and left so)."""
     C = msg_from.shape[2]
     D = ring_pos.shape[3]
+    G = ring_upto.shape[3]
     for i in range(i0, i1):
         cnt = msg_count[b, i]
         mapped = False
         for d in range(n_due):
             s = due[d]
-            e_s, n_s = ring_done[s, b, i], ring_count[s, b, i]
-            if e_s >= n_s or ring_arrival[s, b, i, e_s] > now:
+            e_s, n_s = ring_done[s, b, i], ring_upto[s, b, i, min(k_now - ring_k0[s, b], G - 1)]
+            if e_s >= n_s:
                 continue
             if not mapped:
                 for e in range(cnt):
                     at[msg_from[b, i, e]] = e
                 mapped = True
             tm = ring_time[s, b]
-            while e_s < n_s and ring_arrival[s, b, i, e_s] <= now:
+            while e_s < n_s:
                 j = ring_from[s, b, i, e_s]
                 e_s += 1
                 e = at[j]
@@ -552,16 +565,16 @@ def _merge_rows(b, i0, i1, now, due, n_due, at, ring_from, ring_count, ring_done
                 at[msg_from[b, i, e]] = -1
 
 
-def merge(flocks, t, tol, split, ring_from, ring_count, ring_done, ring_arrival, ring_pos,
-          ring_vel, ring_time, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel,
+def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos, ring_vel,
+          ring_time, ring_k0, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel,
           msg_time):
-    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by ``t[b]``
-    (of at most ``C`` senders: the most recently heard).
+    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by the
+    decision ``tick[b] // n_sub`` (of at most ``C`` senders: the most recently heard).
 
-    Each broadcast's lists are in arrival order and ``ring_done`` counts what of each is
-    merged, so every arrival is read once.  Only broadcasts with arrivals due are looked
-    at: ``ring_first`` and ``ring_last`` are each one's first and last arrival; once all
-    of them are merged ``ring_last`` becomes -inf and the broadcast is done.  A table
+    Each broadcast's lists are grouped by the merge that takes them in (:func:`hear`)
+    and ``ring_done`` counts what of each is merged, so every arrival is read once.
+    Only broadcasts with arrivals due are looked at (``ring_first`` <= k); after their
+    last merge ``ring_last`` becomes -1 and the broadcast is done.  A table
     holds its senders in no particular order (what reads it orders by itself); a new
     sender is appended, and a full table forgets its oldest message (equally old: the
     lower sender's), or the new one if that is older still.  With ``split`` > 1 the
@@ -573,7 +586,7 @@ def merge(flocks, t, tol, split, ring_from, ring_count, ring_done, ring_arrival,
     for q in range(F):
         b = flocks[q]
         for s in range(L):
-            if ring_last[s, b] > -np.inf and ring_first[s, b] <= t[b] + tol:
+            if ring_last[s, b] >= 0 and ring_first[s, b] <= tick[b] // n_sub:
                 due[q, n_due[q]] = s
                 n_due[q] += 1
     if split == 1:
@@ -581,24 +594,24 @@ def merge(flocks, t, tol, split, ring_from, ring_count, ring_done, ring_arrival,
         for q in numba.prange(F):
             b = flocks[q]
             if n_due[q]:
-                _merge_rows(b, 0, M, t[b] + tol, due[q], n_due[q], at[q], ring_from, ring_count,
-                            ring_done, ring_arrival, ring_pos, ring_vel, ring_time, msg_from,
-                            msg_count, msg_pos, msg_vel, msg_time)
+                _merge_rows(b, 0, M, tick[b] // n_sub, due[q], n_due[q], at[q], ring_from,
+                            ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_k0,
+                            msg_from, msg_count, msg_pos, msg_vel, msg_time)
     else:
         at = np.full((split, M), -1, np.int64)
         for q in range(F):
             b = flocks[q]
             if n_due[q]:
                 for part in numba.prange(split):
-                    _merge_rows(b, part * M // split, (part + 1) * M // split, t[b] + tol, due[q],
-                                n_due[q], at[part], ring_from, ring_count, ring_done,
-                                ring_arrival, ring_pos, ring_vel, ring_time, msg_from,
-                                msg_count, msg_pos, msg_vel, msg_time)
+                    _merge_rows(b, part * M // split, (part + 1) * M // split,
+                                tick[b] // n_sub, due[q], n_due[q], at[part], ring_from,
+                                ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_k0,
+                                msg_from, msg_count, msg_pos, msg_vel, msg_time)
     for q in range(F):
         b = flocks[q]
         for s in range(L):
-            if ring_last[s, b] <= t[b] + tol:
-                ring_last[s, b] = -np.inf
+            if ring_last[s, b] <= tick[b] // n_sub:
+                ring_last[s, b] = -1
 
 
 @numba.njit(cache=True, inline="always")

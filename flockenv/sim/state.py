@@ -26,15 +26,17 @@ class SimState:
     fix_pos: np.ndarray       # (B, M, D) latest GPS fix (measured position), held
     fix_vel: np.ndarray       # (B, M, D) latest GPS fix (measured velocity), held
     fix_time: np.ndarray      # (B,) time of the latest fix
-    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast, by arrival
+    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast,
+    #                           grouped by the merge that takes each in
     ring_count: np.ndarray    # (L, B, M) int32: how many
     ring_done: np.ndarray     # (L, B, M) int32: how many of them are merged into the tables
-    ring_arrival: np.ndarray  # (L, B, M, C) their arrival times (inf beyond the count)
+    ring_upto: np.ndarray     # (L, B, M, G) int32: how many of them merge ring_k0 + g has taken in
     ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the senders' fixes
     ring_vel: np.ndarray      # (L, B, M, D)
     ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
-    ring_first: np.ndarray    # (L, B) first arrival of each broadcast
-    ring_last: np.ndarray     # (L, B) last arrival of each broadcast still to merge; -inf = done
+    ring_k0: np.ndarray       # (L, B) int64: the decision whose merge is each broadcast's g = 0
+    ring_first: np.ndarray    # (L, B) int64: first decision whose merge takes any of it in
+    ring_last: np.ndarray     # (L, B) int64: last such decision; -1 once done
     ring_head: np.ndarray     # (B,) int64: next slot to write
     msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds
     msg_count: np.ndarray     # (B, M) int32: how many
