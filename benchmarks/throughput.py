@@ -8,7 +8,7 @@ fresh process so its peak memory is its own):
 3. a scripted rollout, the Vásárhelyi law flying the env: N = 10 (default) and
    N = 100 (fig8 settings), as a real-time factor;
 4. large flocks, one env, N = 1,000 and 10,000, radio range-limited (and the growth
-   of the time per step between them);
+   of the time per step between them), once every slot of the radio ring has been used;
 5. the share of PPO training wall time spent stepping the environment.
 
 Peers (VMAS, PettingZoo MPE2) run beside ours when they are importable; they are
@@ -101,7 +101,8 @@ def case_large(n_steps: int, n_agents: int) -> dict:
     core = BatchedFlock(cfg)
     core.reset([0])
     zero = np.zeros((1, n_agents, 2))
-    wall = _timed(lambda: core.step(zero), n_steps)
+    # steady state: the first decisions also write the radio ring's memory for the first time
+    wall = _timed(lambda: core.step(zero), n_steps, warmup=core.sim.L // 2 + 1)
     return {"agent_steps": n_agents * n_steps, "sim_agent_seconds": n_agents * n_steps * 0.2,
             "wall": wall, "ms_per_step": 1e3 * wall / n_steps}
 
