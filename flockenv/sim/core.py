@@ -124,6 +124,7 @@ class Simulator:
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
         self._no_jump = np.zeros((self.B, M, D))
         self._no_faults = _no_faults(self.B, M)
+        self._all_flocks = np.arange(self.B)
         # what a step without faults uses (read-only): all fly, none silent, who counts
         self._steady = {"flying": ~self._no_faults["lost"], "silent": self._no_faults["lost"],
                         "counted": self._counted(np.ones((self.B, M), bool))}
@@ -350,7 +351,7 @@ class Simulator:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()
         steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
-        faults = self._fault_masks(st, self.time(st))       # held for the decision
+        faults = self._no_faults if steady else self._fault_masks(st, self.time(st))  # held
         if steady:
             flying, silent = self._steady["flying"], self._steady["silent"]
         else:
@@ -367,7 +368,7 @@ class Simulator:
             self.gps_ticks, self.comm_ticks, ap, bp, av, bv, st.ring_pos, st.ring_vel,
             st.ring_time, st.ring_head, self._n_sent, *self._sent)
         self._hear(st, silent)
-        self._merge(st, np.arange(B))
+        self._merge(st, self._all_flocks)
         if self._outage_p > 0:
             self.loops["draw"](st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
             self._outages(st, self._outage_u.reshape(B, 2, M))
