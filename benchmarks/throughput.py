@@ -1,7 +1,7 @@
 """Environment throughput, one table: ``python benchmarks/throughput.py [--quick]``.
 
 Rows (random actions unless stated; medians of ``--repeats`` runs, each case in a
-fresh process so its peak memory is its own):
+fresh process so its peak memory is its own; within a run, the median time per step):
 
 1. the PettingZoo env, one flock of 10, default scenario (noise, GPS and delay on);
 2. the SB3 VecEnv, flocks of 10, B = 1, 32, 1024;
@@ -35,15 +35,23 @@ def _peak_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+#: Warm-up steps of the batched cases (ours and the peers alike): by then every slot of
+#: our radio ring (5 decisions' worth in the default scenario) has been written once.
+STEADY = 6
+
+
 def _timed(step, n: int, warmup: int = 2) -> float:
     """Wall time of ``n`` calls of ``step``, after ``warmup`` untimed ones (the first call
-    loads the compiled loops from numba's disk cache)."""
+    loads the compiled loops from numba's disk cache): ``n`` times the median call, so a
+    stray pause of this shared machine does not count as the environment's."""
     for _ in range(warmup):
         step()
-    t0 = time.perf_counter()
+    times = []
     for _ in range(n):
+        t0 = time.perf_counter()
         step()
-    return time.perf_counter() - t0
+        times.append(time.perf_counter() - t0)
+    return n * statistics.median(times)
 
 
 def case_pettingzoo(n_steps: int) -> dict:
@@ -66,7 +74,7 @@ def case_vecenv(n_steps: int, flocks: int) -> dict:
     venv.reset()
     actions = np.random.default_rng(0).uniform(-1, 1, (8, venv.num_envs, 2))
     k = iter(range(10**9))
-    wall = _timed(lambda: venv.step(actions[next(k) % 8]), n_steps)
+    wall = _timed(lambda: venv.step(actions[next(k) % 8]), n_steps, warmup=STEADY)
     return {"agent_steps": venv.num_envs * n_steps, "sim_agent_seconds": venv.num_envs * n_steps * 0.2,
             "wall": wall}
 
@@ -150,7 +158,7 @@ def case_vmas(n_steps: int, envs: int) -> dict:
     env = vmas.make_env("flocking", num_envs=envs, device="cpu", continuous_actions=True, n_agents=10)
     env.reset()
     acts = [torch.rand(envs, 2) * 2 - 1 for _ in range(10)]
-    wall = _timed(lambda: env.step(acts), n_steps)
+    wall = _timed(lambda: env.step(acts), n_steps, warmup=STEADY)
     return {"agent_steps": 10 * envs * n_steps, "sim_agent_seconds": 10 * envs * n_steps * 0.1,
             "wall": wall}
 
@@ -168,7 +176,7 @@ CASES = {
     "pettingzoo N=10": (case_pettingzoo, dict(n_steps=2000)),
     "vecenv N=10 B=1": (case_vecenv, dict(n_steps=2000, flocks=1)),
     "vecenv N=10 B=32": (case_vecenv, dict(n_steps=300, flocks=32)),
-    "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=10, flocks=1024)),
+    "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=30, flocks=1024)),
     "scripted N=10": (case_scripted, dict(n_steps=1000, scenario="flocking")),
     "scripted N=100 (fig8)": (case_scripted, dict(n_steps=200, scenario="fig8")),
     "one env N=1,000": (case_large, dict(n_steps=20, n_agents=1000)),
@@ -176,7 +184,7 @@ CASES = {
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
     "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
     "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
-    "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=10, envs=1024)),
+    "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=30, envs=1024)),
     "peer: MPE2 simple_spread N=10": (case_mpe2, dict(n_steps=2000)),
 }
 

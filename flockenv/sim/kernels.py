@@ -251,7 +251,8 @@ def n_merges(delay, jitter, h, n_sub):
 @numba.njit(cache=True, inline="always")
 def _counting_sort(keys, n, lo, hi, count, by):
     """``by[:n]``: the indices 0..n-1 in ascending (stable) order of ``keys[:n]``, small
-    integers in [lo, hi] (``count``: scratch of at least hi + 2)."""
+    integers in [lo, hi] (``count``: scratch of at least hi + 2; on return ``count[g]``
+    is where key g's run ends in ``by``, for g in [lo, hi])."""
     for g in range(lo, hi + 2):
         count[g] = 0
     for e in range(n):
@@ -371,20 +372,17 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
             n = C
         # in the order of the merges that will take them in
         lo, hi = n_bounds, 0
-        for g in range(G):
-            ring_upto[slot, b, i, g] = 0
         for e in range(n):
             g = 0
             for f in range(n_bounds):  # (no branches: arrivals come in random order)
                 g += arrive[e] > bounds[f]
             when[e] = g
             lo, hi = min(lo, g), max(hi, g)
-            ring_upto[slot, b, i, g] += 1
-        _counting_sort(when, n, lo, hi, count, by)
+        _counting_sort(when, n, lo, hi, count, by)  # count[g]: where group g ends, lo..hi
         for q in range(n):
             ring_from[slot, b, i, q] = heard[by[q]]
-        for g in range(1, G):  # how much of the list merge k0 + g has taken in, all told
-            ring_upto[slot, b, i, g] += ring_upto[slot, b, i, g - 1]
+        for g in range(G):  # how much of the list merge k0 + g has taken in, all told
+            ring_upto[slot, b, i, g] = 0 if g < lo else (count[g] if g <= hi else n)
         ring_count[slot, b, i] = n
         ring_done[slot, b, i] = 0
         if n:
