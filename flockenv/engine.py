@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from flockenv import metrics
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout, observe
 from flockenv.rewards import reward_terms
@@ -56,31 +55,36 @@ INT_METRICS = ("n_alive", "collisions", "in_collision", "agents_in_collision", "
                "n_clusters", "largest_cluster")
 
 
-def step_metrics(sim: Simulator, st, data: StepData, exits: tuple) -> np.ndarray:
+def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.ndarray:
     """Flock metrics of one step, (B, len(STEP_METRICS)), from the true states.
 
-    ``exits`` is :func:`metrics.arena_exits` of the agents' true positions.  Lost
-    copters (faults) are left out of every metric.  The pairwise ones come from the
-    simulator's pair pass (held to the :mod:`flockenv.metrics` definitions by the tests).
+    ``outside`` (B, N) is each agent's distance outside the flight area (0 inside and for
+    lost copters, as :func:`flockenv.metrics.arena_exits` has it).  Lost copters (faults) are left
+    out of every metric.  The pairwise ones come from the simulator's pair pass (held to
+    the :mod:`flockenv.metrics` definitions by the tests).
     """
     table = np.empty((sim.B, len(STEP_METRICS)))
-    _step_table(sim.time(st), st.alive, sim.N, data.flock, _PAIR_COLUMNS, data.events,
-                st.colliding, data.pair_time, sim.cfg.physics.dt_decision, data.touched,
-                exits[0], exits[1], table)
+    _step_table(sim.time(st), st.alive, data.flock, _PAIR_COLUMNS, data.events, st.colliding,
+                data.pair_time, sim.cfg.physics.dt_decision, data.touched, outside, table)
     return table
 
 
 @numba.njit(cache=True)
-def _step_table(time, alive, N, flock, pair_columns, events, colliding, pair_time, dt, touched,
-                n_outside, max_outside, table):
+def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, dt, touched,
+                outside, table):
     """The columns of :data:`STEP_METRICS`, per flock, into ``table``."""
     B, M = colliding.shape
+    N = outside.shape[1]
     for b in range(B):
         n_alive = 0
         agents_touched = 0
+        n_outside = 0
+        max_outside = 0.0
         for i in range(N):
             n_alive += alive[b, i]
             agents_touched += touched[b, i] > 0
+            n_outside += outside[b, i] > 0.0
+            max_outside = max(max_outside, outside[b, i])
         pairs = 0
         for m in range(M):
             pairs += colliding[b, m]
@@ -92,8 +96,8 @@ def _step_table(time, alive, N, flock, pair_columns, events, colliding, pair_tim
         table[b, 5] = pairs // 2
         table[b, 6] = pair_time[b] * dt
         table[b, 7] = agents_touched
-        table[b, 10] = n_outside[b]
-        table[b, 11] = max_outside[b]
+        table[b, 10] = n_outside
+        table[b, 11] = max_outside
 
 
 def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
@@ -107,12 +111,6 @@ _PAIR_COLUMNS = np.array([_COLUMNS[k] for k in PAIR_METRICS])
 assert [_COLUMNS[k] for k in ("time", "n_alive", "collisions", "in_collision", "collision_time",
                               "agents_in_collision", "n_outside", "max_outside")] == \
     [0, 1, 4, 5, 6, 7, 10, 11]  # the columns _step_table writes by number
-
-
-def alive_mask(st, n_agents: int):
-    """(B, N) mask of the agents still flying, or None when all are (the fast path)."""
-    alive = st.alive[:, :n_agents]
-    return None if alive.all() else alive
 
 
 class EpisodeStats:
@@ -221,10 +219,10 @@ class BatchedFlock:
         st = self.state
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
         N = self.N
-        exits = metrics.arena_exits(st.pos[:, :N], self.sim.arena, alive_mask(st, N))
+        sd, _ = self.sim.arena.signed_distance(st.pos[:, :N])
         # a copter lost before this step earns nothing
-        terms, reward = reward_terms(self.sim, st, data, exits[2], data.flying[:, :N])
-        table = step_metrics(self.sim, st, data, exits)
+        terms, reward, outside = reward_terms(self.sim, st, data, sd, data.flying[:, :N])
+        table = step_metrics(self.sim, st, data, outside)
         self.steps += 1
         self.stats.add(table, reward)
         return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,

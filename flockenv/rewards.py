@@ -29,27 +29,32 @@ __all__ = ["REWARD_TERMS", "reward_terms"]
 REWARD_TERMS = ("phi", "collision", "wall", "speed", "target")
 
 
-def reward_terms(sim, st, data, outside_distance: np.ndarray, flying: np.ndarray):
-    """(terms, reward): each term of :data:`REWARD_TERMS` as a (B, N) array (already
-    weighted; 0 for an agent lost before the step, ``flying`` False) and their sum, from
-    the simulator's :class:`~flockenv.sim.core.StepData` of the step and the agents'
-    distances outside the flight area."""
+def reward_terms(sim, st, data, signed_distance: np.ndarray, flying: np.ndarray):
+    """(terms, reward, outside): each term of :data:`REWARD_TERMS` as a (B, N) array
+    (already weighted; 0 for an agent lost before the step, ``flying`` False), their sum,
+    and each agent's distance outside the flight area (0 inside, and for a lost copter:
+    :func:`flockenv.metrics.arena_exits`), from the simulator's
+    :class:`~flockenv.sim.core.StepData` of the step and the agents' signed distances to
+    the edge of the flight area (positive inside)."""
     c = sim.cfg
     w = c.reward
-    B, N = outside_distance.shape
-    out, reward = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N))
+    B, N = signed_distance.shape
+    out, reward, outside = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N)), np.empty((B, N))
     has_target = c.target.target_kind != "none"
     tp = sim.target_state(st)[0] if has_target else np.zeros((B, st.pos.shape[2]))
-    _terms(st.pos, st.vel, data.touched, data.phi_agent, outside_distance, flying, has_target,
-           tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, c.obs.obs_pos_scale,
-           c.physics.v_max, c.task.v_flock, c.target_radius, out, reward)
-    return dict(zip(REWARD_TERMS, out)), reward
+    _terms(st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance, flying,
+           has_target, tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target,
+           c.obs.obs_pos_scale, c.physics.v_max, c.task.v_flock, c.target_radius, out, reward,
+           outside)
+    return dict(zip(REWARD_TERMS, out)), reward, outside
 
 
 @numba.njit(cache=True)
-def _terms(pos, vel, touched, phi_agent, outside, flying, has_target, target, w_phi, w_collision,
-           w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out, reward):
-    """The table above, per agent, into ``out`` (terms, B, N) and ``reward`` (B, N)."""
+def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, w_phi,
+           w_collision, w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out,
+           reward, outside):
+    """The table above, per agent, into ``out`` (terms, B, N) and ``reward`` (B, N), and
+    the distance outside the flight area into ``outside`` (B, N)."""
     B, N = reward.shape
     D = pos.shape[2]
     for b in range(B):
@@ -60,6 +65,7 @@ def _terms(pos, vel, touched, phi_agent, outside, flying, has_target, target, w_
                 s2 += vel[b, i, k] * vel[b, i, k]
                 diff = pos[b, i, k] - target[b, k]
                 d2 += diff * diff
+            outside[b, i] = max(0.0, -sd[b, i]) if alive[b, i] else 0.0
             t = (w_phi * phi_agent[b, i],
                  -w_collision * touched[b, i],
                  -w_wall * outside[b, i] / pos_scale,

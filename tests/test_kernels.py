@@ -124,6 +124,32 @@ def test_engine_step_metrics_match_the_definitions_on_a_flight():
     assert seen > 0  # the check covered collision events
 
 
+def test_engine_exits_and_wall_penalty_match_the_definition_with_lost_copters():
+    """Copters outside a small arena, some lost: n_outside, max_outside and the wall term
+    are :func:`metrics.arena_exits` of the agents still flying."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    cfg = make_config("flocking", n_agents=12, arena_size=12.0, init_spacing=6.0,
+                      fault_lost_fraction=0.25, fault_lost_at=1.0)
+    core = BatchedFlock(cfg, 2)
+    core.reset([3, 4])
+    g = np.random.default_rng(1)
+    outside_seen = lost_outside = 0
+    for _ in range(20):
+        tr = core.step(g.uniform(-1, 1, (2, 12, 2)))
+        alive = core.state.alive[:, :12]
+        n, far, dist = metrics.arena_exits(core.state.pos[:, :12], core.sim.arena, alive)
+        np.testing.assert_array_equal(tr.metrics["n_outside"], n)
+        np.testing.assert_array_equal(tr.metrics["max_outside"], far)
+        flying = tr.alive | tr.terminated  # earned this step's reward
+        np.testing.assert_array_equal(tr.terms["wall"], np.where(
+            flying, -cfg.reward.w_wall * dist / cfg.obs.obs_pos_scale, 0.0))
+        outside_seen += int(n.sum())
+        lost_outside += int((~alive & ~core.sim.arena.contains(core.state.pos[:, :12])).sum())
+    assert outside_seen > 0 and lost_outside > 0  # both cases were in play
+
+
 def test_stream_normals_and_uniforms_have_their_laws():
     """The counter-based stream: normals match N(0, 1) to the tails, uniforms U(0, 1),
     and consecutive numbers are uncorrelated."""
