@@ -1,9 +1,9 @@
 """Compiled inner loops of the simulator (numba, cached on disk after the first run).
 
 :func:`substeps` flies every flock through one decision interval: the velocity
-controller at every physics step, the GPS fixes and the radio broadcasts at their
-ticks.  :func:`broadcast` is the one broadcast both :func:`substeps` and a reset
-use; :func:`merge` moves arrived broadcasts into each receiver's message table;
+controller at every physics step, the GPS fixes and, at the radio's ticks, the
+broadcasts (:func:`send` for a reset's first one); :func:`hear` works out who heard
+each; :func:`merge` moves arrived broadcasts into each receiver's message table;
 :func:`pair_pass` does everything pairwise; :func:`neighbor_slots` fills the
 observations.  The arithmetic is the model of :mod:`flockenv.sim.core`, written out
 per copter.  Random numbers come from each flock's own counter-based stream.
@@ -12,9 +12,10 @@ Message storage grows with neighbours, not with N squared: a broadcast keeps, pe
 receiver, the list of senders it heard (at most ``C``, the nearest), and each receiver
 keeps the latest message of at most ``C`` senders (the most recently heard).  With
 ``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is exactly "every receiver
-keeps the newest message of every sender".  Neighbour
-searches use a cell list from ``grid_from`` copters on (:data:`GRID_MIN` in the
-simulator) and all pairs below; both find the same pairs.
+keeps the newest message of every sender".  Neighbour searches use a cell list from
+``grid_from`` copters on (:data:`GRID_MIN` in the simulator) and all pairs below; both
+find the same pairs.  The loops run across cores for large batches, flock by flock, and
+for large flocks in parts of their copters (:func:`for_batch`).
 """
 
 from __future__ import annotations
