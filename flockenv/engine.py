@@ -228,4 +228,4 @@ class BatchedFlock:
         return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,
                           agent_collisions=data.touched[:, :N],
                           truncated=self.steps >= self.cfg.n_steps,
-                          terminated=data.newly_lost[:, :N], alive=st.alive[:, :N].copy())
+                          terminated=data.newly_lost[:, :N].copy(), alive=st.alive[:, :N].copy())
