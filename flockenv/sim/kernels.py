@@ -232,8 +232,9 @@ def _order_by(keys, ids, n, by):
 
 @numba.njit(cache=True, inline="always")
 def _merge_index(a, h, n_sub, tol):
-    """The first decision k whose merge (at time ``k n_sub h``, plus ``tol``) takes in an
-    arrival at ``a``: the same float comparison as :func:`merge`'s."""
+    """The first decision k whose merge takes in an arrival at ``a``: the first with
+    ``a <= k n_sub h + tol``, in the float arithmetic of the simulator's clock
+    (``tick * h``)."""
     k = max(int(math.ceil((a - tol) / (n_sub * h))), 0)
     while k > 0 and a <= float((k - 1) * n_sub) * h + tol:
         k -= 1
@@ -245,7 +246,7 @@ def _merge_index(a, h, n_sub, tol):
 @numba.njit(cache=True)
 def n_merges(delay, jitter, h, n_sub):
     """How many decisions' merges the arrivals of one broadcast can spread over, at most
-    (plus slack): the size of the scratch :func:`broadcast` groups them in."""
+    (plus slack): the size of the groups :func:`hear` sorts them into (``ring_upto``)."""
     return int(math.ceil((delay + jitter) / (n_sub * h))) + 5
 
 
@@ -299,14 +300,14 @@ def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel
 
 
 @numba.njit(cache=True)
-def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
+def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
           jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
           ring_from, ring_count, ring_done, ring_upto, work_i, work_f):
     """Receivers ``i0 .. i1 - 1`` of flock ``b`` hear the broadcast of ring ``slot`` (sent
     at time ``t`` from true positions ``x``, carrying fixes of time ``fix_t``): their lists
-    of senders heard, grouped by the merge that takes each in.  Returns (k0, first, last):
-    the merge index of ``t`` and the first and last merge that take anything in (-1: none).
-    See :func:`hear`."""
+    of senders heard, grouped by the merge that takes each in, counted from decision ``k0``
+    (the first whose merge can, :func:`_merge_index` of ``t``).  Returns the first and last
+    decision whose merge takes anything in (last -1: none).  See :func:`hear`."""
     M, D = x.shape
     C = ring_from.shape[3]
     pcell, dims, start, order, xs, oks = grid
@@ -314,7 +315,6 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
                                               work_i[4], work_i[5])
     dist, arrive, bounds = work_f[0], work_f[1], work_f[2]
     # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
-    k0 = _merge_index(t, h, n_sub, tol)
     n_bounds = _merge_index(max(fix_t + delay + jitter, t), h, n_sub, tol) - k0 + 1
     if n_bounds + 2 > min(len(bounds), ring_upto.shape[3]):  # (never: n_merges leaves room)
         raise ValueError("hear: scratch too small for the arrival spread")
@@ -388,7 +388,7 @@ def _hear(b, i0, i1, t, x, fix_t, k_b, base, slot, outage_until, silent, comm_ra
         ring_done[slot, b, i] = 0
         if n:
             first, last = min(first, k0 + lo), max(last, k0 + hi)
-    return k0, first, last
+    return first, last
 
 
 @numba.njit(cache=True)
@@ -434,30 +434,30 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
             x = sent_x[e, b]
             grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
-            ring_k0[slot, b], ring_first[slot, b], ring_last[slot, b] = _hear(
-                b, 0, M, sent_t[e, b], x, ring_time[slot, b], key[b], sent_base[e, b], slot,
-                outage_until, silent, comm_range, delay, jitter, packet_loss, loss_distance,
-                loss_exponent, h, n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done,
-                ring_upto, works_i[q], works_f[q])
+            ring_k0[slot, b] = _merge_index(sent_t[e, b], h, n_sub, tol)
+            ring_first[slot, b], ring_last[slot, b] = _hear(
+                b, 0, M, sent_t[e, b], ring_k0[slot, b], x, ring_time[slot, b], key[b],
+                sent_base[e, b], slot, outage_until, silent, comm_range, delay, jitter,
+                packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
+                ring_from, ring_count, ring_done, ring_upto, works_i[q], works_f[q])
         return
     works_i, works_f = np.empty((split, 6, W), np.int64), np.empty((split, 3, W))
-    k0s, firsts, lasts = (np.empty(split, np.int64), np.empty(split, np.int64),
-                          np.empty(split, np.int64))
+    firsts, lasts = np.empty(split, np.int64), np.empty(split, np.int64)
     for b in range(B):
         for e in range(n_sent[b]):
             slot = sent_slot[e, b]
             x = sent_x[e, b]
             grid = _cell_list(x, comm_range / CELLS, _able(b, sent_t[e, b], silent, outage_until)) \
                 if grid_on else no_grid
+            ring_k0[slot, b] = _merge_index(sent_t[e, b], h, n_sub, tol)
             for part in numba.prange(split):
-                k0s[part], firsts[part], lasts[part] = _hear(
-                    b, part * M // split, (part + 1) * M // split, sent_t[e, b], x,
+                firsts[part], lasts[part] = _hear(
+                    b, part * M // split, (part + 1) * M // split, sent_t[e, b], ring_k0[slot, b], x,
                     ring_time[slot, b], key[b], sent_base[e, b], slot, outage_until, silent,
                     comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h,
                     n_sub, tol, grid_on, grid, ring_from, ring_count, ring_done, ring_upto,
                     works_i[part], works_f[part])
-            ring_k0[slot, b], ring_first[slot, b], ring_last[slot, b] = (k0s[0], firsts.min(),
-                                                                         lasts.max())
+            ring_first[slot, b], ring_last[slot, b] = firsts.min(), lasts.max()
 
 
 def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
@@ -866,7 +866,7 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
     counts, parents, sizes = (np.empty((B, N), np.int64), np.empty((B, N), np.int64),
                               np.empty((B, N), np.int64))
     # the runs of the cell list each copter's neighbours lie in
-    cands, targets = np.empty((B * P, RUNS), np.int64), np.empty((B * P, RUNS), np.int64)
+    run_lo, run_hi = np.empty((B * P, RUNS), np.int64), np.empty((B * P, RUNS), np.int64)
     sums = np.zeros((B, P, 4))
     no_grid = _no_cells(D)
     if P == 1:
@@ -876,7 +876,7 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
                 no_grid)
             _pair_init(M, N, touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b])
             _pair_rows(b, 0, M, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive,
-                       agents, phi_radius, link_radius, us[b], grid_on, grid, cands[b], targets[b],
+                       agents, phi_radius, link_radius, us[b], grid_on, grid, run_lo[b], run_hi[b],
                        touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b],
                        sums[b, 0])
             _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums[b, 0],
@@ -893,8 +893,7 @@ def pair_pass(x0, x, v, n_agents, r_collision, counted_fly, counted_alive, agent
                        p_count[part], p_parent[part])
             _pair_rows(b, part * M // P, (part + 1) * M // P, x0, x, N, r_collision, seg_reach,
                        counted_fly, counted_alive, agents, phi_radius, link_radius, us[b], grid_on,
-                       grid,
-                       cands[part], targets[part], p_touched[part], p_colliding[part],
+                       grid, run_lo[part], run_hi[part], p_touched[part], p_colliding[part],
                        p_nn[part], p_phi[part], p_count[part], p_parent[part], sums[b, part])
         _pair_init(M, N, touched[b], colliding[b], nns[b], phi_agent[b], counts[b], parents[b])
         parent = parents[b]
