@@ -355,3 +355,40 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     assert merge(15) == {1: 1.0, 3: 0.8}
     assert ring_done[0, 0, 0] == 2 and ring_last[0, 0] == -1
     assert msg_count[0, 0] == 2
+
+
+@pytest.mark.parametrize("k_slots", [1, 3, 6, 12])
+def test_neighbor_slots_order_by_distance_then_sender(k_slots):
+    """Slots hold the shown messages (senders that are agents, younger than the timeout)
+    nearest first, equally near ones by sender; few messages are ranked, many are put in
+    order one by one, and both give this order.  Positions on a grid make ties common."""
+    g = np.random.default_rng(k_slots)
+    B, N, M, C, D = 3, 14, 15, 14, 2
+    msg_count = g.integers(0, C + 1, (B, M)).astype(np.int32)
+    msg_from = np.stack([np.stack([g.permutation(M)[:C] for _ in range(M)]) for _ in range(B)])
+    msg_from = msg_from.astype(np.int32)
+    msg_pos = g.integers(-3, 4, (B, M, C, D)).astype(float)
+    msg_vel = g.normal(0, 1, (B, M, C, D))
+    msg_time = g.uniform(0, 2, (B, M, C))
+    own_p, own_v = g.integers(-1, 2, (B, M, D)).astype(float), g.normal(0, 1, (B, M, D))
+    t, timeout = np.full(B, 2.0), 1.5
+    width = k_slots * (2 * D + 2)
+    for split in (1, 2):
+        out = np.zeros((B, N, width), np.float32)
+        kernels.neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, own_v,
+                               t, timeout, N, k_slots, 2.0, 3.0, 4.0, 0, k_slots * D,
+                               2 * k_slots * D, k_slots * (2 * D + 1), split)
+        ref = np.zeros_like(out)
+        for b in range(B):
+            for i in range(N):
+                shown = [e for e in range(msg_count[b, i])
+                         if msg_from[b, i, e] < N and msg_time[b, i, e] > t[b] - timeout]
+                d = [np.sqrt(((msg_pos[b, i, e] - own_p[b, i]) ** 2).sum()) for e in shown]
+                order = sorted(range(len(shown)), key=lambda q: (d[q], msg_from[b, i, shown[q]]))
+                for s, q in enumerate(order[:k_slots]):
+                    e = shown[q]
+                    ref[b, i, s * D:(s + 1) * D] = (msg_pos[b, i, e] - own_p[b, i]) / 2.0
+                    ref[b, i, (k_slots + s) * D:(k_slots + s + 1) * D] = (msg_vel[b, i, e] - own_v[b, i]) / 3.0
+                    ref[b, i, 2 * k_slots * D + s] = (t[b] - msg_time[b, i, e]) / 4.0
+                    ref[b, i, k_slots * (2 * D + 1) + s] = 1.0
+        np.testing.assert_array_equal(out, ref)

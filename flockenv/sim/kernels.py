@@ -42,7 +42,7 @@ _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _word(key, n):
     """The n-th 64-bit word of stream ``key``: SplitMix64 (Steele, Lea and Flood 2014),
     a counter-based generator, so any word of a flock's stream is a pure function of
@@ -53,7 +53,7 @@ def _word(key, n):
     return z ^ (z >> np.uint64(31))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _unit_float(w):
     """A word as a double in [0, 1)."""
     return (w >> np.uint64(11)) * (1.0 / 9007199254740992.0)
@@ -83,7 +83,7 @@ _ZIG_R = 3.6541528853610088
 _ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _normal(key, c):
     """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
     One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
@@ -130,7 +130,7 @@ def draw(key, counter, normal, uniform):
         counter[b] = c + np.uint64(n_uniform)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _cell_list(x, cell, able):
     """The points ``x`` (n, D) sorted into a dense grid of cubes of side at least ``cell``
     (never more cubes than about 2 n: a flock spread thin gets larger ones, which only adds
@@ -179,13 +179,13 @@ def _cell_list(x, cell, able):
     return pcell, dims, start, order, xs, oks
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _no_cells(D):
     return (np.zeros((0, D), np.int64), np.zeros(D, np.int64), np.zeros(1, np.int64),
             np.zeros(0, np.int64), np.zeros((0, D)), np.zeros(0, np.bool_))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
     """The runs of ``order`` (see :func:`_cell_list`) holding the cubes within
     :data:`CELLS` cubes of point i's along every axis (its own included): rows along the
@@ -213,7 +213,7 @@ def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
     return n_runs
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _order_by(keys, ids, n, by):
     """``by[:n]`` = the indices 0..n-1 in ascending order of ``(keys, ids)`` (``ids``
     distinct); an insertion sort for short lists (no allocation), merge sorts for long ones."""
@@ -230,7 +230,7 @@ def _order_by(keys, ids, n, by):
         by[e] = q
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _merge_index(a, h, n_sub, tol):
     """The first decision k whose merge takes in an arrival at ``a``: the first with
     ``a <= k n_sub h + tol``, in the float arithmetic of the simulator's clock
@@ -243,14 +243,14 @@ def _merge_index(a, h, n_sub, tol):
     return k
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def n_merges(delay, jitter, h, n_sub):
     """How many decisions' merges the arrivals of one broadcast can spread over, at most
     (plus slack): the size of the groups :func:`hear` sorts them into (``ring_upto``)."""
     return int(math.ceil((delay + jitter) / (n_sub * h))) + 5
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _counting_sort(keys, n, lo, hi, count, by):
     """``by[:n]``: the indices 0..n-1 in ascending (stable) order of ``keys[:n]``, small
     integers in [lo, hi] (``count``: scratch of at least hi + 2; on return ``count[g]``
@@ -266,7 +266,7 @@ def _counting_sort(keys, n, lo, hi, count, by):
         count[keys[e]] += 1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time,
           ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
@@ -288,7 +288,7 @@ def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_
     return c + np.uint64(2 * M * M)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel, ring_time,
          ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """:func:`_send` for each of ``flocks`` (a reset's first broadcast)."""
@@ -299,7 +299,7 @@ def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel
                            sent_slot)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
           jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
           ring_from, ring_count, ring_done, ring_upto, work_i, work_f):
@@ -391,7 +391,7 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
     return first, last
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _able(b, t, silent, outage_until):
     """(M,) bool: the copters of flock ``b`` whose radio sends at time ``t``."""
     M = silent.shape[1]
@@ -471,7 +471,6 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
     stream ``key[b]``, from word ``counter[b]`` on, each broadcast taking a block."""
     B, M, D = pos.shape
     accs = np.empty((B, D))
-    a_max2 = a_max * a_max * (1.0 - 1e-12)  # below it the cap cannot bind
     for b in numba.prange(B):
         acc = accs[b]
         k_b = key[b]
@@ -485,7 +484,8 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                 for k in range(D):
                     acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
-                scale = 1.0 if a2 < a_max2 else min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
+                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
                 for k in range(D):
                     z, c = _normal(k_b, c)
                     vel[b, m, k] += acc[k] * scale * h + noise_scale * z
@@ -509,7 +509,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
         counter[b] = c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upto, ring_pos,
                 ring_vel, ring_time, ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time):
     """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b`` at decision ``k_now``, from
@@ -613,7 +613,7 @@ def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos,
                 ring_last[s, b] = -1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _segment(x0, x1, b, i, j, r2):
     """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
     than r, inside at the start, inside at the end); see metrics.segment_collisions."""
@@ -650,7 +650,7 @@ def _segment(x0, x1, b, i, j, r2):
     return frac, inside0, inside1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _root(parent, i):
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -658,7 +658,7 @@ def _root(parent, i):
     return i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, grid_from, u,
                 no_grid):
     """The per-flock part of :func:`pair_pass` before the pairs: unit velocities ``u``,
@@ -705,7 +705,7 @@ def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, gr
     return grid_on, grid, reach, r_collision + 2.0 * disp, n_alive, speed_sum, pair_sum
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pair_init(M, N, touched, colliding, nn, phi, count, parent):
     for m in range(M):
         touched[m] = 0
@@ -717,7 +717,7 @@ def _pair_init(M, N, touched, colliding, nn, phi, count, parent):
         parent[i] = i
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _squared(r):
     """``r`` squared, less and more a margin: distances whose square falls between are
     compared by their root, so ``d2 < lo or (d2 < hi and sqrt(d2) < r)`` is ``d < r``."""
@@ -725,13 +725,13 @@ def _squared(r):
     return r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _closer(d2, r, r2):
     """``sqrt(d2) < r``, mostly without the root (``r2``: :func:`_squared` of r)."""
     return d2 < r2[0] or (d2 < r2[1] and math.sqrt(d2) < r)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive, agents,
                phi_radius, link_radius, u, grid_on, grid, run_lo, run_hi, touched, colliding, nn2,
                phi, count, parent, sums):
@@ -797,7 +797,7 @@ def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted
     sums[3] += local_n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums, nn, count,
                  parent, size, events, fraction, phi_agent, out):
     """The per-flock part of :func:`pair_pass` after the pairs."""
@@ -930,34 +930,46 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
     B = out.shape[0]
     N, K, D = n_agents, k_slots, own_p.shape[2]
     C = msg_from.shape[2]
-    dists, orders = np.empty((B * split, C)), np.empty((B * split, C), np.int64)
+    dists, orders = np.empty((B * split, 2, C)), np.empty((B * split, 2, C), np.int64)
     for q in numba.prange(B * split):
         b, part = q // split, q % split
-        dist, order = dists[q], orders[q]
+        dist, near, order, shown = dists[q, 0], dists[q, 1], orders[q, 0], orders[q, 1]
         oldest = t[b] - timeout
         for i in range(part * N // split, (part + 1) * N // split):
             n = 0
-            for e in range(msg_count[b, i]):
+            for e in range(msg_count[b, i]):  # the messages to show, and their distances
                 if msg_from[b, i, e] >= N or msg_time[b, i, e] <= oldest:
                     continue
                 d2 = 0.0
                 for k in range(D):
                     diff = msg_pos[b, i, e, k] - own_p[b, i, k]
                     d2 += diff * diff
-                d = math.sqrt(d2)
-                # insertion into the sorted prefix (equal distances: the lower sender first)
-                j = msg_from[b, i, e]
-                p = min(n, K)
-                while p > 0 and (dist[p - 1] > d or (
-                        dist[p - 1] == d and msg_from[b, i, order[p - 1]] > j)):
-                    if p < K:
-                        dist[p] = dist[p - 1]
-                        order[p] = order[p - 1]
-                    p -= 1
-                if p < K:
-                    dist[p] = d
-                    order[p] = e
+                dist[n] = math.sqrt(d2)
+                shown[n] = e
                 n += 1
+            # nearest first (equally near: the lower sender first)
+            if n <= 2 * K:  # few: each one's rank, counted with no branches to mispredict
+                for f in range(n):
+                    d, j = dist[f], msg_from[b, i, shown[f]]
+                    rank = 0
+                    for r in range(n):
+                        rank += (dist[r] < d) | ((dist[r] == d) & (msg_from[b, i, shown[r]] < j))
+                    if rank < K:
+                        order[rank] = shown[f]
+            else:  # many: insertion into the sorted first K
+                for f in range(n):
+                    d, e = dist[f], shown[f]
+                    j = msg_from[b, i, e]
+                    p = min(f, K)
+                    while p > 0 and (near[p - 1] > d or (
+                            near[p - 1] == d and msg_from[b, i, order[p - 1]] > j)):
+                        if p < K:
+                            near[p] = near[p - 1]
+                            order[p] = order[p - 1]
+                        p -= 1
+                    if p < K:
+                        near[p] = d
+                        order[p] = e
             for s in range(min(n, K)):
                 e = order[s]
                 for k in range(D):
@@ -967,7 +979,7 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                 out[b, i, off_mask + s] = 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scale_rows(v, limit, divide, out):
     D = v.shape[1]
     for r in range(v.shape[0]):
@@ -1001,7 +1013,7 @@ def within_unit(a: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def leader_messages(msg_from, msg_count, msg_pos, msg_vel, msg_time, leader, n_agents):
     """(B, N, D) position and velocity, and (B, N) time, of each agent's latest message
     from copter ``leader`` (time -inf: none)."""
@@ -1029,10 +1041,10 @@ def _parallel(f):
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
                            f.__closure__)
     g.__qualname__ = g.__name__
-    return numba.njit(cache=True, parallel=True)(g)
+    return numba.njit(cache=True, error_model="numpy", parallel=True)(g)
 
 
-_LOOPS = {f.__name__: (numba.njit(cache=True)(f), _parallel(f))
+_LOOPS = {f.__name__: (numba.njit(cache=True, error_model="numpy")(f), _parallel(f))
           for f in (draw, substeps, hear, merge, pair_pass, neighbor_slots)}
 draw, substeps, hear, merge, pair_pass, neighbor_slots = (
     _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "pair_pass", "neighbor_slots"))
