@@ -251,22 +251,6 @@ def n_merges(delay, jitter, h, n_sub):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _counting_sort(keys, n, lo, hi, count, by):
-    """``by[:n]``: the indices 0..n-1 in ascending (stable) order of ``keys[:n]``, small
-    integers in [lo, hi] (``count``: scratch of at least hi + 2; on return ``count[g]``
-    is where key g's run ends in ``by``, for g in [lo, hi])."""
-    for g in range(lo, hi + 2):
-        count[g] = 0
-    for e in range(n):
-        count[keys[e] + 1] += 1
-    for g in range(lo, hi + 1):
-        count[g + 1] += count[g]
-    for e in range(n):
-        by[count[keys[e]]] = e
-        count[keys[e]] += 1
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
 def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time,
           ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
@@ -311,8 +295,7 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
     M, D = x.shape
     C = ring_from.shape[3]
     pcell, dims, start, order, xs, oks = grid
-    run_lo, heard, run_hi, by, when, count = (work_i[0], work_i[1], work_i[2], work_i[3],
-                                              work_i[4], work_i[5])
+    run_lo, heard, run_hi, by, when = work_i[0], work_i[1], work_i[2], work_i[3], work_i[4]
     dist, arrive, bounds = work_f[0], work_f[1], work_f[2]
     # the merges (at decisions k0, k0 + 1, ...) that will take the arrivals in
     n_bounds = _merge_index(max(fix_t + delay + jitter, t), h, n_sub, tol) - k0 + 1
@@ -371,7 +354,7 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
             near = by[:C].copy()
             heard[:C], arrive[:C] = heard[near], arrive[near]
             n = C
-        # in the order of the merges that will take them in
+        # in the order of the merges that will take them in (group g: merge k0 + g)
         lo, hi = n_bounds, 0
         for e in range(n):
             g = 0
@@ -379,11 +362,18 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
                 g += arrive[e] > bounds[f]
             when[e] = g
             lo, hi = min(lo, g), max(hi, g)
-        _counting_sort(when, n, lo, hi, count, by)  # count[g]: where group g ends, lo..hi
+        for g in range(min(lo, G)):  # ring_upto: how much merge k0 + g has taken in, all told
+            ring_upto[slot, b, i, g] = 0
+        q = 0
+        for g in range(lo, hi + 1):  # a stable sweep a group, again with no branches
+            for e in range(n):
+                by[q] = heard[e]
+                q += when[e] == g
+            ring_upto[slot, b, i, g] = q
+        for g in range(max(hi + 1, lo), G):
+            ring_upto[slot, b, i, g] = n
         for q in range(n):
-            ring_from[slot, b, i, q] = heard[by[q]]
-        for g in range(G):  # how much of the list merge k0 + g has taken in, all told
-            ring_upto[slot, b, i, g] = 0 if g < lo else (count[g] if g <= hi else n)
+            ring_from[slot, b, i, q] = by[q]
         ring_count[slot, b, i] = n
         ring_done[slot, b, i] = 0
         if n:
@@ -425,7 +415,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
     grid_on = M >= grid_from and comm_range < np.inf
     no_grid = _no_cells(D)
     if split == 1:  # a broadcast an item
-        works_i, works_f = np.empty((E * B, 6, W), np.int64), np.empty((E * B, 3, W))
+        works_i, works_f = np.empty((E * B, 5, W), np.int64), np.empty((E * B, 3, W))
         for q in numba.prange(E * B):
             b, e = q // E, q % E
             if e >= n_sent[b]:
@@ -441,7 +431,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
                 packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
                 ring_from, ring_count, ring_done, ring_upto, works_i[q], works_f[q])
         return
-    works_i, works_f = np.empty((split, 6, W), np.int64), np.empty((split, 3, W))
+    works_i, works_f = np.empty((split, 5, W), np.int64), np.empty((split, 3, W))
     firsts, lasts = np.empty(split, np.int64), np.empty(split, np.int64)
     for b in range(B):
         for e in range(n_sent[b]):
