@@ -763,10 +763,8 @@ def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted
                     colliding[j] += 1
                 if j >= N or not (agents[b, i] and agents[b, j]):
                     continue
-                if d2 < nn2[i]:
-                    nn2[i] = d2
-                if d2 < nn2[j]:
-                    nn2[j] = d2
+                nn2[i] = min(nn2[i], d2)
+                nn2[j] = min(nn2[j], d2)
                 if _closer(d2, phi_radius, phi2):
                     dot = 0.0
                     for k in range(D):
