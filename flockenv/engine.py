@@ -69,7 +69,7 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.
     return table
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, dt, touched,
                 outside, table):
     """The columns of :data:`STEP_METRICS`, per flock, into ``table``."""
@@ -163,7 +163,7 @@ class EpisodeStats:
         return s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_outside):
     """:meth:`EpisodeStats.add`: the running sums, per flock (column 1 is n_alive)."""
     B, K = table.shape

@@ -102,7 +102,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     return _without_lost(out, st, N)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _own_fields(out, own_p, own_v, has_target, target, target_v, has_wall, sd, vec, pos_scale,
                 vel_scale, off_v, off_target, off_target_v, off_wall, off_wall_d):
     """The agent's own fields (the table above) of every observation, into ``out``:

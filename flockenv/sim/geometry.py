@@ -337,7 +337,7 @@ class Arena:
         return ~self.outside(p)[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _wall_kernel(p, shape, center, size, inner, sd, vec):
     """Arena.wall for points ``p`` (n, D), shape index into ARENA_SHAPES (not "none").
 
