@@ -466,6 +466,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
         k_b = key[b]
         c = counter[b]
         n_sent[b] = 0
+        to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
         for s in range(n_sub):
             for m in range(M):
                 if not flying[b, m]:  # a lost copter has landed
@@ -482,7 +483,10 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                     pos[b, m, k] += vel[b, m, k] * h
             tick[b] += 1
             t = tick[b] * h
-            if tick[b] % gps_ticks == 0:
+            to_gps -= 1
+            to_comm -= 1
+            if to_gps == 0:  # (counted down: no division a physics step)
+                to_gps = gps_ticks
                 for m in range(M):
                     for k in range(D):
                         z, c = _normal(k_b, c)
@@ -493,7 +497,8 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                             fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
                             fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
                 fix_time[b] = t
-            if tick[b] % comm_ticks == 0:
+            if to_comm == 0:
+                to_comm = comm_ticks
                 c = _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel,
                           ring_time, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot)
         counter[b] = c
