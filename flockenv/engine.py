@@ -11,13 +11,13 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout, observe
 from flockenv.rewards import reward_terms
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
+from flockenv.sim.kernels import jit
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS"]
 
@@ -69,7 +69,7 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.
     return table
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, dt, touched,
                 outside, table):
     """The columns of :data:`STEP_METRICS`, per flock, into ``table``."""
@@ -163,7 +163,7 @@ class EpisodeStats:
         return s
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_outside):
     """:meth:`EpisodeStats.add`: the running sums, per flock (column 1 is n_alive)."""
     B, K = table.shape

@@ -29,7 +29,6 @@ are stored field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from flockenv.config import FlockConfig
@@ -102,7 +101,7 @@ def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
     return _without_lost(out, st, N)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@kernels.jit
 def _own_fields(out, own_p, own_v, has_target, target, target_v, has_wall, sd, vec, pos_scale,
                 vel_scale, off_v, off_target, off_target_v, off_wall, off_wall_d):
     """The agent's own fields (the table above) of every observation, into ``out``:

@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from flockenv.sim.kernels import jit
 
 __all__ = ["REWARD_TERMS", "reward_terms"]
 
@@ -49,7 +50,7 @@ def reward_terms(sim, st, data, signed_distance: np.ndarray, flying: np.ndarray)
     return dict(zip(REWARD_TERMS, out)), reward, outside
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, w_phi,
            w_collision, w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out,
            reward, outside):

@@ -386,9 +386,9 @@ def test_neighbor_slots_order_by_distance_then_sender(k_slots):
                 d = [np.sqrt(((msg_pos[b, i, e] - own_p[b, i]) ** 2).sum()) for e in shown]
                 order = sorted(range(len(shown)), key=lambda q: (d[q], msg_from[b, i, shown[q]]))
                 for s, q in enumerate(order[:k_slots]):
-                    e = shown[q]
+                    e, vel = shown[q], (k_slots + s) * D
                     ref[b, i, s * D:(s + 1) * D] = (msg_pos[b, i, e] - own_p[b, i]) / 2.0
-                    ref[b, i, (k_slots + s) * D:(k_slots + s + 1) * D] = (msg_vel[b, i, e] - own_v[b, i]) / 3.0
+                    ref[b, i, vel:vel + D] = (msg_vel[b, i, e] - own_v[b, i]) / 3.0
                     ref[b, i, 2 * k_slots * D + s] = (t[b] - msg_time[b, i, e]) / 4.0
                     ref[b, i, k_slots * (2 * D + 1) + s] = 1.0
         np.testing.assert_array_equal(out, ref)

@@ -37,8 +37,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from flockenv.sim.kernels import jit
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
 
@@ -337,7 +338,7 @@ class Arena:
         return ~self.outside(p)[0]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _wall_kernel(p, shape, center, size, inner, sd, vec):
     """Arena.wall for points ``p`` (n, D), shape index into ARENA_SHAPES (not "none").
 

@@ -20,6 +20,7 @@ for large flocks in parts of their copters (:func:`for_batch`).
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 
@@ -27,7 +28,12 @@ import numba
 import numpy as np
 
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
-           "leader_messages", "clip_norm", "within_unit", "for_batch", "GRID_MIN", "SPLIT_MIN"]
+           "leader_messages", "clip_norm", "within_unit", "for_batch", "jit", "GRID_MIN", "SPLIT_MIN"]
+
+#: How every loop of the package is compiled: cached on disk, and with numpy's error model
+#: (no test for a zero divisor at each division: the loops never divide by zero, and the
+#: tests cost the merge a fifth of its time).
+jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 
 #: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128
@@ -42,7 +48,7 @@ _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _word(key, n):
     """The n-th 64-bit word of stream ``key``: SplitMix64 (Steele, Lea and Flood 2014),
     a counter-based generator, so any word of a flock's stream is a pure function of
@@ -53,7 +59,7 @@ def _word(key, n):
     return z ^ (z >> np.uint64(31))
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _unit_float(w):
     """A word as a double in [0, 1)."""
     return (w >> np.uint64(11)) * (1.0 / 9007199254740992.0)
@@ -83,7 +89,7 @@ _ZIG_R = 3.6541528853610088
 _ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _normal(key, c):
     """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
     One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
@@ -130,7 +136,7 @@ def draw(key, counter, normal, uniform):
         counter[b] = c + np.uint64(n_uniform)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _cell_list(x, cell, able):
     """The points ``x`` (n, D) sorted into a dense grid of cubes of side at least ``cell``
     (never more cubes than about 2 n: a flock spread thin gets larger ones, which only adds
@@ -179,13 +185,13 @@ def _cell_list(x, cell, able):
     return pcell, dims, start, order, xs, oks
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _no_cells(D):
     return (np.zeros((0, D), np.int64), np.zeros(D, np.int64), np.zeros(1, np.int64),
             np.zeros(0, np.int64), np.zeros((0, D)), np.zeros(0, np.bool_))
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
     """The runs of ``order`` (see :func:`_cell_list`) holding the cubes within
     :data:`CELLS` cubes of point i's along every axis (its own included): rows along the
@@ -213,7 +219,7 @@ def _cell_runs(i, pcell, dims, start, run_lo, run_hi):
     return n_runs
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _order_by(keys, ids, n, by):
     """``by[:n]`` = the indices 0..n-1 in ascending order of ``(keys, ids)`` (``ids``
     distinct); an insertion sort for short lists (no allocation), merge sorts for long ones."""
@@ -230,7 +236,7 @@ def _order_by(keys, ids, n, by):
         by[e] = q
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _merge_index(a, h, n_sub, tol):
     """The first decision k whose merge takes in an arrival at ``a``: the first with
     ``a <= k n_sub h + tol``, in the float arithmetic of the simulator's clock
@@ -243,14 +249,14 @@ def _merge_index(a, h, n_sub, tol):
     return k
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def n_merges(delay, jitter, h, n_sub):
     """How many decisions' merges the arrivals of one broadcast can spread over, at most
     (plus slack): the size of the groups :func:`hear` sorts them into (``ring_upto``)."""
     return int(math.ceil((delay + jitter) / (n_sub * h))) + 5
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time,
           ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
@@ -272,7 +278,7 @@ def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_
     return c + np.uint64(2 * M * M)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel, ring_time,
          ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """:func:`_send` for each of ``flocks`` (a reset's first broadcast)."""
@@ -283,7 +289,7 @@ def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel
                            sent_slot)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
           jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
           ring_from, ring_count, ring_done, ring_upto, work_i, work_f):
@@ -381,7 +387,7 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
     return first, last
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _able(b, t, silent, outage_until):
     """(M,) bool: the copters of flock ``b`` whose radio sends at time ``t``."""
     M = silent.shape[1]
@@ -504,7 +510,7 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
         counter[b] = c
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upto, ring_pos,
                 ring_vel, ring_time, ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time):
     """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b`` at decision ``k_now``, from
@@ -608,7 +614,7 @@ def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos,
                 ring_last[s, b] = -1
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _segment(x0, x1, b, i, j, r2):
     """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
     than r, inside at the start, inside at the end); see metrics.segment_collisions."""
@@ -645,7 +651,7 @@ def _segment(x0, x1, b, i, j, r2):
     return frac, inside0, inside1
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _root(parent, i):
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -653,7 +659,7 @@ def _root(parent, i):
     return i
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, grid_from, u,
                 no_grid):
     """The per-flock part of :func:`pair_pass` before the pairs: unit velocities ``u``,
@@ -700,7 +706,7 @@ def _pair_setup(b, x0, x, v, N, r_collision, agents, phi_radius, link_radius, gr
     return grid_on, grid, reach, r_collision + 2.0 * disp, n_alive, speed_sum, pair_sum
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _pair_init(M, N, touched, colliding, nn, phi, count, parent):
     for m in range(M):
         touched[m] = 0
@@ -712,7 +718,7 @@ def _pair_init(M, N, touched, colliding, nn, phi, count, parent):
         parent[i] = i
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _squared(r):
     """``r`` squared, less and more a margin: distances whose square falls between are
     compared by their root, so ``d2 < lo or (d2 < hi and sqrt(d2) < r)`` is ``d < r``."""
@@ -720,13 +726,13 @@ def _squared(r):
     return r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always")
 def _closer(d2, r, r2):
     """``sqrt(d2) < r``, mostly without the root (``r2``: :func:`_squared` of r)."""
     return d2 < r2[0] or (d2 < r2[1] and math.sqrt(d2) < r)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted_alive, agents,
                phi_radius, link_radius, u, grid_on, grid, run_lo, run_hi, touched, colliding, nn2,
                phi, count, parent, sums):
@@ -790,7 +796,7 @@ def _pair_rows(b, i0, i1, x0, x, N, r_collision, seg_reach, counted_fly, counted
     sums[3] += local_n
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _pair_finish(b, x, N, agents, grid_on, reach, n_alive, speed_sum, pair_sum, sums, nn, count,
                  parent, size, events, fraction, phi_agent, out):
     """The per-flock part of :func:`pair_pass` after the pairs."""
@@ -972,7 +978,7 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                 out[b, i, off_mask + s] = 1.0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def _scale_rows(v, limit, divide, out):
     D = v.shape[1]
     for r in range(v.shape[0]):
@@ -1006,7 +1012,7 @@ def within_unit(a: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit
 def leader_messages(msg_from, msg_count, msg_pos, msg_vel, msg_time, leader, n_agents):
     """(B, N, D) position and velocity, and (B, N) time, of each agent's latest message
     from copter ``leader`` (time -inf: none)."""
@@ -1034,10 +1040,10 @@ def _parallel(f):
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
                            f.__closure__)
     g.__qualname__ = g.__name__
-    return numba.njit(cache=True, error_model="numpy", parallel=True)(g)
+    return jit(g, parallel=True)
 
 
-_LOOPS = {f.__name__: (numba.njit(cache=True, error_model="numpy")(f), _parallel(f))
+_LOOPS = {f.__name__: (jit(f), _parallel(f))
           for f in (draw, substeps, hear, merge, pair_pass, neighbor_slots)}
 draw, substeps, hear, merge, pair_pass, neighbor_slots = (
     _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "pair_pass", "neighbor_slots"))
