@@ -236,12 +236,13 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
     assert 0 < parts.state.msg_count.mean() < 24  # the range limit and capacity in play
 
 
-def test_grid_radio_hears_exactly_what_all_pairs_hear():
+def test_grid_radio_hears_exactly_what_all_pairs_hear(monkeypatch):
     """Large flocks find who hears whom with a cell list; the messages, observations and
     rewards are those of the all-pairs search."""
     from flockenv.engine import BatchedFlock
     from flockenv.scenarios import make_config
 
+    monkeypatch.setattr(kernels, "PAIRS_MAX", 0)  # the radio kept in lists, as large flocks keep it
     cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
                       packet_loss_exponent=2.0, comm_jitter=0.1, n_neighbors=8)
     grid, pairs = BatchedFlock(cfg, 2), BatchedFlock(cfg, 2)
@@ -297,12 +298,13 @@ def test_radio_capacity_keeps_the_nearest_senders():
 
 
 @pytest.mark.parametrize("comm_range", [0.0, 1e-9, 25.0])
-def test_grid_search_copes_with_any_radius(comm_range):
+def test_grid_search_copes_with_any_radius(comm_range, monkeypatch):
     """A radio range of zero or next to nothing, far from the origin, with the cell list:
     the same messages as all pairs (none, for a zero range)."""
     from flockenv.engine import BatchedFlock
     from flockenv.scenarios import make_config
 
+    monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
     cfg = make_config("flocking", n_agents=20, comm_range=comm_range, arena_shape="none",
                       init_center=(1e6, -1e6), init_spacing=1e-3 if comm_range < 1 else 10.0)
     grid, pairs = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
@@ -355,6 +357,84 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     assert merge(15) == {1: 1.0, 3: 0.8}
     assert ring_done[0, 0, 0] == 2 and ring_last[0, 0] == -1
     assert msg_count[0, 0] == 2
+
+
+RADIO_CASES = {
+    "default": ("flocking", {}),
+    "lossy, range-limited, long jitter": ("flocking", dict(
+        packet_loss=0.3, packet_loss_exponent=2.0, comm_jitter=0.3, comm_range=30.0,
+        arena_size=120.0)),
+    "no delay, arrivals at sending": ("flocking", dict(comm_delay=0.0, comm_jitter=0.3,
+                                                       comm_rate=5.0, packet_loss=0.3)),
+    "long delay, fast radio": ("flocking", dict(comm_delay=1.3, comm_jitter=0.7, comm_rate=20.0,
+                                                gps_rate=10.0, dt_decision=0.1)),
+    "faults and outages": ("flocking", dict(
+        fault_rate_radio=0.05, fault_rate_gps=0.05, fault_rate_lost=0.005, outage_rate=0.2,
+        packet_loss=0.1, max_seconds=30.0)),
+    "leader": ("fig5", dict(packet_loss=0.2)),
+}
+
+
+@pytest.mark.parametrize("case", list(RADIO_CASES))
+def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
+    """Small flocks keep their radio per receiver-sender pair (:func:`kernels.hear_pairs`),
+    large ones in lists per broadcast (:func:`kernels.hear`): the same flock flies, hears
+    and observes exactly the same either way, message for message."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    name, kw = RADIO_CASES[case]
+    cfg = make_config(name, **kw)
+    pairs = BatchedFlock(cfg, 3)
+    monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
+    lists = BatchedFlock(cfg, 3)
+    assert pairs.sim.pairwise and not lists.sim.pairwise
+    pairs.reset([7, 8, 9])
+    lists.reset([7, 8, 9])
+    g = np.random.default_rng(3)
+    held = 0
+    for step in range(120):
+        a = g.uniform(-1, 1, (3, cfg.n_agents, 2))
+        tp, tl = pairs.step(a), lists.step(a)
+        np.testing.assert_array_equal(tp.obs, tl.obs)
+        np.testing.assert_array_equal(tp.reward, tl.reward)
+        if step % 10 == 0:  # every message held, receiver by receiver, sender by sender
+            for b, i, j in np.ndindex(3, pairs.sim.M, pairs.sim.M):
+                mp, ml = pairs.sim.message(pairs.state, b, i, j), lists.sim.message(lists.state, b, i, j)
+                assert (mp is None) == (ml is None)
+                if mp is not None:
+                    held += 1
+                    for x, y in zip(mp, ml):
+                        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(pairs.state.pos, lists.state.pos)
+    assert held > 0
+
+
+def test_merge_pairs_takes_the_newest_due_fix_once():
+    """Receiver 0 of 3 holds sender 1's fix of t = 1.0 (column 0) and nothing of sender 2
+    (column 1).  For the merge of decision 5 the ring's slot 0 (fixes of t = 0.8) is due from
+    sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1."""
+    L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4
+    ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
+    ring_vel, ring_time = -ring_pos, np.array([[0.8], [1.2]])
+    msg_pos, msg_vel = np.zeros((B, M, C, D)), np.zeros((B, M, C, D))
+    msg_time = np.full((B, M, C), -np.inf)
+    msg_time[0, 0, 0] = 1.0
+    due = np.full((B, M, C, Q), -1, np.int32)
+    due[0, 0, 0, 5 % Q], due[0, 0, 1, 5 % Q], due[0, 0, 0, 6 % Q] = 0, 1, 1
+
+    def merge(k):  # the merge of decision k (one physics step a decision)
+        kernels.merge_pairs(np.array([0]), np.array([k]), 1, ring_pos, ring_vel, ring_time,
+                            msg_pos, msg_vel, msg_time, due)
+        return msg_time[0, 0].tolist()
+
+    assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is
+    np.testing.assert_array_equal(msg_pos[0, 0, 1], ring_pos[1, 0, 2])
+    np.testing.assert_array_equal(msg_vel[0, 0, 1], ring_vel[1, 0, 2])
+    assert np.all(due[..., 5 % Q] == -1)  # read once
+    assert merge(6) == [1.2, 1.2]
+    np.testing.assert_array_equal(msg_pos[0, 0, 0], ring_pos[1, 0, 1])
+    assert np.all(due == -1) and merge(7) == [1.2, 1.2]
 
 
 @pytest.mark.parametrize("k_slots", [1, 3, 6, 12])

@@ -7,7 +7,7 @@ import pytest
 
 import flockenv
 from flockenv.engine import BatchedFlock
-from flockenv.sim import Simulator
+from flockenv.sim import Simulator, kernels
 
 QUIET = dict(noise_sigma=0.0, gps_sigma=0.0, gps_vel_sigma=0.0, comm_jitter=0.0,
              arena_shape="none", init_speed=0.0)
@@ -292,21 +292,31 @@ def test_step_infos_match_the_metrics_of_the_true_state():
     assert info["mean_speed"] == pytest.approx(float(metrics.mean_speed(v)))
 
 
-def test_a_message_never_arrives_before_it_is_sent():
+@pytest.mark.parametrize("kept", ["per pair", "in lists"])
+def test_a_message_never_arrives_before_it_is_sent(kept, monkeypatch):
+    if kept == "in lists":
+        monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
     cfg = flockenv.make_config("flocking", comm_delay=0.0, comm_jitter=0.3, comm_rate=5.0,
                                noise_sigma=0.0, max_seconds=20, packet_loss=0.3)
     core = BatchedFlock(cfg, batch_size=5)
+    assert core.sim.pairwise == (kept == "per pair")
     core.reset(range(5))
     for _ in range(20):
         core.step(np.zeros((5, 10, 2)))
         st = core.state
-        # no merge before the one at or after the sending takes anything in ...
-        live = st.ring_last >= 0
-        assert np.all(st.ring_first[live] >= st.ring_k0[live])
-        # ... and by its last merge a broadcast's every list is taken in whole
-        for s, b in zip(*np.nonzero(live)):
-            g = st.ring_last[s, b] - st.ring_k0[s, b]
-            np.testing.assert_array_equal(st.ring_upto[s, b, :, g], st.ring_count[s, b])
-            assert np.all(np.diff(st.ring_upto[s, b], axis=-1) >= 0)
+        if kept == "per pair":
+            # the merge just run took in (and cleared) what was due, nothing else is past due
+            k = st.tick[0] // core.sim.n_sub
+            assert np.all(st.pair_due[..., k % core.sim.Q] == -1)
+            assert (st.pair_due >= 0).any()
+        else:
+            # no merge before the one at or after the sending takes anything in ...
+            live = st.ring_last >= 0
+            assert np.all(st.ring_first[live] >= st.ring_k0[live])
+            # ... and by its last merge a broadcast's every list is taken in whole
+            for s, b in zip(*np.nonzero(live)):
+                g = st.ring_last[s, b] - st.ring_k0[s, b]
+                np.testing.assert_array_equal(st.ring_upto[s, b, :, g], st.ring_count[s, b])
+                assert np.all(np.diff(st.ring_upto[s, b], axis=-1) >= 0)
         age = core.observe()[..., core.layout["neighbor_age"]]
         assert age.min() >= 0.0

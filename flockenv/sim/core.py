@@ -115,6 +115,11 @@ class Simulator:
         self._tol = 1e-6 * self.h  # merges at t + tol: t_fix + comm_delay == t never rounds late
         # the merges one broadcast's arrivals spread over, at most
         self.G = kernels.n_merges(r.comm_delay, r.comm_jitter, self.h, self.n_sub)
+        # small flocks whose tables hold every sender keep their radio per pair
+        self.pairwise = self.C == M - 1 and M <= kernels.PAIRS_MAX
+        # per pair, a power of 2 above the merges one broadcast's arrivals spread over
+        spread = int(math.ceil((r.comm_delay + r.comm_jitter) / c.physics.dt_decision)) + 2
+        self.Q = 1 << spread.bit_length()
         g = c.gps
         p = self.gps_ticks * self.h
         self._gps_a = (math.exp(-p / g.gps_tau), math.exp(-p / g.gps_vel_tau))
@@ -152,13 +157,15 @@ class Simulator:
         z = lambda *s: np.zeros(s)  # noqa: E731
         # a fix's position and velocity side by side in memory (read and written together)
         ring_fix, msg_fix = z(L, B, M, 2 * D), z(B, M, C, 2 * D)
+        # the radio's bookkeeping: lists per broadcast, or queues per pair (the other empty)
+        Ml, Mp = (0, M) if self.pairwise else (M, 0)
         st = SimState(
             tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
             gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
             fix_vel=z(B, M, D), fix_time=z(B),
-            ring_from=np.zeros((L, B, M, C), np.int32), ring_count=np.zeros((L, B, M), np.int32),
-            ring_done=np.zeros((L, B, M), np.int32),
-            ring_upto=np.zeros((L, B, M, self.G), np.int32), ring_pos=ring_fix[..., :D],
+            ring_from=np.zeros((L, B, Ml, C), np.int32), ring_count=np.zeros((L, B, Ml), np.int32),
+            ring_done=np.zeros((L, B, Ml), np.int32),
+            ring_upto=np.zeros((L, B, Ml, self.G), np.int32), ring_pos=ring_fix[..., :D],
             ring_vel=ring_fix[..., D:], ring_time=np.full((L, B), -np.inf),
             ring_k0=np.zeros((L, B), np.int64), ring_first=np.zeros((L, B), np.int64),
             ring_last=np.full((L, B), -1, np.int64),
@@ -170,7 +177,11 @@ class Simulator:
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
             fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
-            rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64))
+            rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64),
+            pair_due=np.full((B, Mp, C, self.Q), -1, np.int32))
+        if self.pairwise:  # column c of receiver i: sender c + (c >= i)
+            col = np.arange(C)
+            st.msg_from[:] = col + (col >= np.arange(M)[:, None])
         self.reset_flocks(st, np.arange(B), seeds, pos, vel)
         return st
 
@@ -187,7 +198,7 @@ class Simulator:
         shape = (len(idx), self.N, self.D)
         pos, vel = (None if a is None else _start_array(name, a, shape)
                     for name, a in (("positions", pos), ("velocities", vel)))
-        c, M, D = self.cfg, self.M, self.D
+        c, M, D, C = self.cfg, self.M, self.D, self.C
         start = self._start_center()
         gens = []
         for b, seed in zip(idx, seeds):
@@ -223,7 +234,8 @@ class Simulator:
         st.ring_last[:, idx] = -1
         st.ring_done[:, idx] = 0
         st.ring_head[idx] = 0
-        st.msg_count[idx] = 0
+        st.msg_count[idx] = C if self.pairwise else 0
+        st.pair_due[idx] = -1
         st.msg_time[idx] = -np.inf
         st.msg_pos[idx] = 0.0
         st.msg_vel[idx] = 0.0
@@ -403,6 +415,12 @@ class Simulator:
     def _hear(self, st: SimState, silent: np.ndarray) -> None:
         """Who heard the broadcasts just sent, and when (:func:`kernels.hear`)."""
         r = self.cfg.radio
+        if self.pairwise:
+            self.loops["hear_pairs"](self._n_sent, *self._sent, st.outage_until, silent,
+                                     st.rng_key, r.comm_range, r.comm_delay, r.comm_jitter,
+                                     r.packet_loss, self._loss_distance, r.packet_loss_exponent,
+                                     self.h, self.n_sub, self._tol, st.ring_time, st.pair_due)
+            return
         self.loops["hear"](self._n_sent, *self._sent, st.outage_until, silent, st.rng_key,
                            r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss,
                            self._loss_distance, r.packet_loss_exponent, self.grid_from, self.h,
@@ -412,6 +430,11 @@ class Simulator:
 
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
+        if self.pairwise:
+            self.loops["merge_pairs"](flocks, st.tick, self.n_sub, st.ring_pos, st.ring_vel,
+                                      st.ring_time, st.msg_pos, st.msg_vel, st.msg_time,
+                                      st.pair_due)
+            return
         self.loops["merge"](flocks, st.tick, self.n_sub, self.split, st.ring_from, st.ring_done,
                             st.ring_upto, st.ring_pos, st.ring_vel, st.ring_time, st.ring_k0,
                             st.ring_first, st.ring_last, st.msg_from, st.msg_count, st.msg_pos,
@@ -422,7 +445,7 @@ class Simulator:
         in flock ``b``, or None."""
         n = st.msg_count[b, receiver]
         e = np.flatnonzero(st.msg_from[b, receiver, :n] == sender)
-        if not e.size:
+        if not e.size or st.msg_time[b, receiver, e[0]] == -np.inf:  # (per pair: never heard)
             return None
         e = e[0]
         return st.msg_pos[b, receiver, e], st.msg_vel[b, receiver, e], float(st.msg_time[b, receiver, e])

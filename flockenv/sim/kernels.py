@@ -12,9 +12,12 @@ Message storage grows with neighbours, not with N squared: a broadcast keeps, pe
 receiver, the list of senders it heard (at most ``C``, the nearest), and each receiver
 keeps the latest message of at most ``C`` senders (the most recently heard).  With
 ``C >= M - 1`` (flocks up to ``comm_capacity + 1``) this is exactly "every receiver
-keeps the newest message of every sender".  Neighbour searches use a cell list from
-``grid_from`` copters on (:data:`GRID_MIN` in the simulator) and all pairs below; both
-find the same pairs.  The loops run across cores for large batches, flock by flock, and
+keeps the newest message of every sender", and flocks of up to :data:`PAIRS_MAX`
+copters keep it per receiver-sender pair instead (:func:`hear_pairs`,
+:func:`merge_pairs`): per pair and merge to come, the newest broadcast due, with no
+lists to sort (the tests hold both ways to the same messages).  Neighbour searches use
+a cell list from ``grid_from`` copters on (:data:`GRID_MIN` in the simulator) and all
+pairs below; both find the same pairs.  The loops run across cores for large batches, flock by flock, and
 for large flocks in parts of their copters (:func:`for_batch`).
 """
 
@@ -28,7 +31,8 @@ import numba
 import numpy as np
 
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
-           "leader_messages", "clip_norm", "within_unit", "for_batch", "jit", "GRID_MIN", "SPLIT_MIN"]
+           "leader_messages", "clip_norm", "within_unit", "for_batch", "jit", "GRID_MIN", "SPLIT_MIN",
+           "hear_pairs", "merge_pairs", "PAIRS_MAX"]
 
 #: How every loop of the package is compiled: cached on disk, and with numpy's error model
 #: (no test for a zero divisor at each division: the loops never divide by zero, and the
@@ -37,6 +41,9 @@ jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 
 #: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128
+#: Largest flock whose radio is kept per pair (:func:`hear_pairs`), when no table is
+#: limited (``comm_capacity >= M - 1``); larger flocks keep lists (:func:`hear`).
+PAIRS_MAX = GRID_MIN - 1
 #: Cubes of the cell list are 1 / CELLS of the search radius, so a search covers
 #: (2 CELLS + 1) ** D cubes: less ground than 3 ** D cubes of the whole radius.
 CELLS = 2
@@ -614,6 +621,97 @@ def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos,
                 ring_last[s, b] = -1
 
 
+@jit
+def _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, k_b,
+                comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h, n_sub,
+                tol, ring_time, due, bounds):
+    """:func:`hear_pairs` for flock ``b``, its broadcasts in the order sent."""
+    M, D = sent_x.shape[2], sent_x.shape[3]
+    mask = due.shape[3] - 1
+    r2 = comm_range * comm_range
+    r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
+    loss_by_distance = packet_loss > 0.0 and loss_exponent != 0.0
+    for e in range(n_sent[b]):
+        slot, t, base, x = sent_slot[e, b], sent_t[e, b], sent_base[e, b], sent_x[e, b]
+        tm = ring_time[slot, b]
+        k0 = _merge_index(t, h, n_sub, tol)
+        n_bounds = _merge_index(max(tm + delay + jitter, t), h, n_sub, tol) - k0 + 1
+        if n_bounds > mask + 1:  # (never: the simulator sizes Q for the arrival spread)
+            raise ValueError("hear_pairs: Q too small for the arrival spread")
+        for g in range(n_bounds):
+            bounds[g] = float((k0 + g) * n_sub) * h + tol
+        for i in range(M):
+            if silent[b, i]:
+                continue
+            for j in range(M):
+                if j == i or silent[b, j] or outage_until[b, j] > t:
+                    continue
+                d2 = 0.0
+                for k in range(D):
+                    diff = x[j, k] - x[i, k]
+                    d2 += diff * diff
+                if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
+                    continue
+                w = base + np.uint64(2 * (i * M + j))
+                if packet_loss > 0.0:
+                    p = packet_loss
+                    if loss_by_distance:
+                        p *= (math.sqrt(d2) / max(loss_distance, 1e-9)) ** loss_exponent
+                    if _unit_float(_word(k_b, w)) < p:
+                        continue
+                u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
+                a = max(tm + delay + (2.0 * u - 1.0) * jitter, t)
+                g = k0
+                for f in range(n_bounds):  # the merge that takes it in (no branches)
+                    g += a > bounds[f]
+                due[b, i, j - (j > i), g & mask] = slot  # no older than what it replaces
+
+
+def hear_pairs(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key,
+               comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h, n_sub,
+               tol, ring_time, due):
+    """:func:`hear` for flocks kept per pair (every receiver keeps every sender, all pairs
+    searched): who hears what, and when, is decided exactly as there (from the same
+    words of stream), but each receiver-sender pair notes only, for each merge to come,
+    the newest broadcast that merge takes in: ``due[b, i, c, k % Q]``, its ring slot (-1:
+    none) for the merge of decision k.  Column ``c`` of receiver i is sender
+    ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one replaces
+    what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds the
+    merges an arrival can wait for.
+    """
+    B = n_sent.shape[0]
+    bounds = np.empty((B, due.shape[3]))
+    for b in numba.prange(B):
+        _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key[b],
+                    comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h, n_sub,
+                    tol, ring_time, due, bounds[b])
+
+
+def merge_pairs(flocks, tick, n_sub, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time,
+                due):
+    """:func:`merge` for flocks kept per pair (:func:`hear_pairs`): at decision k each pair
+    takes in the broadcast ``due[b, i, c, k % Q]`` if its fix is newer than the one held,
+    and clears the entry.  Merges run at every decision, so each entry is read once."""
+    _, M, C, Q = due.shape
+    D = ring_pos.shape[3]
+    for q in numba.prange(len(flocks)):
+        b = flocks[q]
+        g = (tick[b] // n_sub) & (Q - 1)
+        for i in range(M):
+            for c in range(C):
+                s = due[b, i, c, g]
+                if s < 0:
+                    continue
+                due[b, i, c, g] = -1
+                tm = ring_time[s, b]
+                if tm > msg_time[b, i, c]:
+                    j = c + (c >= i)
+                    msg_time[b, i, c] = tm
+                    for k in range(D):
+                        msg_pos[b, i, c, k] = ring_pos[s, b, j, k]
+                        msg_vel[b, i, c, k] = ring_vel[s, b, j, k]
+
+
 @jit(inline="always")
 def _segment(x0, x1, b, i, j, r2):
     """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
@@ -1044,9 +1142,10 @@ def _parallel(f):
 
 
 _LOOPS = {f.__name__: (jit(f), _parallel(f))
-          for f in (draw, substeps, hear, merge, pair_pass, neighbor_slots)}
-draw, substeps, hear, merge, pair_pass, neighbor_slots = (
-    _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "pair_pass", "neighbor_slots"))
+          for f in (draw, substeps, hear, merge, hear_pairs, merge_pairs, pair_pass, neighbor_slots)}
+draw, substeps, hear, merge, hear_pairs, merge_pairs, pair_pass, neighbor_slots = (
+    _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "hear_pairs", "merge_pairs",
+                           "pair_pass", "neighbor_slots"))
 
 
 def for_batch(batch_size: int, flock_size: int) -> tuple[dict, int]:
