@@ -1027,10 +1027,11 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
     B = out.shape[0]
     N, K, D = n_agents, k_slots, own_p.shape[2]
     C = msg_from.shape[2]
-    dists, orders = np.empty((B * split, 2, C)), np.empty((B * split, 2, C), np.int64)
+    dists, orders = np.empty((B * split, 2, C)), np.empty((B * split, 3, C), np.int64)
     for q in numba.prange(B * split):
         b, part = q // split, q % split
         dist, near, order, shown = dists[q, 0], dists[q, 1], orders[q, 0], orders[q, 1]
+        sender = orders[q, 2]  # (side by side with dist: the ranking reads both in order)
         oldest = t[b] - timeout
         for i in range(part * N // split, (part + 1) * N // split):
             n = 0
@@ -1043,14 +1044,15 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                     d2 += diff * diff
                 dist[n] = math.sqrt(d2)
                 shown[n] = e
+                sender[n] = msg_from[b, i, e]
                 n += 1
             # nearest first (equally near: the lower sender first)
             if n <= 2 * K:  # few: each one's rank, counted with no branches to mispredict
                 for f in range(n):
-                    d, j = dist[f], msg_from[b, i, shown[f]]
+                    d, j = dist[f], sender[f]
                     rank = 0
                     for r in range(n):
-                        rank += (dist[r] < d) | ((dist[r] == d) & (msg_from[b, i, shown[r]] < j))
+                        rank += (dist[r] < d) | ((dist[r] == d) & (sender[r] < j))
                     if rank < K:
                         order[rank] = shown[f]
             else:  # many: insertion into the sorted first K
