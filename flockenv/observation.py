@@ -58,14 +58,16 @@ def obs_layout(cfg: FlockConfig) -> dict[str, slice]:
     return layout
 
 
-def observe(sim, st, layout: dict[str, slice]) -> np.ndarray:
-    """(B, N, obs_dim) float32 observations of every agent of every flock."""
+def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) -> np.ndarray:
+    """(B, N, obs_dim) float32 observations of every agent of every flock (into ``out``,
+    if given: each of its entries is written)."""
     c = sim.cfg
     B, N, K = sim.B, sim.N, c.n_neighbors
     ps, vs, ags = c.obs.obs_pos_scale, c.physics.v_max, c.obs.obs_age_scale
     t = sim.time(st)
     own_p, own_v = st.fix_pos[:, :N], st.fix_vel[:, :N]
-    out = np.zeros((B, N, next(reversed(layout.values())).stop), dtype=np.float32)
+    if out is None:
+        out = np.empty((B, N, next(reversed(layout.values())).stop), dtype=np.float32)
 
     kind = c.target.target_kind
     if kind == "leader":

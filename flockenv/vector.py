@@ -19,6 +19,10 @@ SuperSuit, no Python loop per agent.
   reward 0 from the zero observation; its advantage vanishes once the value of
   the zero observation is learned, so spectators add (almost) no gradient.  Count
   them out with ``infos[i].get("lost")``.
+- Every other slot's info is :data:`NO_INFO`: one empty dict, shared and read-only
+  (a fresh empty dict per slot would cost more a step than the radio's merge).
+  Adding a key to it raises ``TypeError``; copy it first (``dict(info)``), as SB3's
+  ``VecMonitor`` does.  Copies and pickles of it are plain empty dicts.
 """
 
 from __future__ import annotations
@@ -35,7 +39,32 @@ from flockenv.env import episode_seed
 from flockenv.scenarios import make_config
 from flockenv.sim.kernels import within_unit
 
-__all__ = ["FlockVecEnv", "make_vec_env"]
+__all__ = ["FlockVecEnv", "make_vec_env", "NO_INFO"]
+
+
+class _NoInfo(dict):
+    """The info of a slot with nothing to report (:data:`NO_INFO`): empty and read-only."""
+
+    __slots__ = ()
+
+    def _read_only(self, *args, **kwargs):
+        raise TypeError("this slot's info is NO_INFO, the empty info all slots with nothing to "
+                        "report share, and it is read-only: copy it first (dict(info))")
+
+    __setitem__ = __delitem__ = __ior__ = setdefault = update = pop = popitem = clear = _read_only
+
+    def __copy__(self):
+        return {}
+
+    def __deepcopy__(self, memo):
+        return {}
+
+    def __reduce__(self):
+        return dict, ()
+
+
+#: The info of every VecEnv slot with nothing to report in a step (see the module docstring).
+NO_INFO = _NoInfo()
 
 
 class FlockVecEnv(VecEnv):
@@ -105,7 +134,7 @@ class FlockVecEnv(VecEnv):
         self._returns += rewards
         dead = ~tr.alive.reshape(-1)
         dones = np.repeat(tr.truncated, N) | dead
-        infos = [{} for _ in range(self.num_envs)]
+        infos = [NO_INFO] * self.num_envs
         elapsed = round(time.time() - self._t0, 6)
         if dead.any():
             lost_now = tr.terminated.reshape(-1)

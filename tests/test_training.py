@@ -57,6 +57,33 @@ def test_vec_env_rejects_bad_actions_and_stays_usable():
     assert np.isfinite(obs).all()
 
 
+def test_vec_env_slots_with_nothing_to_report_share_a_read_only_empty_info():
+    import copy
+    import pickle
+
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from flockenv.vector import NO_INFO
+
+    venv = VecMonitor(flockenv.make_vec_env(num_envs=2, max_seconds=0.4))
+    venv.reset()
+    _, _, done, infos = venv.step(np.zeros((20, 2)))
+    assert not done.any() and all(i is NO_INFO for i in infos) and NO_INFO == {}
+    assert isinstance(NO_INFO, dict) and infos[0].get("episode") is None
+    for write in (lambda i: i.__setitem__("x", 1), lambda i: i.update(x=1),
+                  lambda i: i.setdefault("x", 1), lambda i: i.pop("x"), lambda i: i.clear()):
+        with pytest.raises(TypeError, match=r"read-only: copy it first \(dict\(info\)\)"):
+            write(infos[0])
+    assert NO_INFO == {}  # untouched
+    for c in (dict(infos[0]), infos[0].copy(), copy.copy(infos[0]), copy.deepcopy(infos[0]),
+              pickle.loads(pickle.dumps(infos[0]))):
+        assert type(c) is dict and c == {}
+        c["x"] = 1
+    _, _, done, infos = venv.step(np.zeros((20, 2)))  # the episode's end: each slot its own
+    assert done.all() and len({id(i) for i in infos}) == 20
+    assert all(i["TimeLimit.truncated"] and "episode" in i for i in infos)
+
+
 def _tiny(tmp_path, **kw):
     args = dict(timesteps=2560, num_envs=2, n_steps=64, batch_size=640, n_epochs=1,
                 out=str(tmp_path / "run"), overrides={"max_seconds": 10.0}, progress=False,

@@ -1021,7 +1021,7 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
 
     Agent i's slots hold, nearest first by measured distance, the senders j < N whose
     latest message is younger than ``timeout``: message position and velocity relative
-    to i's own fix, the message age, and mask 1; unused slots stay 0.  With ``split`` > 1
+    to i's own fix, the message age, and mask 1; unused slots are set to 0.  With ``split`` > 1
     the agents of each flock are shared out in that many parts.
     """
     B = out.shape[0]
@@ -1076,6 +1076,12 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                     out[b, i, off_vel + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
                 out[b, i, off_age + s] = (t[b] - msg_time[b, i, e]) / age_scale
                 out[b, i, off_mask + s] = 1.0
+            for s in range(min(n, K), K):
+                for k in range(D):
+                    out[b, i, off_pos + s * D + k] = 0.0
+                    out[b, i, off_vel + s * D + k] = 0.0
+                out[b, i, off_age + s] = 0.0
+                out[b, i, off_mask + s] = 0.0
 
 
 @jit
