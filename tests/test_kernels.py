@@ -420,8 +420,8 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     msg_pos, msg_vel = np.zeros((B, M, C, D)), np.zeros((B, M, C, D))
     msg_time = np.full((B, M, C), -np.inf)
     msg_time[0, 0, 0] = 1.0
-    due = np.full((B, M, C, Q), -1, np.int32)
-    due[0, 0, 0, 5 % Q], due[0, 0, 1, 5 % Q], due[0, 0, 0, 6 % Q] = 0, 1, 1
+    due = np.full((B, Q, M, C), -1, np.int32)
+    due[0, 5 % Q, 0, 0], due[0, 5 % Q, 0, 1], due[0, 6 % Q, 0, 0] = 0, 1, 1
 
     def merge(k):  # the merge of decision k (one physics step a decision)
         kernels.merge_pairs(np.array([0]), np.array([k]), 1, ring_pos, ring_vel, ring_time,
@@ -431,7 +431,7 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is
     np.testing.assert_array_equal(msg_pos[0, 0, 1], ring_pos[1, 0, 2])
     np.testing.assert_array_equal(msg_vel[0, 0, 1], ring_vel[1, 0, 2])
-    assert np.all(due[..., 5 % Q] == -1)  # read once
+    assert np.all(due[:, 5 % Q] == -1)  # read once
     assert merge(6) == [1.2, 1.2]
     np.testing.assert_array_equal(msg_pos[0, 0, 0], ring_pos[1, 0, 1])
     assert np.all(due == -1) and merge(7) == [1.2, 1.2]

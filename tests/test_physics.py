@@ -328,7 +328,7 @@ def test_a_message_never_arrives_before_it_is_sent(kept, monkeypatch):
         if kept == "per pair":
             # the merge just run took in (and cleared) what was due, nothing else is past due
             k = st.tick[0] // core.sim.n_sub
-            assert np.all(st.pair_due[..., k % core.sim.Q] == -1)
+            assert np.all(st.pair_due[:, k % core.sim.Q] == -1)
             assert (st.pair_due >= 0).any()
         else:
             # no merge before the one at or after the sending takes anything in ...

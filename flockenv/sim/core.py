@@ -178,7 +178,7 @@ class Simulator:
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
             fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
             rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64),
-            pair_due=np.full((B, Mp, C, self.Q), -1, np.int32))
+            pair_due=np.full((B, self.Q, Mp, C), -1, np.int32))
         if self.pairwise:  # column c of receiver i: sender c + (c >= i)
             col = np.arange(C)
             st.msg_from[:] = col + (col >= np.arange(M)[:, None])

@@ -627,7 +627,7 @@ def _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, s
                 tol, ring_time, due, bounds):
     """:func:`hear_pairs` for flock ``b``, its broadcasts in the order sent."""
     M, D = sent_x.shape[2], sent_x.shape[3]
-    mask = due.shape[3] - 1
+    mask = due.shape[1] - 1
     r2 = comm_range * comm_range
     r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
     loss_by_distance = packet_loss > 0.0 and loss_exponent != 0.0
@@ -664,7 +664,7 @@ def _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, s
                 g = k0
                 for f in range(n_bounds):  # the merge that takes it in (no branches)
                     g += a > bounds[f]
-                due[b, i, j - (j > i), g & mask] = slot  # no older than what it replaces
+                due[b, g & mask, i, j - (j > i)] = slot  # no older than what it replaces
 
 
 def hear_pairs(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key,
@@ -673,14 +673,14 @@ def hear_pairs(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silen
     """:func:`hear` for flocks kept per pair (every receiver keeps every sender, all pairs
     searched): who hears what, and when, is decided exactly as there (from the same
     words of stream), but each receiver-sender pair notes only, for each merge to come,
-    the newest broadcast that merge takes in: ``due[b, i, c, k % Q]``, its ring slot (-1:
+    the newest broadcast that merge takes in: ``due[b, k % Q, i, c]``, its ring slot (-1:
     none) for the merge of decision k.  Column ``c`` of receiver i is sender
     ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one replaces
     what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds the
     merges an arrival can wait for.
     """
     B = n_sent.shape[0]
-    bounds = np.empty((B, due.shape[3]))
+    bounds = np.empty((B, due.shape[1]))
     for b in numba.prange(B):
         _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key[b],
                     comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h, n_sub,
@@ -690,19 +690,19 @@ def hear_pairs(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silen
 def merge_pairs(flocks, tick, n_sub, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time,
                 due):
     """:func:`merge` for flocks kept per pair (:func:`hear_pairs`): at decision k each pair
-    takes in the broadcast ``due[b, i, c, k % Q]`` if its fix is newer than the one held,
+    takes in the broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one held,
     and clears the entry.  Merges run at every decision, so each entry is read once."""
-    _, M, C, Q = due.shape
+    _, Q, M, C = due.shape
     D = ring_pos.shape[3]
     for q in numba.prange(len(flocks)):
         b = flocks[q]
         g = (tick[b] // n_sub) & (Q - 1)
         for i in range(M):
             for c in range(C):
-                s = due[b, i, c, g]
+                s = due[b, g, i, c]
                 if s < 0:
                     continue
-                due[b, i, c, g] = -1
+                due[b, g, i, c] = -1
                 tm = ring_time[s, b]
                 if tm > msg_time[b, i, c]:
                     j = c + (c >= i)

@@ -53,9 +53,9 @@ class SimState:
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
     rng_key: np.ndarray       # (B,) uint64: each flock's random stream (drawn from its seed)
     rng_counter: np.ndarray   # (B,) uint64: words of that stream used so far
-    pair_due: np.ndarray      # (B, M, C, Q) int32, flocks kept per pair (the ring_* lists are then
-    #                           empty): the ring slot of the newest broadcast the merge of decision
-    #                           k takes in for each receiver-sender pair, at k % Q (-1: none)
+    pair_due: np.ndarray      # (B, Q, M, C) int32, flocks kept per pair (the ring_* lists are then
+    #                           empty): at [b, k % Q, i, c], the ring slot of the newest broadcast
+    #                           the merge of decision k takes in from sender c of receiver i (-1: none)
 
     @property
     def batch_size(self) -> int:
