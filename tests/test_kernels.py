@@ -342,8 +342,8 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
 
     def merge(k):  # the merge of decision k (one physics step a decision)
         kernels.merge(np.array([0]), np.array([k]), 1, 1, ring_from, ring_done, ring_upto,
-                      ring_pos, ring_vel, ring_time, ring_k0, ring_first, ring_last, msg_from,
-                      msg_count, msg_pos, msg_vel, msg_time)
+                      ring_pos, ring_vel, ring_time, np.array([[0], [1]]), ring_k0, ring_first,
+                      ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time)
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}
 
     assert merge(9) == {1: 1.0, 2: 0.5}  # nothing has arrived yet
@@ -425,7 +425,7 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
 
     def merge(k):  # the merge of decision k (one physics step a decision)
         kernels.merge_pairs(np.array([0]), np.array([k]), 1, ring_pos, ring_vel, ring_time,
-                            msg_pos, msg_vel, msg_time, due)
+                            np.array([[0], [1]]), msg_pos, msg_vel, msg_time, due)
         return msg_time[0, 0].tolist()
 
     assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is

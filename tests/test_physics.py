@@ -313,6 +313,31 @@ def test_step_infos_match_the_metrics_of_the_true_state():
     assert info["mean_speed"] == pytest.approx(float(metrics.mean_speed(v)))
 
 
+@pytest.mark.parametrize("comm_rate, gps_rate", [(10.0, 5.0), (20.0, 5.0), (5.0, 10.0)])
+def test_a_fix_broadcast_again_is_read_from_its_first_broadcast(comm_rate, gps_rate):
+    """Between GPS updates the radio sends the same fix again: the ring keeps one copy."""
+    cfg = flockenv.make_config("flocking", comm_rate=comm_rate, gps_rate=gps_rate)
+    core = BatchedFlock(cfg, batch_size=2)
+    core.reset([0, 1])
+    copies = int(math.ceil(comm_rate / gps_rate))
+    for _ in range(12):
+        core.step(np.zeros((2, 10, 2)))
+        st = core.state
+        src = st.ring_src
+        np.testing.assert_array_equal(st.ring_time, np.take_along_axis(st.ring_time, src, 0))
+        first = np.take_along_axis(src, src, 0)
+        np.testing.assert_array_equal(first, src)  # a first broadcast points to itself
+    again = (src != np.arange(core.sim.L)[:, None]).mean()
+    assert again == pytest.approx(1 - 1 / copies, abs=1 / core.sim.L)
+    # the copy a merge reads is the fix as it was sent
+    for b in range(2):
+        for i, j in ((0, 1), (4, 9)):
+            pos, vel, tm = core.sim.message(st, b, i, j)
+            s = np.flatnonzero(st.ring_time[:, b] == tm)[0]
+            np.testing.assert_array_equal(pos, st.ring_pos[src[s, b], b, j])
+            np.testing.assert_array_equal(vel, st.ring_vel[src[s, b], b, j])
+
+
 @pytest.mark.parametrize("kept", ["per pair", "in lists"])
 def test_a_message_never_arrives_before_it_is_sent(kept, monkeypatch):
     if kept == "in lists":

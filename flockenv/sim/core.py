@@ -107,7 +107,9 @@ class Simulator:
         self.path = c.make_path()
         r = c.radio
         # A broadcast must be merged before its ring slot is written again.
-        latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision
+        # (and the slot a fix broadcast again points to, :func:`kernels._send`, is older still)
+        again = (-(-self.gps_ticks // self.comm_ticks) - 1) * self.comm_ticks * self.h
+        latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision + again
         self.L = int(math.floor(latency / (self.comm_ticks * self.h))) + 2
         M, D = self.M, self.D
         self.C = min(r.comm_capacity, max(M - 1, 1))  # messages per receiver
@@ -167,6 +169,7 @@ class Simulator:
             ring_done=np.zeros((L, B, Ml), np.int32),
             ring_upto=np.zeros((L, B, Ml, self.G), np.int32), ring_pos=ring_fix[..., :D],
             ring_vel=ring_fix[..., D:], ring_time=np.full((L, B), -np.inf),
+            ring_src=np.zeros((L, B), np.int64),  # (set by reset_flocks)
             ring_k0=np.zeros((L, B), np.int64), ring_first=np.zeros((L, B), np.int64),
             ring_last=np.full((L, B), -1, np.int64),
             ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
@@ -230,6 +233,7 @@ class Simulator:
         st.ring_count[:, idx] = 0
         st.ring_upto[:, idx] = 0
         st.ring_time[:, idx] = -np.inf
+        st.ring_src[:, idx] = np.arange(self.L)[:, None]
         st.ring_first[:, idx] = 0
         st.ring_last[:, idx] = -1
         st.ring_done[:, idx] = 0
@@ -244,8 +248,8 @@ class Simulator:
         silent = faults["radio_off"] | faults["lost"]
         self._n_sent[:] = 0
         kernels.send(idx, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.rng_counter,
-                     st.ring_pos, st.ring_vel, st.ring_time, st.ring_head, self._n_sent,
-                     *self._sent)  # every copter broadcasts its first fix at t = 0
+                     st.ring_pos, st.ring_vel, st.ring_time, st.ring_src, st.ring_head,
+                     self._n_sent, *self._sent)  # every copter broadcasts its first fix at t = 0
         self._hear(st, silent)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
@@ -378,7 +382,7 @@ class Simulator:
             st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying,
             faults["gps_freeze"], jump, h, 1.0 / c.physics.tau_ctrl, c.physics.a_max, self.n_sub,
             self.gps_ticks, self.comm_ticks, ap, bp, av, bv, st.ring_pos, st.ring_vel,
-            st.ring_time, st.ring_head, self._n_sent, *self._sent)
+            st.ring_time, st.ring_src, st.ring_head, self._n_sent, *self._sent)
         self._hear(st, silent)
         self._merge(st, self._all_flocks)
         if self._outage_p > 0:
@@ -432,13 +436,13 @@ class Simulator:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         if self.pairwise:
             self.loops["merge_pairs"](flocks, st.tick, self.n_sub, st.ring_pos, st.ring_vel,
-                                      st.ring_time, st.msg_pos, st.msg_vel, st.msg_time,
-                                      st.pair_due)
+                                      st.ring_time, st.ring_src, st.msg_pos, st.msg_vel,
+                                      st.msg_time, st.pair_due)
             return
         self.loops["merge"](flocks, st.tick, self.n_sub, self.split, st.ring_from, st.ring_done,
-                            st.ring_upto, st.ring_pos, st.ring_vel, st.ring_time, st.ring_k0,
-                            st.ring_first, st.ring_last, st.msg_from, st.msg_count, st.msg_pos,
-                            st.msg_vel, st.msg_time)
+                            st.ring_upto, st.ring_pos, st.ring_vel, st.ring_time, st.ring_src,
+                            st.ring_k0, st.ring_first, st.ring_last, st.msg_from, st.msg_count,
+                            st.msg_pos, st.msg_vel, st.msg_time)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``

@@ -264,21 +264,29 @@ def n_merges(delay, jitter, h, n_sub):
 
 
 @jit(inline="always")
-def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time,
+def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_time, ring_src,
           ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
     ring slot, and what :func:`hear` needs is noted (the true positions, the time and the
     first of the ``2 M**2`` words of stream it draws from, starting at ``c``); returns the
-    next free word."""
+    next free word.  A fix broadcast again (no GPS update since) is not copied:
+    ``ring_src`` points to the slot that first carried it, so merges read one copy."""
     e = n_sent[b]
     n_sent[b] += 1
     slot = ring_head[b]
-    D = pos.shape[2]
+    L, D = ring_pos.shape[0], pos.shape[2]
     for m in range(M):
         for k in range(D):
             sent_x[e, b, m, k] = pos[b, m, k]
-            ring_pos[slot, b, m, k] = fix_pos[b, m, k]
-            ring_vel[slot, b, m, k] = fix_vel[b, m, k]
+    last = (slot + L - 1) % L
+    if ring_time[last, b] == fix_time[b]:
+        ring_src[slot, b] = ring_src[last, b]
+    else:
+        ring_src[slot, b] = slot
+        for m in range(M):
+            for k in range(D):
+                ring_pos[slot, b, m, k] = fix_pos[b, m, k]
+                ring_vel[slot, b, m, k] = fix_vel[b, m, k]
     ring_time[slot, b] = fix_time[b]
     sent_t[e, b], sent_base[e, b], sent_slot[e, b] = t, c, slot
     ring_head[b] = (slot + 1) % ring_pos.shape[0]
@@ -287,13 +295,13 @@ def _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel, ring_
 
 @jit
 def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel, ring_time,
-         ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
+         ring_src, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """:func:`_send` for each of ``flocks`` (a reset's first broadcast)."""
     M = pos.shape[1]
     for b in flocks:
         counter[b] = _send(b, t, counter[b], M, pos, fix_pos, fix_vel, fix_time, ring_pos,
-                           ring_vel, ring_time, ring_head, n_sent, sent_x, sent_t, sent_base,
-                           sent_slot)
+                           ring_vel, ring_time, ring_src, ring_head, n_sent, sent_x, sent_t,
+                           sent_base, sent_slot)
 
 
 @jit
@@ -466,7 +474,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
 def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
              key, counter, noise_scale, flying, frozen, jump, h, inv_tau, a_max, n_sub,
              gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb, ring_pos, ring_vel, ring_time,
-             ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
+             ring_src, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
     """One decision (``n_sub`` physics steps) of every flock, in place: the velocity
     controller, the GPS fixes and, at the radio's ticks, the broadcasts (:func:`_send`;
     :func:`hear` works out who heard them).  The diffusion noise (scaled by
@@ -513,13 +521,15 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
             if to_comm == 0:
                 to_comm = comm_ticks
                 c = _send(b, t, c, M, pos, fix_pos, fix_vel, fix_time, ring_pos, ring_vel,
-                          ring_time, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot)
+                          ring_time, ring_src, ring_head, n_sent, sent_x, sent_t, sent_base,
+                          sent_slot)
         counter[b] = c
 
 
 @jit
 def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upto, ring_pos,
-                ring_vel, ring_time, ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time):
+                ring_vel, ring_time, ring_src, ring_k0, msg_from, msg_count, msg_pos, msg_vel,
+                msg_time):
     """:func:`merge` for receivers ``i0 .. i1 - 1`` of flock ``b`` at decision ``k_now``, from
     the broadcasts ``due[:n_due]``; ``at`` (M,) is scratch, all -1 (and left so)."""
     C = msg_from.shape[2]
@@ -537,7 +547,7 @@ def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upt
                 for e in range(cnt):
                     at[msg_from[b, i, e]] = e
                 mapped = True
-            tm = ring_time[s, b]
+            tm, src = ring_time[s, b], ring_src[s, b]
             while e_s < n_s:
                 j = ring_from[s, b, i, e_s]
                 e_s += 1
@@ -563,8 +573,8 @@ def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upt
                 if tm > msg_time[b, i, e]:
                     msg_time[b, i, e] = tm
                     for k in range(D):
-                        msg_pos[b, i, e, k] = ring_pos[s, b, j, k]
-                        msg_vel[b, i, e, k] = ring_vel[s, b, j, k]
+                        msg_pos[b, i, e, k] = ring_pos[src, b, j, k]
+                        msg_vel[b, i, e, k] = ring_vel[src, b, j, k]
             ring_done[s, b, i] = e_s
         msg_count[b, i] = cnt
         if mapped:
@@ -573,8 +583,8 @@ def _merge_rows(b, i0, i1, k_now, due, n_due, at, ring_from, ring_done, ring_upt
 
 
 def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos, ring_vel,
-          ring_time, ring_k0, ring_first, ring_last, msg_from, msg_count, msg_pos, msg_vel,
-          msg_time):
+          ring_time, ring_src, ring_k0, ring_first, ring_last, msg_from, msg_count, msg_pos,
+          msg_vel, msg_time):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by the
     decision ``tick[b] // n_sub`` (of at most ``C`` senders: the most recently heard).
 
@@ -602,8 +612,8 @@ def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos,
             b = flocks[q]
             if n_due[q]:
                 _merge_rows(b, 0, M, tick[b] // n_sub, due[q], n_due[q], at[q], ring_from,
-                            ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_k0,
-                            msg_from, msg_count, msg_pos, msg_vel, msg_time)
+                            ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_src,
+                            ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time)
     else:
         at = np.full((split, M), -1, np.int64)
         for q in range(F):
@@ -612,8 +622,8 @@ def merge(flocks, tick, n_sub, split, ring_from, ring_done, ring_upto, ring_pos,
                 for part in numba.prange(split):
                     _merge_rows(b, part * M // split, (part + 1) * M // split,
                                 tick[b] // n_sub, due[q], n_due[q], at[part], ring_from,
-                                ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_k0,
-                                msg_from, msg_count, msg_pos, msg_vel, msg_time)
+                                ring_done, ring_upto, ring_pos, ring_vel, ring_time, ring_src,
+                                ring_k0, msg_from, msg_count, msg_pos, msg_vel, msg_time)
     for q in range(F):
         b = flocks[q]
         for s in range(L):
@@ -687,8 +697,8 @@ def hear_pairs(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silen
                     tol, ring_time, due, bounds[b])
 
 
-def merge_pairs(flocks, tick, n_sub, ring_pos, ring_vel, ring_time, msg_pos, msg_vel, msg_time,
-                due):
+def merge_pairs(flocks, tick, n_sub, ring_pos, ring_vel, ring_time, ring_src, msg_pos, msg_vel,
+                msg_time, due):
     """:func:`merge` for flocks kept per pair (:func:`hear_pairs`): at decision k each pair
     takes in the broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one held,
     and clears the entry.  Merges run at every decision, so each entry is read once."""
@@ -705,11 +715,11 @@ def merge_pairs(flocks, tick, n_sub, ring_pos, ring_vel, ring_time, msg_pos, msg
                 due[b, g, i, c] = -1
                 tm = ring_time[s, b]
                 if tm > msg_time[b, i, c]:
-                    j = c + (c >= i)
+                    j, src = c + (c >= i), ring_src[s, b]
                     msg_time[b, i, c] = tm
                     for k in range(D):
-                        msg_pos[b, i, c, k] = ring_pos[s, b, j, k]
-                        msg_vel[b, i, c, k] = ring_vel[s, b, j, k]
+                        msg_pos[b, i, c, k] = ring_pos[src, b, j, k]
+                        msg_vel[b, i, c, k] = ring_vel[src, b, j, k]
 
 
 @jit(inline="always")

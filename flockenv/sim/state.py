@@ -34,6 +34,8 @@ class SimState:
     ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the senders' fixes
     ring_vel: np.ndarray      # (L, B, M, D)
     ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
+    ring_src: np.ndarray      # (L, B) int64: the slot whose ring_pos / ring_vel hold that fix (the
+    #                           first broadcast of it: a fix broadcast again is not copied)
     ring_k0: np.ndarray       # (L, B) int64: the decision whose merge is each broadcast's g = 0
     ring_first: np.ndarray    # (L, B) int64: first decision whose merge takes any of it in
     ring_last: np.ndarray     # (L, B) int64: last such decision; -1 once done
