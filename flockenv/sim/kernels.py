@@ -304,6 +304,36 @@ def send(flocks, t, pos, fix_pos, fix_vel, fix_time, counter, ring_pos, ring_vel
                            sent_base, sent_slot)
 
 
+@jit(inline="always")
+def _squared_distance(x, i, j):
+    """|x[j] - x[i]|**2."""
+    d2 = 0.0
+    for k in range(x.shape[1]):
+        diff = x[j, k] - x[i, k]
+        d2 += diff * diff
+    return d2
+
+
+@jit(inline="always")
+def _arrival(d2, k_b, w, t, fix_t, comm_range, r2_lo, r2_hi, delay, jitter, packet_loss,
+             loss_by_distance, loss_distance, loss_exponent):
+    """When a receiver at squared distance ``d2`` from the sender hears a broadcast sent at
+    ``t`` carrying a fix of time ``fix_t`` (-inf: never, out of range or lost), from the
+    pair's words ``w`` (loss) and ``w + 1`` (jitter) of stream ``k_b``.  ``r2_lo``,
+    ``r2_hi``: the squared range with a margin inside which the distance itself is
+    compared."""
+    if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
+        return -math.inf
+    if packet_loss > 0.0:
+        p = packet_loss
+        if loss_by_distance:
+            p *= (math.sqrt(d2) / max(loss_distance, 1e-9)) ** loss_exponent
+        if _unit_float(_word(k_b, w)) < p:
+            return -math.inf
+    u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
+    return max(fix_t + delay + (2.0 * u - 1.0) * jitter, t)
+
+
 @jit
 def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, comm_range, delay,
           jitter, packet_loss, loss_distance, loss_exponent, h, n_sub, tol, grid_on, grid,
@@ -352,23 +382,15 @@ def _hear(b, i0, i1, t, k0, x, fix_t, k_b, base, slot, outage_until, silent, com
                     j = e
                     if j == i or silent[b, j] or outage_until[b, j] > t:
                         continue
-                    d2 = 0.0
-                    for k in range(D):
-                        diff = x[j, k] - x[i, k]
-                        d2 += diff * diff
-                if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
+                    d2 = _squared_distance(x, i, j)
+                a = _arrival(d2, k_b, base + np.uint64(2 * (i * M + j)), t, fix_t, comm_range,
+                             r2_lo, r2_hi, delay, jitter, packet_loss, loss_by_distance,
+                             loss_distance, loss_exponent)
+                if a == -math.inf:
                     continue
-                w = base + np.uint64(2 * (i * M + j))
-                if packet_loss > 0.0:
-                    p = packet_loss
-                    if loss_by_distance:
-                        p *= (math.sqrt(d2) / max(loss_distance, 1e-9)) ** loss_exponent
-                    if _unit_float(_word(k_b, w)) < p:
-                        continue
-                u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
                 heard[n] = j
                 dist[n] = d2
-                arrive[n] = max(fix_t + delay + (2.0 * u - 1.0) * jitter, t)
+                arrive[n] = a
                 n += 1
         if n > C:  # the nearest C (equally near: the lower sender)
             _order_by(dist, heard, n, by)
@@ -636,7 +658,7 @@ def _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, s
                 comm_range, delay, jitter, packet_loss, loss_distance, loss_exponent, h, n_sub,
                 tol, ring_time, due, bounds):
     """:func:`hear_pairs` for flock ``b``, its broadcasts in the order sent."""
-    M, D = sent_x.shape[2], sent_x.shape[3]
+    M = sent_x.shape[2]
     mask = due.shape[1] - 1
     r2 = comm_range * comm_range
     r2_lo, r2_hi = r2 * (1.0 - 1e-12), r2 * (1.0 + 1e-12)
@@ -656,21 +678,11 @@ def _hear_pairs(b, n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, s
             for j in range(M):
                 if j == i or silent[b, j] or outage_until[b, j] > t:
                     continue
-                d2 = 0.0
-                for k in range(D):
-                    diff = x[j, k] - x[i, k]
-                    d2 += diff * diff
-                if d2 > r2_hi or (d2 > r2_lo and math.sqrt(d2) > comm_range):
+                a = _arrival(_squared_distance(x, i, j), k_b, base + np.uint64(2 * (i * M + j)),
+                             t, tm, comm_range, r2_lo, r2_hi, delay, jitter, packet_loss,
+                             loss_by_distance, loss_distance, loss_exponent)
+                if a == -math.inf:
                     continue
-                w = base + np.uint64(2 * (i * M + j))
-                if packet_loss > 0.0:
-                    p = packet_loss
-                    if loss_by_distance:
-                        p *= (math.sqrt(d2) / max(loss_distance, 1e-9)) ** loss_exponent
-                    if _unit_float(_word(k_b, w)) < p:
-                        continue
-                u = _unit_float(_word(k_b, w + np.uint64(1))) if jitter > 0.0 else 0.5
-                a = max(tm + delay + (2.0 * u - 1.0) * jitter, t)
                 g = k0
                 for f in range(n_bounds):  # the merge that takes it in (no branches)
                     g += a > bounds[f]
