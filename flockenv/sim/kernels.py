@@ -97,23 +97,22 @@ _ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
 
 
 @jit(inline="always")
-def _normal(key, c):
-    """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
-    One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
-    the tail."""
-    ki, wi, fi = _ZIG_KI, _ZIG_WI, _ZIG_FI
+def _rectangle(w):
+    """Word ``w`` as a ziggurat draw: (layer, value, negative, inside the layer's rectangle)."""
+    idx = int(w & np.uint64(0xFF))
+    w >>= np.uint64(8)
+    negative = (w & np.uint64(1)) != np.uint64(0)
+    rabs = (w >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+    x = rabs * _ZIG_WI[idx]
+    return idx, -x if negative else x, negative, rabs < _ZIG_KI[idx]
+
+
+@jit
+def _normal_rest(key, c, idx, x, negative):
+    """The rare part of :func:`_normal`, kept out of line: the draw (layer ``idx``, value
+    ``x``) fell outside its rectangle; finish it in the wedge or the tail, or draw again."""
+    fi = _ZIG_FI
     while True:
-        r = _word(key, c)
-        c += np.uint64(1)
-        idx = int(r & np.uint64(0xFF))
-        r >>= np.uint64(8)
-        negative = (r & np.uint64(1)) != np.uint64(0)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = rabs * wi[idx]
-        if negative:
-            x = -x
-        if rabs < ki[idx]:
-            return x, c
         if idx == 0:  # the tail beyond R
             while True:
                 xx = -math.log1p(-_unit_float(_word(key, c))) / _ZIG_R
@@ -121,11 +120,25 @@ def _normal(key, c):
                 c += np.uint64(2)
                 if yy + yy > xx * xx:
                     return (-(_ZIG_R + xx) if negative else _ZIG_R + xx), c
-        else:
-            u = _unit_float(_word(key, c))
-            c += np.uint64(1)
-            if (fi[idx - 1] - fi[idx]) * u + fi[idx] < math.exp(-0.5 * x * x):
-                return x, c
+        u = _unit_float(_word(key, c))
+        c += np.uint64(1)
+        if (fi[idx - 1] - fi[idx]) * u + fi[idx] < math.exp(-0.5 * x * x):
+            return x, c
+        idx, x, negative, inside = _rectangle(_word(key, c))
+        c += np.uint64(1)
+        if inside:
+            return x, c
+
+
+@jit(inline="always")
+def _normal(key, c):
+    """A standard normal from words ``c, c + 1, ...`` of stream ``key``: (value, next c).
+    One word 99 % of the time (the ziggurat's rectangles), a few more in the wedges and
+    the tail."""
+    idx, x, negative, inside = _rectangle(_word(key, c))
+    if inside:
+        return x, c + np.uint64(1)
+    return _normal_rest(key, c + np.uint64(1), idx, x, negative)
 
 
 def draw(key, counter, normal, uniform):
