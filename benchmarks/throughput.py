@@ -1,7 +1,11 @@
 """Environment throughput, one table: ``python benchmarks/throughput.py [--quick]``.
 
 Rows (random actions unless stated; medians of ``--repeats`` runs, each case in a
-fresh process so its peak memory is its own; within a run, the median time per step):
+fresh process so its peak memory is its own; within a run, the median time per step).
+The runs go in rounds, one run of every case a round, so each case's runs spread over
+the whole invocation and the cases compared (ours beside a peer, N = 1,000 beside
+10,000) are measured side by side; each ratio printed is the median of its per-round
+ratios:
 
 1. the PettingZoo env, one flock of 10, default scenario (noise, GPS and delay on);
 2. the SB3 VecEnv, flocks of 10, B = 1, 32, 1024;
@@ -29,6 +33,7 @@ import sys
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 
 def _peak_mib() -> float:
@@ -179,8 +184,8 @@ CASES = {
     "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=30, flocks=1024)),
     "scripted N=10": (case_scripted, dict(n_steps=1000, scenario="flocking")),
     "scripted N=100 (fig8)": (case_scripted, dict(n_steps=200, scenario="fig8")),
-    "one env N=1,000": (case_large, dict(n_steps=20, n_agents=1000)),
-    "one env N=10,000": (case_large, dict(n_steps=4, n_agents=10_000)),
+    "one env N=1,000": (case_large, dict(n_steps=40, n_agents=1000)),
+    "one env N=10,000": (case_large, dict(n_steps=10, n_agents=10_000)),
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
     "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
     "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
@@ -188,11 +193,26 @@ CASES = {
     "peer: MPE2 simple_spread N=10": (case_mpe2, dict(n_steps=2000)),
 }
 
+#: The ratios printed: (label, case, case it is divided by, field of the runs).
+RATIOS = [
+    ("N = 1,000 -> 10,000, time per step", "one env N=10,000", "one env N=1,000", "ms_per_step"),
+    ("VecEnv B = 1 / VMAS B = 1, agent-steps/s", "vecenv N=10 B=1", "peer: VMAS flocking B=1",
+     "rate"),
+    ("VecEnv B = 32 / VMAS B = 32, agent-steps/s", "vecenv N=10 B=32", "peer: VMAS flocking B=32",
+     "rate"),
+    ("VecEnv B = 1024 / VMAS B = 1024, agent-steps/s", "vecenv N=10 B=1024",
+     "peer: VMAS flocking B=1024", "rate"),
+    ("PettingZoo env / MPE2, agent-steps/s", "pettingzoo N=10", "peer: MPE2 simple_spread N=10",
+     "rate"),
+]
+
+
 def _worker(name: str, kwargs: dict, queue) -> None:
     try:
         fn, _ = CASES[name]
         out = fn(**kwargs)
         out["peak_mib"] = _peak_mib()
+        out["rate"] = out["agent_steps"] / out["wall"]
         queue.put(out)
     except ImportError as e:
         queue.put({"skipped": f"not installed ({e.name})"})
@@ -218,24 +238,35 @@ def main() -> int:
     parser.add_argument("--json", help="write the table as JSON")
     args = parser.parse_args()
     repeats = 1 if args.quick else args.repeats
-    rows = {}
+    todo = {}
     for name, (_, kwargs) in CASES.items():
         if args.only and not any(s in name for s in args.only):
             continue
         if args.quick:
             kwargs = {k: max(1, v // 4) if k in ("n_steps", "timesteps") and isinstance(v, int) else v
                       for k, v in kwargs.items()}
-        runs = [run_case(name, kwargs) for _ in range(repeats)]
-        if "skipped" in runs[0]:
-            rows[name] = {"skipped": runs[0]["skipped"]}
+        todo[name] = kwargs
+    runs = {name: [] for name in todo}
+    with tqdm(total=repeats * len(todo), desc="benchmark runs", file=sys.stderr) as bar:
+        for _ in range(repeats):  # a round: one run of every case
+            for name, kwargs in todo.items():
+                if runs[name] and "skipped" in runs[name][0]:
+                    continue
+                bar.set_postfix_str(name)
+                runs[name].append(run_case(name, kwargs))
+                bar.update()
+    rows = {}
+    for name, rs in runs.items():
+        if "skipped" in rs[0]:
+            rows[name] = {"skipped": rs[0]["skipped"]}
         else:
-            med = lambda key: statistics.median(r[key] for r in runs if key in r)  # noqa: E731
-            rows[name] = {"agent_steps_per_s": statistics.median(r["agent_steps"] / r["wall"] for r in runs),
+            med = lambda key: statistics.median(r[key] for r in rs if key in r)  # noqa: E731
+            rows[name] = {"agent_steps_per_s": statistics.median(r["agent_steps"] / r["wall"] for r in rs),
                           "sim_agent_s_per_s": statistics.median(r["sim_agent_seconds"] / r["wall"]
-                                                                 for r in runs),
+                                                                 for r in rs),
                           "peak_mib": med("peak_mib")}
             for extra in ("real_time_factor", "ms_per_step", "env_share"):
-                if extra in runs[0]:
+                if extra in rs[0]:
                     rows[name][extra] = med(extra)
         print(f"  {name}: {rows[name]}", file=sys.stderr)
     print("| case | agent-steps/s | sim agent-s / s | other | peak MiB |")
@@ -253,15 +284,20 @@ def main() -> int:
             other.append(f"env {100 * r['env_share']:.0f} % of training time")
         print(f"| {name} | {r['agent_steps_per_s']:,.0f} | {r['sim_agent_s_per_s']:,.0f} | "
               f"{', '.join(other)} | {r['peak_mib']:.0f} |")
-    big, small = rows.get("one env N=10,000", {}), rows.get("one env N=1,000", {})
-    if "ms_per_step" in big and "ms_per_step" in small:
-        print(f"\nN = 1,000 -> 10,000: {big['ms_per_step'] / small['ms_per_step']:.1f}x the time per step")
-    print(f"\n(medians of {repeats} run(s) per case, each in a fresh process)")
+    ratios = {}
+    for label, num, den, key in RATIOS:
+        pairs = [(a[key], b[key]) for a, b in zip(runs.get(num, []), runs.get(den, []))
+                 if key in a and key in b]
+        if pairs:
+            ratios[label] = statistics.median(a / b for a, b in pairs)
+            print(f"\n{label}: {ratios[label]:.1f}x (median of {len(pairs)} per-round ratios)", end="")
+    print(f"\n\n(medians of {repeats} run(s) per case, each in a fresh process)")
     if args.json:
         from flockenv.provenance import versions
 
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "repeats": repeats, "versions": versions()}, f, indent=2)
+            json.dump({"rows": rows, "ratios": ratios, "repeats": repeats, "versions": versions()},
+                      f, indent=2)
     return 0
 
 
