@@ -219,7 +219,7 @@ class BatchedFlock:
         st = self.state
         data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
         N = self.N
-        sd, _ = self.sim.arena.signed_distance(st.pos[:, :N])
+        sd, _ = self.sim.arena.signed_distance(st.pos[:, :N], self.sim.par)
         # a copter lost before this step earns nothing
         terms, reward, outside = reward_terms(self.sim, st, data, sd, data.flying[:, :N])
         table = step_metrics(self.sim, st, data, outside)

@@ -29,6 +29,7 @@ are stored field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from flockenv.config import FlockConfig
@@ -81,9 +82,9 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
     else:
         tp, tv = sim.target_state(st)  # static point, arena centre or pre-loaded path
     has_wall = "wall" in layout
-    sd, vec = sim.arena.wall(own_p) if has_wall else (own_p[..., 0], own_p)
+    sd, vec = sim.arena.wall(own_p, sim.par) if has_wall else (own_p[..., 0], own_p)
     wall, wall_d = (layout["wall"].start, layout["wall_distance"].start) if has_wall else (0, 0)
-    _own_fields(out, own_p, own_v, kind != "leader", tp, tv, has_wall, sd, vec, ps, vs,
+    _own_fields[sim.par](out, own_p, own_v, kind != "leader", tp, tv, has_wall, sd, vec, ps, vs,
                 layout["own_velocity"].start, layout["target"].start,
                 layout["target_velocity"].start, wall, wall_d)
     if "obstacle" in layout:
@@ -103,14 +104,14 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
     return _without_lost(out, st, N)
 
 
-@kernels.jit
+@kernels.across_cores
 def _own_fields(out, own_p, own_v, has_target, target, target_v, has_wall, sd, vec, pos_scale,
                 vel_scale, off_v, off_target, off_target_v, off_wall, off_wall_d):
     """The agent's own fields (the table above) of every observation, into ``out``:
     velocity, and the target's (B, D) position and velocity and the wall's distance ``sd``
     and vector ``vec`` when asked for."""
     B, N, D = own_p.shape
-    for b in range(B):
+    for b in numba.prange(B):
         for i in range(N):
             for k in range(D):
                 out[b, i, off_v + k] = own_v[b, i, k] / vel_scale

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from flockenv.sim.kernels import jit
+from flockenv.sim.kernels import across_cores
 
 __all__ = ["REWARD_TERMS", "reward_terms"]
 
@@ -43,14 +44,14 @@ def reward_terms(sim, st, data, signed_distance: np.ndarray, flying: np.ndarray)
     out, reward, outside = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N)), np.empty((B, N))
     has_target = c.target.target_kind != "none"
     tp = sim.target_state(st)[0] if has_target else np.zeros((B, st.pos.shape[2]))
-    _terms(st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance, flying,
+    _terms[sim.par](st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance, flying,
            has_target, tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target,
            c.obs.obs_pos_scale, c.physics.v_max, c.task.v_flock, c.target_radius, out, reward,
            outside)
     return dict(zip(REWARD_TERMS, out)), reward, outside
 
 
-@jit
+@across_cores
 def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, w_phi,
            w_collision, w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out,
            reward, outside):
@@ -58,7 +59,7 @@ def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, 
     the distance outside the flight area into ``outside`` (B, N)."""
     B, N = reward.shape
     D = pos.shape[2]
-    for b in range(B):
+    for b in numba.prange(B):
         for i in range(N):
             s2 = 0.0
             d2 = 0.0

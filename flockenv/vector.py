@@ -128,7 +128,7 @@ class FlockVecEnv(VecEnv):
             raise RuntimeError("step_wait() called without step_async()")
         a, self._actions = self._actions, None
         B, N = self.n_flocks, self.n_agents
-        tr = self.core.step(within_unit(a).reshape(B, N, self.dim))
+        tr = self.core.step(within_unit(a, self.core.sim.par).reshape(B, N, self.dim))
         obs = tr.obs.reshape(self.num_envs, -1)
         rewards = tr.reward.reshape(-1)
         self._returns += rewards

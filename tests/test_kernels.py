@@ -6,6 +6,7 @@ each.  These tests hold the two to the same numbers on random states, with lost
 copters, a hidden leader, zero velocities and infinite radii.
 """
 
+import numba
 import numpy as np
 import pytest
 
@@ -189,15 +190,17 @@ def test_stream_depends_on_key_and_counter_only():
     np.testing.assert_array_equal(c_u, a_u)
 
 
-def test_multi_core_build_flies_flocks_exactly_as_the_serial_one():
-    """Large batches run the loops across cores; each flock still flies bit for bit as
-    alone in a batch of one (the serial build)."""
+@pytest.mark.parametrize("scenario", ["flocking", "ring-arena"])
+def test_multi_core_build_flies_flocks_exactly_as_the_serial_one(scenario):
+    """Large batches run the loops across cores (and the observation, reward and arena
+    loops); each flock still flies bit for bit as alone in a batch of one (serially)."""
     from flockenv.engine import BatchedFlock
     from flockenv.scenarios import make_config
 
     B = kernels.PARALLEL_BATCH
-    cfg = make_config("flocking", packet_loss=0.2, comm_jitter=0.05)
+    cfg = make_config(scenario, packet_loss=0.2, comm_jitter=0.05)
     big, small = BatchedFlock(cfg, B), BatchedFlock(cfg, 1)
+    assert (big.sim.par, small.sim.par) == (int(numba.config.NUMBA_NUM_THREADS > 1), 0)
     big.reset(range(100, 100 + B))
     small.reset([100 + B - 3])
     g = np.random.default_rng(1)
@@ -221,7 +224,7 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
                       n_neighbors=6, arena_size=1000.0, init_spacing=8.0)
     parts, whole = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
     assert parts.sim.split == kernels.SPLIT_PARTS > 1
-    whole.sim.loops, whole.sim.split = {k: v[0] for k, v in kernels._LOOPS.items()}, 1
+    whole.sim.loops, whole.sim.split, whole.sim.par = {k: v[0] for k, v in kernels._LOOPS.items()}, 1, 0
     parts.reset([5])
     whole.reset([5])
     g = np.random.default_rng(2)

@@ -140,7 +140,7 @@ class Simulator:
         fixed = c.target_position if c.target.target_kind == "point" else c.center
         self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
                                     for a in (fixed, np.zeros(D)))
-        self.loops, self.split = kernels.for_batch(self.B, M)
+        self.loops, self.split, self.par = kernels.for_batch(self.B, M)
         E = -(-self.n_sub // self.comm_ticks)  # broadcasts in a decision, at most
         self._n_sent = np.zeros(self.B, np.int64)  # what each decision's broadcasts need
         self._sent = (np.zeros((E, self.B, M, D)), np.zeros((E, self.B)),
@@ -352,7 +352,7 @@ class Simulator:
         t = self.time(st)
         goal = self.path.position(t)
         v = self.path.velocity(t) + (goal - st.fix_pos[:, self.N]) / self.cfg.target.leader_tau
-        return kernels.clip_norm(v, self.cfg.physics.v_max)[:, None, :]
+        return kernels.clip_norm(v, self.cfg.physics.v_max, self.par)[:, None, :]
 
     def step(self, st: SimState, v_des: np.ndarray) -> StepData:
         """Advance every flock by one decision under desired velocities ``v_des`` (B, N, D).
@@ -362,7 +362,7 @@ class Simulator:
         """
         B, M, h = self.B, self.M, self.h
         c = self.cfg
-        v_cmd = kernels.clip_norm(v_des, c.physics.v_max)
+        v_cmd = kernels.clip_norm(v_des, c.physics.v_max, self.par)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()

@@ -37,9 +37,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from flockenv.sim.kernels import jit
+from flockenv.sim.kernels import across_cores
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
 
@@ -235,10 +236,11 @@ class Arena:
         return len(self._circle_radii) > 0 or self._edge_a.shape[0] > 0
 
     # ------------------------------------------------------------------
-    def wall(self, p):
+    def wall(self, p, par: int = 0):
         """Signed distance to the arena wall (positive inside) and vector to it.
 
-        Returns ``(sd, vec)`` with shapes ``(...)`` and ``(..., dim)``.
+        Returns ``(sd, vec)`` with shapes ``(...)`` and ``(..., dim)``; ``par`` 1 computes
+        them across cores (for large batches).
         """
         p = _as_points(p, self.dim)
         lead = p.shape[:-1]
@@ -246,8 +248,8 @@ class Arena:
             return np.full(lead, np.inf), np.zeros(p.shape)
         flat = np.ascontiguousarray(p).reshape(-1, self.dim)
         sd, vec = np.empty(len(flat)), np.empty(flat.shape)
-        _wall_kernel(flat, ARENA_SHAPES.index(self.shape), self._center, float(self.size),
-                     float(self.inner_radius), sd, vec)
+        _wall_kernel[par](flat, ARENA_SHAPES.index(self.shape), self._center, float(self.size),
+                          float(self.inner_radius), sd, vec)
         return sd.reshape(lead), vec.reshape(p.shape)
 
     # ------------------------------------------------------------------
@@ -312,14 +314,14 @@ class Arena:
         return sd, vec
 
     # ------------------------------------------------------------------
-    def signed_distance(self, p):
+    def signed_distance(self, p, par: int = 0):
         """Signed distance of the free flight area (positive = allowed) and vector.
 
         Elementwise the smaller of :meth:`wall` and :meth:`obstacles`, with the
-        vector of the chosen one.
+        vector of the chosen one (``par``: as for :meth:`wall`).
         """
         p = _as_points(p, self.dim)
-        sd_w, vec_w = self.wall(p)
+        sd_w, vec_w = self.wall(p, par)
         if not self.has_obstacles:
             return sd_w, vec_w
         sd_o, vec_o = self.obstacles(p)
@@ -338,7 +340,7 @@ class Arena:
         return ~self.outside(p)[0]
 
 
-@jit
+@across_cores
 def _wall_kernel(p, shape, center, size, inner, sd, vec):
     """Arena.wall for points ``p`` (n, D), shape index into ARENA_SHAPES (not "none").
 
@@ -347,7 +349,7 @@ def _wall_kernel(p, shape, center, size, inner, sd, vec):
     Circle and ring: radial, +x at the centre.
     """
     n, D = p.shape
-    for m in range(n):
+    for m in numba.prange(n):
         if shape == 3:  # square
             h = 0.5 * size
             out2 = 0.0
@@ -371,19 +373,19 @@ def _wall_kernel(p, shape, center, size, inner, sd, vec):
                 for k in range(D):
                     vec[m, k] = 0.0
                 vec[m, k_best] = (-1.0 if d < 0.0 else 1.0) * (-q_best)
-            continue
-        r2 = 0.0
-        for k in range(D):
-            d = p[m, k] - center[k]
-            r2 += d * d
-        r = math.sqrt(r2)
-        sd_o = size - r
-        use_inner = shape == 2 and r - inner < sd_o
-        s = r - inner if use_inner else sd_o
-        sd[m] = s
-        for k in range(D):
-            u = (p[m, k] - center[k]) / r if r > 0.0 else (1.0 if k == 0 else 0.0)
-            vec[m, k] = -u * s if use_inner else u * s
+        else:
+            r2 = 0.0
+            for k in range(D):
+                d = p[m, k] - center[k]
+                r2 += d * d
+            r = math.sqrt(r2)
+            sd_o = size - r
+            use_inner = shape == 2 and r - inner < sd_o
+            s = r - inner if use_inner else sd_o
+            sd[m] = s
+            for k in range(D):
+                u = (p[m, k] - center[k]) / r if r > 0.0 else (1.0 if k == 0 else 0.0)
+                vec[m, k] = -u * s if use_inner else u * s
 
 
 # --------------------------------------------------------------------------

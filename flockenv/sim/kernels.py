@@ -39,6 +39,20 @@ __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_s
 #: tests cost the merge a fifth of its time).
 jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 
+def _parallel(f):
+    """``f`` compiled across cores, under its own name (so its disk cache is its own)."""
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
+                           f.__closure__)
+    g.__qualname__ = g.__name__
+    return jit(g, parallel=True)
+
+
+def across_cores(f):
+    """``f`` (its outer loop a ``numba.prange``) compiled twice: ``[0]`` serially, ``[1]``
+    across cores.  :func:`for_batch` says which a batch runs (``Simulator.par``)."""
+    return jit(f), _parallel(f)
+
+
 #: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128
 #: Largest flock whose radio is kept per pair (:func:`hear_pairs`), when no table is
@@ -1119,10 +1133,10 @@ def neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, 
                 out[b, i, off_mask + s] = 0.0
 
 
-@jit
+@across_cores
 def _scale_rows(v, limit, divide, out):
     D = v.shape[1]
-    for r in range(v.shape[0]):
+    for r in numba.prange(v.shape[0]):
         s = v[r, 0] * v[r, 0]
         for k in range(1, D):
             s += v[r, k] * v[r, k]
@@ -1137,19 +1151,21 @@ def _scale_rows(v, limit, divide, out):
                 out[r, k] = v[r, k] * f
 
 
-def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    """``v`` (..., D) with each vector's norm clipped to ``limit`` (``v * min(1, limit/|v|)``)."""
+def clip_norm(v: np.ndarray, limit: float, par: int = 0) -> np.ndarray:
+    """``v`` (..., D) with each vector's norm clipped to ``limit`` (``v * min(1, limit/|v|)``);
+    ``par`` 1: across cores."""
     v = np.ascontiguousarray(v, dtype=np.float64)
     out = np.empty_like(v)
-    _scale_rows(v.reshape(-1, v.shape[-1]), limit, False, out.reshape(-1, v.shape[-1]))
+    _scale_rows[par](v.reshape(-1, v.shape[-1]), limit, False, out.reshape(-1, v.shape[-1]))
     return out
 
 
-def within_unit(a: np.ndarray) -> np.ndarray:
-    """``a`` (..., D) with each vector longer than 1 scaled to norm 1 (``a / max(|a|, 1)``)."""
+def within_unit(a: np.ndarray, par: int = 0) -> np.ndarray:
+    """``a`` (..., D) with each vector longer than 1 scaled to norm 1 (``a / max(|a|, 1)``);
+    ``par`` 1: across cores."""
     a = np.ascontiguousarray(a, dtype=np.float64)
     out = np.empty_like(a)
-    _scale_rows(a.reshape(-1, a.shape[-1]), 1.0, True, out.reshape(-1, a.shape[-1]))
+    _scale_rows[par](a.reshape(-1, a.shape[-1]), 1.0, True, out.reshape(-1, a.shape[-1]))
     return out
 
 
@@ -1176,28 +1192,21 @@ PARALLEL_BATCH = 256
 SPLIT_MIN, SPLIT_PARTS = 512, 16
 
 
-def _parallel(f):
-    """``f`` compiled across cores, under its own name (so its disk cache is its own)."""
-    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
-                           f.__closure__)
-    g.__qualname__ = g.__name__
-    return jit(g, parallel=True)
-
-
-_LOOPS = {f.__name__: (jit(f), _parallel(f))
+_LOOPS = {f.__name__: across_cores(f)
           for f in (draw, substeps, hear, merge, hear_pairs, merge_pairs, pair_pass, neighbor_slots)}
 draw, substeps, hear, merge, hear_pairs, merge_pairs, pair_pass, neighbor_slots = (
     _LOOPS[k][0] for k in ("draw", "substeps", "hear", "merge", "hear_pairs", "merge_pairs",
                            "pair_pass", "neighbor_slots"))
 
 
-def for_batch(batch_size: int, flock_size: int) -> tuple[dict, int]:
-    """(name -> the compiled loop to use, split) for ``batch_size`` flocks of
+def for_batch(batch_size: int, flock_size: int) -> tuple[dict, int, int]:
+    """(name -> the compiled loop to use, split, par) for ``batch_size`` flocks of
     ``flock_size`` copters: flocks of at least :data:`SPLIT_MIN` have their copters
     shared out in ``split`` parts, run across cores; smaller flocks run across cores
-    from :data:`PARALLEL_BATCH` flocks on."""
+    from :data:`PARALLEL_BATCH` flocks on.  ``par`` (1: across cores) picks the build of
+    the other loops (:func:`across_cores`)."""
     threads = numba.config.NUMBA_NUM_THREADS
     # fixed (not the core count): the parts' float sums add up the same on every machine
     split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
     par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
-    return {k: v[par] for k, v in _LOOPS.items()}, split
+    return {k: v[par] for k, v in _LOOPS.items()}, split, par
