@@ -106,8 +106,8 @@ class Simulator:
         self.arena = c.make_arena()
         self.path = c.make_path()
         r = c.radio
-        # A broadcast must be merged before its ring slot is written again.
-        # (and the slot a fix broadcast again points to, :func:`kernels._send`, is older still)
+        # A broadcast must be merged before its ring slot is written again, and so must the
+        # first copy a fix broadcast again points to (kernels._send), up to a GPS period older.
         again = (-(-self.gps_ticks // self.comm_ticks) - 1) * self.comm_ticks * self.h
         latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision + again
         self.L = int(math.floor(latency / (self.comm_ticks * self.h))) + 2
@@ -159,7 +159,7 @@ class Simulator:
         z = lambda *s: np.zeros(s)  # noqa: E731
         # a fix's position and velocity side by side in memory (read and written together)
         ring_fix, msg_fix = z(L, B, M, 2 * D), z(B, M, C, 2 * D)
-        # the radio's bookkeeping: lists per broadcast, or queues per pair (the other empty)
+        # the radio's bookkeeping: lists per broadcast, or what is due per pair (the other empty)
         Ml, Mp = (0, M) if self.pairwise else (M, 0)
         st = SimState(
             tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
