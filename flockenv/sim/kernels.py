@@ -17,8 +17,8 @@ copters keep it per receiver-sender pair instead (:func:`hear_pairs`,
 :func:`merge_pairs`): per pair and merge to come, the newest broadcast due, with no
 lists to sort (the tests hold both ways to the same messages).  Neighbour searches use
 a cell list from ``grid_from`` copters on (:data:`GRID_MIN` in the simulator) and all
-pairs below; both find the same pairs.  The loops run across cores for large batches, flock by flock, and
-for large flocks in parts of their copters (:func:`for_batch`).
+pairs below; both find the same pairs.  The loops run across cores for large batches,
+flock by flock, and for large flocks in parts of their copters (:func:`for_batch`).
 """
 
 from __future__ import annotations
@@ -32,12 +32,13 @@ import numpy as np
 
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
            "leader_messages", "clip_norm", "within_unit", "for_batch", "jit", "GRID_MIN", "SPLIT_MIN",
-           "hear_pairs", "merge_pairs", "PAIRS_MAX"]
+           "hear_pairs", "merge_pairs", "PAIRS_MAX", "across_cores"]
 
 #: How every loop of the package is compiled: cached on disk, and with numpy's error model
 #: (no test for a zero divisor at each division: the loops never divide by zero, and the
 #: tests cost the merge a fifth of its time).
 jit = functools.partial(numba.njit, cache=True, error_model="numpy")
+
 
 def _parallel(f):
     """``f`` compiled across cores, under its own name (so its disk cache is its own)."""
