@@ -85,8 +85,8 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
     sd, vec = sim.arena.wall(own_p, sim.par) if has_wall else (own_p[..., 0], own_p)
     wall, wall_d = (layout["wall"].start, layout["wall_distance"].start) if has_wall else (0, 0)
     _own_fields[sim.par](out, own_p, own_v, kind != "leader", tp, tv, has_wall, sd, vec, ps, vs,
-                layout["own_velocity"].start, layout["target"].start,
-                layout["target_velocity"].start, wall, wall_d)
+                         layout["own_velocity"].start, layout["target"].start,
+                         layout["target_velocity"].start, wall, wall_d)
     if "obstacle" in layout:
         sd, vec = sim.arena.obstacles(own_p)
         out[..., layout["obstacle"]] = vec / ps

@@ -44,10 +44,10 @@ def reward_terms(sim, st, data, signed_distance: np.ndarray, flying: np.ndarray)
     out, reward, outside = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N)), np.empty((B, N))
     has_target = c.target.target_kind != "none"
     tp = sim.target_state(st)[0] if has_target else np.zeros((B, st.pos.shape[2]))
-    _terms[sim.par](st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance, flying,
-           has_target, tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target,
-           c.obs.obs_pos_scale, c.physics.v_max, c.task.v_flock, c.target_radius, out, reward,
-           outside)
+    _terms[sim.par](st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance,
+                    flying, has_target, tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed,
+                    w.w_target, c.obs.obs_pos_scale, c.physics.v_max, c.task.v_flock,
+                    c.target_radius, out, reward, outside)
     return dict(zip(REWARD_TERMS, out)), reward, outside
 
 
