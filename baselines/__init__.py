@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import difflib
 
-from baselines.base import Policy
-from baselines.simple import RandomPolicy, ZeroPolicy
-from baselines.vasarhelyi import VasarhelyiParams, VasarhelyiPolicy, circle_packing_radius, transfer
+from flockenv.baselines.base import Policy
+from flockenv.baselines.simple import RandomPolicy, ZeroPolicy
+from flockenv.baselines.vasarhelyi import VasarhelyiParams, VasarhelyiPolicy, circle_packing_radius, transfer
 
 __all__ = ["Policy", "VasarhelyiPolicy", "VasarhelyiParams", "RandomPolicy", "ZeroPolicy", "POLICIES",
            "make_policy", "circle_packing_radius", "transfer"]

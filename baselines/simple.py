@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.base import Policy
+from flockenv.baselines.base import Policy
 
 
 class _BoxPolicy(Policy):

@@ -38,11 +38,11 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from baselines.base import Policy
+from flockenv.baselines.base import Policy
 from flockenv.config import FlockConfig
+from flockenv.jit import jit
 
 __all__ = ["VasarhelyiParams", "VasarhelyiPolicy", "transfer", "circle_packing_radius"]
 
@@ -129,7 +129,7 @@ class VasarhelyiParams:
                 raise ValueError(f"{f.name} must be {'> 0' if positive else '>= 0'} (got {v!r})")
 
 
-@numba.njit(cache=True)
+@jit
 def _pair_sums(rel, rv, mask, pos_scale, vel_scale, r0, r1, r2):
     """Per agent m, over its neighbour slots k (mask): the eq. 1 sum
     ``sum_k min(r1, r0 - r_k) e_k`` over neighbours closer than r0 (``e_k`` the unit

@@ -6,7 +6,7 @@ The same as ``flock reproduce``; arguments are passed through (``--out DIR``,
 
 import sys
 
-from flockenv.cli import main
+from flockenv.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["reproduce", *sys.argv[1:]]))

@@ -85,7 +85,7 @@ def case_vecenv(n_steps: int, flocks: int) -> dict:
 
 
 def case_scripted(n_steps: int, scenario: str) -> dict:
-    import baselines
+    import flockenv.baselines as baselines
     import flockenv
     from flockenv.engine import BatchedFlock
 
@@ -126,7 +126,7 @@ def case_ppo_share(timesteps: int) -> dict:
     from stable_baselines3.common.vec_env import VecNormalize
 
     import flockenv
-    from training.train import TrainArgs
+    from flockenv.training.train import TrainArgs
 
     torch.set_num_threads(1)
     a = TrainArgs()

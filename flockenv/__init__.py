@@ -6,25 +6,43 @@ autonomous aerial robots".  The quickest way in::
     import flockenv
     env = flockenv.parallel_env("flocking", comm_delay=1.0)
     obs, infos = env.reset(seed=0)
+
+The names below are imported when first used, so ``import flockenv`` (and the ``flock``
+command's help) does not load the simulator, gymnasium or PettingZoo until they are needed.
 """
 
-from flockenv import metrics
-from flockenv.config import FlockConfig
-from flockenv.env import FlockEnv, env, parallel_env
-from flockenv.scenarios import list_scenarios, make_config, register
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
+#: public name -> the module that defines it
+_EXPORTS = {
+    "FlockConfig": "flockenv.config",
+    "FlockEnv": "flockenv.flock_env",
+    "env": "flockenv.flock_env",
+    "parallel_env": "flockenv.flock_env",
+    "make_config": "flockenv.scenarios",
+    "list_scenarios": "flockenv.scenarios",
+    "register": "flockenv.scenarios",
+    "make_vec_env": "flockenv.vector",
+}
+_MODULES = ("metrics",)
 
-def make_vec_env(scenario: str = "flocking", num_envs: int = 8, config=None, **overrides):
-    """The stable-baselines3 VecEnv of ``num_envs`` flocks (see :mod:`flockenv.vector`).
-
-    Needs the ``train`` extra (stable-baselines3).
-    """
-    from flockenv.vector import make_vec_env as _make
-
-    return _make(scenario, num_envs, config, **overrides)
+__all__ = [*_EXPORTS, *_MODULES, "__version__"]
 
 
-__all__ = ["FlockConfig", "FlockEnv", "env", "parallel_env", "make_config", "list_scenarios",
-           "register", "make_vec_env", "metrics", "__version__"]
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    elif name in _MODULES:
+        value = importlib.import_module(f"flockenv.{name}")
+    else:
+        raise AttributeError(f"module 'flockenv' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

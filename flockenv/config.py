@@ -564,7 +564,7 @@ class FlockConfig:
         return self.center if p is None else p
 
     def make_arena(self):
-        from flockenv.sim.geometry import Arena
+        from flockenv.geometry import Arena
         a = self.arena
         inner = a.arena_inner_radius if a.arena_shape == "ring" else 0.0  # unused otherwise
         return Arena(shape=a.arena_shape, size=a.arena_size, inner_radius=inner,
@@ -573,7 +573,7 @@ class FlockConfig:
 
     def make_path(self):
         """The waypoint path of a moving target or leader, or None."""
-        from flockenv.sim.geometry import WaypointPath
+        from flockenv.geometry import WaypointPath
         t = self.target
         if t.target_kind not in ("path", "leader"):
             return None

@@ -16,10 +16,21 @@ import numpy as np
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout, observe
 from flockenv.rewards import reward_terms
+from flockenv.jit import jit
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
-from flockenv.sim.kernels import jit
+from flockenv.sim.kernels import clip_norm, within_unit
 
-__all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS"]
+__all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed"]
+
+
+def episode_seed(root: np.random.SeedSequence, episode: int) -> np.random.SeedSequence:
+    """The seed of episode ``episode`` (0, 1, ...) of a flock whose root seed is ``root``.
+
+    Every interface derives episode seeds this way, so the PettingZoo env seeded
+    ``s``, flock 0 of a vectorised env seeded ``s`` and a rollout of seed ``s`` fly the
+    same episodes.
+    """
+    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, episode))
 
 #: Flock metrics reported at every step (true states).
 STEP_METRICS = ("time", "n_alive", "phi", "phi_local", "collisions", "in_collision", "collision_time",
@@ -181,8 +192,9 @@ def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_o
 class BatchedFlock:
     """``B`` flocks of one configuration stepped together.
 
-    Actions are shaped (B, N, D): desired velocities divided by ``v_max``, clipped
-    to norm 1.  ``reset`` and ``reset_flocks`` take one seed per flock.
+    Actions are shaped (B, N, D): desired velocities divided by ``v_max``; each is
+    clipped to norm 1 here, the one place every interface's actions pass through
+    (:meth:`command`).  ``reset`` and ``reset_flocks`` take one seed per flock.
     """
 
     def __init__(self, config: FlockConfig, batch_size: int = 1):
@@ -214,10 +226,17 @@ class BatchedFlock:
     def observe(self) -> np.ndarray:
         return observe(self.sim, self.state, self.layout)
 
+    def command(self, actions: np.ndarray) -> np.ndarray:
+        """(B, N, D) desired velocities (m/s) of actions (B, N, D): each action longer than
+        1 scaled to norm 1, times ``v_max``, and that clipped to ``v_max`` again (so rounding
+        can never leave a command an ulp beyond it)."""
+        par, v_max = self.sim.par, self.cfg.physics.v_max
+        return clip_norm(within_unit(actions, par) * v_max, v_max, par)
+
     def step(self, actions: np.ndarray) -> Transition:
-        """Advance every flock one decision under normalised actions (B, N, D)."""
+        """Advance every flock one decision under actions (B, N, D) (see :meth:`command`)."""
         st = self.state
-        data = self.sim.step(st, np.asarray(actions, float) * self.cfg.physics.v_max)
+        data = self.sim.step(st, self.command(actions))
         N = self.N
         sd, _ = self.sim.arena.signed_distance(st.pos[:, :N], self.sim.par)
         # a copter lost before this step earns nothing

@@ -460,7 +460,7 @@ def arena_exits(x, arena, mask=None):
     ----------
     x : array_like, shape (..., N, dim)
         Positions [m].
-    arena : flockenv.sim.geometry.Arena
+    arena : flockenv.geometry.Arena
         The flight area.
 
     Returns

@@ -24,7 +24,7 @@ def _save(fig, path):
 
 
 def draw_arena(ax, arena) -> None:
-    """Outline of a :class:`flockenv.sim.geometry.Arena` (2-D) on ``ax``."""
+    """Outline of a :class:`flockenv.geometry.Arena` (2-D) on ``ax``."""
     c = np.asarray(arena.center, float)
     t = np.linspace(0, 2 * np.pi, 200)
     style = dict(color="0.3", lw=1.2)

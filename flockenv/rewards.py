@@ -24,7 +24,7 @@ import math
 import numba
 import numpy as np
 
-from flockenv.sim.kernels import across_cores
+from flockenv.jit import across_cores
 
 __all__ = ["REWARD_TERMS", "reward_terms"]
 

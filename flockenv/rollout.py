@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock
-from flockenv.env import episode_seed
+from flockenv.engine import BatchedFlock, episode_seed
 
 __all__ = ["Rollout", "rollout"]
 

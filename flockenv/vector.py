@@ -34,10 +34,8 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock
-from flockenv.env import episode_seed
+from flockenv.engine import BatchedFlock, episode_seed
 from flockenv.scenarios import make_config
-from flockenv.sim.kernels import within_unit
 
 __all__ = ["FlockVecEnv", "make_vec_env", "NO_INFO"]
 
@@ -128,7 +126,7 @@ class FlockVecEnv(VecEnv):
             raise RuntimeError("step_wait() called without step_async()")
         a, self._actions = self._actions, None
         B, N = self.n_flocks, self.n_agents
-        tr = self.core.step(within_unit(a, self.core.sim.par).reshape(B, N, self.dim))
+        tr = self.core.step(a.reshape(B, N, self.dim))
         obs = tr.obs.reshape(self.num_envs, -1)
         rewards = tr.reward.reshape(-1)
         self._returns += rewards

@@ -4,10 +4,10 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from flockenv import reproduce as rp  # noqa: E402
-from flockenv.backends import run_cells  # noqa: E402
-from flockenv.cli import main  # noqa: E402
-from training.evaluate import _sweep_cell, sweep  # noqa: E402
+from flockenv.app import reproduce as rp  # noqa: E402
+from flockenv.app.backends import run_cells  # noqa: E402
+from flockenv.app.cli import main  # noqa: E402
+from flockenv.app.evaluate import _sweep_cell, sweep  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)

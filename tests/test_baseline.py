@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-import baselines
+import flockenv.baselines as baselines
 import flockenv
-from baselines import VasarhelyiPolicy, circle_packing_radius, make_policy, transfer
+from flockenv.baselines import VasarhelyiPolicy, circle_packing_radius, make_policy, transfer
 from flockenv.rollout import rollout
 
 PS, VMAX = 25.0, 6.0  # default obs_pos_scale and v_max

@@ -166,7 +166,7 @@ INVALID = [
     ("gps_sigma=False", dict(gps_sigma=False), "gps_sigma"),
 ]
 
-# The ring check is done by flockenv.sim.geometry.Arena; its message must still name the
+# The ring check is done by flockenv.geometry.Arena; its message must still name the
 # config parameter (arena_inner_radius), not only Arena's own argument name.
 INVALID_RING = [
     pytest.param(dict(arena_shape="ring", arena_size=20.0, arena_inner_radius=30.0),

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import baselines
+import flockenv.baselines as baselines
 import flockenv
 from flockenv.engine import BatchedFlock
 
@@ -164,7 +164,7 @@ def test_vec_env_lost_slot_terminates_once_then_spectates():
 
 def test_ppo_trains_through_faults(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from training.train import TrainArgs, train
+    from flockenv.training.train import TrainArgs, train
 
     train(TrainArgs(timesteps=1280, num_envs=2, n_steps=64, batch_size=640, n_epochs=1,
                     out=str(tmp_path), progress=False,
@@ -198,7 +198,7 @@ def test_faulty_runs_are_deterministic():
 
 def test_compare_takes_a_fault_setting(capsys):
     pytest.importorskip("stable_baselines3")  # the pretrained policy
-    from flockenv.cli import main
+    from flockenv.app.cli import main
 
     assert main(["compare", "vasarhelyi", "pretrained", "--episodes", "2", "--set", "max_seconds=20",
                  "--set", "fault_lost_fraction=0.3", "--set", "fault_lost_at=5"]) == 0

@@ -1,11 +1,11 @@
-"""Tests for flockenv.sim.geometry (hand-computed values)."""
+"""Tests for flockenv.geometry (hand-computed values)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from flockenv.sim.geometry import Arena, WaypointPath
+from flockenv.geometry import Arena, WaypointPath
 
 SQ = Arena("square", 100.0)
 

@@ -292,7 +292,7 @@ def test_mean_speed():
 
 
 def test_arena_exits_counts_agents_outside_and_how_far():
-    from flockenv.sim.geometry import Arena
+    from flockenv.geometry import Arena
 
     arena = Arena(shape="square", size=100.0, obstacle_circles=(((0.0, 0.0), 5.0),))
     x = np.array([[[0.0, 2.0], [60.0, 0.0], [0.0, -70.0], [20.0, 20.0]]])  # obstacle, 10 m, 20 m, in

@@ -10,7 +10,7 @@ from pettingzoo.test import render_test
 
 import flockenv
 from flockenv import render
-from flockenv.cli import main
+from flockenv.app.cli import main
 from flockenv.render import COLORS, AnimationWriter
 
 QUIET = dict(noise_sigma=0.0, gps_sigma=0.0, gps_vel_sigma=0.0)

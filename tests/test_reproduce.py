@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from flockenv import reproduce as rp
-from flockenv.cli import main
+from flockenv.app import reproduce as rp
+from flockenv.app.cli import main
 
 
 @pytest.fixture(scope="module")

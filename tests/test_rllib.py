@@ -15,10 +15,10 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("ray.rllib")
 
 import flockenv  # noqa: E402
-from flockenv.cli import main  # noqa: E402
-from training.policy import PRETRAINED, RLlibPolicy, load_policy, policy_label  # noqa: E402
-from training.rllib import FlockRLlibEnv, module_path  # noqa: E402
-from training.train import TrainArgs, train  # noqa: E402
+from flockenv.app.cli import main  # noqa: E402
+from flockenv.training.policy import PRETRAINED, RLlibPolicy, load_policy, policy_label  # noqa: E402
+from flockenv.training.rllib import FlockRLlibEnv, module_path  # noqa: E402
+from flockenv.training.train import TrainArgs, train  # noqa: E402
 
 # 3 iterations of 2 flocks x 128 decisions x 4 copters; 200-decision episodes end in the second only
 N, SECONDS, FLOCKS = 4, 40.0, 2
@@ -142,7 +142,7 @@ def test_same_seed_trains_the_same_policy_in_any_process(local_ray, tmp_path):
     assert not all(torch.equal(a[k], c[k]) for k in a)
     # another process with another string hash seed (RLlib orders agents through sets)
     seed = str(int(os.environ.get("PYTHONHASHSEED", "0") or 0) + 1)
-    code = ("from training.train import TrainArgs, train; "
+    code = ("from flockenv.training.train import TrainArgs, train; "
             f"train(TrainArgs(**{_tiny_kwargs(tmp_path / 'd')!r})); print(hash('drone_0'))")
     done = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONHASHSEED": seed},
                           capture_output=True, text=True, timeout=300)

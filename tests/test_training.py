@@ -8,10 +8,10 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import flockenv  # noqa: E402
-from flockenv.cli import main  # noqa: E402
-from training.evaluate import compare, format_table  # noqa: E402
-from training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
-from training.train import TrainArgs, train  # noqa: E402
+from flockenv.app.cli import main  # noqa: E402
+from flockenv.app.evaluate import compare, format_table  # noqa: E402
+from flockenv.training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
+from flockenv.training.train import TrainArgs, train  # noqa: E402
 
 
 def test_vec_env_slots_are_flocks_times_agents():

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import flockenv
-from baselines.base import Policy
+from flockenv.baselines.base import Policy
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 from flockenv.scenarios import make_config
@@ -50,7 +50,7 @@ def policy_label(spec: str) -> str:
 
 def load_policy(spec: str, config: FlockConfig, seed: int = 0):
     """The policy ``spec`` for flocks of ``config`` (see the module docstring)."""
-    from baselines import POLICIES, make_policy
+    from flockenv.baselines import POLICIES, make_policy
 
     if spec in POLICIES:
         return make_policy(spec, config, **({"seed": seed} if spec == "random" else {}))
@@ -191,7 +191,7 @@ class RLlibPolicy(TrainedPolicy):
         try:
             from ray.rllib.core.rl_module.rl_module import RLModule
 
-            from training.rllib import (CHECKPOINT, SharedObsFilter, filter_path, module_path,
+            from flockenv.training.rllib import (CHECKPOINT, SharedObsFilter, filter_path, module_path,
                                         quiet_rllib)
         except ImportError as e:
             raise ValueError(f"{folder} is an RLlib run; loading it needs RLlib: "

@@ -352,7 +352,7 @@ def train_rllib(args) -> Path:
 
     from flockenv.provenance import versions
     from flockenv.scenarios import make_config
-    from training.train import command_line, plot_curve
+    from flockenv.training.common import command_line, plot_curve
 
     if args.num_env_runners is None:
         args = dataclasses.replace(args, num_env_runners=DEFAULT_ENV_RUNNERS)

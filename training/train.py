@@ -1,12 +1,9 @@
-"""Train one policy shared by every copter with PPO (stable-baselines3).
+"""Train one policy shared by every copter: :func:`train` runs ``TrainArgs.algo``.
 
     flock train --scenario flocking --timesteps 2000000 --seed 0 --out runs/ppo-flocking
 
-(``--algo rllib-ppo`` trains the same kind of policy on RLlib instead: see
-:mod:`training.rllib`; :func:`train` dispatches on ``TrainArgs.algo``.)
-
-Reads top to bottom: arguments, environment, model, callbacks, learning, saving.
-The run folder then holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the
+``ppo`` is stable-baselines3 (:mod:`flockenv.training.sb3`); ``rllib-ppo`` trains the same
+kind of policy on RLlib (:mod:`flockenv.training.rllib`).  The run folder then holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the
 observation and reward normalisation it was trained with), ``run.json`` (flock
 config, arguments, seed, package versions, time), ``progress.csv`` and TensorBoard
 logs (the training curve), ``curve.png`` and ``checkpoints/``.  Run the same
@@ -15,201 +12,23 @@ command with ``--resume`` to continue from the last save.
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
+from flockenv.training.common import ALGOS, TrainArgs, check_run_folder
+
 __all__ = ["ALGOS", "TrainArgs", "train"]
-
-#: ``ppo``: stable-baselines3 (the ``train`` extra); ``rllib-ppo``: RLlib (the ``rllib`` extra).
-ALGOS = ("ppo", "rllib-ppo")
-
-
-@dataclass
-class TrainArgs:
-    """Arguments of a training run; the defaults are the ones the shipped policy used."""
-
-    scenario: str = "flocking"
-    algo: str = "ppo"
-    timesteps: int = 2_000_000     # agent-steps (one per copter per decision)
-    seed: int = 0
-    out: str = "runs/ppo-flocking"
-    overrides: dict = field(default_factory=dict)  # flat flock config overrides (--set)
-    resume: bool = False
-    # 16 flocks x 10 copters = 160 parallel slots: enough diverse experience per update,
-    # and the batched core steps them all at once.
-    num_envs: int = 16
-    # 128 decisions (25.6 s of flight) per slot and update: 20,480 samples, long enough to
-    # see the consequences of a turn or a near miss, short enough for frequent updates.
-    n_steps: int = 128
-    batch_size: int = 4096         # 5 minibatches per epoch
-    n_epochs: int = 5              # samples are correlated across a flock: few passes
-    learning_rate: float = 3e-4
-    gamma: float = 0.99            # ~100-step (20 s) horizon: an approach and its recovery
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    log_std_init: float = -0.5     # initial action noise std 0.6 of the [-1, 1] action range
-    net_arch: tuple = (64, 64)     # small: the shipped model stays a few hundred kB
-    normalize: bool = True         # observations and rewards, running statistics
-    checkpoint_every: int = 500_000
-    threads: int = 1               # torch on 2 cores: one thread is faster
-    progress: bool = True
-    # rllib-ppo only.  Ray actors that sample, each with its share of the num_envs flocks
-    # (0: the driver samples itself).  None means 1: sampling in an actor, as on a cluster, and
-    # it runs on any machine; on a 2-core one 0, 1, 2 gave 7.6k, 6.7k, 10.3k agent-steps/s.
-    num_env_runners: int | None = None
-    address: str | None = None     # join the Ray cluster there (None: a local instance)
-
-    def __post_init__(self):
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {list(ALGOS)} (got {self.algo!r})")
-        for name in ("timesteps", "num_envs", "n_steps", "batch_size", "n_epochs", "threads",
-                     "checkpoint_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1 (got {v!r})")
-        if self.algo != "rllib-ppo":
-            given = [n for n in ("num_env_runners", "address") if getattr(self, n) is not None]
-            if given:
-                raise ValueError(f"{' and '.join(given)} only apply to algo='rllib-ppo' "
-                                 f"(got algo={self.algo!r})")
-        v = self.num_env_runners
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-            raise ValueError(f"num_env_runners must be an integer >= 0 (got {v!r})")
-        if self.address is not None and (not isinstance(self.address, str) or not self.address):
-            raise ValueError(f"address must be a non-empty string such as 'auto' or "
-                             f"'HOST:6379' (got {self.address!r})")
 
 
 def train(args: TrainArgs) -> Path:
     """Train as ``args.algo`` says; returns the run folder."""
-    _check_run_folder(args)
+    check_run_folder(args)
     if args.algo == "rllib-ppo":
         try:
-            from training.rllib import train_rllib
+            from flockenv.training.rllib import train_rllib
         except ImportError as e:
             raise ValueError(f"algo 'rllib-ppo' needs RLlib: pip install -e \".[rllib]\" "
                              f"({e})") from None
         return train_rllib(args)
+    from flockenv.training.sb3 import train_sb3
+
     return train_sb3(args)
-
-
-def _check_run_folder(args: TrainArgs) -> None:
-    """A run folder holds one algorithm's run: refuse to mix them."""
-    record = Path(args.out) / "run.json"
-    if not record.exists():
-        return
-    try:
-        algo = json.loads(record.read_text())["args"].get("algo", "ppo")
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
-        return  # not a run record this code wrote; leave it to the trainer
-    if algo != args.algo:
-        raise ValueError(f"{args.out} holds a run of algo {algo!r}; choose another out folder "
-                         f"for algo {args.algo!r}")
-
-
-def train_sb3(args: TrainArgs) -> Path:
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-    from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from flockenv.provenance import versions
-    from flockenv.scenarios import make_config
-    from flockenv.vector import FlockVecEnv
-    from training.callbacks import FlockMetricsCallback, ProgressBarCallback
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(args.threads)
-
-    # 1. The environment: B flocks x N copters, all slots feed one policy.
-    config = make_config(args.scenario, **args.overrides)
-    env = FlockVecEnv(config, args.num_envs)
-    resuming = args.resume and (out / "model.zip").exists()
-    if resuming:
-        env = VecNormalize.load(str(out / "vecnormalize.pkl"), env)
-    elif args.normalize:
-        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=args.gamma)
-
-    # 2. The model: new, or the last save of this run folder.
-    if resuming:
-        model = PPO.load(out / "model.zip", env=env, device="cpu")
-    else:
-        model = PPO(
-            "MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
-            n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-            gae_lambda=args.gae_lambda, clip_range=args.clip_range, ent_coef=args.ent_coef,
-            policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
-            seed=args.seed, device="cpu", verbose=0)
-    model.set_logger(configure(str(out), ["csv", "tensorboard"]))
-
-    # 3. Callbacks: a progress bar with time left, flock metrics in the log, checkpoints.
-    slots = env.num_envs
-    remaining = args.timesteps - (model.num_timesteps if resuming else 0)
-    callbacks = CallbackList([
-        ProgressBarCallback(remaining, disable=not args.progress),
-        FlockMetricsCallback(),
-        CheckpointCallback(save_freq=max(1, args.checkpoint_every // slots),
-                           save_path=str(out / "checkpoints"), name_prefix="model",
-                           save_vecnormalize=isinstance(env, VecNormalize)),
-    ])
-
-    # 4. Learn.
-    t0 = time.perf_counter()
-    if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not resuming)
-    wall = time.perf_counter() - t0
-
-    # 5. Save the policy, its normalisation, and what made it.
-    model.save(out / "model.zip")
-    if isinstance(env, VecNormalize):
-        env.save(str(out / "vecnormalize.pkl"))
-    previous = json.loads((out / "run.json").read_text()) if resuming else {}
-    run = {
-        "args": dataclasses.asdict(args), "config": config.to_dict(),
-        "scenario": args.scenario, "seed": args.seed, "timesteps": int(model.num_timesteps),
-        "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
-        "command": command_line(args),
-    }
-    (out / "run.json").write_text(json.dumps(run, indent=2))
-    plot_curve(out)
-    return out
-
-
-def command_line(args: TrainArgs) -> str:
-    sets = " ".join(f"--set {k}={v}" for k, v in args.overrides.items())
-    extra = "".join([
-        f" --num-envs {args.num_envs}" if args.num_envs != TrainArgs.num_envs else "",
-        f" --num-env-runners {args.num_env_runners}" if args.num_env_runners is not None else "",
-        f" --address {args.address}" if args.address is not None else ""])
-    return (f"flock train --scenario {args.scenario} --algo {args.algo} --timesteps {args.timesteps} "
-            f"--seed {args.seed} --out {args.out}{extra} {sets}").strip()
-
-
-def plot_curve(run_dir) -> Path | None:
-    """``curve.png`` from ``progress.csv``: episode return and flock Φ / collisions."""
-    import csv
-
-    from flockenv import plots
-
-    path = Path(run_dir) / "progress.csv"
-    if not path.exists():
-        return None
-    with open(path) as f:
-        rows = [r for r in csv.DictReader(f) if r.get("rollout/ep_rew_mean")]
-    if not rows:
-        return None
-
-    def col(name):
-        return [float(r[name]) if r.get(name) not in (None, "") else float("nan") for r in rows]
-
-    return plots.training_curve(col("time/total_timesteps"), {
-        "episode return per agent": col("rollout/ep_rew_mean"),
-        "Φ (episode mean)": col("flock/phi_mean"),
-        "collision events per episode": col("flock/collision_events"),
-    }, path_out=Path(run_dir) / "curve.png")

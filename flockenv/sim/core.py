@@ -358,11 +358,12 @@ class Simulator:
         """Advance every flock by one decision under desired velocities ``v_des`` (B, N, D).
 
         ``st`` is updated in place (its arrays are owned by the state; use
-        ``st.copy()`` to branch).  ``v_des`` is clipped to ``v_max`` in norm.
+        ``st.copy()`` to branch).  ``v_des`` is the command as given (the engine keeps it
+        within ``v_max``: :meth:`flockenv.engine.BatchedFlock.command`).
         """
         B, M, h = self.B, self.M, self.h
         c = self.cfg
-        v_cmd = kernels.clip_norm(v_des, c.physics.v_max, self.par)
+        v_cmd = np.ascontiguousarray(v_des, dtype=np.float64)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()

@@ -23,36 +23,16 @@ flock by flock, and for large flocks in parts of their copters (:func:`for_batch
 
 from __future__ import annotations
 
-import functools
 import math
-import types
 
 import numba
 import numpy as np
 
+from flockenv.jit import across_cores, jit
+
 __all__ = ["draw", "substeps", "send", "hear", "merge", "pair_pass", "neighbor_slots",
-           "leader_messages", "clip_norm", "within_unit", "for_batch", "jit", "GRID_MIN", "SPLIT_MIN",
+           "leader_messages", "clip_norm", "within_unit", "for_batch", "GRID_MIN", "SPLIT_MIN",
            "hear_pairs", "merge_pairs", "PAIRS_MAX", "across_cores"]
-
-#: How every loop of the package is compiled: cached on disk, and with numpy's error model
-#: (no test for a zero divisor at each division: the loops never divide by zero, and the
-#: tests cost the merge a fifth of its time).
-jit = functools.partial(numba.njit, cache=True, error_model="numpy")
-
-
-def _parallel(f):
-    """``f`` compiled across cores, under its own name (so its disk cache is its own)."""
-    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_parallel", f.__defaults__,
-                           f.__closure__)
-    g.__qualname__ = g.__name__
-    return jit(g, parallel=True)
-
-
-def across_cores(f):
-    """``f`` (its outer loop a ``numba.prange``) compiled twice: ``[0]`` serially, ``[1]``
-    across cores.  :func:`for_batch` says which a batch runs (``Simulator.par``)."""
-    return jit(f), _parallel(f)
-
 
 #: Flock size from which neighbour searches use a cell list (a grid of cubes).
 GRID_MIN = 128

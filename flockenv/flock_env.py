@@ -10,20 +10,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock
+from flockenv.engine import BatchedFlock, episode_seed
 from flockenv.scenarios import make_config
-from flockenv.sim.kernels import within_unit
 
-__all__ = ["FlockEnv", "parallel_env", "env", "episode_seed"]
-
-
-def episode_seed(root: np.random.SeedSequence, episode: int) -> np.random.SeedSequence:
-    """The seed of episode ``episode`` (0, 1, ...) of a flock whose root seed is ``root``.
-
-    Every interface derives episode seeds this way, so the PettingZoo env seeded
-    ``s`` and flock 0 of a vectorised env seeded ``s`` fly the same episodes.
-    """
-    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, episode))
+__all__ = ["FlockEnv", "parallel_env", "env"]
 
 
 class FlockEnv(ParallelEnv):
@@ -267,7 +257,7 @@ class FlockEnv(ParallelEnv):
             x = np.stack([self._action(a, actions[a], d) for a in self.agents])
         out = np.zeros((len(self.possible_agents), d))
         out[[self._index[a] for a in self.agents]] = x
-        return within_unit(out)
+        return out
 
     @staticmethod
     def _action(agent: str, action, d: int) -> np.ndarray:

@@ -17,7 +17,7 @@ from flockenv.config import FlockConfig
 from flockenv.provenance import versions
 from flockenv.rollout import rollout
 from flockenv.scenarios import make_config
-from training.policy import load_policy, policy_label
+from flockenv.training.policy import load_policy, policy_label
 
 __all__ = ["METRICS", "evaluate", "compare", "sweep", "format_table"]
 
@@ -89,10 +89,10 @@ def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
     """Each policy at every point of ``grid`` ({param: [values]}, one or two params).
 
     With ``backend="ray"`` every (point, policy, seed) cell is one Ray task (see
-    :mod:`flockenv.backends`); locally a (point, policy) flies all its seeds in one
+    :mod:`flockenv.app.backends`); locally a (point, policy) flies all its seeds in one
     batch.  Both give identical numbers: every episode depends only on its seed.
     """
-    from flockenv.backends import run_cells
+    from flockenv.app.backends import run_cells
 
     if not 1 <= len(grid) <= 2:
         raise ValueError(f"a sweep takes one or two parameters (got {list(grid)})")

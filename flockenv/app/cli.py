@@ -58,7 +58,7 @@ def _write_json(path, doc, args) -> None:
 
 def _policy_command(args) -> int:
     from flockenv import plots
-    from training.evaluate import compare, format_table, sweep
+    from flockenv.app.evaluate import compare, format_table, sweep
 
     overrides = parse_overrides(args.set)
     if args.command == "sweep":
@@ -120,7 +120,7 @@ def _simulate(args) -> int:
     from tqdm import tqdm
 
     from flockenv.render import AnimationWriter, Renderer, TraceWriter
-    from training.policy import load_policy
+    from flockenv.training.policy import load_policy
 
     if not (args.gif or args.mp4 or args.trace):
         raise ValueError("simulate needs at least one output: --gif FILE, --mp4 FILE or --trace FILE")
@@ -248,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", metavar="FILE", help="Φ and collisions against the parameter (PNG)")
     backend_args(p)
 
-    from flockenv.reproduce import EXPERIMENTS
+    from flockenv.app.reproduce import EXPERIMENTS
 
     p = sub.add_parser("reproduce", help="reproduce the paper's figures with the analytic law")
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "simulate":
             return _simulate(args)
         elif args.command == "train":
-            from training.train import TrainArgs, train
+            from flockenv.training.train import TrainArgs, train
 
             out = train(TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
                                   seed=args.seed, out=args.out or f"runs/{args.algo}-flocking",
@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command in ("evaluate", "compare", "sweep"):
             return _policy_command(args)
         elif args.command == "reproduce":
-            from flockenv.reproduce import reproduce
+            from flockenv.app.reproduce import reproduce
 
             reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
                             seeds=args.seeds, backend=args.backend, address=args.address)

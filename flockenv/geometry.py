@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from flockenv.sim.kernels import across_cores
+from flockenv.jit import across_cores
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
 

@@ -254,7 +254,7 @@ EXPERIMENTS = {
 # ------------------------------------------------------------------ driver
 def execute(run: Run, progress=None) -> Rollout:
     """Fly one run with the paper's law."""
-    from baselines import VasarhelyiPolicy
+    from flockenv.baselines import VasarhelyiPolicy
 
     policy = VasarhelyiPolicy(run.config, **run.law)
     step = len(run.seeds) * run.config.n_agents
@@ -279,7 +279,7 @@ def _fly_all(plans: dict, backend: str, address, show_progress: bool) -> dict:
         with tqdm(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
                   desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
             return {r.key: execute(r, bar.update) for r in runs}
-    from flockenv.backends import run_cells
+    from flockenv.app.backends import run_cells
 
     cells = [(r, s) for r in runs for s in r.seeds]
     parts = iter(run_cells(_execute_seed, cells, backend, address, desc="reproduce",
@@ -291,7 +291,7 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
               show_progress: bool = True, backend: str = "local", address: str | None = None) -> dict:
     """Run the experiments ``which`` (ids of :data:`EXPERIMENTS`, or "all") and write the
     figures, ``results.json`` and ``results.md`` into ``out``.  Returns the results dict.
-    ``backend="ray"`` runs every (setting, seed) as a Ray task (:mod:`flockenv.backends`);
+    ``backend="ray"`` runs every (setting, seed) as a Ray task (:mod:`flockenv.app.backends`);
     the numbers are identical to the local backend's."""
     from flockenv.provenance import versions
 
