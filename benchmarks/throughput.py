@@ -115,7 +115,7 @@ def case_large(n_steps: int, n_agents: int) -> dict:
     core.reset([0])
     zero = np.zeros((1, n_agents, 2))
     # steady state: the first decisions also write the radio ring's memory for the first time
-    wall = _timed(lambda: core.step(zero), n_steps, warmup=core.sim.L // 2 + 1)
+    wall = _timed(lambda: core.step(zero), n_steps, warmup=core.sim.ring_slots // 2 + 1)
     return {"agent_steps": n_agents * n_steps, "sim_agent_seconds": n_agents * n_steps * 0.2,
             "wall": wall, "ms_per_step": 1e3 * wall / n_steps}
 

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from flockenv.geometry import ARENA_SHAPES
+
 __all__ = [
     "PhysicsConfig",
     "GPSConfig",
@@ -204,7 +206,7 @@ class RadioConfig(_Section):
 class ArenaConfig(_Section):
     """Flight area: square, circle or ring-shaped area, optional obstacles."""
 
-    arena_shape: str = _p("square", kind="str", choices=("none", "square", "circle", "ring"))
+    arena_shape: str = _p("square", kind="str", choices=ARENA_SHAPES)
     arena_size: float = _p(200.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
                            doc="square: side length; circle and ring: outer radius (m)")
     arena_inner_radius: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,

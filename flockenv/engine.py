@@ -99,16 +99,16 @@ def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, 
         pairs = 0
         for m in range(M):
             pairs += colliding[b, m]
-        table[b, 0] = time[b]
-        table[b, 1] = n_alive
+        table[b, _TIME] = time[b]
+        table[b, _N_ALIVE] = n_alive
         for k in range(len(pair_columns)):
             table[b, pair_columns[k]] = flock[b, k]
-        table[b, 4] = events[b]
-        table[b, 5] = pairs // 2
-        table[b, 6] = pair_time[b] * dt
-        table[b, 7] = agents_touched
-        table[b, 10] = n_outside
-        table[b, 11] = max_outside
+        table[b, _COLLISIONS] = events[b]
+        table[b, _IN_COLLISION] = pairs // 2
+        table[b, _COLLISION_TIME] = pair_time[b] * dt
+        table[b, _AGENTS_IN_COLLISION] = agents_touched
+        table[b, _N_OUTSIDE] = n_outside
+        table[b, _MAX_OUTSIDE] = max_outside
 
 
 def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
@@ -119,9 +119,11 @@ def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
 
 _COLUMNS = {k: i for i, k in enumerate(STEP_METRICS)}
 _PAIR_COLUMNS = np.array([_COLUMNS[k] for k in PAIR_METRICS])
-assert [_COLUMNS[k] for k in ("time", "n_alive", "collisions", "in_collision", "collision_time",
-                              "agents_in_collision", "n_outside", "max_outside")] == \
-    [0, 1, 4, 5, 6, 7, 10, 11]  # the columns _step_table writes by number
+# the columns _step_table writes itself (and _add_step reads n_alive from)
+_TIME, _N_ALIVE, _COLLISIONS, _IN_COLLISION = (_COLUMNS["time"], _COLUMNS["n_alive"],
+                                               _COLUMNS["collisions"], _COLUMNS["in_collision"])
+_COLLISION_TIME, _AGENTS_IN_COLLISION = _COLUMNS["collision_time"], _COLUMNS["agents_in_collision"]
+_N_OUTSIDE, _MAX_OUTSIDE = _COLUMNS["n_outside"], _COLUMNS["max_outside"]
 
 
 class EpisodeStats:
@@ -176,13 +178,13 @@ class EpisodeStats:
 
 @jit
 def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_outside):
-    """:meth:`EpisodeStats.add`: the running sums, per flock (column 1 is n_alive)."""
+    """:meth:`EpisodeStats.add`: the running sums, per flock."""
     B, K = table.shape
     for b in range(B):
         steps[b] += 1
         for k in range(K):
             total[b, k] += table[b, k]
-        n = max(table[b, 1], 1.0)
+        n = max(table[b, _N_ALIVE], 1.0)
         for j in range(len(per_alive)):
             ratios[b, j] += table[b, per_alive[j]] / n
         ratios[b, len(per_alive)] += reward_sum[b] / n

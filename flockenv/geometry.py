@@ -44,7 +44,10 @@ from flockenv.jit import across_cores
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
 
+#: The arena wall shapes (``ArenaConfig.arena_shape`` takes its choices from here).
 ARENA_SHAPES = ("none", "circle", "ring", "square")
+# the indices of the shapes _wall_kernel tells apart (any other: a circle)
+_RING, _SQUARE = ARENA_SHAPES.index("ring"), ARENA_SHAPES.index("square")
 
 
 # --------------------------------------------------------------------------
@@ -350,7 +353,7 @@ def _wall_kernel(p, shape, center, size, inner, sd, vec):
     """
     n, D = p.shape
     for m in numba.prange(n):
-        if shape == 3:  # square
+        if shape == _SQUARE:
             h = 0.5 * size
             out2 = 0.0
             k_best = 0
@@ -380,7 +383,7 @@ def _wall_kernel(p, shape, center, size, inner, sd, vec):
                 r2 += d * d
             r = math.sqrt(r2)
             sd_o = size - r
-            use_inner = shape == 2 and r - inner < sd_o
+            use_inner = shape == _RING and r - inner < sd_o
             s = r - inner if use_inner else sd_o
             sd[m] = s
             for k in range(D):

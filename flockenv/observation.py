@@ -72,8 +72,7 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
 
     kind = c.target.target_kind
     if kind == "leader":
-        tp, tv, tt = kernels.leader_messages(st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
-                                             st.msg_time, N, N)
+        tp, tv, tt = kernels.leader_messages(st.messages, N, N)
         known = tt > -np.inf                                              # (B, N)
         out[..., layout["target"]] = np.where(known[..., None], (tp - own_p) / ps, 0.0)
         out[..., layout["target_velocity"]] = np.where(known[..., None], tv / vs, 0.0)
@@ -96,11 +95,11 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return _without_lost(out, st, N)
-    sim.loops["neighbor_slots"](out, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
-                                st.msg_time, own_p, own_v, t, c.radio.timeout, N, K, ps, vs, ags,
-                                layout["neighbor_rel_pos"].start, layout["neighbor_rel_vel"].start,
-                                layout["neighbor_age"].start, layout["neighbor_mask"].start,
-                                sim.split)
+    slots = kernels.Slots(n_agents=N, slots=K, timeout=c.radio.timeout, pos_scale=ps, vel_scale=vs,
+                          age_scale=ags, pos_at=layout["neighbor_rel_pos"].start,
+                          vel_at=layout["neighbor_rel_vel"].start, age_at=layout["neighbor_age"].start,
+                          mask_at=layout["neighbor_mask"].start)
+    sim.loops.neighbor_slots(out, st.messages, own_p, own_v, t, kernels.packed(slots), sim.split)
     return _without_lost(out, st, N)
 
 

@@ -18,12 +18,16 @@ from flockenv.sim.core import PAIR_METRICS
 def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, grid_from=10**9,
           split=1):
     B, M, _ = x.shape
-    touched, colliding = np.empty((B, M), np.int64), np.empty((B, M), np.int64)
-    events, frac = np.empty(B, np.int64), np.empty(B)
-    phi_agent, out = np.empty((B, n_agents)), np.empty((B, len(PAIR_METRICS)))
-    kernels.pair_pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius,
-                      grid_from, split, touched, events, frac, colliding, phi_agent, out)
-    return touched, events, frac, colliding, phi_agent, dict(zip(PAIR_METRICS, out.T))
+    res = kernels.PairResults(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
+                              fraction=np.empty(B), colliding=np.empty((B, M), np.int64),
+                              phi_agent=np.empty((B, n_agents)),
+                              flock=np.empty((B, len(PAIR_METRICS))))
+    pairs = kernels.Pairs(n_agents=n_agents, r_collision=r, phi_radius=phi_radius,
+                          link_radius=link_radius, grid_from=grid_from)
+    kernels.pair_pass(x0, x, v, fly, alive, agents, kernels.packed(pairs), kernels.packed(res),
+                      split)
+    return (res.touched, res.events, res.fraction, res.colliding, res.phi_agent,
+            dict(zip(PAIR_METRICS, res.flock.T)))
 
 
 def _case(seed):
@@ -182,7 +186,7 @@ def test_stream_depends_on_key_and_counter_only():
     np.testing.assert_array_equal(a_n[1], b_n[0])  # same numbers alone or in a batch
     np.testing.assert_array_equal(a_u[1], b_u[0])
     assert counter[1] == one[0] and not np.array_equal(a_n[0], a_n[1])
-    par = kernels._LOOPS["draw"][1]  # the multi-core build draws the same numbers
+    par = kernels.BUILDS[1].draw  # the multi-core build draws the same numbers
     c_n, c_u, c = np.empty((3, 50)), np.empty((3, 30)), np.zeros(3, np.uint64)
     par(keys, c, c_n, c_u)
     par(keys, c, c_n, c_u)
@@ -224,7 +228,7 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
                       n_neighbors=6, arena_size=1000.0, init_spacing=8.0)
     parts, whole = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
     assert parts.sim.split == kernels.SPLIT_PARTS > 1
-    whole.sim.loops, whole.sim.split, whole.sim.par = {k: v[0] for k, v in kernels._LOOPS.items()}, 1, 0
+    whole.sim.dispatch = kernels.Dispatch(loops=kernels.BUILDS[0], split=1, par=0)
     parts.reset([5])
     whole.reset([5])
     g = np.random.default_rng(2)
@@ -248,8 +252,11 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear(monkeypatch):
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)  # the radio kept in lists, as large flocks keep it
     cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
                       packet_loss_exponent=2.0, comm_jitter=0.1, n_neighbors=8)
-    grid, pairs = BatchedFlock(cfg, 2), BatchedFlock(cfg, 2)
-    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9  # this flock both ways
+    monkeypatch.setattr(kernels, "GRID_MIN", 1)  # this flock both ways
+    grid = BatchedFlock(cfg, 2)
+    monkeypatch.setattr(kernels, "GRID_MIN", 10**9)
+    pairs = BatchedFlock(cfg, 2)
+    assert (grid.sim.grid_from, pairs.sim.grid_from) == (1, 10**9)
     grid.reset([3, 4])
     pairs.reset([3, 4])
     g = np.random.default_rng(0)
@@ -288,7 +295,7 @@ def test_radio_capacity_keeps_the_nearest_senders():
     for _ in range(5):
         tr = core.step(np.zeros((1, 30, 2)))  # hover: nobody moves
     st, sim = core.state, core.sim
-    assert sim.C == 5 and st.msg_count.max() == 5
+    assert sim.capacity == 5 and st.msg_count.max() == 5
     x = st.pos[0]
     for i in range(30):
         d = np.linalg.norm(x - x[i], axis=-1)
@@ -310,8 +317,10 @@ def test_grid_search_copes_with_any_radius(comm_range, monkeypatch):
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
     cfg = make_config("flocking", n_agents=20, comm_range=comm_range, arena_shape="none",
                       init_center=(1e6, -1e6), init_spacing=1e-3 if comm_range < 1 else 10.0)
-    grid, pairs = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
-    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9
+    monkeypatch.setattr(kernels, "GRID_MIN", 1)
+    grid = BatchedFlock(cfg, 1)
+    monkeypatch.setattr(kernels, "GRID_MIN", 10**9)
+    pairs = BatchedFlock(cfg, 1)
     grid.reset([0])
     pairs.reset([0])
     for _ in range(5):
@@ -327,7 +336,7 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     (t = 0.5).  Broadcast 0 (fixes of t = 0.8) brings sender 3 by decision 10 and sender 1
     by decision 15; broadcast 1 (fixes of t = 0.2) brings sender 2 again by decision 10.
     Both were sent after decision 8 (their lists count from the merge of decision 9)."""
-    L, B, M, C, D, G = 2, 1, 4, 2, 2, 8
+    L, B, M, C, D, G = 2, 1, 4, 2, 2, 8  # ring slots, flocks, copters, capacity, dim, merge spread
     ring_from, ring_count = np.zeros((L, B, M, C), np.int32), np.zeros((L, B, M), np.int32)
     ring_done, ring_upto = np.zeros((L, B, M), np.int32), np.zeros((L, B, M, G), np.int32)
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
@@ -343,10 +352,18 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     msg_pos, msg_vel, msg_time = np.zeros((B, M, C, D)), np.zeros((B, M, C, D)), np.full((B, M, C), -np.inf)
     msg_from[0, 0], msg_time[0, 0], msg_count[0, 0] = (1, 2), (1.0, 0.5), 2
 
-    def merge(k):  # the merge of decision k (one physics step a decision)
-        kernels.merge(np.array([0]), np.array([k]), 1, 1, ring_from, ring_done, ring_upto,
-                      ring_pos, ring_vel, ring_time, np.array([[0], [1]]), ring_k0, ring_first,
-                      ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time)
+    lists = kernels.RingLists(senders=ring_from, count=ring_count, done=ring_done, upto=ring_upto,
+                              k0=ring_k0, first=ring_first, last=ring_last)
+    ring = kernels.Ring(pos=ring_pos, vel=ring_vel, time=ring_time, src=np.array([[0], [1]]),
+                        head=np.zeros(B, np.int64))
+    messages = kernels.Messages(senders=msg_from, count=msg_count, pos=msg_pos, vel=msg_vel,
+                                time=msg_time)
+    # one physics step a decision
+    clock = kernels.Clock(dt=1.0, ticks=1, gps_ticks=1, comm_ticks=1, tolerance=0.0)
+
+    def merge(k):  # the merge of decision k
+        kernels.merge(np.array([0]), np.array([k]), kernels.packed(lists), kernels.packed(ring),
+                      kernels.packed(messages), kernels.packed(clock), 1)
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}
 
     assert merge(9) == {1: 1.0, 2: 0.5}  # nothing has arrived yet
@@ -417,7 +434,7 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     """Receiver 0 of 3 holds sender 1's fix of t = 1.0 (column 0) and nothing of sender 2
     (column 1).  For the merge of decision 5 the ring's slot 0 (fixes of t = 0.8) is due from
     sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1."""
-    L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4
+    L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4  # ring slots, flocks, copters, capacity, dim, due slots
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
     ring_vel, ring_time = -ring_pos, np.array([[0.8], [1.2]])
     msg_pos, msg_vel = np.zeros((B, M, C, D)), np.zeros((B, M, C, D))
@@ -426,9 +443,17 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     due = np.full((B, Q, M, C), -1, np.int32)
     due[0, 5 % Q, 0, 0], due[0, 5 % Q, 0, 1], due[0, 6 % Q, 0, 0] = 0, 1, 1
 
-    def merge(k):  # the merge of decision k (one physics step a decision)
-        kernels.merge_pairs(np.array([0]), np.array([k]), 1, ring_pos, ring_vel, ring_time,
-                            np.array([[0], [1]]), msg_pos, msg_vel, msg_time, due)
+    ring = kernels.Ring(pos=ring_pos, vel=ring_vel, time=ring_time, src=np.array([[0], [1]]),
+                        head=np.zeros(B, np.int64))
+    messages = kernels.Messages(senders=np.zeros((B, M, C), np.int32),
+                                count=np.full((B, M), C, np.int32), pos=msg_pos, vel=msg_vel,
+                                time=msg_time)
+    # one physics step a decision
+    clock = kernels.Clock(dt=1.0, ticks=1, gps_ticks=1, comm_ticks=1, tolerance=0.0)
+
+    def merge(k):  # the merge of decision k
+        kernels.merge_pairs(np.array([0]), np.array([k]), kernels.packed(ring),
+                            kernels.packed(messages), due, kernels.packed(clock))
         return msg_time[0, 0].tolist()
 
     assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is
@@ -458,9 +483,13 @@ def test_neighbor_slots_order_by_distance_then_sender(k_slots):
     width = k_slots * (2 * D + 2)
     for split in (1, 2):
         out = np.zeros((B, N, width), np.float32)
-        kernels.neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, own_v,
-                               t, timeout, N, k_slots, 2.0, 3.0, 4.0, 0, k_slots * D,
-                               2 * k_slots * D, k_slots * (2 * D + 1), split)
+        messages = kernels.Messages(senders=msg_from, count=msg_count, pos=msg_pos, vel=msg_vel,
+                                    time=msg_time)
+        slots = kernels.Slots(n_agents=N, slots=k_slots, timeout=timeout, pos_scale=2.0,
+                              vel_scale=3.0, age_scale=4.0, pos_at=0, vel_at=k_slots * D,
+                              age_at=2 * k_slots * D, mask_at=k_slots * (2 * D + 1))
+        kernels.neighbor_slots(out, kernels.packed(messages), own_p, own_v, t,
+                               kernels.packed(slots), split)
         ref = np.zeros_like(out)
         for b in range(B):
             for i in range(N):

@@ -327,8 +327,8 @@ def test_a_fix_broadcast_again_is_read_from_its_first_broadcast(comm_rate, gps_r
         np.testing.assert_array_equal(st.ring_time, np.take_along_axis(st.ring_time, src, 0))
         first = np.take_along_axis(src, src, 0)
         np.testing.assert_array_equal(first, src)  # a first broadcast points to itself
-    again = (src != np.arange(core.sim.L)[:, None]).mean()
-    assert again == pytest.approx(1 - 1 / copies, abs=1 / core.sim.L)
+    again = (src != np.arange(core.sim.ring_slots)[:, None]).mean()
+    assert again == pytest.approx(1 - 1 / copies, abs=1 / core.sim.ring_slots)
     # the copy a merge reads is the fix as it was sent
     for b in range(2):
         for i, j in ((0, 1), (4, 9)):
@@ -352,8 +352,8 @@ def test_a_message_never_arrives_before_it_is_sent(kept, monkeypatch):
         st = core.state
         if kept == "per pair":
             # the merge just run took in (and cleared) what was due, nothing else is past due
-            k = st.tick[0] // core.sim.n_sub
-            assert np.all(st.pair_due[:, k % core.sim.Q] == -1)
+            k = st.tick[0] // core.sim.ticks_per_decision
+            assert np.all(st.pair_due[:, k % core.sim.due_slots] == -1)
             assert (st.pair_due >= 0).any()
         else:
             # no merge before the one at or after the sending takes anything in ...

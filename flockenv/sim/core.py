@@ -5,7 +5,7 @@ pairs in Python.  One decision step advances every flock of the batch by
 ``dt_decision`` in ``ticks_per_decision`` physics steps of ``dt_physics``:
 
 1. **Velocity controller** (paper §II.D): ``a = (v_desired - v_measured) / tau_ctrl``,
-   capped at ``a_max`` in norm; ``v += a h + sqrt(2 noise_sigma h) xi``; ``x += v h``.
+   capped at ``a_max`` in norm; ``v += a dt + sqrt(2 noise_sigma dt) xi``; ``x += v dt``.
    ``v_measured`` is the true velocity plus the current GPS velocity error, so the
    controller regulates what it measures.  The desired velocity is held for the
    whole decision and is at most ``v_max`` in norm.
@@ -26,15 +26,19 @@ pairs in Python.  One decision step advances every flock of the batch by
 
 Every random number of flock ``b`` comes from its own seed: its start is drawn from
 ``numpy.random.default_rng(seed)``, which also draws the key of the flock's own stream
-(``state.rng_key[b]``, a counter-based generator in :mod:`flockenv.sim.kernels`) for
-everything after, in one block per decision.  So a flock's trajectory depends on its
-seed alone, never on the batch it runs in.  Steps 1-4 run in the compiled loops of
-:mod:`flockenv.sim.kernels`: the physics, GPS and broadcasts of a decision, who heard
-each broadcast, the merge of arrived messages, and one pass over the pairs that also
-yields the flock metrics of the end state.  Large batches run them across cores, flock
-by flock; flocks of ``kernels.SPLIT_MIN`` copters or more share their copters out among
-the cores (the same flight; the pair sums of rewards and metrics add up in another
-order, the same on every machine).
+(``state.rng_key[b]``, :mod:`flockenv.sim.kernels.streams`) for everything after, in
+one block per decision.  So a flock's trajectory depends on its seed alone, never on
+the batch it runs in.
+
+Steps 1-4 run in the compiled loops of :mod:`flockenv.sim.kernels`, one module per
+concern: the flight of a decision (``dynamics``), who heard each broadcast and the
+merge of arrived messages (``radio_pairs`` for small flocks, ``radio_lists`` for large
+ones), and one pass over the pairs that also yields the flock metrics of the end state
+(``pairs``).  They take named records (:mod:`flockenv.sim.kernels.records`) built here
+once.  Large batches run them across cores, flock by flock; flocks of
+``kernels.SPLIT_MIN`` copters or more share their copters out among the cores (the same
+flight; the pair sums of rewards and metrics add up in another order, the same on every
+machine).
 """
 
 from __future__ import annotations
@@ -46,9 +50,14 @@ import numpy as np
 
 from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim import kernels
+from flockenv.sim.kernels import (GPS, Clock, Flight, Held, Messages, PairResults, Pairs, Physics,
+                                  Radio, Ring, RingLists, Sent, packed)
 from flockenv.sim.state import SimState
 
 __all__ = ["Simulator", "StepData", "PAIR_METRICS"]
+
+#: The columns of ``StepData.flock`` (definitions in :mod:`flockenv.metrics`).
+PAIR_METRICS = kernels.PAIR_METRICS
 
 
 @dataclass
@@ -63,11 +72,6 @@ class StepData:
     flock: np.ndarray       # (B, len(PAIR_METRICS)) flock metrics of the true end state
     flying: np.ndarray      # (B, M) bool: copters that flew this step (not lost before it)
     newly_lost: np.ndarray  # (B, M) bool: copters lost during this step
-
-
-#: The columns of ``StepData.flock`` (definitions in :mod:`flockenv.metrics`).
-PAIR_METRICS = ("phi", "phi_local", "nn_mean", "nn_std", "n_clusters", "largest_cluster",
-                "mean_speed")
 
 
 def _no_faults(B: int, M: int) -> dict:
@@ -94,60 +98,103 @@ class Simulator:
             raise TypeError(f"config must be a FlockConfig (got {type(config).__name__})")
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1 (got {batch_size!r})")
-        c = self.cfg = config
+        cfg = self.cfg = config
         self.B = int(batch_size)
-        self.N = c.n_agents
-        self.M = c.n_agents + c.n_leaders
-        self.D = c.physics.dim
-        self.h = c.physics.dt_physics
-        self.n_sub = c.ticks_per_decision
-        self.gps_ticks = c.gps_ticks
-        self.comm_ticks = c.comm_ticks
-        self.arena = c.make_arena()
-        self.path = c.make_path()
-        r = c.radio
+        self.N = cfg.n_agents
+        self.M = cfg.n_agents + cfg.n_leaders
+        self.D = cfg.physics.dim
+        self.dt_physics = cfg.physics.dt_physics
+        self.ticks_per_decision = cfg.ticks_per_decision
+        self.gps_ticks = cfg.gps_ticks
+        self.comm_ticks = cfg.comm_ticks
+        self.arena = cfg.make_arena()
+        self.path = cfg.make_path()
+        radio, dt = cfg.radio, self.dt_physics
+        B, M, D = self.B, self.M, self.D
         # A broadcast must be merged before its ring slot is written again, and so must the
-        # first copy a fix broadcast again points to (kernels._send), up to a GPS period older.
-        again = (-(-self.gps_ticks // self.comm_ticks) - 1) * self.comm_ticks * self.h
-        latency = r.comm_delay + r.comm_jitter + c.physics.dt_decision + again
-        self.L = int(math.floor(latency / (self.comm_ticks * self.h))) + 2
-        M, D = self.M, self.D
-        self.C = min(r.comm_capacity, max(M - 1, 1))  # messages per receiver
-        self._loss_distance = r.packet_loss_distance or r.comm_range
-        self._tol = 1e-6 * self.h  # merges at t + tol: t_fix + comm_delay == t never rounds late
+        # first copy a fix broadcast again points to (kernels.dynamics._send), up to a GPS
+        # period older.
+        again = (-(-self.gps_ticks // self.comm_ticks) - 1) * self.comm_ticks * dt
+        latency = radio.comm_delay + radio.comm_jitter + cfg.physics.dt_decision + again
+        self.ring_slots = int(math.floor(latency / (self.comm_ticks * dt))) + 2
+        self.capacity = min(radio.comm_capacity, max(M - 1, 1))  # messages per receiver
         # the merges one broadcast's arrivals spread over, at most
-        self.G = kernels.n_merges(r.comm_delay, r.comm_jitter, self.h, self.n_sub)
+        self.merge_spread = kernels.n_merges(radio.comm_delay, radio.comm_jitter, dt,
+                                             self.ticks_per_decision)
         # small flocks whose tables hold every sender keep their radio per pair
-        self.pairwise = self.C == M - 1 and M <= kernels.PAIRS_MAX
+        self.pairwise = self.capacity == M - 1 and M <= kernels.PAIRS_MAX
         # per pair, a power of 2 above the merges one broadcast's arrivals spread over
-        spread = int(math.ceil((r.comm_delay + r.comm_jitter) / c.physics.dt_decision)) + 2
-        self.Q = 1 << spread.bit_length()
-        g = c.gps
-        p = self.gps_ticks * self.h
-        self._gps_a = (math.exp(-p / g.gps_tau), math.exp(-p / g.gps_vel_tau))
-        self._gps_b = (g.gps_sigma * math.sqrt(1 - self._gps_a[0] ** 2),
-                       g.gps_vel_sigma * math.sqrt(1 - self._gps_a[1] ** 2))
-        self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
-        self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
-        self._no_jump = np.zeros((self.B, M, D))
-        self._no_faults = _no_faults(self.B, M)
-        self._all_flocks = np.arange(self.B)
+        spread = int(math.ceil((radio.comm_delay + radio.comm_jitter) / cfg.physics.dt_decision)) + 2
+        self.due_slots = 1 << spread.bit_length()
+        self.max_broadcasts = -(-self.ticks_per_decision // self.comm_ticks)  # in a decision
+        self._grid_from = kernels.GRID_MIN
+        self.dispatch = kernels.for_batch(B, M)
+        self._outage_p = 1.0 - math.exp(-radio.outage_rate * cfg.physics.dt_decision)
+
+        # the loops' parameters
+        gps, period = cfg.gps, self.gps_ticks * dt
+        pos_decay, vel_decay = math.exp(-period / gps.gps_tau), math.exp(-period / gps.gps_vel_tau)
+        self._clock = packed(Clock(dt=dt, ticks=self.ticks_per_decision, gps_ticks=self.gps_ticks,
+                                   comm_ticks=self.comm_ticks, tolerance=1e-6 * dt))
+        self._physics = packed(Physics(inv_tau=1.0 / cfg.physics.tau_ctrl,
+                                       a_max=float(cfg.physics.a_max),
+                                       noise=math.sqrt(2.0 * cfg.physics.noise_sigma * dt)))
+        self._gps = packed(GPS(pos_decay=pos_decay,
+                               pos_kick=gps.gps_sigma * math.sqrt(1 - pos_decay ** 2),
+                               vel_decay=vel_decay,
+                               vel_kick=gps.gps_vel_sigma * math.sqrt(1 - vel_decay ** 2)))
+        self._radio = packed(Radio(range=float(radio.comm_range),
+                                   delay=float(radio.comm_delay), jitter=float(radio.comm_jitter),
+                                   loss=float(radio.packet_loss),
+                                   loss_distance=float(radio.packet_loss_distance or radio.comm_range),
+                                   loss_exponent=float(radio.packet_loss_exponent),
+                                   grid_from=self._grid_from))
+        self._pairs = packed(Pairs(n_agents=self.N, r_collision=float(cfg.r_collision),
+                                   phi_radius=float(cfg.phi_radius),
+                                   link_radius=float(radio.comm_range), grid_from=self._grid_from))
+        # what each decision's broadcasts leave for the radio
+        E = self.max_broadcasts
+        sent = Sent(count=np.zeros(B, np.int64), positions=np.zeros((E, B, M, D)),
+                    time=np.zeros((E, B)), first_word=np.zeros((E, B), np.uint64),
+                    slot=np.zeros((E, B), np.int64))
+        self._sent, self._sent_count = packed(sent), sent.count
+
+        self._no_faults = _no_faults(B, M)
+        self._all_flocks = np.arange(B)
         # what a step without faults uses (read-only): all fly, none silent, who counts
         self._steady = {"flying": ~self._no_faults["lost"], "silent": self._no_faults["lost"],
-                        "counted": self._counted(np.ones((self.B, M), bool))}
+                        "counted": self._counted(np.ones((B, M), bool))}
         for a in self._steady.values():
             a.flags.writeable = False
-        fixed = c.target_position if c.target.target_kind == "point" else c.center
-        self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (self.B, D))
+        self._no_jump = np.zeros((B, M, D))
+        self._steady_held = packed(Held(flying=self._steady["flying"],
+                                        frozen=self._no_faults["gps_freeze"], jump=self._no_jump))
+        fixed = cfg.target_position if cfg.target.target_kind == "point" else cfg.center
+        self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (B, D))
                                     for a in (fixed, np.zeros(D)))
-        self.loops, self.split, self.par = kernels.for_batch(self.B, M)
-        E = -(-self.n_sub // self.comm_ticks)  # broadcasts in a decision, at most
-        self._n_sent = np.zeros(self.B, np.int64)  # what each decision's broadcasts need
-        self._sent = (np.zeros((E, self.B, M, D)), np.zeros((E, self.B)),
-                      np.zeros((E, self.B), np.uint64), np.zeros((E, self.B), np.int64))
-        self.grid_from = kernels.GRID_MIN  # flock size from which searches use a cell list
-        self._no_normal = np.empty((self.B, 0))
-        self._outage_u = np.empty((self.B, 2 * M))  # per decision: starts and lengths
+        self._no_normal = np.empty((B, 0))
+        self._outage_u = np.empty((B, 2 * M))  # per decision: starts and lengths
+
+    @property
+    def grid_from(self) -> int:
+        """Flock size from which neighbour searches use a cell list (``kernels.GRID_MIN``
+        when the simulator was built)."""
+        return self._grid_from
+
+    @property
+    def loops(self) -> kernels.Loops:
+        """The build of the loops this batch runs (:func:`kernels.for_batch`)."""
+        return self.dispatch.loops
+
+    @property
+    def split(self) -> int:
+        """Parts each flock's copters are shared out in (1: none)."""
+        return self.dispatch.split
+
+    @property
+    def par(self) -> int:
+        """1: the loops run across cores."""
+        return self.dispatch.par
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:
@@ -155,36 +202,39 @@ class Simulator:
 
         ``pos`` and ``vel`` (B, N, D), if given, replace the random start of the agents.
         """
-        B, M, D, L, C = self.B, self.M, self.D, self.L, self.C
-        z = lambda *s: np.zeros(s)  # noqa: E731
+        B, M, D, slots, capacity = self.B, self.M, self.D, self.ring_slots, self.capacity
+        zeros = lambda *shape: np.zeros(shape)  # noqa: E731
         # a fix's position and velocity side by side in memory (read and written together)
-        ring_fix, msg_fix = z(L, B, M, 2 * D), z(B, M, C, 2 * D)
+        ring_fix, msg_fix = zeros(slots, B, M, 2 * D), zeros(B, M, capacity, 2 * D)
         # the radio's bookkeeping: lists per broadcast, or what is due per pair (the other empty)
-        Ml, Mp = (0, M) if self.pairwise else (M, 0)
+        list_rows, pair_rows = (0, M) if self.pairwise else (M, 0)
+        flight = Flight(tick=np.zeros(B, dtype=np.int64), pos=zeros(B, M, D), vel=zeros(B, M, D),
+                        gps_err_pos=zeros(B, M, D), gps_err_vel=zeros(B, M, D),
+                        fix_pos=zeros(B, M, D), fix_vel=zeros(B, M, D), fix_time=zeros(B),
+                        rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64))
+        ring = Ring(pos=ring_fix[..., :D], vel=ring_fix[..., D:], time=np.full((slots, B), -np.inf),
+                    src=np.zeros((slots, B), np.int64),  # (set by reset_flocks)
+                    head=np.zeros(B, dtype=np.int64))
+        lists = RingLists(senders=np.zeros((slots, B, list_rows, capacity), np.int32),
+                          count=np.zeros((slots, B, list_rows), np.int32),
+                          done=np.zeros((slots, B, list_rows), np.int32),
+                          upto=np.zeros((slots, B, list_rows, self.merge_spread), np.int32),
+                          k0=np.zeros((slots, B), np.int64), first=np.zeros((slots, B), np.int64),
+                          last=np.full((slots, B), -1, np.int64))
+        messages = Messages(senders=np.zeros((B, M, capacity), np.int32),
+                            count=np.zeros((B, M), np.int32), pos=msg_fix[..., :D],
+                            vel=msg_fix[..., D:], time=np.full((B, M, capacity), -np.inf))
         st = SimState(
-            tick=np.zeros(B, dtype=np.int64), pos=z(B, M, D), vel=z(B, M, D),
-            gps_err_pos=z(B, M, D), gps_err_vel=z(B, M, D), fix_pos=z(B, M, D),
-            fix_vel=z(B, M, D), fix_time=z(B),
-            ring_from=np.zeros((L, B, Ml, C), np.int32), ring_count=np.zeros((L, B, Ml), np.int32),
-            ring_done=np.zeros((L, B, Ml), np.int32),
-            ring_upto=np.zeros((L, B, Ml, self.G), np.int32), ring_pos=ring_fix[..., :D],
-            ring_vel=ring_fix[..., D:], ring_time=np.full((L, B), -np.inf),
-            ring_src=np.zeros((L, B), np.int64),  # (set by reset_flocks)
-            ring_k0=np.zeros((L, B), np.int64), ring_first=np.zeros((L, B), np.int64),
-            ring_last=np.full((L, B), -1, np.int64),
-            ring_head=np.zeros(B, dtype=np.int64), msg_from=np.zeros((B, M, C), np.int32),
-            msg_count=np.zeros((B, M), np.int32), msg_pos=msg_fix[..., :D],
-            msg_vel=msg_fix[..., D:],
-            msg_time=np.full((B, M, C), -np.inf),
+            flight=packed(flight), ring=packed(ring), lists=packed(lists),
+            messages=packed(messages),
+            pair_due=np.full((B, self.due_slots, pair_rows, capacity), -1, np.int32),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
-            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
-            rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64),
-            pair_due=np.full((B, self.Q, Mp, C), -1, np.int32))
+            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)))
         if self.pairwise:  # column c of receiver i: sender c + (c >= i)
-            col = np.arange(C)
-            st.msg_from[:] = col + (col >= np.arange(M)[:, None])
+            column = np.arange(capacity)
+            st.msg_from[:] = column + (column >= np.arange(M)[:, None])
         self.reset_flocks(st, np.arange(B), seeds, pos, vel)
         return st
 
@@ -201,30 +251,30 @@ class Simulator:
         shape = (len(idx), self.N, self.D)
         pos, vel = (None if a is None else _start_array(name, a, shape)
                     for name, a in (("positions", pos), ("velocities", vel)))
-        c, M, D, C = self.cfg, self.M, self.D, self.C
+        cfg, M, D = self.cfg, self.M, self.D
         start = self._start_center()
-        gens = []
+        rngs = []
         for b, seed in zip(idx, seeds):
-            g = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            gens.append(g)
+            rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+            rngs.append(rng)
             cells = int(math.ceil(M ** (1.0 / D) - 1e-9))
-            pick = g.permutation(cells ** D)[:M]
+            pick = rng.permutation(cells ** D)[:M]
             grid = np.stack(np.unravel_index(pick, (cells,) * D), axis=-1).astype(float)
-            s = c.init.init_spacing
-            jitter = g.uniform(-1.0, 1.0, (M, D)) * c.init.init_jitter * s
-            st.pos[b] = start + (grid - (cells - 1) / 2.0) * s + jitter
-            direction = g.standard_normal((M, D))
+            spacing = cfg.init.init_spacing
+            jitter = rng.uniform(-1.0, 1.0, (M, D)) * cfg.init.init_jitter * spacing
+            st.pos[b] = start + (grid - (cells - 1) / 2.0) * spacing + jitter
+            direction = rng.standard_normal((M, D))
             direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
-            st.vel[b] = direction * c.init.init_speed
+            st.vel[b] = direction * cfg.init.init_speed
         if pos is not None:
             st.pos[idx, :self.N] = pos
         if vel is not None:
             st.vel[idx, :self.N] = vel
-        for b, g in zip(idx, gens):  # GPS errors start stationary
-            st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
-            st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
-            self._set_faults(st, b, self._draw_faults(g))
-            st.rng_key[b] = g.integers(0, 2 ** 64, dtype=np.uint64)  # the stream of the flight
+        for b, rng in zip(idx, rngs):  # GPS errors start stationary
+            st.gps_err_pos[b] = rng.standard_normal((M, D)) * cfg.gps.gps_sigma
+            st.gps_err_vel[b] = rng.standard_normal((M, D)) * cfg.gps.gps_vel_sigma
+            self._set_faults(st, b, self._draw_faults(rng))
+            st.rng_key[b] = rng.integers(0, 2 ** 64, dtype=np.uint64)  # the stream of the flight
         st.rng_counter[idx] = 0
         st.tick[idx] = 0
         st.fix_pos[idx] = st.pos[idx] + st.gps_err_pos[idx]
@@ -233,12 +283,12 @@ class Simulator:
         st.ring_count[:, idx] = 0
         st.ring_upto[:, idx] = 0
         st.ring_time[:, idx] = -np.inf
-        st.ring_src[:, idx] = np.arange(self.L)[:, None]
+        st.ring_src[:, idx] = np.arange(self.ring_slots)[:, None]
         st.ring_first[:, idx] = 0
         st.ring_last[:, idx] = -1
         st.ring_done[:, idx] = 0
         st.ring_head[idx] = 0
-        st.msg_count[idx] = C if self.pairwise else 0
+        st.msg_count[idx] = self.capacity if self.pairwise else 0
         st.pair_due[idx] = -1
         st.msg_time[idx] = -np.inf
         st.msg_pos[idx] = 0.0
@@ -246,56 +296,58 @@ class Simulator:
         st.outage_until[idx] = -np.inf
         faults = self._fault_masks(st, self.time(st))
         silent = faults["radio_off"] | faults["lost"]
-        self._n_sent[:] = 0
-        kernels.send(idx, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.rng_counter,
-                     st.ring_pos, st.ring_vel, st.ring_time, st.ring_src, st.ring_head,
-                     self._n_sent, *self._sent)  # every copter broadcasts its first fix at t = 0
+        # every copter broadcasts its first fix at t = 0
+        self._sent_count[:] = 0
+        kernels.send(idx, 0.0, st.flight, st.ring, self._sent)
         self._hear(st, silent)
         self._merge(st, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]
         ok = self._counted(st.alive)[idx]
-        *_, colliding, _ = self._pair_pass(still, still, st.vel[idx], ok, ok, st.alive[idx, :self.N])
-        st.colliding[idx] = colliding
+        results = self._pair_pass(still, still, st.vel[idx], ok, ok, st.alive[idx, :self.N])
+        st.colliding[idx] = results.colliding
 
     # ----------------------------------------------------------------- faults
-    def _draw_faults(self, g: np.random.Generator) -> list:
+    def _draw_faults(self, rng: np.random.Generator) -> list:
         """This flock's faults: the scheduled ones, then the random ones (drawn only when
         asked for, so flocks without random faults keep their random streams)."""
-        f, N, D = self.cfg.faults, self.N, self.D
-        kind = {k: i for i, k in enumerate(FAULT_KINDS)}
-        out = [(a, kind[k], s, e) for a, k, s, e in f.faults]
-        n_lost = int(round(f.fault_lost_fraction * N))
+        faults, N, D = self.cfg.faults, self.N, self.D
+        kind_of = {k: i for i, k in enumerate(FAULT_KINDS)}
+        out = [(agent, kind_of[kind], start, end) for agent, kind, start, end in faults.faults]
+        n_lost = int(round(faults.fault_lost_fraction * N))
         if n_lost:
-            out += [(int(a), kind["lost"], f.fault_lost_at, math.inf) for a in g.permutation(N)[:n_lost]]
-        T = self.cfg.max_seconds
-        for name, rate in (("radio_off", f.fault_rate_radio), ("gps", f.fault_rate_gps),
-                           ("lost", f.fault_rate_lost)):
+            out += [(int(agent), kind_of["lost"], faults.fault_lost_at, math.inf)
+                    for agent in rng.permutation(N)[:n_lost]]
+        horizon = self.cfg.max_seconds
+        for name, rate in (("radio_off", faults.fault_rate_radio), ("gps", faults.fault_rate_gps),
+                           ("lost", faults.fault_rate_lost)):
             if rate <= 0:
                 continue
-            counts = g.poisson(rate * T, N)
+            counts = rng.poisson(rate * horizon, N)
             agents = np.repeat(np.arange(N), counts)
-            starts = g.uniform(0.0, T, agents.size)
-            ends = starts + g.exponential(f.fault_duration, agents.size)
+            starts = rng.uniform(0.0, horizon, agents.size)
+            ends = starts + rng.exponential(faults.fault_duration, agents.size)
             if name == "lost":
                 first = {}
-                for a, s in zip(agents, starts):
-                    first[a] = min(first.get(a, math.inf), s)
-                out += [(int(a), kind["lost"], float(s), math.inf) for a, s in first.items()]
+                for agent, start in zip(agents, starts):
+                    first[agent] = min(first.get(agent, math.inf), start)
+                out += [(int(agent), kind_of["lost"], float(start), math.inf)
+                        for agent, start in first.items()]
                 continue
-            kinds = ([kind["radio_off"]] * agents.size if name == "radio_off" else
-                     np.where(g.random(agents.size) < 0.5, kind["gps_jump"], kind["gps_freeze"]))
-            out += [(int(a), int(k), float(s), float(e)) for a, k, s, e in zip(agents, kinds, starts, ends)]
-        jumps = g.standard_normal((len(out), D)) if any(k == kind["gps_jump"] for _, k, _, _ in out) \
+            kinds = ([kind_of["radio_off"]] * agents.size if name == "radio_off" else
+                     np.where(rng.random(agents.size) < 0.5, kind_of["gps_jump"], kind_of["gps_freeze"]))
+            out += [(int(agent), int(kind), float(start), float(end))
+                    for agent, kind, start, end in zip(agents, kinds, starts, ends)]
+        jumps = rng.standard_normal((len(out), D)) if any(kind == kind_of["gps_jump"] for _, kind, _, _ in out) \
             else np.zeros((len(out), D))
-        jumps *= f.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True), 1e-12)
-        return [(a, k, s, e, j) for (a, k, s, e), j in zip(out, jumps)]
+        jumps *= faults.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True), 1e-12)
+        return [(agent, kind, start, end, jump) for (agent, kind, start, end), jump in zip(out, jumps)]
 
     def _set_faults(self, st: SimState, b: int, faults: list) -> None:
         """Store flock ``b``'s faults, growing the padded fault arrays when needed."""
-        F = st.fault_start.shape[1]
-        if len(faults) > F:
-            grow = len(faults) - F
+        held = st.fault_start.shape[1]
+        if len(faults) > held:
+            grow = len(faults) - held
             st.fault_agent = np.pad(st.fault_agent, ((0, 0), (0, grow)))
             st.fault_kind = np.pad(st.fault_kind, ((0, 0), (0, grow)))
             st.fault_start = np.pad(st.fault_start, ((0, 0), (0, grow)), constant_values=np.inf)
@@ -303,9 +355,9 @@ class Simulator:
             st.fault_jump = np.pad(st.fault_jump, ((0, 0), (0, grow), (0, 0)))
         st.fault_start[b] = np.inf  # padding: never starts
         st.fault_end[b] = np.inf
-        for i, (a, k, s, e, j) in enumerate(faults):
-            st.fault_agent[b, i], st.fault_kind[b, i] = a, k
-            st.fault_start[b, i], st.fault_end[b, i], st.fault_jump[b, i] = s, e, j
+        for i, (agent, kind, start, end, jump) in enumerate(faults):
+            st.fault_agent[b, i], st.fault_kind[b, i] = agent, kind
+            st.fault_start[b, i], st.fault_end[b, i], st.fault_jump[b, i] = start, end, jump
 
     def _fault_masks(self, st: SimState, t: np.ndarray) -> dict:
         """Per kind, (B, M) bool of the copters with that fault active at times ``t`` (B,);
@@ -313,8 +365,8 @@ class Simulator:
         B, M = st.pos.shape[:2]
         if st.fault_start.shape[1] == 0:
             return self._no_faults if B == self.B else _no_faults(B, M)
-        tt = t[:, None] + 1e-9
-        active = (st.fault_start <= tt) & (tt < st.fault_end)                  # (B, F)
+        now = t[:, None] + 1e-9
+        active = (st.fault_start <= now) & (now < st.fault_end)                # (B, F)
         onehot = st.fault_agent[..., None] == np.arange(M)                      # (B, F, M)
         out = {k: (onehot & (active & (st.fault_kind == i))[..., None]).any(1)
                for i, k in enumerate(FAULT_KINDS)}
@@ -331,19 +383,19 @@ class Simulator:
         return ok
 
     def _start_center(self) -> np.ndarray:
-        c = self.cfg
-        if c.init.init_center is not None:
-            return np.asarray(c.init.init_center, float)
-        if c.target.target_kind == "point":
-            return np.asarray(c.target_position, float)
+        cfg = self.cfg
+        if cfg.init.init_center is not None:
+            return np.asarray(cfg.init.init_center, float)
+        if cfg.target.target_kind == "point":
+            return np.asarray(cfg.target_position, float)
         if self.path is not None:
             return self.path.position(0.0)
-        return np.asarray(c.center, float)
+        return np.asarray(cfg.center, float)
 
     # ------------------------------------------------------------------- step
     def time(self, st: SimState) -> np.ndarray:
         """(B,) simulated seconds since each flock's reset."""
-        return st.tick * self.h
+        return st.tick * self.dt_physics
 
     def leader_command(self, st: SimState) -> np.ndarray:
         """(B, n_leaders, D) desired velocity of the leader copter: pursue the path point."""
@@ -361,33 +413,28 @@ class Simulator:
         ``st.copy()`` to branch).  ``v_des`` is the command as given (the engine keeps it
         within ``v_max``: :meth:`flockenv.engine.BatchedFlock.command`).
         """
-        B, M, h = self.B, self.M, self.h
-        c = self.cfg
+        B, M = self.B, self.M
         v_cmd = np.ascontiguousarray(v_des, dtype=np.float64)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         pos0 = st.pos.copy()
         steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
-        faults = self._no_faults if steady else self._fault_masks(st, self.time(st))  # held
         if steady:
-            flying, silent = self._steady["flying"], self._steady["silent"]
+            flying, silent, held = self._steady["flying"], self._steady["silent"], self._steady_held
         else:
+            faults = self._fault_masks(st, self.time(st))  # held through the decision
             flying = ~faults["lost"]
             if not flying.all():  # lost copters have landed: they stay where they are
-                st.vel *= flying[..., None]
+                st.vel[...] *= flying[..., None]
             silent = faults["radio_off"] | ~flying
-        jump = faults["jump"] if faults["jump"] is not None else self._no_jump
-        (ap, av), (bp, bv) = self._gps_a, self._gps_b
-        self.loops["substeps"](
-            st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
-            st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying,
-            faults["gps_freeze"], jump, h, 1.0 / c.physics.tau_ctrl, c.physics.a_max, self.n_sub,
-            self.gps_ticks, self.comm_ticks, ap, bp, av, bv, st.ring_pos, st.ring_vel,
-            st.ring_time, st.ring_src, st.ring_head, self._n_sent, *self._sent)
+            jump = faults["jump"] if faults["jump"] is not None else self._no_jump
+            held = packed(Held(flying=flying, frozen=faults["gps_freeze"], jump=jump))
+        self.loops.substeps(v_cmd, held, st.flight, st.ring, self._sent, self._clock,
+                            self._physics, self._gps)
         self._hear(st, silent)
         self._merge(st, self._all_flocks)
         if self._outage_p > 0:
-            self.loops["draw"](st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
+            self.loops.draw(st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
             self._outages(st, self._outage_u.reshape(B, 2, M))
         if steady:
             alive, counted, newly_lost = st.alive, self._steady["counted"], self._steady["silent"]
@@ -396,54 +443,41 @@ class Simulator:
             alive = ~self._fault_masks(st, self.time(st))["lost"]
             counted, counted_alive = self._counted(flying), self._counted(alive)
             newly_lost = st.alive & ~alive
-        touched, events, pair_time, flock, colliding, phi_agent = self._pair_pass(
-            pos0, st.pos, st.vel, counted, counted_alive, alive[:, :self.N])
-        st.colliding = colliding
-        data = StepData(touched=touched, events=events, pair_time=pair_time, phi_agent=phi_agent,
-                        flock=flock, flying=flying, newly_lost=newly_lost)
+        results = self._pair_pass(pos0, st.pos, st.vel, counted, counted_alive, alive[:, :self.N])
+        st.colliding = results.colliding
+        data = StepData(touched=results.touched, events=results.events,
+                        pair_time=results.fraction, phi_agent=results.phi_agent,
+                        flock=results.flock, flying=flying, newly_lost=newly_lost)
         st.alive = alive
         return data
 
-    def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents):
-        """:func:`kernels.pair_pass` of a batch of flocks (any number): (touched, events,
-        pair_time, flock metrics, colliding, phi_agent)."""
-        c, (B, M), N = self.cfg, x.shape[:2], self.N
-        out = (np.empty((B, M), np.int64), np.empty(B, np.int64), np.empty(B),
-               np.empty((B, len(PAIR_METRICS))), np.empty((B, M), np.int64), np.empty((B, N)))
-        touched, events, pair_time, flock, colliding, phi_agent = out
-        self.loops["pair_pass"](x0, x, v, N, c.r_collision, counted_fly, counted_alive, agents,
-                                c.phi_radius, c.radio.comm_range, self.grid_from, self.split,
-                                touched, events, pair_time, colliding, phi_agent, flock)
-        return out
+    def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents) -> PairResults:
+        """:func:`kernels.pair_pass` of a batch of flocks (any number)."""
+        (B, M), N = x.shape[:2], self.N
+        results = PairResults(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
+                              fraction=np.empty(B), colliding=np.empty((B, M), np.int64),
+                              phi_agent=np.empty((B, N)), flock=np.empty((B, len(PAIR_METRICS))))
+        self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs,
+                             packed(results), self.split)
+        return results
 
     # ---------------------------------------------------------------- sensing
     def _hear(self, st: SimState, silent: np.ndarray) -> None:
         """Who heard the broadcasts just sent, and when (:func:`kernels.hear`)."""
-        r = self.cfg.radio
         if self.pairwise:
-            self.loops["hear_pairs"](self._n_sent, *self._sent, st.outage_until, silent,
-                                     st.rng_key, r.comm_range, r.comm_delay, r.comm_jitter,
-                                     r.packet_loss, self._loss_distance, r.packet_loss_exponent,
-                                     self.h, self.n_sub, self._tol, st.ring_time, st.pair_due)
-            return
-        self.loops["hear"](self._n_sent, *self._sent, st.outage_until, silent, st.rng_key,
-                           r.comm_range, r.comm_delay, r.comm_jitter, r.packet_loss,
-                           self._loss_distance, r.packet_loss_exponent, self.grid_from, self.h,
-                           self.n_sub, self._tol, self.split, st.ring_from, st.ring_count,
-                           st.ring_done, st.ring_upto, st.ring_time, st.ring_k0, st.ring_first,
-                           st.ring_last)
+            self.loops.hear_pairs(self._sent, st.ring, st.pair_due, st.rng_key, silent,
+                                  st.outage_until, self._clock, self._radio)
+        else:
+            self.loops.hear(self._sent, st.ring, st.lists, st.rng_key, silent, st.outage_until,
+                            self._clock, self._radio, self.split)
 
     def _merge(self, st: SimState, flocks: np.ndarray) -> None:
         """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         if self.pairwise:
-            self.loops["merge_pairs"](flocks, st.tick, self.n_sub, st.ring_pos, st.ring_vel,
-                                      st.ring_time, st.ring_src, st.msg_pos, st.msg_vel,
-                                      st.msg_time, st.pair_due)
-            return
-        self.loops["merge"](flocks, st.tick, self.n_sub, self.split, st.ring_from, st.ring_done,
-                            st.ring_upto, st.ring_pos, st.ring_vel, st.ring_time, st.ring_src,
-                            st.ring_k0, st.ring_first, st.ring_last, st.msg_from, st.msg_count,
-                            st.msg_pos, st.msg_vel, st.msg_time)
+            self.loops.merge_pairs(flocks, st.tick, st.ring, st.messages, st.pair_due, self._clock)
+        else:
+            self.loops.merge(flocks, st.tick, st.lists, st.ring, st.messages, self._clock,
+                             self.split)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``
@@ -467,8 +501,8 @@ class Simulator:
     # ------------------------------------------------------------ true target
     def target_state(self, st: SimState) -> tuple[np.ndarray, np.ndarray]:
         """(B, D) true position and velocity of what the flock tracks (arena centre if nothing)."""
-        c = self.cfg
-        kind = c.target.target_kind
+        cfg = self.cfg
+        kind = cfg.target.target_kind
         if kind == "leader":
             return st.pos[:, self.N], st.vel[:, self.N]
         if kind == "path":

@@ -1,0 +1,77 @@
+"""Which build of the simulator's loops a batch runs: serially, or across cores.
+
+Every loop over flocks is compiled twice from one source (:func:`flockenv.jit.across_cores`):
+serially for small batches (no thread start-up per call) and across cores for batches of
+:data:`PARALLEL_BATCH` flocks or more, or for flocks of :data:`SPLIT_MIN` copters or more,
+whose copters are shared out among the cores in :data:`SPLIT_PARTS` parts.
+
+The loops that share a flock out (``hear``, ``merge``, ``pair_pass``) each write out the
+same two branches (:mod:`~flockenv.sim.kernels.parts`): "the groups across cores, each
+whole" and "one group at a time, its rows in parts across cores", each branch a few
+calls of the loop's own per-group and per-rows functions; ``neighbor_slots``, whose
+parts need nothing of each other, runs all parts of all flocks as one set of work items.
+The two branches are not one generic driver because numba (0.68) offers no way to hand a
+driver its loop's functions that keeps the disk cache and the loops across cores: a
+function passed as an argument, or held in a closure, is not cached (every run would
+compile again); a copy of the driver with the functions as its globals (as
+``across_cores`` makes its copies) must take the loop's arguments as ``*args``, and a
+``prange`` body cannot read those: numba's parfor lowering passes a body only arrays,
+scalars and one level of tuples of them ("scalar type Tuple(...) given for non scalar
+argument").
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import numba
+
+from flockenv.jit import across_cores
+from flockenv.sim.kernels import dynamics, pairs, radio_lists, radio_pairs, slots, streams
+
+__all__ = ["Loops", "Dispatch", "BUILDS", "for_batch", "PARALLEL_BATCH", "SPLIT_MIN",
+           "SPLIT_PARTS"]
+
+#: Batch size from which the loops run across cores.
+PARALLEL_BATCH = 256
+#: Flock size from which a flock's copters are shared out among the cores, in this many
+#: parts (fixed, not the core count: the parts' float sums add up the same on every machine).
+SPLIT_MIN, SPLIT_PARTS = 512, 16
+
+
+class Loops(NamedTuple):
+    """One build of each loop over flocks."""
+
+    draw: Callable
+    substeps: Callable
+    hear: Callable
+    merge: Callable
+    hear_pairs: Callable
+    merge_pairs: Callable
+    pair_pass: Callable
+    neighbor_slots: Callable
+
+
+class Dispatch(NamedTuple):
+    """How a batch runs."""
+
+    loops: Loops  # the build of each loop
+    split: int    # parts each flock's copters are shared out in (1: none)
+    par: int      # 1: across cores (the build of the other loops, :func:`flockenv.jit.across_cores`)
+
+
+_BUILT = Loops(*(across_cores(f) for f in (
+    streams.draw, dynamics.substeps, radio_lists.hear, radio_lists.merge, radio_pairs.hear_pairs,
+    radio_pairs.merge_pairs, pairs.pair_pass, slots.neighbor_slots)))
+#: The serial build of every loop ([0]) and the one across cores ([1]).
+BUILDS = tuple(Loops(*(builds[par] for builds in _BUILT)) for par in (0, 1))
+
+
+def for_batch(batch_size: int, flock_size: int) -> Dispatch:
+    """How ``batch_size`` flocks of ``flock_size`` copters run: flocks of at least
+    :data:`SPLIT_MIN` have their copters shared out in :data:`SPLIT_PARTS` parts, across
+    cores; smaller flocks run across cores from :data:`PARALLEL_BATCH` flocks on."""
+    threads = numba.config.NUMBA_NUM_THREADS
+    split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
+    par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
+    return Dispatch(loops=BUILDS[par], split=split, par=par)

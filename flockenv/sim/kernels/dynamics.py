@@ -1,0 +1,132 @@
+"""One decision of flight: the velocity controller and its noise at every physics step,
+the GPS fixes, and the broadcasts at the radio's ticks (what the radio needs to work
+out who heard them is noted in a :class:`~flockenv.sim.kernels.records.Sent`).
+
+Per physics step ``dt`` (the model of :mod:`flockenv.sim.core`)::
+
+    a = (v_desired - v - gps_err_vel) / tau_ctrl, capped at a_max in norm
+    v += a dt + sqrt(2 noise_sigma dt) xi;   x += v dt
+
+and every ``Clock.gps_ticks`` steps the errors advance (``err = decay err + kick xi``) and a
+new fix ``true + err`` is taken, unless frozen.  The normals ``xi`` are drawn in this
+order from the flock's stream.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from flockenv.jit import jit
+from flockenv.sim.kernels.records import GPS, Clock, Flight, Held, Physics, Ring, Sent
+from flockenv.sim.kernels.streams import standard_normal
+
+__all__ = ["substeps", "send"]
+
+
+@jit(inline="always")
+def _send(b, t, next_word, flight, ring, sent):
+    """Flock ``b`` broadcasts at time ``t``: every copter's latest fix goes into the next
+    ring slot, and what the radio needs is noted in ``sent`` (the true positions, the
+    time and the first of the ``2 M**2`` words of stream it draws from, ``next_word``);
+    returns the next free word.  A fix broadcast again (no GPS update since) is not
+    copied: ``ring.src`` points to the slot that first carried it, so merges read one
+    copy."""
+    pos = flight.pos
+    M, D = pos.shape[1], pos.shape[2]
+    ring_slots = ring.pos.shape[0]
+    e = sent.count[b]
+    sent.count[b] += 1
+    slot = ring.head[b]
+    for m in range(M):
+        for k in range(D):
+            sent.positions[e, b, m, k] = pos[b, m, k]
+    previous = (slot + ring_slots - 1) % ring_slots
+    if ring.time[previous, b] == flight.fix_time[b]:
+        ring.src[slot, b] = ring.src[previous, b]
+    else:
+        ring.src[slot, b] = slot
+        for m in range(M):
+            for k in range(D):
+                ring.pos[slot, b, m, k] = flight.fix_pos[b, m, k]
+                ring.vel[slot, b, m, k] = flight.fix_vel[b, m, k]
+    ring.time[slot, b] = flight.fix_time[b]
+    sent.time[e, b], sent.first_word[e, b], sent.slot[e, b] = t, next_word, slot
+    ring.head[b] = (slot + 1) % ring_slots
+    return next_word + np.uint64(2 * M * M)
+
+
+@jit
+def send(flocks, t, flight, ring, sent):
+    """:func:`_send` for each of ``flocks`` (a reset's first broadcast)."""
+    flight, ring, sent = Flight(*flight), Ring(*ring), Sent(*sent)
+    counter = flight.rng_counter
+    for b in flocks:
+        counter[b] = _send(b, t, counter[b], flight, ring, sent)
+
+
+@jit
+def _fly(b, v_cmd, held, flight, ring, sent, clock, physics, gps, acc):
+    """:func:`substeps` for flock ``b`` (``acc``: (D,) scratch)."""
+    held, flight, ring, sent = Held(*held), Flight(*flight), Ring(*ring), Sent(*sent)
+    clock, physics, gps = Clock(*clock), Physics(*physics), GPS(*gps)
+    pos, vel, gps_err_pos, gps_err_vel = flight.pos, flight.vel, flight.gps_err_pos, flight.gps_err_vel
+    fix_pos, fix_vel, fix_time, tick = flight.fix_pos, flight.fix_vel, flight.fix_time, flight.tick
+    flying, frozen, jump = held.flying, held.frozen, held.jump
+    dt, gps_ticks, comm_ticks = clock.dt, clock.gps_ticks, clock.comm_ticks
+    inv_tau, a_max, noise = physics.inv_tau, physics.a_max, physics.noise
+    pos_decay, pos_kick, vel_decay, vel_kick = gps.pos_decay, gps.pos_kick, gps.vel_decay, gps.vel_kick
+    M, D = pos.shape[1], pos.shape[2]
+    stream = flight.rng_key[b]
+    n = flight.rng_counter[b]
+    sent.count[b] = 0
+    to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
+    for s in range(clock.ticks):
+        for m in range(M):
+            if not flying[b, m]:  # a lost copter has landed
+                continue
+            a2 = 0.0
+            for k in range(D):
+                acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                a2 += acc[k] * acc[k]
+            # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
+            scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+            for k in range(D):
+                z, n = standard_normal(stream, n)
+                vel[b, m, k] += acc[k] * scale * dt + noise * z
+                pos[b, m, k] += vel[b, m, k] * dt
+        tick[b] += 1
+        t = tick[b] * dt
+        to_gps -= 1
+        to_comm -= 1
+        if to_gps == 0:  # (counted down: no division a physics step)
+            to_gps = gps_ticks
+            for m in range(M):
+                for k in range(D):
+                    z, n = standard_normal(stream, n)
+                    gps_err_pos[b, m, k] = pos_decay * gps_err_pos[b, m, k] + pos_kick * z
+                    z, n = standard_normal(stream, n)
+                    gps_err_vel[b, m, k] = vel_decay * gps_err_vel[b, m, k] + vel_kick * z
+                    if not frozen[b, m]:
+                        fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
+                        fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
+            fix_time[b] = t
+        if to_comm == 0:
+            to_comm = comm_ticks
+            n = _send(b, t, n, flight, ring, sent)
+    flight.rng_counter[b] = n
+
+
+def substeps(v_cmd, held, flight, ring, sent, clock, physics, gps):
+    """One decision (``clock.ticks`` physics steps) of every flock, in place, under the
+    desired velocities ``v_cmd`` (B, M, D) and the faults ``held``: the velocity
+    controller, the GPS fixes and, at the radio's ticks, the broadcasts (:func:`_send`;
+    :func:`~flockenv.sim.kernels.hear` works out who heard them).  The diffusion noise
+    and the GPS error innovations are drawn in order from each flock's stream, from word
+    ``flight.rng_counter[b]`` on, each broadcast taking a block."""
+    B, D = v_cmd.shape[0], v_cmd.shape[2]
+    accs = np.empty((B, D))
+    for b in numba.prange(B):
+        _fly(b, v_cmd, held, flight, ring, sent, clock, physics, gps, accs[b])

@@ -1,0 +1,106 @@
+"""The radio of small flocks, kept per receiver-sender pair.
+
+When every receiver keeps every sender (``comm_capacity >= M - 1``) and the flock has at
+most :data:`PAIRS_MAX` copters, each pair notes, for each merge to come, the newest
+broadcast due: the same messages as the lists of :mod:`~flockenv.sim.kernels.radio_lists`
+(the tests hold both ways to the same messages), with no lists to sort.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from flockenv.jit import jit
+from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margins
+from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
+from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
+
+__all__ = ["PAIRS_MAX", "hear_pairs", "merge_pairs"]
+
+#: Largest flock whose radio is kept per pair (:func:`hear_pairs`), when no table is
+#: limited (``comm_capacity >= M - 1``); larger flocks keep lists.
+PAIRS_MAX = GRID_MIN - 1
+
+
+@jit
+def _hear_flock(b, sent, ring, due, stream, silent, outage_until, clock, radio, bounds):
+    """:func:`hear_pairs` for flock ``b``, its broadcasts in the order sent."""
+    sent, ring, clock, radio = Sent(*sent), Ring(*ring), Clock(*clock), Radio(*radio)
+    M = sent.positions.shape[2]
+    mask = due.shape[1] - 1
+    range_margins = squared_margins(radio.range)
+    for e in range(sent.count[b]):
+        slot, t, first_word, x = sent.slot[e, b], sent.time[e, b], sent.first_word[e, b], sent.positions[e, b]
+        fix_time = ring.time[slot, b]
+        k0 = merge_index(t, clock)
+        n_bounds = merge_count(k0, t, fix_time, clock, radio)
+        if n_bounds > mask + 1:  # (never: the simulator sizes the table for the arrival spread)
+            raise ValueError("hear_pairs: pair_due too small for the arrival spread")
+        merge_bounds(k0, n_bounds, clock, bounds)
+        for i in range(M):
+            if silent[b, i]:
+                continue
+            for j in range(M):
+                if j == i or silent[b, j] or outage_until[b, j] > t:
+                    continue
+                a = arrival(squared_distance(x, i, j), stream, pair_word(first_word, i, j, M), t,
+                            fix_time, radio, range_margins)
+                if a == -math.inf:
+                    continue
+                k = k0
+                for f in range(n_bounds):  # the merge that takes it in (no branches)
+                    k += a > bounds[f]
+                due[b, k & mask, i, j - (j > i)] = slot  # no older than what it replaces
+
+
+def hear_pairs(sent, ring, due, key, silent, outage_until, clock, radio):
+    """Who heard each broadcast noted in ``sent``, and when, for flocks kept per pair:
+    decided exactly as :func:`~flockenv.sim.kernels.hear` decides it (from the same words
+    of stream), but each receiver-sender pair notes only, for each merge to come, the
+    newest broadcast that merge takes in: ``due[b, k % Q, i, c]``, its ring slot (-1:
+    none) for the merge of decision k.  Column ``c`` of receiver i is sender
+    ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one replaces
+    what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds the
+    merges an arrival can wait for.  Copters ``silent`` (B, M) neither send nor
+    receive; a sender in an outage (``outage_until`` > t) does not send.
+    """
+    B = key.shape[0]
+    bounds = np.empty((B, due.shape[1]))
+    for b in numba.prange(B):
+        _hear_flock(b, sent, ring, due, key[b], silent, outage_until, clock, radio, bounds[b])
+
+
+@jit
+def _merge_flock(b, tick, ring, messages, due, clock):
+    """:func:`merge_pairs` for flock ``b``."""
+    ring, messages, clock = Ring(*ring), Messages(*messages), Clock(*clock)
+    _, Q, M, capacity = due.shape
+    D = ring.pos.shape[3]
+    msg_pos, msg_vel, msg_time = messages.pos, messages.vel, messages.time
+    g = (tick[b] // clock.ticks) & (Q - 1)
+    for i in range(M):
+        for c in range(capacity):
+            s = due[b, g, i, c]
+            if s < 0:
+                continue
+            due[b, g, i, c] = -1
+            fix_time = ring.time[s, b]
+            if fix_time > msg_time[b, i, c]:
+                j, src = c + (c >= i), ring.src[s, b]
+                msg_time[b, i, c] = fix_time
+                for k in range(D):
+                    msg_pos[b, i, c, k] = ring.pos[src, b, j, k]
+                    msg_vel[b, i, c, k] = ring.vel[src, b, j, k]
+
+
+def merge_pairs(flocks, tick, ring, messages, due, clock):
+    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived (flocks
+    kept per pair, :func:`hear_pairs`): at decision k = ``tick[b] // clock.ticks`` each
+    pair takes in the broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one
+    held, and clears the entry.  Merges run at every decision, so each entry is read
+    once."""
+    for q in numba.prange(len(flocks)):
+        _merge_flock(flocks[q], tick, ring, messages, due, clock)

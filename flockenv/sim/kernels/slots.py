@@ -1,0 +1,144 @@
+"""The neighbour slots of the observations, and the leader's messages, from the message tables.
+
+Agent i's slots hold, nearest first by measured distance (equally near: the lower
+sender first), the senders j < N whose latest message is younger than the timeout:
+message position and velocity relative to i's own fix, the message age, and mask 1;
+unused slots are set to 0.  :func:`neighbor_slots` runs in parts
+(:mod:`~flockenv.sim.kernels.parts`), agents the rows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from flockenv.jit import jit
+from flockenv.sim.kernels.parts import part_rows
+from flockenv.sim.kernels.records import Messages, Slots
+
+__all__ = ["neighbor_slots", "leader_messages"]
+
+
+class _Own(NamedTuple):
+    """What each agent observes from: its own fix, and its flock's time."""
+
+    pos: np.ndarray  # (B, >= N, D) each agent's own fix
+    vel: np.ndarray
+    t: np.ndarray    # (B,) the flocks' times
+
+
+class _SlotScratch(NamedTuple):
+    dists: np.ndarray   # (items, 2, capacity): distances of the messages shown, the nearest in order
+    orders: np.ndarray  # (items, 3, capacity) int64: the order, the entries shown, their senders
+
+
+@jit
+def _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch):
+    """The slots of agents ``i0 .. i1 - 1`` of flock ``b``, with the scratch of ``item``."""
+    messages, own = Messages(*messages), _Own(*own)
+    layout, scratch = Slots(*layout), _SlotScratch(*scratch)
+    msg_from, msg_count, msg_time = messages.senders, messages.count, messages.time
+    msg_pos, msg_vel = messages.pos, messages.vel
+    own_p, own_v, t = own.pos, own.vel, own.t
+    N, K, D = layout.n_agents, layout.slots, own_p.shape[2]
+    pos_at, vel_at, age_at, mask_at = layout.pos_at, layout.vel_at, layout.age_at, layout.mask_at
+    pos_scale, vel_scale, age_scale = layout.pos_scale, layout.vel_scale, layout.age_scale
+    dist, near = scratch.dists[item, 0], scratch.dists[item, 1]
+    order, shown, sender = scratch.orders[item, 0], scratch.orders[item, 1], scratch.orders[item, 2]
+    oldest = t[b] - layout.timeout  # messages this old or older are not shown
+    for i in range(i0, i1):
+        n = 0
+        for e in range(msg_count[b, i]):  # the messages to show, and their distances
+            if msg_from[b, i, e] >= N or msg_time[b, i, e] <= oldest:
+                continue
+            d2 = 0.0
+            for k in range(D):
+                diff = msg_pos[b, i, e, k] - own_p[b, i, k]
+                d2 += diff * diff
+            dist[n] = math.sqrt(d2)
+            shown[n] = e
+            sender[n] = msg_from[b, i, e]
+            n += 1
+        # nearest first (equally near: the lower sender first)
+        if n <= 2 * K:  # few: each one's rank, counted with no branches to mispredict
+            for f in range(n):
+                d, j = dist[f], sender[f]
+                rank = 0
+                for r in range(n):
+                    rank += (dist[r] < d) | ((dist[r] == d) & (sender[r] < j))
+                if rank < K:
+                    order[rank] = shown[f]
+        else:  # many: insertion into the sorted first K
+            for f in range(n):
+                d, e = dist[f], shown[f]
+                j = msg_from[b, i, e]
+                p = min(f, K)
+                while p > 0 and (near[p - 1] > d or (
+                        near[p - 1] == d and msg_from[b, i, order[p - 1]] > j)):
+                    if p < K:
+                        near[p] = near[p - 1]
+                        order[p] = order[p - 1]
+                    p -= 1
+                if p < K:
+                    near[p] = d
+                    order[p] = e
+        for s in range(min(n, K)):
+            e = order[s]
+            for k in range(D):
+                out[b, i, pos_at + s * D + k] = (msg_pos[b, i, e, k] - own_p[b, i, k]) / pos_scale
+                out[b, i, vel_at + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
+            out[b, i, age_at + s] = (t[b] - msg_time[b, i, e]) / age_scale
+            out[b, i, mask_at + s] = 1.0
+        for s in range(min(n, K), K):
+            for k in range(D):
+                out[b, i, pos_at + s * D + k] = 0.0
+                out[b, i, vel_at + s * D + k] = 0.0
+            out[b, i, age_at + s] = 0.0
+            out[b, i, mask_at + s] = 0.0
+
+
+@jit
+def _slot_item(item, split, out, messages, own, layout, scratch):
+    """:func:`neighbor_slots` of work item ``item``: part ``item % split`` of flock
+    ``item // split``'s agents."""
+    b, part = item // split, item % split
+    i0, i1 = part_rows(part, split, Slots(*layout).n_agents)
+    _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch)
+
+
+def neighbor_slots(out, messages, own_p, own_v, t, slots, split):
+    """The neighbour fields of every agent's observation (the module docstring), written
+    into ``out`` (B, N, obs) where ``slots`` (:class:`~flockenv.sim.kernels.records.Slots`)
+    has them, from the tables of ``messages``, the agents' own fixes ``own_p`` and
+    ``own_v`` and the flocks' times ``t``.  With ``split`` > 1 the agents of each flock
+    are shared out in that many parts (all parts of all flocks across cores: a part
+    needs nothing of its flock's others).
+    """
+    capacity = Messages(*messages).senders.shape[2]
+    n_items = out.shape[0] * split
+    own = _Own(pos=own_p, vel=own_v, t=t)
+    scratch = _SlotScratch(dists=np.empty((n_items, 2, capacity)),
+                           orders=np.empty((n_items, 3, capacity), np.int64))
+    for item in numba.prange(n_items):
+        _slot_item(item, split, out, messages, own, slots, scratch)
+
+
+@jit
+def leader_messages(messages, leader, n_agents):
+    """(B, N, D) position and velocity, and (B, N) time, of each agent's latest message
+    from copter ``leader`` (time -inf: none)."""
+    messages = Messages(*messages)
+    B, D = messages.senders.shape[0], messages.pos.shape[3]
+    pos, vel = np.zeros((B, n_agents, D)), np.zeros((B, n_agents, D))
+    time = np.full((B, n_agents), -np.inf)
+    for b in range(B):
+        for i in range(n_agents):
+            for e in range(messages.count[b, i]):
+                if messages.senders[b, i, e] == leader:
+                    pos[b, i], vel[b, i] = messages.pos[b, i, e], messages.vel[b, i, e]
+                    time[b, i] = messages.time[b, i, e]
+                    break
+    return pos, vel, time
