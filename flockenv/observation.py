@@ -95,11 +95,12 @@ def observe(sim, st, layout: dict[str, slice], out: np.ndarray | None = None) ->
         out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
     if K == 0:
         return _without_lost(out, st, N)
-    slots = kernels.Slots(n_agents=N, slots=K, timeout=c.radio.timeout, pos_scale=ps, vel_scale=vs,
-                          age_scale=ags, pos_at=layout["neighbor_rel_pos"].start,
-                          vel_at=layout["neighbor_rel_vel"].start, age_at=layout["neighbor_age"].start,
-                          mask_at=layout["neighbor_mask"].start)
-    sim.loops.neighbor_slots(out, st.messages, own_p, own_v, t, kernels.packed(slots), sim.split)
+    slots = kernels.Slots.pack(n_agents=N, slots=K, timeout=c.radio.timeout, pos_scale=ps,
+                               vel_scale=vs, age_scale=ags, pos_at=layout["neighbor_rel_pos"].start,
+                               vel_at=layout["neighbor_rel_vel"].start,
+                               age_at=layout["neighbor_age"].start,
+                               mask_at=layout["neighbor_mask"].start)
+    sim.loops.neighbor_slots(out, st.messages, own_p, own_v, t, slots, sim.split)
     return _without_lost(out, st, N)
 
 

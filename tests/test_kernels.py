@@ -397,7 +397,7 @@ RADIO_CASES = {
 
 @pytest.mark.parametrize("case", list(RADIO_CASES))
 def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
-    """Small flocks keep their radio per receiver-sender pair (:func:`kernels.hear_pairs`),
+    """Small flocks keep their radio per receiver-sender pair (:func:`kernels.listen_pairs`),
     large ones in lists per broadcast (:func:`kernels.hear`): the same flock flies, hears
     and observes exactly the same either way, message for message."""
     from flockenv.engine import BatchedFlock
@@ -430,10 +430,11 @@ def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
     assert held > 0
 
 
-def test_merge_pairs_takes_the_newest_due_fix_once():
+def test_merge_per_pair_takes_the_newest_due_fix_once():
     """Receiver 0 of 3 holds sender 1's fix of t = 1.0 (column 0) and nothing of sender 2
     (column 1).  For the merge of decision 5 the ring's slot 0 (fixes of t = 0.8) is due from
-    sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1."""
+    sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1.  Nothing
+    is sent in these decisions: :func:`kernels.listen_pairs` only merges."""
     L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4  # ring slots, flocks, copters, capacity, dim, due slots
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
     ring_vel, ring_time = -ring_pos, np.array([[0.8], [1.2]])
@@ -450,10 +451,18 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
                                 time=msg_time)
     # one physics step a decision
     clock = kernels.Clock(dt=1.0, ticks=1, gps_ticks=1, comm_ticks=1, tolerance=0.0)
+    nothing_sent = kernels.Sent(count=np.zeros(B, np.int64), stream=np.zeros(B, np.uint64),
+                                positions=np.zeros((1, B, M, D)), time=np.zeros((1, B)),
+                                first_word=np.zeros((1, B), np.uint64),
+                                slot=np.zeros((1, B), np.int64))
+    radio = kernels.Radio(range=np.inf, delay=0.0, jitter=0.0, loss=0.0, loss_distance=1.0,
+                          loss_exponent=0.0, grid_from=10**9)
+    quiet = np.zeros((B, M), bool)
 
     def merge(k):  # the merge of decision k
-        kernels.merge_pairs(np.array([0]), np.array([k]), kernels.packed(ring),
-                            kernels.packed(messages), due, kernels.packed(clock))
+        kernels.listen_pairs(np.array([0]), np.array([k]), kernels.packed(nothing_sent),
+                             kernels.packed(ring), kernels.packed(messages), due, quiet,
+                             np.full((B, M), -np.inf), kernels.packed(clock), kernels.packed(radio))
         return msg_time[0, 0].tolist()
 
     assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is

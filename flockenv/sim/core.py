@@ -128,33 +128,33 @@ class Simulator:
         self.due_slots = 1 << spread.bit_length()
         self.max_broadcasts = -(-self.ticks_per_decision // self.comm_ticks)  # in a decision
         self._grid_from = kernels.GRID_MIN
-        self.dispatch = kernels.for_batch(B, M)
+        self.dispatch = kernels.for_batch(B, M)  # (sets loops, split and par)
         self._outage_p = 1.0 - math.exp(-radio.outage_rate * cfg.physics.dt_decision)
 
         # the loops' parameters
         gps, period = cfg.gps, self.gps_ticks * dt
         pos_decay, vel_decay = math.exp(-period / gps.gps_tau), math.exp(-period / gps.gps_vel_tau)
-        self._clock = packed(Clock(dt=dt, ticks=self.ticks_per_decision, gps_ticks=self.gps_ticks,
-                                   comm_ticks=self.comm_ticks, tolerance=1e-6 * dt))
-        self._physics = packed(Physics(inv_tau=1.0 / cfg.physics.tau_ctrl,
-                                       a_max=float(cfg.physics.a_max),
-                                       noise=math.sqrt(2.0 * cfg.physics.noise_sigma * dt)))
-        self._gps = packed(GPS(pos_decay=pos_decay,
-                               pos_kick=gps.gps_sigma * math.sqrt(1 - pos_decay ** 2),
-                               vel_decay=vel_decay,
-                               vel_kick=gps.gps_vel_sigma * math.sqrt(1 - vel_decay ** 2)))
-        self._radio = packed(Radio(range=float(radio.comm_range),
-                                   delay=float(radio.comm_delay), jitter=float(radio.comm_jitter),
-                                   loss=float(radio.packet_loss),
-                                   loss_distance=float(radio.packet_loss_distance or radio.comm_range),
-                                   loss_exponent=float(radio.packet_loss_exponent),
-                                   grid_from=self._grid_from))
-        self._pairs = packed(Pairs(n_agents=self.N, r_collision=float(cfg.r_collision),
-                                   phi_radius=float(cfg.phi_radius),
-                                   link_radius=float(radio.comm_range), grid_from=self._grid_from))
+        self._clock = Clock.pack(dt=dt, ticks=self.ticks_per_decision, gps_ticks=self.gps_ticks,
+                                 comm_ticks=self.comm_ticks, tolerance=1e-6 * dt)
+        self._physics = Physics.pack(inv_tau=1.0 / cfg.physics.tau_ctrl,
+                                     a_max=float(cfg.physics.a_max),
+                                     noise=math.sqrt(2.0 * cfg.physics.noise_sigma * dt))
+        self._gps = GPS.pack(pos_decay=pos_decay,
+                             pos_kick=gps.gps_sigma * math.sqrt(1 - pos_decay ** 2),
+                             vel_decay=vel_decay,
+                             vel_kick=gps.gps_vel_sigma * math.sqrt(1 - vel_decay ** 2))
+        self._radio = Radio.pack(range=float(radio.comm_range), delay=float(radio.comm_delay),
+                                 jitter=float(radio.comm_jitter), loss=float(radio.packet_loss),
+                                 loss_distance=float(radio.packet_loss_distance or radio.comm_range),
+                                 loss_exponent=float(radio.packet_loss_exponent),
+                                 grid_from=self._grid_from)
+        self._pairs = Pairs.pack(n_agents=self.N, r_collision=float(cfg.r_collision),
+                                 phi_radius=float(cfg.phi_radius),
+                                 link_radius=float(radio.comm_range), grid_from=self._grid_from)
         # what each decision's broadcasts leave for the radio
         E = self.max_broadcasts
-        sent = Sent(count=np.zeros(B, np.int64), positions=np.zeros((E, B, M, D)),
+        sent = Sent(count=np.zeros(B, np.int64), stream=np.zeros(B, np.uint64),
+                    positions=np.zeros((E, B, M, D)),
                     time=np.zeros((E, B)), first_word=np.zeros((E, B), np.uint64),
                     slot=np.zeros((E, B), np.int64))
         self._sent, self._sent_count = packed(sent), sent.count
@@ -167,8 +167,8 @@ class Simulator:
         for a in self._steady.values():
             a.flags.writeable = False
         self._no_jump = np.zeros((B, M, D))
-        self._steady_held = packed(Held(flying=self._steady["flying"],
-                                        frozen=self._no_faults["gps_freeze"], jump=self._no_jump))
+        self._steady_held = Held.pack(flying=self._steady["flying"],
+                                      frozen=self._no_faults["gps_freeze"], jump=self._no_jump)
         fixed = cfg.target_position if cfg.target.target_kind == "point" else cfg.center
         self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (B, D))
                                     for a in (fixed, np.zeros(D)))
@@ -182,19 +182,16 @@ class Simulator:
         return self._grid_from
 
     @property
-    def loops(self) -> kernels.Loops:
-        """The build of the loops this batch runs (:func:`kernels.for_batch`)."""
-        return self.dispatch.loops
+    def dispatch(self) -> kernels.Dispatch:
+        """How this batch runs (:func:`kernels.for_batch`): ``loops``, the build of each
+        loop; ``split``, the parts each flock's copters are shared out in (1: none);
+        ``par``, 1 for the builds across cores (copied to attributes, read at every call)."""
+        return self._dispatch
 
-    @property
-    def split(self) -> int:
-        """Parts each flock's copters are shared out in (1: none)."""
-        return self.dispatch.split
-
-    @property
-    def par(self) -> int:
-        """1: the loops run across cores."""
-        return self.dispatch.par
+    @dispatch.setter
+    def dispatch(self, dispatch: kernels.Dispatch) -> None:
+        self._dispatch = dispatch
+        self.loops, self.split, self.par = dispatch.loops, dispatch.split, dispatch.par
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:
@@ -299,8 +296,7 @@ class Simulator:
         # every copter broadcasts its first fix at t = 0
         self._sent_count[:] = 0
         kernels.send(idx, 0.0, st.flight, st.ring, self._sent)
-        self._hear(st, silent)
-        self._merge(st, idx)
+        self._listen(st, silent, idx)
         st.alive[idx] = ~faults["lost"][idx]
         still = st.pos[idx]
         ok = self._counted(st.alive)[idx]
@@ -428,11 +424,10 @@ class Simulator:
                 st.vel[...] *= flying[..., None]
             silent = faults["radio_off"] | ~flying
             jump = faults["jump"] if faults["jump"] is not None else self._no_jump
-            held = packed(Held(flying=flying, frozen=faults["gps_freeze"], jump=jump))
+            held = Held.pack(flying=flying, frozen=faults["gps_freeze"], jump=jump)
         self.loops.substeps(v_cmd, held, st.flight, st.ring, self._sent, self._clock,
                             self._physics, self._gps)
-        self._hear(st, silent)
-        self._merge(st, self._all_flocks)
+        self._listen(st, silent, self._all_flocks)
         if self._outage_p > 0:
             self.loops.draw(st.rng_key, st.rng_counter, self._no_normal, self._outage_u)
             self._outages(st, self._outage_u.reshape(B, 2, M))
@@ -443,41 +438,39 @@ class Simulator:
             alive = ~self._fault_masks(st, self.time(st))["lost"]
             counted, counted_alive = self._counted(flying), self._counted(alive)
             newly_lost = st.alive & ~alive
-        results = self._pair_pass(pos0, st.pos, st.vel, counted, counted_alive, alive[:, :self.N])
-        st.colliding = results.colliding
-        data = StepData(touched=results.touched, events=results.events,
-                        pair_time=results.fraction, phi_agent=results.phi_agent,
-                        flock=results.flock, flying=flying, newly_lost=newly_lost)
-        st.alive = alive
-        return data
+        results = self._pair_pass(pos0, st.pos, st.vel, counted, counted_alive, alive[:, :self.N],
+                                  colliding=st.colliding)
+        if alive is not st.alive:
+            st.alive = alive
+        return StepData(touched=results.touched, events=results.events, pair_time=results.fraction,
+                        phi_agent=results.phi_agent, flock=results.flock, flying=flying,
+                        newly_lost=newly_lost)
 
-    def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents) -> PairResults:
-        """:func:`kernels.pair_pass` of a batch of flocks (any number)."""
+    def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents,
+                   colliding: np.ndarray | None = None) -> PairResults:
+        """:func:`kernels.pair_pass` of a batch of flocks (any number); ``colliding``, if
+        given, is written in place (the state's own)."""
         (B, M), N = x.shape[:2], self.N
-        results = PairResults(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
-                              fraction=np.empty(B), colliding=np.empty((B, M), np.int64),
-                              phi_agent=np.empty((B, N)), flock=np.empty((B, len(PAIR_METRICS))))
-        self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs,
-                             packed(results), self.split)
-        return results
+        if colliding is None:
+            colliding = np.empty((B, M), np.int64)
+        results = PairResults.pack(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
+                                   fraction=np.empty(B), colliding=colliding,
+                                   phi_agent=np.empty((B, N)), flock=np.empty((B, len(PAIR_METRICS))))
+        self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs, results,
+                             self.split)
+        return PairResults._make(results)
 
     # ---------------------------------------------------------------- sensing
-    def _hear(self, st: SimState, silent: np.ndarray) -> None:
-        """Who heard the broadcasts just sent, and when (:func:`kernels.hear`)."""
+    def _listen(self, st: SimState, silent: np.ndarray, flocks: np.ndarray) -> None:
+        """Who heard the broadcasts just sent (by ``flocks``), and when; then each receiver
+        of ``flocks`` keeps, per sender, the newest fix that has arrived."""
         if self.pairwise:
-            self.loops.hear_pairs(self._sent, st.ring, st.pair_due, st.rng_key, silent,
-                                  st.outage_until, self._clock, self._radio)
-        else:
-            self.loops.hear(self._sent, st.ring, st.lists, st.rng_key, silent, st.outage_until,
-                            self._clock, self._radio, self.split)
-
-    def _merge(self, st: SimState, flocks: np.ndarray) -> None:
-        """Each receiver of ``flocks`` keeps, per sender, the newest fix that has arrived."""
-        if self.pairwise:
-            self.loops.merge_pairs(flocks, st.tick, st.ring, st.messages, st.pair_due, self._clock)
-        else:
-            self.loops.merge(flocks, st.tick, st.lists, st.ring, st.messages, self._clock,
-                             self.split)
+            self.loops.listen_pairs(flocks, st.tick, self._sent, st.ring, st.messages, st.pair_due,
+                                    silent, st.outage_until, self._clock, self._radio)
+            return
+        self.loops.hear(self._sent, st.ring_time, st.lists, silent, st.outage_until, self._clock,
+                        self._radio, self.split)
+        self.loops.merge(flocks, st.tick, st.lists, st.ring, st.messages, self._clock, self.split)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``

@@ -9,14 +9,18 @@ import numpy as np
 
 from flockenv.sim.kernels.records import Flight, Messages, Ring, RingLists
 
-__all__ = ["SimState"]
+__all__ = ["SimState", "RECORDS", "HELD"]
 
 
-def _held_in(record: str, cls, field: str) -> property:
-    """The array ``field`` of the state's record ``record`` (of class ``cls``), by name."""
-    index = cls._fields.index(field)
-    return property(lambda self: getattr(self, record)[index],
-                    doc=f"``{record}.{field}`` (:class:`~flockenv.sim.kernels.records.{cls.__name__}`)")
+#: The state's records (the fields holding them, and their classes), and the names under
+#: which the state shows their arrays: ``st.pos`` is ``Flight.pos``, ``st.ring_from``
+#: ``RingLists.senders``, ...
+RECORDS = {"flight": Flight, "ring": Ring, "lists": RingLists, "messages": Messages}
+_PREFIX = {"flight": "", "ring": "ring_", "lists": "ring_", "messages": "msg_"}
+_RENAMED = {("lists", "senders"): "ring_from", ("messages", "senders"): "msg_from"}
+#: flat name -> (record field, index in the record)
+HELD = {_RENAMED.get((record, field), _PREFIX[record] + field): (record, i)
+        for record, cls in RECORDS.items() for i, field in enumerate(cls._fields)}
 
 
 @dataclass
@@ -26,9 +30,10 @@ class SimState:
     ``M = n_agents + n_leaders``: a leader copter, when the target is one, is the last
     index.  The arrays the compiled loops take are grouped in records, each held packed
     (:func:`~flockenv.sim.kernels.records.packed`, field order and shapes in
-    :mod:`flockenv.sim.kernels.records`) and read by name here (``st.pos`` is
-    ``Flight.pos``, ``st.ring_pos`` ``Ring.pos``, ``st.ring_from`` ``RingLists.senders``,
-    ``st.msg_from`` ``Messages.senders``, ...); write into them in place.  ``capacity`` is
+    :mod:`flockenv.sim.kernels.records`) and shown by name here (:data:`HELD`: ``st.pos``
+    is ``Flight.pos``, ``st.ring_pos`` ``Ring.pos``, ``st.ring_from``
+    ``RingLists.senders``, ``st.msg_from`` ``Messages.senders``, ...); they are written in
+    place, never replaced (replacing one raises an AttributeError).  ``capacity`` is
     the radio's (``min(comm_capacity, M - 1)``): message tables are indexed ``[batch,
     receiver, entry]`` with the sender of each entry in ``msg_from``.  Times are in seconds
     since each flock's own reset (``tick * dt_physics``).
@@ -51,33 +56,15 @@ class SimState:
     fault_end: np.ndarray     # (B, F) s
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
 
-    tick = _held_in("flight", Flight, "tick")
-    pos = _held_in("flight", Flight, "pos")
-    vel = _held_in("flight", Flight, "vel")
-    gps_err_pos = _held_in("flight", Flight, "gps_err_pos")
-    gps_err_vel = _held_in("flight", Flight, "gps_err_vel")
-    fix_pos = _held_in("flight", Flight, "fix_pos")
-    fix_vel = _held_in("flight", Flight, "fix_vel")
-    fix_time = _held_in("flight", Flight, "fix_time")
-    rng_key = _held_in("flight", Flight, "rng_key")
-    rng_counter = _held_in("flight", Flight, "rng_counter")
-    ring_pos = _held_in("ring", Ring, "pos")
-    ring_vel = _held_in("ring", Ring, "vel")
-    ring_time = _held_in("ring", Ring, "time")
-    ring_src = _held_in("ring", Ring, "src")
-    ring_head = _held_in("ring", Ring, "head")
-    ring_from = _held_in("lists", RingLists, "senders")
-    ring_count = _held_in("lists", RingLists, "count")
-    ring_done = _held_in("lists", RingLists, "done")
-    ring_upto = _held_in("lists", RingLists, "upto")
-    ring_k0 = _held_in("lists", RingLists, "k0")
-    ring_first = _held_in("lists", RingLists, "first")
-    ring_last = _held_in("lists", RingLists, "last")
-    msg_from = _held_in("messages", Messages, "senders")
-    msg_count = _held_in("messages", Messages, "count")
-    msg_pos = _held_in("messages", Messages, "pos")
-    msg_vel = _held_in("messages", Messages, "vel")
-    msg_time = _held_in("messages", Messages, "time")
+    def __post_init__(self):
+        for name, (record, index) in HELD.items():  # (plain attributes: read at every step)
+            object.__setattr__(self, name, getattr(self, record)[index])
+
+    def __setattr__(self, name, value):
+        if (name in HELD or name in RECORDS) and name in self.__dict__:
+            raise AttributeError(f"SimState.{name} is held in a record the compiled loops take: "
+                                 "write into it in place")
+        object.__setattr__(self, name, value)
 
     @property
     def batch_size(self) -> int:

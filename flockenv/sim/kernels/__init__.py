@@ -7,8 +7,7 @@ module             what it holds
 ``streams``        each flock's counter-based random stream (:func:`draw`)
 ``dynamics``       one decision of flight: controller, GPS, broadcasts (:func:`substeps`)
 ``radio``          the radio's law: who hears a broadcast, and which merge takes it in
-``radio_pairs``    small flocks' radio, per receiver-sender pair (:func:`hear_pairs`,
-                   :func:`merge_pairs`)
+``radio_pairs``    small flocks' radio, per receiver-sender pair (:func:`listen_pairs`)
 ``radio_lists``    large flocks' radio, in lists per broadcast (:func:`hear`, :func:`merge`)
 ``cells``          neighbour search: cell lists and distance tests
 ``pairs``          the pair pass: collisions, Φ, nearest neighbours, clusters
@@ -42,10 +41,10 @@ from flockenv.sim.kernels.slots import leader_messages
 _SERIAL = BUILDS[0]
 draw, substeps = _SERIAL.draw, _SERIAL.substeps
 hear, merge = _SERIAL.hear, _SERIAL.merge
-hear_pairs, merge_pairs = _SERIAL.hear_pairs, _SERIAL.merge_pairs
+listen_pairs = _SERIAL.listen_pairs
 pair_pass, neighbor_slots = _SERIAL.pair_pass, _SERIAL.neighbor_slots
 
-__all__ = ["draw", "substeps", "send", "hear", "merge", "hear_pairs", "merge_pairs", "pair_pass",
+__all__ = ["draw", "substeps", "send", "hear", "merge", "listen_pairs", "pair_pass",
            "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "for_batch", "Dispatch",
            "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
            "PAIRS_MAX", "SPLIT_MIN", "SPLIT_PARTS", "PARALLEL_BATCH", "PAIR_METRICS", "Clock",

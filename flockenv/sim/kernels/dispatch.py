@@ -46,8 +46,7 @@ class Loops(NamedTuple):
     substeps: Callable
     hear: Callable
     merge: Callable
-    hear_pairs: Callable
-    merge_pairs: Callable
+    listen_pairs: Callable
     pair_pass: Callable
     neighbor_slots: Callable
 
@@ -61,8 +60,8 @@ class Dispatch(NamedTuple):
 
 
 _BUILT = Loops(*(across_cores(f) for f in (
-    streams.draw, dynamics.substeps, radio_lists.hear, radio_lists.merge, radio_pairs.hear_pairs,
-    radio_pairs.merge_pairs, pairs.pair_pass, slots.neighbor_slots)))
+    streams.draw, dynamics.substeps, radio_lists.hear, radio_lists.merge, radio_pairs.listen_pairs,
+    pairs.pair_pass, slots.neighbor_slots)))
 #: The serial build of every loop ([0]) and the one across cores ([1]).
 BUILDS = tuple(Loops(*(builds[par] for builds in _BUILT)) for par in (0, 1))
 

@@ -39,6 +39,7 @@ def _send(b, t, next_word, flight, ring, sent):
     ring_slots = ring.pos.shape[0]
     e = sent.count[b]
     sent.count[b] += 1
+    sent.stream[b] = flight.rng_key[b]
     slot = ring.head[b]
     for m in range(M):
         for k in range(D):

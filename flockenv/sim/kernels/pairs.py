@@ -134,11 +134,12 @@ class _Flock(NamedTuple):
 
 
 @jit
-def _pair_setup(b, inputs, pairs, u, no_grid):
-    """Flock ``b``'s unit velocities ``u``, the radius pairs must be within to count
-    (``reach``) and the grid over it (``no_grid``: all pairs), and the sums over its
-    agents: (:class:`_Flock`, grid)."""
-    inputs, pairs = _Inputs(*inputs), Pairs(*pairs)
+def _pair_setup(b, inputs, pairs, per_flock, no_grid):
+    """Flock ``b``'s unit velocities, the radius pairs must be within to count (``reach``)
+    and the grid over it (``no_grid``: all pairs), and the sums over its agents:
+    (:class:`_Flock`, grid)."""
+    inputs, pairs, per_flock = _Inputs(*inputs), Pairs(*pairs), _PerFlock(*per_flock)
+    u = per_flock.unit[b]
     x0, x, v, agents = inputs.x0, inputs.x, inputs.v, inputs.agents
     M, D = x.shape[1], x.shape[2]
     n_alive = 0
@@ -182,7 +183,7 @@ def _pair_setup(b, inputs, pairs, u, no_grid):
     return flock, grid
 
 
-@jit
+@jit(inline="always")
 def _tally_init(tally):
     for m in range(len(tally.touched)):
         tally.touched[m] = 0
@@ -210,7 +211,7 @@ def _part_tally(parts, part, sums):
                   parent=parts.parent[part], sums=sums)
 
 
-@jit
+@jit(inline="always")
 def _pair_rows(b, i0, i1, inputs, pairs, flock, grid, tally, run_lo, run_hi):
     """The pairs (i, j > i) of flock ``b`` with i in ``i0 .. i1 - 1``, added into
     ``tally`` (initialised here): partners touched and colliding, squared nearest
@@ -371,7 +372,7 @@ def _pair_flock(b, inputs, pairs, results, per_flock, search, sums, no_grid):
     inputs, pairs, results = _Inputs(*inputs), Pairs(*pairs), PairResults(*results)
     per_flock, search = _PerFlock(*per_flock), _Search(*search)
     M = inputs.x.shape[1]
-    flock, grid = _pair_setup(b, inputs, pairs, per_flock.unit[b], no_grid)
+    flock, grid = _pair_setup(b, inputs, pairs, per_flock, no_grid)
     tally = _flock_tally(b, results, per_flock, sums[b, 0])
     _pair_rows(b, 0, M, inputs, pairs, flock[:], grid[:], tally[:], search.run_lo[b],
                search.run_hi[b])
@@ -424,7 +425,7 @@ def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, spli
                    phi=np.empty((split, N)), count=np.empty((split, N), np.int64),
                    parent=np.empty((split, N), np.int64))
     for one in range(B):
-        flock, grid = _pair_setup(one, inputs, pairs, per_flock.unit[one], no_grid)
+        flock, grid = _pair_setup(one, inputs, pairs, per_flock, no_grid)
         shared, cells = flock[:], grid[:]
         for part in numba.prange(split):
             _pair_part(one, part, split, inputs, pairs, shared, cells, parts, search, sums)

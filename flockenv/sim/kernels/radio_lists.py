@@ -94,10 +94,10 @@ def _able(b, t, silent, outage_until):
 
 
 @jit
-def _hear_setup(g, sent, ring, lists, key, silence, clock, radio, no_grid):
+def _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid):
     """Broadcast g, and the cell list of the senders able to send (``no_grid``, empty:
     all pairs)."""
-    sent, ring, lists, silence = Sent(*sent), Ring(*ring), RingLists(*lists), _Silence(*silence)
+    sent, lists, silence = Sent(*sent), RingLists(*lists), _Silence(*silence)
     clock, radio = Clock(*clock), Radio(*radio)
     silent, outage_until = silence.silent, silence.outage_until
     max_broadcasts, _, M, _ = sent.positions.shape
@@ -108,8 +108,8 @@ def _hear_setup(g, sent, ring, lists, key, silence, clock, radio, no_grid):
         else Grid(*no_grid)
     k0 = merge_index(t, clock)
     lists.k0[slot, b] = k0
-    cast = _Broadcast(b=b, slot=slot, t=t, k0=k0, fix_time=ring.time[slot, b],
-                      first_word=sent.first_word[e, b], stream=key[b], x=x, silent=silent[b],
+    cast = _Broadcast(b=b, slot=slot, t=t, k0=k0, fix_time=ring_time[slot, b],
+                      first_word=sent.first_word[e, b], stream=sent.stream[b], x=x, silent=silent[b],
                       outage_until=outage_until[b], cells=cells)
     return cast, grid
 
@@ -216,10 +216,10 @@ def _spread(clock, radio):
 
 
 @jit
-def _hear_broadcast(g, sent, ring, lists, key, silence, clock, radio, scratch, no_grid):
+def _hear_broadcast(g, sent, ring_time, lists, silence, clock, radio, scratch, no_grid):
     """:func:`hear` of broadcast ``g``, whole (its own scratch: slot g)."""
     if _hear_active(g, sent):
-        cast, grid = _hear_setup(g, sent, ring, lists, key, silence, clock, radio, no_grid)
+        cast, grid = _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid)
         _hear_rows(cast[:], grid[:], 0, cast.x.shape[0], g, clock, radio, lists, scratch)
         _hear_finish(cast, g, 1, lists, scratch)
 
@@ -231,18 +231,19 @@ def _hear_part(cast, grid, part, split, clock, radio, lists, scratch):
     _hear_rows(cast, grid, i0, i1, part, clock, radio, lists, scratch)
 
 
-def hear(sent, ring, lists, key, silent, outage_until, clock, radio, split):
+def hear(sent, ring_time, lists, silent, outage_until, clock, radio, split):
     """Who heard each broadcast noted in ``sent``, and when, into ``lists``.
 
     Receiver i hears sender j (i != j) as :mod:`~flockenv.sim.kernels.radio` has it, if
     neither is ``silent`` (B, M) and the sender's radio is not in an outage
-    (``outage_until`` > t); the pair's uniforms come from the flock's stream ``key[b]``.
+    (``outage_until`` > t); the pair's uniforms come from the flock's stream.
     Of more than ``capacity`` senders heard, the receiver keeps the nearest.  Each
     receiver's list is ordered by the merge that will take it in
     (:func:`~flockenv.sim.kernels.radio.merge_index`): ``lists.upto[slot, b, i, g]``
     entries by the merge of decision ``lists.k0 + g``; ``lists.first`` and
     ``lists.last`` are the first and last merge with anything to take in (-1: none).
-    With ``split`` > 1 the receivers of each broadcast are shared out in that many parts.
+    ``ring_time`` is ``Ring.time``, the time of the fixes each broadcast carries.  With
+    ``split`` > 1 the receivers of each broadcast are shared out in that many parts.
     """
     max_broadcasts, B, M, D = Sent(*sent).positions.shape
     width = max(M, _spread(clock, radio), RUNS)
@@ -254,12 +255,12 @@ def hear(sent, ring, lists, key, silent, outage_until, clock, radio, split):
     no_grid = no_cells(D)[:]
     if split == 1:  # the broadcasts across cores, each whole
         for g in numba.prange(max_broadcasts * B):
-            _hear_broadcast(g, sent, ring, lists, key, silence, clock, radio, scratch, no_grid)
+            _hear_broadcast(g, sent, ring_time, lists, silence, clock, radio, scratch, no_grid)
         return
     # one broadcast at a time, its receivers in parts across cores
     for one in range(max_broadcasts * B):
         if _hear_active(one, sent):
-            cast, grid = _hear_setup(one, sent, ring, lists, key, silence, clock, radio, no_grid)
+            cast, grid = _hear_setup(one, sent, ring_time, lists, silence, clock, radio, no_grid)
             heard, cells = cast[:], grid[:]
             for part in numba.prange(split):
                 _hear_part(heard, cells, part, split, clock, radio, lists, scratch)

@@ -3,12 +3,15 @@
 When every receiver keeps every sender (``comm_capacity >= M - 1``) and the flock has at
 most :data:`PAIRS_MAX` copters, each pair notes, for each merge to come, the newest
 broadcast due: the same messages as the lists of :mod:`~flockenv.sim.kernels.radio_lists`
-(the tests hold both ways to the same messages), with no lists to sort.
+(the tests hold both ways to the same messages), with no lists to sort.  A decision's
+radio is one pass per flock, hearing and merging (:func:`listen_pairs`): at these flock
+sizes the cost of a call into compiled code is a good part of a step's.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -18,27 +21,36 @@ from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margi
 from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
 
-__all__ = ["PAIRS_MAX", "hear_pairs", "merge_pairs"]
+__all__ = ["PAIRS_MAX", "listen_pairs"]
 
-#: Largest flock whose radio is kept per pair (:func:`hear_pairs`), when no table is
+#: Largest flock whose radio is kept per pair (:func:`listen_pairs`), when no table is
 #: limited (``comm_capacity >= M - 1``); larger flocks keep lists.
 PAIRS_MAX = GRID_MIN - 1
 
 
-@jit
-def _hear_flock(b, sent, ring, due, stream, silent, outage_until, clock, radio, bounds):
-    """:func:`hear_pairs` for flock ``b``, its broadcasts in the order sent."""
-    sent, ring, clock, radio = Sent(*sent), Ring(*ring), Clock(*clock), Radio(*radio)
+class _Silence(NamedTuple):
+    silent: np.ndarray        # (B, M) bool: copters that neither send nor receive
+    outage_until: np.ndarray  # (B, M) a sender's radio is out while t < outage_until
+
+
+@jit(inline="always")
+def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
+    """Who heard flock ``b``'s broadcasts of the decision, in the order sent, noted per
+    pair and merge in ``due`` (``bounds``: scratch)."""
+    sent, silence, clock, radio = Sent(*sent), _Silence(*silence), Clock(*clock), Radio(*radio)
+    silent, outage_until = silence.silent, silence.outage_until
     M = sent.positions.shape[2]
     mask = due.shape[1] - 1
+    stream = sent.stream[b]
     range_margins = squared_margins(radio.range)
     for e in range(sent.count[b]):
-        slot, t, first_word, x = sent.slot[e, b], sent.time[e, b], sent.first_word[e, b], sent.positions[e, b]
-        fix_time = ring.time[slot, b]
+        slot, t, first_word = sent.slot[e, b], sent.time[e, b], sent.first_word[e, b]
+        x = sent.positions[e, b]
+        fix_time = ring_time[slot, b]
         k0 = merge_index(t, clock)
         n_bounds = merge_count(k0, t, fix_time, clock, radio)
         if n_bounds > mask + 1:  # (never: the simulator sizes the table for the arrival spread)
-            raise ValueError("hear_pairs: pair_due too small for the arrival spread")
+            raise ValueError("listen_pairs: pair_due too small for the arrival spread")
         merge_bounds(k0, n_bounds, clock, bounds)
         for i in range(M):
             if silent[b, i]:
@@ -56,26 +68,9 @@ def _hear_flock(b, sent, ring, due, stream, silent, outage_until, clock, radio, 
                 due[b, k & mask, i, j - (j > i)] = slot  # no older than what it replaces
 
 
-def hear_pairs(sent, ring, due, key, silent, outage_until, clock, radio):
-    """Who heard each broadcast noted in ``sent``, and when, for flocks kept per pair:
-    decided exactly as :func:`~flockenv.sim.kernels.hear` decides it (from the same words
-    of stream), but each receiver-sender pair notes only, for each merge to come, the
-    newest broadcast that merge takes in: ``due[b, k % Q, i, c]``, its ring slot (-1:
-    none) for the merge of decision k.  Column ``c`` of receiver i is sender
-    ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one replaces
-    what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds the
-    merges an arrival can wait for.  Copters ``silent`` (B, M) neither send nor
-    receive; a sender in an outage (``outage_until`` > t) does not send.
-    """
-    B = key.shape[0]
-    bounds = np.empty((B, due.shape[1]))
-    for b in numba.prange(B):
-        _hear_flock(b, sent, ring, due, key[b], silent, outage_until, clock, radio, bounds[b])
-
-
-@jit
+@jit(inline="always")
 def _merge_flock(b, tick, ring, messages, due, clock):
-    """:func:`merge_pairs` for flock ``b``."""
+    """Each receiver of flock ``b`` takes in what its merge of this decision has due."""
     ring, messages, clock = Ring(*ring), Messages(*messages), Clock(*clock)
     _, Q, M, capacity = due.shape
     D = ring.pos.shape[3]
@@ -96,11 +91,30 @@ def _merge_flock(b, tick, ring, messages, due, clock):
                     msg_vel[b, i, c, k] = ring.vel[src, b, j, k]
 
 
-def merge_pairs(flocks, tick, ring, messages, due, clock):
-    """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived (flocks
-    kept per pair, :func:`hear_pairs`): at decision k = ``tick[b] // clock.ticks`` each
-    pair takes in the broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one
-    held, and clears the entry.  Merges run at every decision, so each entry is read
-    once."""
+@jit
+def _listen_flock(b, tick, sent, ring, messages, due, silence, clock, radio, bounds):
+    """:func:`listen_pairs` of flock ``b``."""
+    _hear_flock(b, sent, Ring(*ring).time, due, silence, clock, radio, bounds)
+    _merge_flock(b, tick, ring, messages, due, clock)
+
+
+def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, clock, radio):
+    """The radio of a decision, for flocks kept per pair: each of the ``flocks`` hears its
+    broadcasts noted in ``sent`` (the others must have sent none), then merges.
+
+    Who hears what, and when, is decided as :func:`~flockenv.sim.kernels.hear` decides it
+    (from the same words of stream), but each receiver-sender pair notes only, for each
+    merge to come, the newest broadcast that merge takes in: ``due[b, k % Q, i, c]``,
+    its ring slot (-1: none) for the merge of decision k.  Column ``c`` of receiver i is
+    sender ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one
+    replaces what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds
+    the merges an arrival can wait for.  Copters ``silent`` (B, M) neither send nor
+    receive; a sender in an outage (``outage_until`` > t) does not send.  Then at
+    decision k = ``tick[b] // clock.ticks`` each pair takes into ``messages`` the
+    broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one held, and clears
+    the entry: merges run at every decision, so each entry is read once.
+    """
+    silence = _Silence(silent=silent, outage_until=outage_until)
+    bounds = np.empty((len(flocks), due.shape[1]))
     for q in numba.prange(len(flocks)):
-        _merge_flock(flocks[q], tick, ring, messages, due, clock)
+        _listen_flock(flocks[q], tick, sent, ring, messages, due, silence, clock, radio, bounds[q])

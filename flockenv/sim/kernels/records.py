@@ -5,12 +5,15 @@ long positional list in which a swapped pair is a wrong result rather than an er
 The simulator builds the constant ones once (its parameters, the state's arrays, the
 scratch of a decision's broadcasts) and a step passes them on.
 
-Records cross numba's dispatcher as plain tuples (:func:`packed`): the dispatcher types
-a namedtuple argument afresh at every call, from its class and field names (about 1 µs
-a record, as much as a whole N = 10 step's records cost positionally), and a plain tuple
-of the same fields about as fast as the fields one by one.  Each loop names its records
-again on entry (``ring = Ring(*ring)``, free in compiled code), so the field order is
-written once, here; a loop also takes the record itself (compiled once more for it).
+Records cross numba's dispatcher as plain tuples: the dispatcher types a namedtuple
+argument afresh at every call, from its class and field names (about 1 µs a record, as
+much as a whole N = 10 step's records cost positionally), and a plain tuple of the same
+fields about as fast as the fields one by one.  ``Record.pack(field=..., ...)`` builds
+that tuple by field name (in a tenth of the time a namedtuple takes to build by keyword:
+records built at every step use it), :func:`packed` turns a record into it, and each
+loop names its records again on entry (``ring = Ring(*ring)``, free in compiled code),
+so the field order is written once, here; a loop also takes the record itself (compiled
+once more for it).
 """
 
 from __future__ import annotations
@@ -146,6 +149,7 @@ class Sent(NamedTuple):
     """The broadcasts of one decision, noted for the radio to work out who heard them."""
 
     count: np.ndarray       # (B,) int64: broadcasts this decision
+    stream: np.ndarray      # (B,) uint64: the flock's stream (Flight.rng_key) the radio draws from
     positions: np.ndarray   # (max_broadcasts, B, M, D) the true positions at sending
     time: np.ndarray        # (max_broadcasts, B) the time of sending
     first_word: np.ndarray  # (max_broadcasts, B) uint64: its block of the flock's stream
@@ -171,3 +175,19 @@ class PairResults(NamedTuple):
     colliding: np.ndarray  # (B, M) int64: partners closer than r_collision at the end
     phi_agent: np.ndarray  # (B, N) each agent's mean alignment with its neighbours
     flock: np.ndarray      # (B, len(PAIR_METRICS)) the flock metrics
+
+
+def _packer(cls) -> staticmethod:
+    """``cls.pack``: ``cls``'s fields, each by keyword, as the plain tuple in field order."""
+    fields = ", ".join(cls._fields)
+    namespace: dict = {}
+    exec(f"def pack(*, {fields}):\n    return ({fields},)\n", namespace)
+    pack = namespace["pack"]
+    pack.__qualname__ = f"{cls.__name__}.pack"
+    pack.__doc__ = f"A {cls.__name__}, its fields by keyword, as the plain tuple compiled code takes."
+    return staticmethod(pack)
+
+
+for _cls in (Clock, Physics, GPS, Radio, Pairs, Slots, Flight, Held, Ring, RingLists, Sent,
+             Messages, PairResults):
+    _cls.pack = _packer(_cls)

@@ -35,7 +35,7 @@ class _SlotScratch(NamedTuple):
     orders: np.ndarray  # (items, 3, capacity) int64: the order, the entries shown, their senders
 
 
-@jit
+@jit(inline="always")
 def _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch):
     """The slots of agents ``i0 .. i1 - 1`` of flock ``b``, with the scratch of ``item``."""
     messages, own = Messages(*messages), _Own(*own)
