@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from flockenv.jit import jit
+from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import GPS, Clock, Flight, Held, Physics, Ring, Sent
 from flockenv.sim.kernels.streams import standard_normal
 
@@ -69,8 +70,8 @@ def send(flocks, t, flight, ring, sent):
 
 
 @jit
-def _fly(b, v_cmd, held, flight, ring, sent, clock, physics, gps, acc):
-    """:func:`substeps` for flock ``b`` (``acc``: (D,) scratch)."""
+def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
+    """:func:`substeps` for flocks ``b0 .. b1 - 1``."""
     held, flight, ring, sent = Held(*held), Flight(*flight), Ring(*ring), Sent(*sent)
     clock, physics, gps = Clock(*clock), Physics(*physics), GPS(*gps)
     pos, vel, gps_err_pos, gps_err_vel = flight.pos, flight.vel, flight.gps_err_pos, flight.gps_err_vel
@@ -80,54 +81,58 @@ def _fly(b, v_cmd, held, flight, ring, sent, clock, physics, gps, acc):
     inv_tau, a_max, noise = physics.inv_tau, physics.a_max, physics.noise
     pos_decay, pos_kick, vel_decay, vel_kick = gps.pos_decay, gps.pos_kick, gps.vel_decay, gps.vel_kick
     M, D = pos.shape[1], pos.shape[2]
-    stream = flight.rng_key[b]
-    n = flight.rng_counter[b]
-    sent.count[b] = 0
-    to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
-    for s in range(clock.ticks):
-        for m in range(M):
-            if not flying[b, m]:  # a lost copter has landed
-                continue
-            a2 = 0.0
-            for k in range(D):
-                acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
-                a2 += acc[k] * acc[k]
-            # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
-            scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
-            for k in range(D):
-                z, n = standard_normal(stream, n)
-                vel[b, m, k] += acc[k] * scale * dt + noise * z
-                pos[b, m, k] += vel[b, m, k] * dt
-        tick[b] += 1
-        t = tick[b] * dt
-        to_gps -= 1
-        to_comm -= 1
-        if to_gps == 0:  # (counted down: no division a physics step)
-            to_gps = gps_ticks
+    acc = np.empty(D)
+    for b in range(b0, b1):
+        stream = flight.rng_key[b]
+        n = flight.rng_counter[b]
+        sent.count[b] = 0
+        to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
+        for s in range(clock.ticks):
             for m in range(M):
+                if not flying[b, m]:  # a lost copter has landed
+                    continue
+                a2 = 0.0
+                for k in range(D):
+                    acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                    a2 += acc[k] * acc[k]
+                # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
+                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
                 for k in range(D):
                     z, n = standard_normal(stream, n)
-                    gps_err_pos[b, m, k] = pos_decay * gps_err_pos[b, m, k] + pos_kick * z
-                    z, n = standard_normal(stream, n)
-                    gps_err_vel[b, m, k] = vel_decay * gps_err_vel[b, m, k] + vel_kick * z
-                    if not frozen[b, m]:
-                        fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
-                        fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
-            fix_time[b] = t
-        if to_comm == 0:
-            to_comm = comm_ticks
-            n = _send(b, t, n, flight, ring, sent)
-    flight.rng_counter[b] = n
+                    vel[b, m, k] += acc[k] * scale * dt + noise * z
+                    pos[b, m, k] += vel[b, m, k] * dt
+            tick[b] += 1
+            t = tick[b] * dt
+            to_gps -= 1
+            to_comm -= 1
+            if to_gps == 0:  # (counted down: no division a physics step)
+                to_gps = gps_ticks
+                for m in range(M):
+                    for k in range(D):
+                        z, n = standard_normal(stream, n)
+                        gps_err_pos[b, m, k] = pos_decay * gps_err_pos[b, m, k] + pos_kick * z
+                        z, n = standard_normal(stream, n)
+                        gps_err_vel[b, m, k] = vel_decay * gps_err_vel[b, m, k] + vel_kick * z
+                        if not frozen[b, m]:
+                            fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
+                            fix_vel[b, m, k] = vel[b, m, k] + gps_err_vel[b, m, k]
+                fix_time[b] = t
+            if to_comm == 0:
+                to_comm = comm_ticks
+                n = _send(b, t, n, flight, ring, sent)
+        flight.rng_counter[b] = n
 
 
 def substeps(v_cmd, held, flight, ring, sent, clock, physics, gps):
     """One decision (``clock.ticks`` physics steps) of every flock, in place, under the
     desired velocities ``v_cmd`` (B, M, D) and the faults ``held``: the velocity
     controller, the GPS fixes and, at the radio's ticks, the broadcasts (:func:`_send`;
-    :func:`~flockenv.sim.kernels.hear` works out who heard them).  The diffusion noise
-    and the GPS error innovations are drawn in order from each flock's stream, from word
-    ``flight.rng_counter[b]`` on, each broadcast taking a block."""
-    B, D = v_cmd.shape[0], v_cmd.shape[2]
-    accs = np.empty((B, D))
-    for b in numba.prange(B):
-        _fly(b, v_cmd, held, flight, ring, sent, clock, physics, gps, accs[b])
+    :func:`~flockenv.sim.kernels.listen_pairs` and :func:`~flockenv.sim.kernels.hear`
+    work out who heard them).  The diffusion noise and the GPS error innovations are
+    drawn in order from each flock's stream, from word ``flight.rng_counter[b]`` on, each
+    broadcast taking a block."""
+    B = v_cmd.shape[0]
+    n_items = items(B)
+    for item in numba.prange(n_items):
+        b0, b1 = part_rows(item, n_items, B)
+        _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps)

@@ -19,7 +19,7 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import (CELLS, RUNS, Grid, cell_list, cell_runs, closer, no_cells,
                                         squared_margins)
-from flockenv.sim.kernels.parts import part_rows
+from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import PairResults, Pairs
 
 __all__ = ["PAIR_METRICS", "pair_pass"]
@@ -133,7 +133,7 @@ class _Flock(NamedTuple):
     unit: np.ndarray   # (N, D) the agents' unit velocities
 
 
-@jit
+@jit(inline="always")
 def _pair_setup(b, inputs, pairs, per_flock, no_grid):
     """Flock ``b``'s unit velocities, the radius pairs must be within to count (``reach``)
     and the grid over it (``no_grid``: all pairs), and the sums over its agents:
@@ -227,7 +227,7 @@ def _pair_rows(b, i0, i1, inputs, pairs, flock, grid, tally, run_lo, run_hi):
     _tally_init(tally)
     touched, colliding, nn2, phi, count, parent = (tally.touched, tally.colliding, tally.nn2,
                                                    tally.phi, tally.count, tally.parent)
-    u = flock.unit
+    u, order, grid_pos = flock.unit, grid.order, grid.pos
     M, D = x.shape[1], x.shape[2]
     r2 = r_collision * r_collision
     seg2, col2 = squared_margins(flock.seg_reach), squared_margins(r_collision)
@@ -240,12 +240,12 @@ def _pair_rows(b, i0, i1, inputs, pairs, flock, grid, tally, run_lo, run_hi):
             run_lo[0], run_hi[0], n_runs = i + 1, M, 1
         for r in range(n_runs):
             for e in range(run_lo[r], run_hi[r]):
-                j = grid.order[e] if flock.cells else e
+                j = order[e] if flock.cells else e
                 if j <= i:
                     continue
                 d2 = 0.0
                 for k in range(D):
-                    diff = (grid.pos[e, k] if flock.cells else x[b, j, k]) - x[b, i, k]
+                    diff = (grid_pos[e, k] if flock.cells else x[b, j, k]) - x[b, i, k]
                     d2 += diff * diff
                 if counted_fly[b, i] and counted_fly[b, j] and d2 <= seg2[1]:
                     frac, inside0, inside1 = _segment(x0, x, b, i, j, r2)
@@ -308,7 +308,7 @@ def _combine(b, n_parts, results, per_flock, parts, sums):
                 sums[0, k] += sums[part, k]
 
 
-@jit
+@jit(inline="always")
 def _pair_finish(b, inputs, pairs, flock, results, per_flock, sums):
     """The per-flock part of the pass after the pairs: the events, Φ per agent and the
     flock metrics into ``results`` (``sums``: the flock's total)."""
@@ -361,33 +361,42 @@ def _pair_finish(b, inputs, pairs, flock, results, per_flock, sums):
     out[b, MEAN_SPEED] = flock.speed_sum / max(n_alive, 1)
 
 
-class _Search(NamedTuple):
-    run_lo: np.ndarray  # (slots, RUNS) int64: the runs of the cell list a copter's neighbours lie in
-    run_hi: np.ndarray
-
-
 @jit
-def _pair_flock(b, inputs, pairs, results, per_flock, search, sums, no_grid):
-    """:func:`pair_pass` of flock ``b``, whole (its own search scratch: slot b)."""
+def _pair_flocks(b0, b1, inputs, pairs, results, per_flock, sums, no_grid):
+    """:func:`pair_pass` of flocks ``b0 .. b1 - 1``, each whole."""
     inputs, pairs, results = _Inputs(*inputs), Pairs(*pairs), PairResults(*results)
-    per_flock, search = _PerFlock(*per_flock), _Search(*search)
+    per_flock = _PerFlock(*per_flock)
     M = inputs.x.shape[1]
-    flock, grid = _pair_setup(b, inputs, pairs, per_flock, no_grid)
-    tally = _flock_tally(b, results, per_flock, sums[b, 0])
-    _pair_rows(b, 0, M, inputs, pairs, flock[:], grid[:], tally[:], search.run_lo[b],
-               search.run_hi[b])
-    _pair_finish(b, inputs, pairs, flock, results, per_flock, sums[b, 0])
+    run_lo, run_hi = np.empty(RUNS, np.int64), np.empty(RUNS, np.int64)  # cell-list runs
+    for b in range(b0, b1):
+        flock, grid = _pair_setup(b, inputs, pairs, per_flock, no_grid)
+        tally = _flock_tally(b, results, per_flock, sums[b, 0])
+        _pair_rows(b, 0, M, inputs, pairs, flock, grid, tally, run_lo, run_hi)
+        _pair_finish(b, inputs, pairs, flock, results, per_flock, sums[b, 0])
 
 
 @jit
-def _pair_part(b, part, split, inputs, pairs, flock, grid, parts, search, sums):
+def _flock_setup(b, inputs, pairs, per_flock, no_grid):
+    """:func:`_pair_setup` of flock ``b`` shared out in parts."""
+    return _pair_setup(b, inputs, pairs, per_flock, no_grid)
+
+
+@jit
+def _pair_part(b, part, split, inputs, pairs, flock, grid, parts, sums):
     """:func:`pair_pass` of part ``part`` of ``split`` of flock ``b``'s copters, into the
     part's tally."""
-    parts, search = _Parts(*parts), _Search(*search)
+    parts = _Parts(*parts)
     i0, i1 = part_rows(part, split, _Inputs(*inputs).x.shape[1])
-    tally = _part_tally(parts, part, sums[b, part])
-    _pair_rows(b, i0, i1, inputs, pairs, flock, grid, tally[:], search.run_lo[part],
-               search.run_hi[part])
+    run_lo, run_hi = np.empty(RUNS, np.int64), np.empty(RUNS, np.int64)  # cell-list runs
+    _pair_rows(b, i0, i1, inputs, pairs, flock, grid, _part_tally(parts, part, sums[b, part]),
+               run_lo, run_hi)
+
+
+@jit
+def _flock_finish(b, split, inputs, pairs, flock, results, per_flock, parts, sums):
+    """Flock ``b``'s parts taken together (:func:`_combine`), then :func:`_pair_finish`."""
+    _combine(b, split, results, per_flock, parts, sums[b])
+    _pair_finish(b, inputs, pairs, flock, results, per_flock, sums[b, 0])
 
 
 def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, split):
@@ -410,14 +419,13 @@ def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, spli
     per_flock = _PerFlock(unit=np.empty((B, N, D)), nn=np.empty((B, N)),
                           count=np.empty((B, N), np.int64), parent=np.empty((B, N), np.int64),
                           size=np.empty((B, N), np.int64))
-    n_slots = B if split == 1 else split
-    search = _Search(run_lo=np.empty((n_slots, RUNS), np.int64),
-                     run_hi=np.empty((n_slots, RUNS), np.int64))
     sums = np.zeros((B, split, 4))
     no_grid = no_cells(D)[:]
     if split == 1:  # the flocks across cores, each whole
-        for b in numba.prange(B):
-            _pair_flock(b, inputs, pairs, results, per_flock, search, sums, no_grid)
+        n_items = items(B)
+        for item in numba.prange(n_items):
+            b0, b1 = part_rows(item, n_items, B)
+            _pair_flocks(b0, b1, inputs, pairs, results, per_flock, sums, no_grid)
         return
     # one flock at a time, its copters in parts across cores
     parts = _Parts(touched=np.empty((split, M), np.int64),
@@ -425,9 +433,8 @@ def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, spli
                    phi=np.empty((split, N)), count=np.empty((split, N), np.int64),
                    parent=np.empty((split, N), np.int64))
     for one in range(B):
-        flock, grid = _pair_setup(one, inputs, pairs, per_flock, no_grid)
+        flock, grid = _flock_setup(one, inputs, pairs, per_flock, no_grid)
         shared, cells = flock[:], grid[:]
         for part in numba.prange(split):
-            _pair_part(one, part, split, inputs, pairs, shared, cells, parts, search, sums)
-        _combine(one, split, results, per_flock, parts, sums[one])
-        _pair_finish(one, inputs, pairs, flock, results, per_flock, sums[one, 0])
+            _pair_part(one, part, split, inputs, pairs, shared, cells, parts, sums)
+        _flock_finish(one, split, inputs, pairs, flock, results, per_flock, parts, sums)

@@ -1,23 +1,33 @@
-"""Sharing a flock's rows (its copters) out among cores.
+"""Work items: how a loop across cores shares out a batch's flocks, or a flock's rows.
 
-A loop that runs in parts has one shape (see :mod:`~flockenv.sim.kernels.dispatch` for
-why it is written out in each such loop rather than once): with ``split`` 1 the groups
-(flocks, or the broadcasts of flocks) run across cores, each whole; with ``split`` > 1
-(large flocks) they run one at a time, each group's per-group work done once and its
-rows shared out in ``split`` parts across cores, part ``p`` taking rows
-:func:`part_rows`.
+A loop over flocks (or broadcasts) runs :func:`items` work items of consecutive flocks,
+item ``c`` taking :func:`part_rows` ``(c, n_items, n)``: one call of the loop's per-range
+function an item, not a call a flock (at ten copters a flock, a call with a loop's
+records costs a tenth of the flock's work).  A loop that shares a large flock's copters
+out (``split`` > 1) runs one flock at a time, its rows in ``split`` parts, part ``p``
+taking :func:`part_rows` ``(p, split, M)``.  Neither changes a result: flocks, and a
+flock's parts, are independent, and the parts' sums are taken in part order.
 
-Inside a loop across cores (a ``numba.prange`` body) numba reads only arrays, scalars
-and tuples of them, and a namedtuple only where it was built by its class in the same
-function or came in as an argument: a record made by another function crosses into
-such a body as its plain tuple (``record[:]``) and is named again on the other side.
+Inside a loop across cores (a ``numba.prange`` body) a record is only passed on to
+the function of the item, never read: numba's parfor lowering loses writes made
+through a namedtuple's arrays in such a body (numba issues 5872, 7135 and 10338), and
+reads only arrays, scalars and one level of tuples of them.
 """
 
 from __future__ import annotations
 
 from flockenv.jit import jit
 
-__all__ = ["part_rows"]
+__all__ = ["ITEMS", "items", "part_rows"]
+
+#: Work items a loop shares a batch's flocks out in, at most (more than cores, for balance).
+ITEMS = 64
+
+
+@jit(inline="always")
+def items(n):
+    """Work items for ``n`` flocks (or broadcasts)."""
+    return min(n, ITEMS)
 
 
 @jit(inline="always")

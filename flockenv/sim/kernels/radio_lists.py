@@ -21,7 +21,7 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import (CELLS, RUNS, Grid, cell_list, cell_runs, no_cells,
                                         squared_distance, squared_margins)
-from flockenv.sim.kernels.parts import part_rows
+from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.radio import (arrival, merge_bounds, merge_count, merge_index,
                                         n_merges, pair_word)
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, RingLists, Sent
@@ -114,7 +114,7 @@ def _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid):
     return cast, grid
 
 
-@jit
+@jit(inline="always")
 def _hear_rows(cast, grid, i0, i1, part, clock, radio, lists, scratch):
     """Receivers ``i0 .. i1 - 1`` hear the broadcast ``cast``: their lists of senders
     heard, grouped by the merge that takes each in, counted from decision ``cast.k0``.
@@ -216,12 +216,18 @@ def _spread(clock, radio):
 
 
 @jit
-def _hear_broadcast(g, sent, ring_time, lists, silence, clock, radio, scratch, no_grid):
-    """:func:`hear` of broadcast ``g``, whole (its own scratch: slot g)."""
-    if _hear_active(g, sent):
-        cast, grid = _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid)
-        _hear_rows(cast[:], grid[:], 0, cast.x.shape[0], g, clock, radio, lists, scratch)
-        _hear_finish(cast, g, 1, lists, scratch)
+def _hear_broadcasts(g0, g1, sent, ring_time, lists, silence, clock, radio, no_grid):
+    """:func:`hear` of broadcasts ``g0 .. g1 - 1``, each whole."""
+    sent, lists, silence = Sent(*sent), RingLists(*lists), _Silence(*silence)
+    clock, radio = Clock(*clock), Radio(*radio)
+    width = max(sent.positions.shape[2], _spread(clock, radio), RUNS)
+    scratch = _HearScratch(ints=np.empty((1, 5, width), np.int64), floats=np.empty((1, 3, width)),
+                           first=np.empty(1, np.int64), last=np.empty(1, np.int64))
+    for g in range(g0, g1):
+        if _hear_active(g, sent):
+            cast, grid = _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid)
+            _hear_rows(cast, grid, 0, cast.x.shape[0], 0, clock, radio, lists, scratch)
+            _hear_finish(cast, 0, 1, lists, scratch)
 
 
 @jit
@@ -246,19 +252,21 @@ def hear(sent, ring_time, lists, silent, outage_until, clock, radio, split):
     ``split`` > 1 the receivers of each broadcast are shared out in that many parts.
     """
     max_broadcasts, B, M, D = Sent(*sent).positions.shape
-    width = max(M, _spread(clock, radio), RUNS)
-    n_slots = max_broadcasts * B if split == 1 else split
-    scratch = _HearScratch(ints=np.empty((n_slots, 5, width), np.int64),
-                           floats=np.empty((n_slots, 3, width)),
-                           first=np.empty(n_slots, np.int64), last=np.empty(n_slots, np.int64))
     silence = _Silence(silent=silent, outage_until=outage_until)
     no_grid = no_cells(D)[:]
+    n_broadcasts = max_broadcasts * B
     if split == 1:  # the broadcasts across cores, each whole
-        for g in numba.prange(max_broadcasts * B):
-            _hear_broadcast(g, sent, ring_time, lists, silence, clock, radio, scratch, no_grid)
+        n_items = items(n_broadcasts)
+        for item in numba.prange(n_items):
+            g0, g1 = part_rows(item, n_items, n_broadcasts)
+            _hear_broadcasts(g0, g1, sent, ring_time, lists, silence, clock, radio, no_grid)
         return
     # one broadcast at a time, its receivers in parts across cores
-    for one in range(max_broadcasts * B):
+    width = max(M, _spread(clock, radio), RUNS)
+    scratch = _HearScratch(ints=np.empty((split, 5, width), np.int64),
+                           floats=np.empty((split, 3, width)),
+                           first=np.empty(split, np.int64), last=np.empty(split, np.int64))
+    for one in range(n_broadcasts):
         if _hear_active(one, sent):
             cast, grid = _hear_setup(one, sent, ring_time, lists, silence, clock, radio, no_grid)
             heard, cells = cast[:], grid[:]
@@ -273,7 +281,7 @@ class _MergeWork(NamedTuple):
     tick: np.ndarray    # (B,) their clocks
     due: np.ndarray    # (flocks, ring_slots) int64: the broadcasts with arrivals due
     n_due: np.ndarray  # (flocks,) int64: how many
-    at: np.ndarray     # (flocks or parts, M) int64 scratch: sender -> its entry in the table
+    at: np.ndarray     # (parts, M) int64 scratch of a flock shared out: sender -> table entry
 
 
 @jit
@@ -292,7 +300,7 @@ def _due(flocks, tick, lists, clock):
     return due, n_due
 
 
-@jit
+@jit(inline="always")
 def _merge_rows(b, i0, i1, k_now, due, n_due, at, lists, ring, messages):
     """Receivers ``i0 .. i1 - 1`` of flock ``b`` take in what the broadcasts ``due[:n_due]``
     bring by decision ``k_now``; ``at`` (M,) is scratch, all -1 (and left so)."""
@@ -350,15 +358,26 @@ def _merge_rows(b, i0, i1, k_now, due, n_due, at, lists, ring, messages):
 
 
 @jit
-def _merge_part(q, slot, i0, i1, lists, ring, messages, clock, work):
-    """:func:`merge` of receivers ``i0 .. i1 - 1`` of flock ``work.flocks[q]``, with the
-    scratch of ``slot``."""
+def _merge_flocks(q0, q1, lists, ring, messages, clock, work):
+    """:func:`merge` of flocks ``work.flocks[q0:q1]``, each whole."""
+    lists, clock, work = RingLists(*lists), Clock(*clock), _MergeWork(*work)
+    M = lists.senders.shape[2]
+    at = np.full(M, -1, np.int64)  # sender -> its entry in the table at hand (-1: none)
+    for q in range(q0, q1):
+        if work.n_due[q]:
+            b = work.flocks[q]
+            _merge_rows(b, 0, M, work.tick[b] // clock.ticks, work.due[q], work.n_due[q], at,
+                        lists, ring, messages)
+
+
+@jit
+def _merge_part(q, part, i0, i1, lists, ring, messages, clock, work):
+    """:func:`merge` of receivers ``i0 .. i1 - 1`` of flock ``work.flocks[q]``, part
+    ``part`` of it."""
     clock, work = Clock(*clock), _MergeWork(*work)
-    if not work.n_due[q]:
-        return
     b = work.flocks[q]
     _merge_rows(b, i0, i1, work.tick[b] // clock.ticks, work.due[q], work.n_due[q],
-                work.at[slot], lists, ring, messages)
+                work.at[part], lists, ring, messages)
 
 
 def merge(flocks, tick, lists, ring, messages, clock, split):
@@ -377,12 +396,14 @@ def merge(flocks, tick, lists, ring, messages, clock, split):
     """
     n_flocks, M = len(flocks), RingLists(*lists).senders.shape[2]
     due, n_due = _due(flocks, tick, lists, clock)
-    # per flock, or per part: sender -> its entry in the table at hand (-1: none)
+    # per part of a flock shared out: sender -> its entry in the table at hand (-1: none)
     work = _MergeWork(flocks=flocks, tick=tick, due=due, n_due=n_due,
-                      at=np.full((n_flocks if split == 1 else split, M), -1, np.int64))
+                      at=np.full((split if split > 1 else 0, M), -1, np.int64))
     if split == 1:  # the flocks across cores, each whole
-        for q in numba.prange(n_flocks):
-            _merge_part(q, q, 0, M, lists, ring, messages, clock, work)
+        n_items = items(n_flocks)
+        for item in numba.prange(n_items):
+            q0, q1 = part_rows(item, n_items, n_flocks)
+            _merge_flocks(q0, q1, lists, ring, messages, clock, work)
     else:  # one flock at a time, its receivers in parts across cores
         for one in range(n_flocks):
             if n_due[one]:

@@ -18,6 +18,7 @@ import numpy as np
 
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margins
+from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
 
@@ -37,7 +38,6 @@ class _Silence(NamedTuple):
 def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
     """Who heard flock ``b``'s broadcasts of the decision, in the order sent, noted per
     pair and merge in ``due`` (``bounds``: scratch)."""
-    sent, silence, clock, radio = Sent(*sent), _Silence(*silence), Clock(*clock), Radio(*radio)
     silent, outage_until = silence.silent, silence.outage_until
     M = sent.positions.shape[2]
     mask = due.shape[1] - 1
@@ -71,10 +71,10 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
 @jit(inline="always")
 def _merge_flock(b, tick, ring, messages, due, clock):
     """Each receiver of flock ``b`` takes in what its merge of this decision has due."""
-    ring, messages, clock = Ring(*ring), Messages(*messages), Clock(*clock)
     _, Q, M, capacity = due.shape
-    D = ring.pos.shape[3]
+    ring_pos, ring_vel, ring_time, ring_src = ring.pos, ring.vel, ring.time, ring.src
     msg_pos, msg_vel, msg_time = messages.pos, messages.vel, messages.time
+    D = ring_pos.shape[3]
     g = (tick[b] // clock.ticks) & (Q - 1)
     for i in range(M):
         for c in range(capacity):
@@ -82,20 +82,31 @@ def _merge_flock(b, tick, ring, messages, due, clock):
             if s < 0:
                 continue
             due[b, g, i, c] = -1
-            fix_time = ring.time[s, b]
+            fix_time = ring_time[s, b]
             if fix_time > msg_time[b, i, c]:
-                j, src = c + (c >= i), ring.src[s, b]
+                j, src = c + (c >= i), ring_src[s, b]
                 msg_time[b, i, c] = fix_time
                 for k in range(D):
-                    msg_pos[b, i, c, k] = ring.pos[src, b, j, k]
-                    msg_vel[b, i, c, k] = ring.vel[src, b, j, k]
+                    msg_pos[b, i, c, k] = ring_pos[src, b, j, k]
+                    msg_vel[b, i, c, k] = ring_vel[src, b, j, k]
+
+
+class _Merging(NamedTuple):
+    flocks: np.ndarray  # the flocks that listen
+    tick: np.ndarray    # (B,) the flocks' clocks
+    due: np.ndarray     # (B, Q, M, capacity) int32: what each pair's merges have due
 
 
 @jit
-def _listen_flock(b, tick, sent, ring, messages, due, silence, clock, radio, bounds):
-    """:func:`listen_pairs` of flock ``b``."""
-    _hear_flock(b, sent, Ring(*ring).time, due, silence, clock, radio, bounds)
-    _merge_flock(b, tick, ring, messages, due, clock)
+def _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio):
+    """:func:`listen_pairs` of flocks ``merging.flocks[q0:q1]``."""
+    sent, ring, messages, merging = Sent(*sent), Ring(*ring), Messages(*messages), _Merging(*merging)
+    silence, clock, radio = _Silence(*silence), Clock(*clock), Radio(*radio)
+    bounds = np.empty(merging.due.shape[1])
+    for q in range(q0, q1):
+        b = merging.flocks[q]
+        _hear_flock(b, sent, ring.time, merging.due, silence, clock, radio, bounds)
+        _merge_flock(b, merging.tick, ring, messages, merging.due, clock)
 
 
 def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, clock, radio):
@@ -114,7 +125,10 @@ def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, 
     broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one held, and clears
     the entry: merges run at every decision, so each entry is read once.
     """
+    merging = _Merging(flocks=flocks, tick=tick, due=due)
     silence = _Silence(silent=silent, outage_until=outage_until)
-    bounds = np.empty((len(flocks), due.shape[1]))
-    for q in numba.prange(len(flocks)):
-        _listen_flock(flocks[q], tick, sent, ring, messages, due, silence, clock, radio, bounds[q])
+    n_flocks = len(flocks)
+    n_items = items(n_flocks)
+    for item in numba.prange(n_items):
+        q0, q1 = part_rows(item, n_items, n_flocks)
+        _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio)

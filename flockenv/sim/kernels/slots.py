@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from flockenv.jit import jit
-from flockenv.sim.kernels.parts import part_rows
+from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import Messages, Slots
 
 __all__ = ["neighbor_slots", "leader_messages"]
@@ -30,24 +30,17 @@ class _Own(NamedTuple):
     t: np.ndarray    # (B,) the flocks' times
 
 
-class _SlotScratch(NamedTuple):
-    dists: np.ndarray   # (items, 2, capacity): distances of the messages shown, the nearest in order
-    orders: np.ndarray  # (items, 3, capacity) int64: the order, the entries shown, their senders
-
-
 @jit(inline="always")
-def _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch):
-    """The slots of agents ``i0 .. i1 - 1`` of flock ``b``, with the scratch of ``item``."""
-    messages, own = Messages(*messages), _Own(*own)
-    layout, scratch = Slots(*layout), _SlotScratch(*scratch)
+def _slot_rows(b, i0, i1, out, messages, own, layout, dists, orders):
+    """The slots of agents ``i0 .. i1 - 1`` of flock ``b`` (``dists``, ``orders``: scratch)."""
     msg_from, msg_count, msg_time = messages.senders, messages.count, messages.time
     msg_pos, msg_vel = messages.pos, messages.vel
     own_p, own_v, t = own.pos, own.vel, own.t
     N, K, D = layout.n_agents, layout.slots, own_p.shape[2]
     pos_at, vel_at, age_at, mask_at = layout.pos_at, layout.vel_at, layout.age_at, layout.mask_at
     pos_scale, vel_scale, age_scale = layout.pos_scale, layout.vel_scale, layout.age_scale
-    dist, near = scratch.dists[item, 0], scratch.dists[item, 1]
-    order, shown, sender = scratch.orders[item, 0], scratch.orders[item, 1], scratch.orders[item, 2]
+    dist, near = dists[0], dists[1]
+    order, shown, sender = orders[0], orders[1], orders[2]
     oldest = t[b] - layout.timeout  # messages this old or older are not shown
     for i in range(i0, i1):
         n = 0
@@ -101,12 +94,15 @@ def _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch):
 
 
 @jit
-def _slot_item(item, split, out, messages, own, layout, scratch):
-    """:func:`neighbor_slots` of work item ``item``: part ``item % split`` of flock
-    ``item // split``'s agents."""
-    b, part = item // split, item % split
-    i0, i1 = part_rows(part, split, Slots(*layout).n_agents)
-    _slot_rows(b, item, i0, i1, out, messages, own, layout, scratch)
+def _slot_items(q0, q1, split, out, messages, own, layout):
+    """:func:`neighbor_slots` of work items ``q0 .. q1 - 1``: item ``q`` is part
+    ``q % split`` of flock ``q // split``'s agents."""
+    messages, own, layout = Messages(*messages), _Own(*own), Slots(*layout)
+    capacity = messages.senders.shape[2]
+    dists, orders = np.empty((2, capacity)), np.empty((3, capacity), np.int64)
+    for q in range(q0, q1):
+        i0, i1 = part_rows(q % split, split, layout.n_agents)
+        _slot_rows(q // split, i0, i1, out, messages, own, layout, dists, orders)
 
 
 def neighbor_slots(out, messages, own_p, own_v, t, slots, split):
@@ -114,16 +110,15 @@ def neighbor_slots(out, messages, own_p, own_v, t, slots, split):
     into ``out`` (B, N, obs) where ``slots`` (:class:`~flockenv.sim.kernels.records.Slots`)
     has them, from the tables of ``messages``, the agents' own fixes ``own_p`` and
     ``own_v`` and the flocks' times ``t``.  With ``split`` > 1 the agents of each flock
-    are shared out in that many parts (all parts of all flocks across cores: a part
+    are shared out in that many parts (all parts of all flocks as work items: a part
     needs nothing of its flock's others).
     """
-    capacity = Messages(*messages).senders.shape[2]
-    n_items = out.shape[0] * split
     own = _Own(pos=own_p, vel=own_v, t=t)
-    scratch = _SlotScratch(dists=np.empty((n_items, 2, capacity)),
-                           orders=np.empty((n_items, 3, capacity), np.int64))
+    n_parts = out.shape[0] * split
+    n_items = items(n_parts)
     for item in numba.prange(n_items):
-        _slot_item(item, split, out, messages, own, slots, scratch)
+        q0, q1 = part_rows(item, n_items, n_parts)
+        _slot_items(q0, q1, split, out, messages, own, slots)
 
 
 @jit
