@@ -513,3 +513,46 @@ def test_neighbor_slots_order_by_distance_then_sender(k_slots):
                     ref[b, i, 2 * k_slots * D + s] = (t[b] - msg_time[b, i, e]) / 4.0
                     ref[b, i, k_slots * (2 * D + 1) + s] = 1.0
         np.testing.assert_array_equal(out, ref)
+
+
+def test_the_state_shows_its_records_arrays_and_never_replaces_them():
+    """The loops hold the state's records; its arrays by name are theirs, a copy's are the
+    copy's, and replacing one (which the loops would never see) is refused."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+    from flockenv.sim.state import HELD
+
+    core = BatchedFlock(make_config("flocking"), 2)
+    core.reset([0, 1])
+    for st in (core.state, core.state.copy()):
+        for name, (record, index) in HELD.items():
+            assert getattr(st, name) is getattr(st, record)[index], name
+    copy = core.state.copy()
+    assert copy.pos is not core.state.pos and np.array_equal(copy.pos, core.state.pos)
+    for name in ("pos", "msg_time", "ring_from", "flight"):
+        with pytest.raises(AttributeError, match=name):
+            setattr(core.state, name, getattr(core.state, name).copy() if name != "flight" else ())
+    core.state.colliding = core.state.colliding  # (not held: the state's own)
+
+
+def test_every_compiled_function_of_the_package_is_cached_under_the_package_stamp():
+    """An edit to one kernel module recompiles the loops of the others that compile it in."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    from flockenv.sim.kernels import cache
+
+    seen = 0
+    for info in pkgutil.iter_modules(kernels.__path__):
+        module = importlib.import_module(f"flockenv.sim.kernels.{info.name}")
+        for f in vars(module).values():
+            if isinstance(f, CPUDispatcher) and f.__module__ == module.__name__:
+                assert f._cache._impl.locator.get_source_stamp() == cache.package_stamp(), f
+                seen += 1
+    for build in kernels.BUILDS:
+        for f in build:
+            assert f._cache._impl.locator.get_source_stamp() == cache.package_stamp(), f
+            seen += 1
+    assert seen > 40

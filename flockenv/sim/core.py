@@ -124,7 +124,8 @@ class Simulator:
         # small flocks whose tables hold every sender keep their radio per pair
         self.pairwise = self.capacity == M - 1 and M <= kernels.PAIRS_MAX
         # per pair, a power of 2 above the merges one broadcast's arrivals spread over
-        spread = int(math.ceil((radio.comm_delay + radio.comm_jitter) / cfg.physics.dt_decision)) + 2
+        latest = radio.comm_delay + radio.comm_jitter  # an arrival after its fix, at most
+        spread = int(math.ceil(latest / cfg.physics.dt_decision)) + 2
         self.due_slots = 1 << spread.bit_length()
         self.max_broadcasts = -(-self.ticks_per_decision // self.comm_ticks)  # in a decision
         self._grid_from = kernels.GRID_MIN
@@ -143,9 +144,10 @@ class Simulator:
                              pos_kick=gps.gps_sigma * math.sqrt(1 - pos_decay ** 2),
                              vel_decay=vel_decay,
                              vel_kick=gps.gps_vel_sigma * math.sqrt(1 - vel_decay ** 2))
+        loss_distance = radio.packet_loss_distance or radio.comm_range
         self._radio = Radio.pack(range=float(radio.comm_range), delay=float(radio.comm_delay),
                                  jitter=float(radio.comm_jitter), loss=float(radio.packet_loss),
-                                 loss_distance=float(radio.packet_loss_distance or radio.comm_range),
+                                 loss_distance=float(loss_distance),
                                  loss_exponent=float(radio.packet_loss_exponent),
                                  grid_from=self._grid_from)
         self._pairs = Pairs.pack(n_agents=self.N, r_collision=float(cfg.r_collision),
@@ -331,13 +333,16 @@ class Simulator:
                         for agent, start in first.items()]
                 continue
             kinds = ([kind_of["radio_off"]] * agents.size if name == "radio_off" else
-                     np.where(rng.random(agents.size) < 0.5, kind_of["gps_jump"], kind_of["gps_freeze"]))
+                     np.where(rng.random(agents.size) < 0.5, kind_of["gps_jump"],
+                              kind_of["gps_freeze"]))
             out += [(int(agent), int(kind), float(start), float(end))
                     for agent, kind, start, end in zip(agents, kinds, starts, ends)]
-        jumps = rng.standard_normal((len(out), D)) if any(kind == kind_of["gps_jump"] for _, kind, _, _ in out) \
-            else np.zeros((len(out), D))
-        jumps *= faults.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True), 1e-12)
-        return [(agent, kind, start, end, jump) for (agent, kind, start, end), jump in zip(out, jumps)]
+        jumping = any(kind == kind_of["gps_jump"] for _, kind, _, _ in out)
+        jumps = rng.standard_normal((len(out), D)) if jumping else np.zeros((len(out), D))
+        jumps *= faults.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True),
+                                                   1e-12)
+        return [(agent, kind, start, end, jump)
+                for (agent, kind, start, end), jump in zip(out, jumps)]
 
     def _set_faults(self, st: SimState, b: int, faults: list) -> None:
         """Store flock ``b``'s faults, growing the padded fault arrays when needed."""
@@ -453,9 +458,10 @@ class Simulator:
         (B, M), N = x.shape[:2], self.N
         if colliding is None:
             colliding = np.empty((B, M), np.int64)
-        results = PairResults.pack(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
-                                   fraction=np.empty(B), colliding=colliding,
-                                   phi_agent=np.empty((B, N)), flock=np.empty((B, len(PAIR_METRICS))))
+        results = PairResults.pack(touched=np.empty((B, M), np.int64),
+                                   events=np.empty(B, np.int64), fraction=np.empty(B),
+                                   colliding=colliding, phi_agent=np.empty((B, N)),
+                                   flock=np.empty((B, len(PAIR_METRICS))))
         self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs, results,
                              self.split)
         return PairResults._make(results)

@@ -13,7 +13,7 @@ module             what it holds
 ``pairs``          the pair pass: collisions, Φ, nearest neighbours, clusters
 ``slots``          the observations' neighbour slots, the leader's messages
 ``shaping``        norm clipping (:func:`clip_norm`, :func:`within_unit`)
-``parts``          the skeleton of the loops whose rows can be shared out among cores
+``parts``          the work items of a loop across cores (ranges of flocks, parts of one)
 ``dispatch``       which build a batch runs: serial or across cores (:func:`for_batch`)
 ``cache``          the disk cache, stamped with the whole package's source
 =================  =====================================================================

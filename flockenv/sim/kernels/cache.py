@@ -1,11 +1,12 @@
 """Numba's disk cache of the kernels, stamped with the source of the whole package.
 
 Numba stamps a cached function with the source of its own file only, while a loop here
-compiles in functions of the package's other modules (the skeleton of ``parts.py`` runs
-the rows of ``radio_lists.py``, which draw from ``streams.py``, ...): an edit to one
-module would leave the loops cached from the others running the old code.  Imported
-before any kernel is compiled, this stamps every function of the package with the hash
-of all its modules, so an edit to any recompiles them all (as one file did).
+compiles in functions of the package's other modules (``dynamics.substeps`` draws from
+``streams.py``, ``pairs.pair_pass`` searches with ``cells.py``, ...): an edit to one
+module would leave the loops cached from the others running the old code (an upgrade of
+the package too, for the cache files stay).  Imported before any kernel is compiled,
+this stamps every function of the package with the hash of all its modules, so an edit
+to any recompiles them all (as one file did).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def _stamped(locator):
 
 # numba tries its locators in order (a user's NUMBA_CACHE_DIR, the source tree, the
 # user-wide directory): the same order, stamped, goes first for the package's functions
-_IMPL = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # (named so before numba 0.61)
+_IMPL = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # (its name in older numba)
 _IMPL._locator_classes[:0] = [
     _stamped(c) for c in (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
                           caching.UserWideCacheLocator)]

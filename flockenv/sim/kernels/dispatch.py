@@ -5,19 +5,18 @@ serially for small batches (no thread start-up per call) and across cores for ba
 :data:`PARALLEL_BATCH` flocks or more, or for flocks of :data:`SPLIT_MIN` copters or more,
 whose copters are shared out among the cores in :data:`SPLIT_PARTS` parts.
 
-The loops that share a flock out (``hear``, ``merge``, ``pair_pass``) each write out the
-same two branches (:mod:`~flockenv.sim.kernels.parts`): "the groups across cores, each
-whole" and "one group at a time, its rows in parts across cores", each branch a few
-calls of the loop's own per-group and per-rows functions; ``neighbor_slots``, whose
-parts need nothing of each other, runs all parts of all flocks as one set of work items.
-The two branches are not one generic driver because numba (0.68) offers no way to hand a
-driver its loop's functions that keeps the disk cache and the loops across cores: a
-function passed as an argument, or held in a closure, is not cached (every run would
-compile again); a copy of the driver with the functions as its globals (as
-``across_cores`` makes its copies) must take the loop's arguments as ``*args``, and a
-``prange`` body cannot read those: numba's parfor lowering passes a body only arrays,
-scalars and one level of tuples of them ("scalar type Tuple(...) given for non scalar
-argument").
+Every loop takes its work items from one place, :mod:`~flockenv.sim.kernels.parts`
+(ranges of flocks, or parts of a large flock's copters).  What is not written once is
+the loop around them in the three loops that share a large flock out (``hear``,
+``merge``, ``pair_pass``): each has the two branches "flocks (or broadcasts) across
+cores, each whole" and "one at a time, its rows in parts across cores", each a few
+lines calling the loop's own functions.  numba (0.68) cannot express one generic driver
+for them that keeps the disk cache and the loops across cores: a function passed as an
+argument, or held in a closure, disables the cache (every run would compile again); a
+copy of the driver with the loop's functions as its globals (as ``across_cores`` makes
+its copies) must take the loop's arguments as ``*args``, and a ``prange`` body cannot
+read those (numba's parfor lowering passes a body only arrays, scalars and one level
+of tuples of them: "scalar type Tuple(...) given for non scalar argument").
 """
 
 from __future__ import annotations
@@ -56,14 +55,16 @@ class Dispatch(NamedTuple):
 
     loops: Loops  # the build of each loop
     split: int    # parts each flock's copters are shared out in (1: none)
-    par: int      # 1: across cores (the build of the other loops, :func:`flockenv.jit.across_cores`)
+    par: int      # 1: across cores (also the build of the other loops: flockenv.jit.across_cores)
 
 
-_BUILT = Loops(*(across_cores(f) for f in (
-    streams.draw, dynamics.substeps, radio_lists.hear, radio_lists.merge, radio_pairs.listen_pairs,
-    pairs.pair_pass, slots.neighbor_slots)))
+_BUILT = Loops(draw=across_cores(streams.draw), substeps=across_cores(dynamics.substeps),
+               hear=across_cores(radio_lists.hear), merge=across_cores(radio_lists.merge),
+               listen_pairs=across_cores(radio_pairs.listen_pairs),
+               pair_pass=across_cores(pairs.pair_pass),
+               neighbor_slots=across_cores(slots.neighbor_slots))
 #: The serial build of every loop ([0]) and the one across cores ([1]).
-BUILDS = tuple(Loops(*(builds[par] for builds in _BUILT)) for par in (0, 1))
+BUILDS = tuple(Loops._make(builds[par] for builds in _BUILT) for par in (0, 1))
 
 
 def for_batch(batch_size: int, flock_size: int) -> Dispatch:

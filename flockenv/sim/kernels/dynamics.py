@@ -1,6 +1,7 @@
 """One decision of flight: the velocity controller and its noise at every physics step,
 the GPS fixes, and the broadcasts at the radio's ticks (what the radio needs to work
-out who heard them is noted in a :class:`~flockenv.sim.kernels.records.Sent`).
+out who heard them is noted in a :class:`~flockenv.sim.kernels.records.Sent`).  A
+reset's first broadcast: :func:`send`.
 
 Per physics step ``dt`` (the model of :mod:`flockenv.sim.core`)::
 
@@ -74,12 +75,14 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
     """:func:`substeps` for flocks ``b0 .. b1 - 1``."""
     held, flight, ring, sent = Held(*held), Flight(*flight), Ring(*ring), Sent(*sent)
     clock, physics, gps = Clock(*clock), Physics(*physics), GPS(*gps)
-    pos, vel, gps_err_pos, gps_err_vel = flight.pos, flight.vel, flight.gps_err_pos, flight.gps_err_vel
-    fix_pos, fix_vel, fix_time, tick = flight.fix_pos, flight.fix_vel, flight.fix_time, flight.tick
+    pos, vel, tick = flight.pos, flight.vel, flight.tick
+    gps_err_pos, gps_err_vel = flight.gps_err_pos, flight.gps_err_vel
+    fix_pos, fix_vel, fix_time = flight.fix_pos, flight.fix_vel, flight.fix_time
     flying, frozen, jump = held.flying, held.frozen, held.jump
     dt, gps_ticks, comm_ticks = clock.dt, clock.gps_ticks, clock.comm_ticks
     inv_tau, a_max, noise = physics.inv_tau, physics.a_max, physics.noise
-    pos_decay, pos_kick, vel_decay, vel_kick = gps.pos_decay, gps.pos_kick, gps.vel_decay, gps.vel_kick
+    pos_decay, pos_kick = gps.pos_decay, gps.pos_kick
+    vel_decay, vel_kick = gps.vel_decay, gps.vel_kick
     M, D = pos.shape[1], pos.shape[2]
     acc = np.empty(D)
     for b in range(b0, b1):

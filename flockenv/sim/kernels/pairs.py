@@ -3,9 +3,9 @@
 Collisions over all ``M`` copters (a pair moving linearly over the step, as
 :func:`flockenv.metrics.segment_collisions` has it), and the flock metrics of the agents:
 Φ, Φ_local, nearest-neighbour statistics, clusters and the mean speed (the definitions of
-:mod:`flockenv.metrics`), in the columns :data:`PAIR_METRICS`.  It runs in parts
-(:mod:`~flockenv.sim.kernels.parts`): flocks the groups, copters the rows; with more
-than one part each adds into arrays of its own, summed after in part order.
+:mod:`flockenv.metrics`), in the columns :data:`PAIR_METRICS`.  Its work items
+(:mod:`~flockenv.sim.kernels.parts`) are ranges of flocks, or the parts of a large
+flock's copters, each part adding into arrays of its own, summed after in part order.
 """
 
 from __future__ import annotations
@@ -316,7 +316,8 @@ def _pair_finish(b, inputs, pairs, flock, results, per_flock, sums):
     results, per_flock = PairResults(*results), _PerFlock(*per_flock)
     x, agents = inputs.x, inputs.agents
     N, D = pairs.n_agents, x.shape[2]
-    nn, count, parent, size = per_flock.nn[b], per_flock.count[b], per_flock.parent[b], per_flock.size[b]
+    nn, count = per_flock.nn[b], per_flock.count[b]
+    parent, size = per_flock.parent[b], per_flock.size[b]
     phi_agent, out = results.phi_agent, results.flock
     n_alive = flock.n_alive
     results.events[b] = int(sums[EVENTS])

@@ -5,9 +5,9 @@ receiver, the list of senders it heard (at most ``capacity``, the nearest), and 
 receiver keeps the latest message of at most ``capacity`` senders (the most recently
 heard).  With ``capacity >= M - 1`` this is exactly "every receiver keeps the newest
 message of every sender".  Each list is ordered by the merge that will take it in, so a
-merge reads each arrival once and no arrival time needs keeping.  Both loops run in
-parts (:mod:`~flockenv.sim.kernels.parts`): :func:`hear` over broadcasts, :func:`merge`
-over flocks, their receivers the rows.
+merge reads each arrival once and no arrival time needs keeping.  Work items
+(:mod:`~flockenv.sim.kernels.parts`): ranges of broadcasts (:func:`hear`) or flocks
+(:func:`merge`), or the parts of a large flock's receivers.
 """
 
 from __future__ import annotations
@@ -109,8 +109,8 @@ def _hear_setup(g, sent, ring_time, lists, silence, clock, radio, no_grid):
     k0 = merge_index(t, clock)
     lists.k0[slot, b] = k0
     cast = _Broadcast(b=b, slot=slot, t=t, k0=k0, fix_time=ring_time[slot, b],
-                      first_word=sent.first_word[e, b], stream=sent.stream[b], x=x, silent=silent[b],
-                      outage_until=outage_until[b], cells=cells)
+                      first_word=sent.first_word[e, b], stream=sent.stream[b], x=x,
+                      silent=silent[b], outage_until=outage_until[b], cells=cells)
     return cast, grid
 
 
@@ -305,7 +305,8 @@ def _merge_rows(b, i0, i1, k_now, due, n_due, at, lists, ring, messages):
     """Receivers ``i0 .. i1 - 1`` of flock ``b`` take in what the broadcasts ``due[:n_due]``
     bring by decision ``k_now``; ``at`` (M,) is scratch, all -1 (and left so)."""
     lists, ring, messages = RingLists(*lists), Ring(*ring), Messages(*messages)
-    msg_from, msg_time, msg_pos, msg_vel = messages.senders, messages.time, messages.pos, messages.vel
+    msg_from, msg_time = messages.senders, messages.time
+    msg_pos, msg_vel = messages.pos, messages.vel
     capacity = msg_from.shape[2]
     D = ring.pos.shape[3]
     merge_spread = lists.upto.shape[3]

@@ -100,7 +100,8 @@ class _Merging(NamedTuple):
 @jit
 def _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio):
     """:func:`listen_pairs` of flocks ``merging.flocks[q0:q1]``."""
-    sent, ring, messages, merging = Sent(*sent), Ring(*ring), Messages(*messages), _Merging(*merging)
+    sent, ring, messages = Sent(*sent), Ring(*ring), Messages(*messages)
+    merging = _Merging(*merging)
     silence, clock, radio = _Silence(*silence), Clock(*clock), Radio(*radio)
     bounds = np.empty(merging.due.shape[1])
     for q in range(q0, q1):

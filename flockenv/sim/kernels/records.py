@@ -6,14 +6,14 @@ The simulator builds the constant ones once (its parameters, the state's arrays,
 scratch of a decision's broadcasts) and a step passes them on.
 
 Records cross numba's dispatcher as plain tuples: the dispatcher types a namedtuple
-argument afresh at every call, from its class and field names (about 1 µs a record, as
-much as a whole N = 10 step's records cost positionally), and a plain tuple of the same
-fields about as fast as the fields one by one.  ``Record.pack(field=..., ...)`` builds
-that tuple by field name (in a tenth of the time a namedtuple takes to build by keyword:
-records built at every step use it), :func:`packed` turns a record into it, and each
-loop names its records again on entry (``ring = Ring(*ring)``, free in compiled code),
-so the field order is written once, here; a loop also takes the record itself (compiled
-once more for it).
+argument afresh at every call from its class and field names (with numba 0.68, ten arrays
+in a namedtuple cost a call 1.6 µs more than the ten arrays one by one; in a plain tuple,
+0.3 µs more).  ``Record.pack(field=..., ...)`` builds that tuple by field name (in a
+sixth of the time a namedtuple takes to build by keyword: records built at every step
+use it), :func:`packed` turns a record into it, and each compiled function names its
+records again (``ring = Ring(*ring)``, free in compiled code), so the field order is
+written once, here.  A loop also takes the records themselves (compiled once more for
+them).  How records may be used inside a loop across cores: :mod:`~flockenv.sim.kernels.parts`.
 """
 
 from __future__ import annotations
@@ -184,7 +184,7 @@ def _packer(cls) -> staticmethod:
     exec(f"def pack(*, {fields}):\n    return ({fields},)\n", namespace)
     pack = namespace["pack"]
     pack.__qualname__ = f"{cls.__name__}.pack"
-    pack.__doc__ = f"A {cls.__name__}, its fields by keyword, as the plain tuple compiled code takes."
+    pack.__doc__ = f"A {cls.__name__} by keyword, as the plain tuple compiled code takes."
     return staticmethod(pack)
 
 

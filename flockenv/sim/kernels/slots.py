@@ -3,8 +3,8 @@
 Agent i's slots hold, nearest first by measured distance (equally near: the lower
 sender first), the senders j < N whose latest message is younger than the timeout:
 message position and velocity relative to i's own fix, the message age, and mask 1;
-unused slots are set to 0.  :func:`neighbor_slots` runs in parts
-(:mod:`~flockenv.sim.kernels.parts`), agents the rows.
+unused slots are set to 0.  :func:`neighbor_slots`'s work items
+(:mod:`~flockenv.sim.kernels.parts`) are ranges of (flock, part of its agents).
 """
 
 from __future__ import annotations
