@@ -24,8 +24,11 @@ def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, gr
                               flock=np.empty((B, len(PAIR_METRICS))))
     pairs = kernels.Pairs(n_agents=n_agents, r_collision=r, phi_radius=phi_radius,
                           link_radius=link_radius, grid_from=grid_from)
-    kernels.pair_pass(x0, x, v, fly, alive, agents, kernels.packed(pairs), kernels.packed(res),
-                      split)
+    args = (x0, x, v, fly, alive, agents, kernels.packed(pairs), kernels.packed(res))
+    if split > 1:
+        kernels.pair_pass_parts(*args, split)
+    else:
+        kernels.pair_pass(*args)
     return (res.touched, res.events, res.fraction, res.colliding, res.phi_agent,
             dict(zip(PAIR_METRICS, res.flock.T)))
 
@@ -363,7 +366,7 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
 
     def merge(k):  # the merge of decision k
         kernels.merge(np.array([0]), np.array([k]), kernels.packed(lists), kernels.packed(ring),
-                      kernels.packed(messages), kernels.packed(clock), 1)
+                      kernels.packed(messages), kernels.packed(clock))
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}
 
     assert merge(9) == {1: 1.0, 2: 0.5}  # nothing has arrived yet

@@ -462,8 +462,12 @@ class Simulator:
                                    events=np.empty(B, np.int64), fraction=np.empty(B),
                                    colliding=colliding, phi_agent=np.empty((B, N)),
                                    flock=np.empty((B, len(PAIR_METRICS))))
-        self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs, results,
-                             self.split)
+        if self.split > 1:
+            self.loops.pair_pass_parts(x0, x, v, counted_fly, counted_alive, agents, self._pairs,
+                                       results, self.split)
+        else:
+            self.loops.pair_pass(x0, x, v, counted_fly, counted_alive, agents, self._pairs,
+                                 results)
         return PairResults._make(results)
 
     # ---------------------------------------------------------------- sensing
@@ -474,9 +478,15 @@ class Simulator:
             self.loops.listen_pairs(flocks, st.tick, self._sent, st.ring, st.messages, st.pair_due,
                                     silent, st.outage_until, self._clock, self._radio)
             return
+        if self.split > 1:
+            self.loops.hear_parts(self._sent, st.ring_time, st.lists, silent, st.outage_until,
+                                  self._clock, self._radio, self.split)
+            self.loops.merge_parts(flocks, st.tick, st.lists, st.ring, st.messages, self._clock,
+                                   self.split)
+            return
         self.loops.hear(self._sent, st.ring_time, st.lists, silent, st.outage_until, self._clock,
-                        self._radio, self.split)
-        self.loops.merge(flocks, st.tick, st.lists, st.ring, st.messages, self._clock, self.split)
+                        self._radio)
+        self.loops.merge(flocks, st.tick, st.lists, st.ring, st.messages, self._clock)
 
     def message(self, st: SimState, b: int, receiver: int, sender: int):
         """``(pos, vel, fix_time)`` of the latest message ``receiver`` holds from ``sender``

@@ -8,9 +8,11 @@ module             what it holds
 ``dynamics``       one decision of flight: controller, GPS, broadcasts (:func:`substeps`)
 ``radio``          the radio's law: who hears a broadcast, and which merge takes it in
 ``radio_pairs``    small flocks' radio, per receiver-sender pair (:func:`listen_pairs`)
-``radio_lists``    large flocks' radio, in lists per broadcast (:func:`hear`, :func:`merge`)
+``radio_lists``    large flocks' radio, in lists per broadcast (:func:`hear`, :func:`merge`
+                   and their ``_parts`` for flocks shared out)
 ``cells``          neighbour search: cell lists and distance tests
 ``pairs``          the pair pass: collisions, Φ, nearest neighbours, clusters
+                   (:func:`pair_pass`, :func:`pair_pass_parts`)
 ``slots``          the observations' neighbour slots, the leader's messages
 ``shaping``        norm clipping (:func:`clip_norm`, :func:`within_unit`)
 ``parts``          the work items of a loop across cores (ranges of flocks, parts of one)
@@ -40,11 +42,14 @@ from flockenv.sim.kernels.slots import leader_messages
 
 _SERIAL = BUILDS[0]
 draw, substeps = _SERIAL.draw, _SERIAL.substeps
-hear, merge = _SERIAL.hear, _SERIAL.merge
+hear, hear_parts, merge, merge_parts = (_SERIAL.hear, _SERIAL.hear_parts, _SERIAL.merge,
+                                        _SERIAL.merge_parts)
 listen_pairs = _SERIAL.listen_pairs
-pair_pass, neighbor_slots = _SERIAL.pair_pass, _SERIAL.neighbor_slots
+pair_pass, pair_pass_parts, neighbor_slots = (_SERIAL.pair_pass, _SERIAL.pair_pass_parts,
+                                               _SERIAL.neighbor_slots)
 
-__all__ = ["draw", "substeps", "send", "hear", "merge", "listen_pairs", "pair_pass",
+__all__ = ["draw", "substeps", "send", "hear", "hear_parts", "merge", "merge_parts",
+           "listen_pairs", "pair_pass", "pair_pass_parts",
            "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "for_batch", "Dispatch",
            "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
            "PAIRS_MAX", "SPLIT_MIN", "SPLIT_PARTS", "PARALLEL_BATCH", "PAIR_METRICS", "Clock",

@@ -7,16 +7,17 @@ whose copters are shared out among the cores in :data:`SPLIT_PARTS` parts.
 
 Every loop takes its work items from one place, :mod:`~flockenv.sim.kernels.parts`
 (ranges of flocks, or parts of a large flock's copters).  What is not written once is
-the loop around them in the three loops that share a large flock out (``hear``,
-``merge``, ``pair_pass``): each has the two branches "flocks (or broadcasts) across
-cores, each whole" and "one at a time, its rows in parts across cores", each a few
-lines calling the loop's own functions.  numba (0.68) cannot express one generic driver
-for them that keeps the disk cache and the loops across cores: a function passed as an
-argument, or held in a closure, disables the cache (every run would compile again); a
-copy of the driver with the loop's functions as its globals (as ``across_cores`` makes
-its copies) must take the loop's arguments as ``*args``, and a ``prange`` body cannot
-read those (numba's parfor lowering passes a body only arrays, scalars and one level
-of tuples of them: "scalar type Tuple(...) given for non scalar argument").
+the few lines around them: the three loops that share a large flock out come as two
+(``hear`` and ``hear_parts``, ``merge`` and ``merge_parts``, ``pair_pass`` and
+``pair_pass_parts``: "flocks across cores, each whole" and "one at a time, its rows in
+parts across cores"), each calling the loop's own functions, so that small flocks
+never compile the parts'.  numba (0.68) cannot express one generic driver for them that
+keeps the disk cache and the loops across cores: a function passed as an argument, or
+held in a closure, disables the cache (every run would compile again); a copy of the
+driver with the loop's functions as its globals (as ``across_cores`` makes its copies)
+must take the loop's arguments as ``*args``, and a ``prange`` body cannot read those
+(numba's parfor lowering passes a body only arrays, scalars and one level of tuples of
+them: "scalar type Tuple(...) given for non scalar argument").
 """
 
 from __future__ import annotations
@@ -43,10 +44,13 @@ class Loops(NamedTuple):
 
     draw: Callable
     substeps: Callable
-    hear: Callable
-    merge: Callable
     listen_pairs: Callable
+    hear: Callable
+    hear_parts: Callable
+    merge: Callable
+    merge_parts: Callable
     pair_pass: Callable
+    pair_pass_parts: Callable
     neighbor_slots: Callable
 
 
@@ -59,9 +63,12 @@ class Dispatch(NamedTuple):
 
 
 _BUILT = Loops(draw=across_cores(streams.draw), substeps=across_cores(dynamics.substeps),
-               hear=across_cores(radio_lists.hear), merge=across_cores(radio_lists.merge),
                listen_pairs=across_cores(radio_pairs.listen_pairs),
+               hear=across_cores(radio_lists.hear), hear_parts=across_cores(radio_lists.hear_parts),
+               merge=across_cores(radio_lists.merge),
+               merge_parts=across_cores(radio_lists.merge_parts),
                pair_pass=across_cores(pairs.pair_pass),
+               pair_pass_parts=across_cores(pairs.pair_pass_parts),
                neighbor_slots=across_cores(slots.neighbor_slots))
 #: The serial build of every loop ([0]) and the one across cores ([1]).
 BUILDS = tuple(Loops._make(builds[par] for builds in _BUILT) for par in (0, 1))

@@ -22,7 +22,7 @@ from flockenv.sim.kernels.cells import (CELLS, RUNS, Grid, cell_list, cell_runs,
 from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import PairResults, Pairs
 
-__all__ = ["PAIR_METRICS", "pair_pass"]
+__all__ = ["PAIR_METRICS", "pair_pass", "pair_pass_parts"]
 
 #: The columns of ``PairResults.flock``, the flock metrics (definitions in :mod:`flockenv.metrics`).
 PAIR_METRICS = ("phi", "phi_local", "nn_mean", "nn_std", "n_clusters", "largest_cluster",
@@ -400,7 +400,18 @@ def _flock_finish(b, split, inputs, pairs, flock, results, per_flock, parts, sum
     _pair_finish(b, inputs, pairs, flock, results, per_flock, sums[b, 0])
 
 
-def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, split):
+@jit
+def _per_flock(x, pairs):
+    """The per-flock scratch of a pass over flocks ``x`` (B, M, D), as a plain tuple (it
+    crosses into a loop across cores: :mod:`~flockenv.sim.kernels.parts`)."""
+    B, _, D = x.shape
+    N = Pairs(*pairs).n_agents
+    return _PerFlock(unit=np.empty((B, N, D)), nn=np.empty((B, N)),
+                     count=np.empty((B, N), np.int64), parent=np.empty((B, N), np.int64),
+                     size=np.empty((B, N), np.int64))[:]
+
+
+def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results):
     """Everything pairwise of one decision, per flock, in one pass over the pairs, into
     ``results`` (:class:`~flockenv.sim.kernels.records.PairResults`).
 
@@ -410,25 +421,31 @@ def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results, spli
     summed share of the step pairs spent in collision, ``colliding`` partners closer than
     ``r_collision`` now.  Flock metrics of the ``agents`` (B, N) mask of the first
     ``pairs.n_agents``, from the velocities ``v``: ``phi_agent`` and, in ``flock``, the
-    columns :data:`PAIR_METRICS`.  With ``split`` > 1 each flock's pairs are shared out in
-    that many parts, each adding into arrays of its own, summed after.
+    columns :data:`PAIR_METRICS`.  The flocks run across cores, each whole
+    (:func:`pair_pass_parts`: large flocks in parts).
     """
+    B = x.shape[0]
+    inputs = _Inputs(x0=x0, x=x, v=v, counted_fly=counted_fly, counted_alive=counted_alive,
+                     agents=agents)
+    per_flock = _per_flock(x, pairs)
+    sums = np.zeros((B, 1, 4))
+    no_grid = no_cells(x.shape[2])[:]
+    n_items = items(B)
+    for item in numba.prange(n_items):
+        b0, b1 = part_rows(item, n_items, B)
+        _pair_flocks(b0, b1, inputs, pairs, results, per_flock, sums, no_grid)
+
+
+def pair_pass_parts(x0, x, v, counted_fly, counted_alive, agents, pairs, results, split):
+    """:func:`pair_pass` of flocks one at a time, each flock's pairs shared out in ``split``
+    parts across cores, each part adding into arrays of its own, summed after in part order."""
     B, M, D = x.shape
     N = Pairs(*pairs).n_agents
     inputs = _Inputs(x0=x0, x=x, v=v, counted_fly=counted_fly, counted_alive=counted_alive,
                      agents=agents)
-    per_flock = _PerFlock(unit=np.empty((B, N, D)), nn=np.empty((B, N)),
-                          count=np.empty((B, N), np.int64), parent=np.empty((B, N), np.int64),
-                          size=np.empty((B, N), np.int64))
+    per_flock = _per_flock(x, pairs)
     sums = np.zeros((B, split, 4))
     no_grid = no_cells(D)[:]
-    if split == 1:  # the flocks across cores, each whole
-        n_items = items(B)
-        for item in numba.prange(n_items):
-            b0, b1 = part_rows(item, n_items, B)
-            _pair_flocks(b0, b1, inputs, pairs, results, per_flock, sums, no_grid)
-        return
-    # one flock at a time, its copters in parts across cores
     parts = _Parts(touched=np.empty((split, M), np.int64),
                    colliding=np.empty((split, M), np.int64), nn2=np.empty((split, N)),
                    phi=np.empty((split, N)), count=np.empty((split, N), np.int64),

@@ -7,7 +7,8 @@ heard).  With ``capacity >= M - 1`` this is exactly "every receiver keeps the ne
 message of every sender".  Each list is ordered by the merge that will take it in, so a
 merge reads each arrival once and no arrival time needs keeping.  Work items
 (:mod:`~flockenv.sim.kernels.parts`): ranges of broadcasts (:func:`hear`) or flocks
-(:func:`merge`), or the parts of a large flock's receivers.
+(:func:`merge`), or the parts of a large flock's receivers (:func:`hear_parts`,
+:func:`merge_parts`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from flockenv.sim.kernels.radio import (arrival, merge_bounds, merge_count, merg
                                         n_merges, pair_word)
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, RingLists, Sent
 
-__all__ = ["hear", "merge"]
+__all__ = ["hear", "hear_parts", "merge", "merge_parts"]
 
 
 @jit
@@ -237,7 +238,7 @@ def _hear_part(cast, grid, part, split, clock, radio, lists, scratch):
     _hear_rows(cast, grid, i0, i1, part, clock, radio, lists, scratch)
 
 
-def hear(sent, ring_time, lists, silent, outage_until, clock, radio, split):
+def hear(sent, ring_time, lists, silent, outage_until, clock, radio):
     """Who heard each broadcast noted in ``sent``, and when, into ``lists``.
 
     Receiver i hears sender j (i != j) as :mod:`~flockenv.sim.kernels.radio` has it, if
@@ -248,25 +249,30 @@ def hear(sent, ring_time, lists, silent, outage_until, clock, radio, split):
     (:func:`~flockenv.sim.kernels.radio.merge_index`): ``lists.upto[slot, b, i, g]``
     entries by the merge of decision ``lists.k0 + g``; ``lists.first`` and
     ``lists.last`` are the first and last merge with anything to take in (-1: none).
-    ``ring_time`` is ``Ring.time``, the time of the fixes each broadcast carries.  With
-    ``split`` > 1 the receivers of each broadcast are shared out in that many parts.
+    ``ring_time`` is ``Ring.time``, the time of the fixes each broadcast carries.  The
+    broadcasts run across cores, each whole (:func:`hear_parts`: large flocks in parts).
     """
-    max_broadcasts, B, M, D = Sent(*sent).positions.shape
+    max_broadcasts, B, _, D = Sent(*sent).positions.shape
     silence = _Silence(silent=silent, outage_until=outage_until)
     no_grid = no_cells(D)[:]
     n_broadcasts = max_broadcasts * B
-    if split == 1:  # the broadcasts across cores, each whole
-        n_items = items(n_broadcasts)
-        for item in numba.prange(n_items):
-            g0, g1 = part_rows(item, n_items, n_broadcasts)
-            _hear_broadcasts(g0, g1, sent, ring_time, lists, silence, clock, radio, no_grid)
-        return
-    # one broadcast at a time, its receivers in parts across cores
+    n_items = items(n_broadcasts)
+    for item in numba.prange(n_items):
+        g0, g1 = part_rows(item, n_items, n_broadcasts)
+        _hear_broadcasts(g0, g1, sent, ring_time, lists, silence, clock, radio, no_grid)
+
+
+def hear_parts(sent, ring_time, lists, silent, outage_until, clock, radio, split):
+    """:func:`hear` of broadcasts one at a time, each broadcast's receivers shared out in
+    ``split`` parts across cores."""
+    max_broadcasts, B, M, D = Sent(*sent).positions.shape
+    silence = _Silence(silent=silent, outage_until=outage_until)
+    no_grid = no_cells(D)[:]
     width = max(M, _spread(clock, radio), RUNS)
     scratch = _HearScratch(ints=np.empty((split, 5, width), np.int64),
                            floats=np.empty((split, 3, width)),
                            first=np.empty(split, np.int64), last=np.empty(split, np.int64))
-    for one in range(n_broadcasts):
+    for one in range(max_broadcasts * B):
         if _hear_active(one, sent):
             cast, grid = _hear_setup(one, sent, ring_time, lists, silence, clock, radio, no_grid)
             heard, cells = cast[:], grid[:]
@@ -279,9 +285,9 @@ def hear(sent, ring_time, lists, silent, outage_until, clock, radio, split):
 class _MergeWork(NamedTuple):
     flocks: np.ndarray  # the flocks merged
     tick: np.ndarray    # (B,) their clocks
-    due: np.ndarray    # (flocks, ring_slots) int64: the broadcasts with arrivals due
-    n_due: np.ndarray  # (flocks,) int64: how many
-    at: np.ndarray     # (parts, M) int64 scratch of a flock shared out: sender -> table entry
+    due: np.ndarray     # (flocks, ring_slots) int64: the broadcasts with arrivals due
+    n_due: np.ndarray   # (flocks,) int64: how many
+    at: np.ndarray      # (parts, M) int64, merge_parts' scratch: sender -> table entry
 
 
 @jit
@@ -381,7 +387,7 @@ def _merge_part(q, part, i0, i1, lists, ring, messages, clock, work):
                 work.at[part], lists, ring, messages)
 
 
-def merge(flocks, tick, lists, ring, messages, clock, split):
+def merge(flocks, tick, lists, ring, messages, clock):
     """Each receiver of the ``flocks`` keeps, per sender, the newest fix arrived by the
     decision ``tick[b] // clock.ticks`` (of at most ``capacity`` senders: the most
     recently heard), in its table of ``messages``.
@@ -392,25 +398,33 @@ def merge(flocks, tick, lists, ring, messages, clock, split):
     last merge ``lists.last`` becomes -1 and the broadcast is done.  A table holds its
     senders in no particular order (what reads it orders by itself); a new sender is
     appended, and a full table forgets its oldest message (equally old: the lower
-    sender's), or the new one if that is older still.  With ``split`` > 1 the receivers
-    of each flock are shared out in that many parts.
+    sender's), or the new one if that is older still.  The flocks run across cores, each
+    whole (:func:`merge_parts`: large flocks in parts).
     """
+    n_flocks = len(flocks)
+    due, n_due = _due(flocks, tick, lists, clock)
+    work = _MergeWork(flocks=flocks, tick=tick, due=due, n_due=n_due,
+                      at=np.zeros((0, 0), np.int64))
+    n_items = items(n_flocks)
+    for item in numba.prange(n_items):
+        q0, q1 = part_rows(item, n_items, n_flocks)
+        _merge_flocks(q0, q1, lists, ring, messages, clock, work)
+    _done(flocks, tick, lists, clock)
+
+
+def merge_parts(flocks, tick, lists, ring, messages, clock, split):
+    """:func:`merge` of flocks one at a time, each flock's receivers shared out in
+    ``split`` parts across cores."""
     n_flocks, M = len(flocks), RingLists(*lists).senders.shape[2]
     due, n_due = _due(flocks, tick, lists, clock)
-    # per part of a flock shared out: sender -> its entry in the table at hand (-1: none)
+    # per part: sender -> its entry in the table at hand (-1: none)
     work = _MergeWork(flocks=flocks, tick=tick, due=due, n_due=n_due,
-                      at=np.full((split if split > 1 else 0, M), -1, np.int64))
-    if split == 1:  # the flocks across cores, each whole
-        n_items = items(n_flocks)
-        for item in numba.prange(n_items):
-            q0, q1 = part_rows(item, n_items, n_flocks)
-            _merge_flocks(q0, q1, lists, ring, messages, clock, work)
-    else:  # one flock at a time, its receivers in parts across cores
-        for one in range(n_flocks):
-            if n_due[one]:
-                for part in numba.prange(split):
-                    i0, i1 = part_rows(part, split, M)
-                    _merge_part(one, part, i0, i1, lists, ring, messages, clock, work)
+                      at=np.full((split, M), -1, np.int64))
+    for one in range(n_flocks):
+        if n_due[one]:
+            for part in numba.prange(split):
+                i0, i1 = part_rows(part, split, M)
+                _merge_part(one, part, i0, i1, lists, ring, messages, clock, work)
     _done(flocks, tick, lists, clock)
 
 
