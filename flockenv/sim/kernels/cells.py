@@ -104,21 +104,21 @@ def cell_runs(i, grid, run_lo, run_hi):
     n_runs = 0
     last = D - 1
     width = 2 * CELLS + 1
-    a = max(cube[i, last] - CELLS, 0)
-    z = min(cube[i, last] + CELLS, dims[last] - 1)
-    for off in range(width ** last):
-        c = 0
-        o = off
+    lo = max(cube[i, last] - CELLS, 0)  # the cubes along the last axis
+    hi = min(cube[i, last] + CELLS, dims[last] - 1)
+    for offset in range(width ** last):  # the rows of cubes over the other axes
+        row = 0
+        digits = offset
         inside = True
         for k in range(last):
-            ck = cube[i, k] + o % width - CELLS
-            o //= width
-            if ck < 0 or ck >= dims[k]:
+            along = cube[i, k] + digits % width - CELLS
+            digits //= width
+            if along < 0 or along >= dims[k]:
                 inside = False
-            c = c * dims[k] + ck
+            row = row * dims[k] + along
         if inside:
-            run_lo[n_runs] = start[c * dims[last] + a]
-            run_hi[n_runs] = start[c * dims[last] + z + 1]
+            run_lo[n_runs] = start[row * dims[last] + lo]
+            run_hi[n_runs] = start[row * dims[last] + hi + 1]
             n_runs += 1
     return n_runs
 

@@ -87,7 +87,7 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
     acc = np.empty(D)
     for b in range(b0, b1):
         stream = flight.rng_key[b]
-        n = flight.rng_counter[b]
+        word = flight.rng_counter[b]  # the next word of its stream
         sent.count[b] = 0
         to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
         for s in range(clock.ticks):
@@ -101,7 +101,7 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
                 # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
                 scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
                 for k in range(D):
-                    z, n = standard_normal(stream, n)
+                    z, word = standard_normal(stream, word)
                     vel[b, m, k] += acc[k] * scale * dt + noise * z
                     pos[b, m, k] += vel[b, m, k] * dt
             tick[b] += 1
@@ -112,9 +112,9 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
                 to_gps = gps_ticks
                 for m in range(M):
                     for k in range(D):
-                        z, n = standard_normal(stream, n)
+                        z, word = standard_normal(stream, word)
                         gps_err_pos[b, m, k] = pos_decay * gps_err_pos[b, m, k] + pos_kick * z
-                        z, n = standard_normal(stream, n)
+                        z, word = standard_normal(stream, word)
                         gps_err_vel[b, m, k] = vel_decay * gps_err_vel[b, m, k] + vel_kick * z
                         if not frozen[b, m]:
                             fix_pos[b, m, k] = pos[b, m, k] + gps_err_pos[b, m, k] + jump[b, m, k]
@@ -122,8 +122,8 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
                 fix_time[b] = t
             if to_comm == 0:
                 to_comm = comm_ticks
-                n = _send(b, t, n, flight, ring, sent)
-        flight.rng_counter[b] = n
+                word = _send(b, t, word, flight, ring, sent)
+        flight.rng_counter[b] = word
 
 
 def substeps(v_cmd, held, flight, ring, sent, clock, physics, gps):

@@ -39,34 +39,35 @@ EVENTS, FRACTION, LOCAL_SUM, LOCAL_COUNT = range(4)
 @jit(inline="always")
 def _segment(x0, x1, b, i, j, r2):
     """Pair (i, j) moving linearly from ``x0`` to ``x1``: (share of the interval closer
-    than r, inside at the start, inside at the end); see metrics.segment_collisions."""
+    than r, inside at the start, inside at the end); see metrics.segment_collisions.  The
+    squared distance at s in [0, 1] is ``quad s**2 + lin s + const + r2``."""
     D = x0.shape[2]
-    a = 0.0
-    bb = 0.0
-    c = 0.0
-    e = 0.0
+    quad = 0.0
+    lin = 0.0
+    const = 0.0
+    end2 = 0.0  # the squared distance at the end
     for k in range(D):
         p0 = x0[b, j, k] - x0[b, i, k]
         p1 = x1[b, j, k] - x1[b, i, k]
         dp = p1 - p0
-        a += dp * dp
-        bb += p0 * dp
-        c += p0 * p0
-        e += p1 * p1
-    bb *= 2.0
-    c -= r2
-    inside0 = c < 0.0
-    inside1 = e < r2
-    if a > 0.0:
+        quad += dp * dp
+        lin += p0 * dp
+        const += p0 * p0
+        end2 += p1 * p1
+    lin *= 2.0
+    const -= r2
+    inside0 = const < 0.0
+    inside1 = end2 < r2
+    if quad > 0.0:
         frac = 0.0
-        disc = bb * bb - 4.0 * a * c
+        disc = lin * lin - 4.0 * quad * const
         if disc > 0.0:
             sq = math.sqrt(disc)
-            q = -0.5 * (bb + (sq if bb >= 0.0 else -sq))
-            s_a = q / a
-            s_b = c / q
-            lo = max(min(s_a, s_b), 0.0)
-            hi = min(max(s_a, s_b), 1.0)
+            q = -0.5 * (lin + (sq if lin >= 0.0 else -sq))
+            root_a = q / quad
+            root_b = const / q
+            lo = max(min(root_a, root_b), 0.0)
+            hi = min(max(root_a, root_b), 1.0)
             frac = min(max(hi - lo, 0.0), 1.0)
     else:
         frac = 1.0 if inside0 else 0.0

@@ -40,7 +40,7 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
     pair and merge in ``due`` (``bounds``: scratch)."""
     silent, outage_until = silence.silent, silence.outage_until
     M = sent.positions.shape[2]
-    mask = due.shape[1] - 1
+    mask = due.shape[1] - 1  # due_slots - 1 (a power of 2)
     stream = sent.stream[b]
     range_margins = squared_margins(radio.range)
     for e in range(sent.count[b]):
@@ -71,11 +71,11 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
 @jit(inline="always")
 def _merge_flock(b, tick, ring, messages, due, clock):
     """Each receiver of flock ``b`` takes in what its merge of this decision has due."""
-    _, Q, M, capacity = due.shape
+    _, due_slots, M, capacity = due.shape
     ring_pos, ring_vel, ring_time, ring_src = ring.pos, ring.vel, ring.time, ring.src
     msg_pos, msg_vel, msg_time = messages.pos, messages.vel, messages.time
     D = ring_pos.shape[3]
-    g = (tick[b] // clock.ticks) & (Q - 1)
+    g = (tick[b] // clock.ticks) & (due_slots - 1)
     for i in range(M):
         for c in range(capacity):
             s = due[b, g, i, c]
@@ -94,7 +94,7 @@ def _merge_flock(b, tick, ring, messages, due, clock):
 class _Merging(NamedTuple):
     flocks: np.ndarray  # the flocks that listen
     tick: np.ndarray    # (B,) the flocks' clocks
-    due: np.ndarray     # (B, Q, M, capacity) int32: what each pair's merges have due
+    due: np.ndarray     # (B, due_slots, M, capacity) int32: what each pair's merges have due
 
 
 @jit
@@ -116,15 +116,16 @@ def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, 
 
     Who hears what, and when, is decided as :func:`~flockenv.sim.kernels.hear` decides it
     (from the same words of stream), but each receiver-sender pair notes only, for each
-    merge to come, the newest broadcast that merge takes in: ``due[b, k % Q, i, c]``,
-    its ring slot (-1: none) for the merge of decision k.  Column ``c`` of receiver i is
-    sender ``c + (c >= i)``.  Broadcasts are heard in the order sent, so a later one
-    replaces what an earlier one left for the same merge.  ``Q`` (a power of 2) exceeds
-    the merges an arrival can wait for.  Copters ``silent`` (B, M) neither send nor
-    receive; a sender in an outage (``outage_until`` > t) does not send.  Then at
-    decision k = ``tick[b] // clock.ticks`` each pair takes into ``messages`` the
-    broadcast ``due[b, k % Q, i, c]`` if its fix is newer than the one held, and clears
-    the entry: merges run at every decision, so each entry is read once.
+    merge to come, the newest broadcast that merge takes in:
+    ``due[b, k % due_slots, i, c]``, its ring slot (-1: none) for the merge of decision k.
+    Column ``c`` of receiver i is sender ``c + (c >= i)``.  Broadcasts are heard in the
+    order sent, so a later one replaces what an earlier one left for the same merge.
+    ``due_slots`` (a power of 2) exceeds the merges an arrival can wait for.  Copters
+    ``silent`` (B, M) neither send nor receive; a sender in an outage (``outage_until`` >
+    t) does not send.  Then at decision k = ``tick[b] // clock.ticks`` each pair takes
+    into ``messages`` the broadcast ``due[b, k % due_slots, i, c]`` if its fix is newer
+    than the one held, and clears the entry: merges run at every decision, so each entry
+    is read once.
     """
     merging = _Merging(flocks=flocks, tick=tick, due=due)
     silence = _Silence(silent=silent, outage_until=outage_until)
