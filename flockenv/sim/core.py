@@ -154,11 +154,11 @@ class Simulator:
                                  phi_radius=float(cfg.phi_radius),
                                  link_radius=float(radio.comm_range), grid_from=self._grid_from)
         # what each decision's broadcasts leave for the radio
-        E = self.max_broadcasts
+        sends = self.max_broadcasts
         sent = Sent(count=np.zeros(B, np.int64), stream=np.zeros(B, np.uint64),
-                    positions=np.zeros((E, B, M, D)),
-                    time=np.zeros((E, B)), first_word=np.zeros((E, B), np.uint64),
-                    slot=np.zeros((E, B), np.int64))
+                    positions=np.zeros((sends, B, M, D)), time=np.zeros((sends, B)),
+                    first_word=np.zeros((sends, B), np.uint64),
+                    slot=np.zeros((sends, B), np.int64))
         self._sent, self._sent_count = packed(sent), sent.count
 
         self._no_faults = _no_faults(B, M)
