@@ -36,6 +36,10 @@ __all__ = [
     "FlockConfig",
     "SECTIONS",
     "flat_keys",
+    "param",
+    "register_params",
+    "PARAM_SPECS",
+    "check_value",
 ]
 
 
@@ -64,24 +68,23 @@ def _range_text(m) -> str:
     return "valid"
 
 
-def _check_field(obj, f) -> None:
-    m = f.metadata
-    if not m:
-        return
-    name, value = f.name, getattr(obj, f.name)
+def check_value(name: str, value, m: dict):
+    """``value`` of parameter ``name`` checked against its metadata ``m`` (see :func:`_p`);
+    returns it as the field's type, or raises ``ValueError`` naming the parameter and the
+    allowed range."""
     if value is None and m["optional"]:
-        return
+        return value
     kind = m["kind"]
     if kind == "bool":
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be True or False (got {value!r})")
-        return
+        return value
     if kind == "str":
         if value not in m["choices"]:
             raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
-        return
+        return value
     if kind == "tuple":
-        return  # structure is checked by the section's own __post_init__
+        return value  # structure is checked by the section's own __post_init__
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{name} must be a number {_range_text(m)} (got {value!r})")
     if kind == "int" and not float(value).is_integer():
@@ -93,10 +96,35 @@ def _check_field(obj, f) -> None:
         hi is not None and (value > hi or (m["hi_open"] and value == hi)))
     if bad:
         raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
-    if kind == "int":
-        object.__setattr__(obj, name, int(value))
-    else:
-        object.__setattr__(obj, name, float(value))
+    return int(value) if kind == "int" else float(value)
+
+
+def _check_field(obj, f) -> None:
+    if f.metadata:
+        object.__setattr__(obj, f.name, check_value(f.name, getattr(obj, f.name), f.metadata))
+
+
+def param(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
+          kind="float", optional=False, doc="") -> dict:
+    """A scenario's own config parameter: its default and allowed range, checked like
+    every other field (:func:`register_params`)."""
+    return dict(default=default, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
+                choices=choices, kind=kind, optional=optional, doc=doc)
+
+
+#: scenario name -> {parameter name: :func:`param` metadata}: the config values a scenario
+#: adds to the core's (its reward weights, its own constants).
+PARAM_SPECS: dict[str, dict[str, dict]] = {}
+
+
+def register_params(scenario: str, specs: dict) -> None:
+    """Declare scenario ``scenario``'s own parameters (``{name: param(...)}``)."""
+    clash = set(specs) & set(flat_keys())
+    if clash:
+        raise ValueError(f"scenario parameters {sorted(clash)} clash with core config keys")
+    for name, m in specs.items():
+        check_value(name, m["default"], m)
+    PARAM_SPECS[scenario] = dict(specs)
 
 
 class _Section:
@@ -473,10 +501,13 @@ class FlockConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    #: the scenario's own parameters (:data:`PARAM_SPECS`), as sorted (name, value) pairs
+    params: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.scenario, str):
             raise ValueError(f"scenario must be a string (got {self.scenario!r})")
+        self._check_params()
         for f in fields(self):
             if f.name in SECTIONS and not isinstance(getattr(self, f.name), SECTIONS[f.name]):
                 raise ValueError(f"{f.name} must be a {SECTIONS[f.name].__name__} "
@@ -511,6 +542,26 @@ class FlockConfig:
         if k is not None and k > self.n_agents - 1:
             raise ValueError(f"n_neighbors must be in [0, n_agents - 1 = {self.n_agents - 1}] (got {k})")
         self.make_arena()  # building the geometry validates what is left of the arena
+
+    def _check_params(self) -> None:
+        specs = PARAM_SPECS.get(self.scenario, {})
+        try:
+            given = dict(self.params)
+        except (TypeError, ValueError):
+            raise ValueError(f"params must be (name, value) pairs (got {self.params!r})") from None
+        unknown = set(given) - set(specs)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {sorted(unknown)} for scenario "
+                             f"{self.scenario!r} (its own: {sorted(specs) or 'none'})")
+        values = {k: check_value(k, given.get(k, m["default"]), m) for k, m in specs.items()}
+        object.__setattr__(self, "params", tuple(sorted(values.items())))
+
+    def param(self, name: str):
+        """The value of the scenario's own parameter ``name``."""
+        for k, v in self.params:
+            if k == name:
+                return v
+        raise KeyError(f"scenario {self.scenario!r} has no parameter {name!r}")
 
     # ----------------------------------------------------------------- derived
     @property
@@ -583,13 +634,25 @@ class FlockConfig:
     def replace(self, **overrides: Any) -> "FlockConfig":
         """A new validated config with flat overrides applied (``cfg.replace(comm_delay=1.0)``)."""
         keys = flat_keys()
+        own = PARAM_SPECS.get(overrides.get("scenario", self.scenario), {})
         per_section: dict[str, dict] = {}
         top: dict[str, Any] = {}
+        params = dict(self.params)
         for k, v in overrides.items():
             if k in SECTIONS and isinstance(v, SECTIONS[k]):
                 top[k] = v
                 continue
+            if k in own:
+                params[k] = v
+                continue
+            if k == "params":  # all of them at once (a config's to_dict)
+                try:
+                    params.update(dict(v))
+                except (TypeError, ValueError):
+                    raise ValueError(f"params must be (name, value) pairs (got {v!r})") from None
+                continue
             if k not in keys:
+                keys = {**keys, **dict.fromkeys(own, "")}
                 close = difflib.get_close_matches(k, keys, n=3)
                 hint = f"; did you mean {', '.join(close)}?" if close else ""
                 raise ValueError(f"unknown config parameter {k!r}{hint} "
@@ -601,6 +664,7 @@ class FlockConfig:
                 top[k] = v
         for sec, kw in per_section.items():
             top[sec] = dataclasses.replace(top.get(sec, getattr(self, sec)), **kw)
+        top["params"] = tuple(sorted(params.items()))
         return dataclasses.replace(self, **top)
 
     def to_dict(self) -> dict:
@@ -612,4 +676,5 @@ class FlockConfig:
         out = {k: getattr(self, k) for k in _TOP_FIELDS}
         for sec in SECTIONS:
             out.update(dataclasses.asdict(getattr(self, sec)))
+        out.update(self.params)
         return out

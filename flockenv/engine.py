@@ -14,9 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from flockenv.config import FlockConfig
-from flockenv.observation import obs_layout, observe
-from flockenv.rewards import reward_terms
 from flockenv.jit import jit
+from flockenv.observation import Observer
+from flockenv.rewards import Rewarder
+from flockenv.scenarios import task_for
+from flockenv.task.spec import FlockView
+from flockenv.task.target import Target
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 from flockenv.sim.kernels import clip_norm, within_unit
 
@@ -55,10 +58,12 @@ class Transition:
     terminated: np.ndarray     # (B, N) bool: the agent was lost in this step (faults)
     alive: np.ndarray          # (B, N) bool: the agent is still flying
 
+    metric_names: tuple = STEP_METRICS  # the columns of ``table``
+
     @functools.cached_property
     def metrics(self) -> dict[str, np.ndarray]:
         """Step metric name -> (B,), built when asked for (the VecEnv never asks)."""
-        return metrics_dict(self.table)
+        return metrics_dict(self.table, self.metric_names)
 
 
 #: The step metrics that are counts.
@@ -111,10 +116,11 @@ def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, 
         table[b, 11] = max_outside
 
 
-def metrics_dict(table: np.ndarray) -> dict[str, np.ndarray]:
-    """:data:`STEP_METRICS` name -> (B,) column of a :func:`step_metrics` table (counts as int)."""
+def metrics_dict(table: np.ndarray, names: tuple = STEP_METRICS) -> dict[str, np.ndarray]:
+    """Metric name -> (B,) column of a step table (:data:`STEP_METRICS`, then a task's own
+    metrics; counts as int)."""
     return {k: table[:, i].astype(np.int64) if k in INT_METRICS else table[:, i]
-            for i, k in enumerate(STEP_METRICS)}
+            for i, k in enumerate(names)}
 
 
 _COLUMNS = {k: i for i, k in enumerate(STEP_METRICS)}
@@ -134,12 +140,14 @@ class EpisodeStats:
     _PER_ALIVE = {"collision_ratio": "agents_in_collision", "outside_fraction": "n_outside",
                   "largest_cluster_fraction": "largest_cluster"}
 
-    def __init__(self, batch_size: int, n_agents: int, dt: float):
+    def __init__(self, batch_size: int, n_agents: int, dt: float, extra: tuple = ()):
         self.N, self.dt = n_agents, dt
-        self._col = {k: STEP_METRICS.index(k) for k in STEP_METRICS}
+        self.extra = tuple(extra)  # a task's own step metrics (columns after STEP_METRICS)
+        names = STEP_METRICS + self.extra
+        self._col = {k: i for i, k in enumerate(names)}
         self._per_alive = np.array([self._col[k] for k in self._PER_ALIVE.values()])
         self.steps = np.zeros(batch_size)
-        self.total = np.zeros((batch_size, len(STEP_METRICS)))   # sums of the step metrics
+        self.total = np.zeros((batch_size, len(names)))   # sums of the step metrics
         self.ratios = np.zeros((batch_size, len(self._PER_ALIVE) + 1))  # ... and of x / n_alive
         self.max_outside = np.zeros(batch_size)
 
@@ -160,14 +168,17 @@ class EpisodeStats:
         s.update({k: self.total[:, col[src]] for k, src in {**self._MEANS, **self._SUMS}.items()})
         s.update(zip([*self._PER_ALIVE, "return_mean"], self.ratios.T))
         s["max_outside_distance"] = self.max_outside
-        return {k: s[k] for k in SUMMARY_METRICS}
+        out = {k: s[k] for k in SUMMARY_METRICS}
+        out.update({f"{k}_mean": self.total[:, col[k]] for k in self.extra})
+        return out
 
     def summary(self, b: int) -> dict[str, float]:
         """The episode summary of flock ``b`` (time means of the step metrics)."""
         s = {k: float(a[b]) for k, a in self.sums.items()}
         n = max(s["steps"], 1.0)
         for k in ("phi_mean", "phi_local_mean", "nn_mean", "nn_std", "mean_speed",
-                  "collision_ratio", "outside_fraction", "largest_cluster_fraction"):
+                  "collision_ratio", "outside_fraction", "largest_cluster_fraction",
+                  *(f"{k}_mean" for k in self.extra)):
             s[k] /= n
         s["steps"] = int(s["steps"])
         s["collision_events"] = int(s["collision_events"])
@@ -194,43 +205,77 @@ class BatchedFlock:
 
     Actions are shaped (B, N, D): desired velocities divided by ``v_max``; each is
     clipped to norm 1 here, the one place every interface's actions pass through
-    (:meth:`command`).  ``reset`` and ``reset_flocks`` take one seed per flock.
+    (:meth:`command`).  ``reset`` and ``reset_flocks`` take one seed per flock (an int,
+    a ``SeedSequence`` or a ``Generator``).  The path of one step: the simulator flies
+    the decision (:meth:`flockenv.sim.core.Simulator.step`), the scenario's task moves
+    its own state, then the rewards, the step metrics and the observations are built
+    from the new state.
     """
 
     def __init__(self, config: FlockConfig, batch_size: int = 1):
         self.cfg = config
         self.sim = Simulator(config, batch_size)
         self.B, self.N, self.D = self.sim.B, self.sim.N, self.sim.D
-        self.layout = obs_layout(config)
-        self.obs_dim = next(reversed(self.layout.values())).stop
+        self.par = self.sim.par
+        self.task = task_for(config)
+        self.arena = config.make_arena()
+        self.target = Target(config, self.B)
+        self.observer = Observer(config, self.task, self.arena, self.target, self.sim.loops,
+                                 self.par, self.sim.split)
+        self.rewarder = Rewarder(config, self.task, self.target, self.par)
+        self.layout = self.observer.layout
+        self.obs_dim = self.observer.size
+        self.metric_names = STEP_METRICS + tuple(self.task.metrics)
         self.state = None
+        self.task_state = self.task.init_state(self.B, config)
         self.steps = np.zeros(self.B, dtype=np.int64)
-        self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision)
+        self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision, self.task.metrics)
 
     def reset(self, seeds, pos=None, vel=None) -> np.ndarray:
         """Reset every flock; returns (B, N, obs_dim) observations.
 
         ``pos`` / ``vel`` (B, N, D), if given, replace the random start of the agents.
         """
-        self.state = self.sim.init_state(seeds, pos, vel)
+        gens = _generators(seeds)
+        self.state = self.sim.init_state(gens, pos, vel)
         self.steps[:] = 0
         self.stats.reset(slice(None))
+        self._reset_task(np.arange(self.B), gens)
         return self.observe()
 
     def reset_flocks(self, idx, seeds) -> None:
         """Reset some flocks in place (auto-reset of a vectorised env)."""
-        self.sim.reset_flocks(self.state, idx, seeds)
+        gens = _generators(seeds)
+        self.sim.reset_flocks(self.state, idx, gens)
         self.steps[idx] = 0
         self.stats.reset(idx)
+        self._reset_task(np.atleast_1d(np.asarray(idx, dtype=np.int64)), gens)
+
+    def _reset_task(self, flocks: np.ndarray, gens: list) -> None:
+        """The task's own start of the reset flocks, drawn after the simulator's from each
+        flock's generator (so the simulator's draws do not depend on the task)."""
+        if self.task.active:
+            self.task.reset(self.task_state, flocks, gens, self.view())
+
+    def time(self) -> np.ndarray:
+        """(B,) simulated seconds since each flock's reset."""
+        return self.state.tick * self.cfg.physics.dt_physics
+
+    def view(self) -> FlockView:
+        """The true state of the agents now, for the task's hooks."""
+        st, N = self.state, self.N
+        return FlockView(cfg=self.cfg, time=self.time(),
+                         pos=st.pos[:, :N], vel=st.vel[:, :N], alive=st.alive[:, :N],
+                         task=self.task_state)
 
     def observe(self) -> np.ndarray:
-        return observe(self.sim, self.state, self.layout)
+        return self.observer(self.state, self.task_state)
 
     def command(self, actions: np.ndarray) -> np.ndarray:
         """(B, N, D) desired velocities (m/s) of actions (B, N, D): each action longer than
         1 scaled to norm 1, times ``v_max``, and that clipped to ``v_max`` again (so rounding
         can never leave a command an ulp beyond it)."""
-        par, v_max = self.sim.par, self.cfg.physics.v_max
+        par, v_max = self.par, self.cfg.physics.v_max
         return clip_norm(within_unit(actions, par) * v_max, v_max, par)
 
     def step(self, actions: np.ndarray) -> Transition:
@@ -238,13 +283,27 @@ class BatchedFlock:
         st = self.state
         data = self.sim.step(st, self.command(actions))
         N = self.N
-        sd, _ = self.sim.arena.signed_distance(st.pos[:, :N], self.sim.par)
+        view = None
+        if self.task.active:
+            view = self.view()
+            self.task.step(self.task_state, view)
+        sd, _ = self.arena.signed_distance(st.pos[:, :N], self.par)
         # a copter lost before this step earns nothing
-        terms, reward, outside = reward_terms(self.sim, st, data, sd, data.flying[:, :N])
+        terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N], view)
         table = step_metrics(self.sim, st, data, outside)
+        if self.task.metrics:
+            extra = self.task.measure(view)
+            table = np.concatenate([table, np.stack([extra[k] for k in self.task.metrics], 1)], 1)
         self.steps += 1
         self.stats.add(table, reward)
         return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,
                           agent_collisions=data.touched[:, :N],
                           truncated=self.steps >= self.cfg.n_steps,
-                          terminated=data.newly_lost[:, :N].copy(), alive=st.alive[:, :N].copy())
+                          terminated=data.newly_lost[:, :N].copy(), alive=st.alive[:, :N].copy(),
+                          metric_names=self.metric_names)
+
+
+def _generators(seeds) -> list:
+    """One ``numpy.random.Generator`` per seed (a Generator is used as it is)."""
+    return [s if isinstance(s, np.random.Generator) else np.random.default_rng(s)
+            for s in seeds]

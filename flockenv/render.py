@@ -111,7 +111,7 @@ class Renderer:
         self.links = bool(links)
         self.arrow_seconds = float(arrow_seconds)
         cfg = flock.cfg
-        self.arena, self.path = flock.sim.arena, flock.sim.path
+        self.arena, self.path = flock.arena, flock.target.path
         self.follow = self.arena.shape == "none"
         self._lo = self._span = None
         if not self.follow:
@@ -167,7 +167,7 @@ class Renderer:
         pts = [xy]
         if self.path is not None:
             pts.append(_project(np.asarray(self.path.waypoints, float)))
-        pts.append(_project(self.flock.sim.target_state(self.flock.state)[0][b:b + 1]))
+        pts.append(_project(self.flock.target.state(self.flock.state)[0][b:b + 1]))
         for c, r in self.arena.obstacle_circles:
             c = _project(np.asarray(c, float))
             pts += [c - r, c + r]
@@ -228,7 +228,7 @@ class Renderer:
         (read-only; copy it to draw on it).  ``links`` overrides :attr:`links` for this frame.
         """
         flock = self.flock
-        st, sim, n = flock.state, flock.sim, flock.N
+        st, n, t = flock.state, flock.N, flock.time()
         if st is None:
             raise RuntimeError("nothing to draw before the flock is reset")
         xy = _project(st.pos[b])                                   # (M, 2), leader last
@@ -244,14 +244,14 @@ class Renderer:
             for i, j in zip(*np.nonzero(near & alive[:, None] & alive[None, :])):
                 draw.line([tuple(px[i]), tuple(px[j])], fill=COLORS["link"], width=1)
         if flock.cfg.target.target_kind != "none":  # a leader's target is the point it chases
-            self._target(draw, sim.target_state(st)[0][b] if sim.path is None
-                         else sim.path.position(sim.time(st)[b]))
+            self._target(draw, flock.target.state(st)[0][b] if self.path is None
+                         else self.path.position(t[b]))
         tips = self.world_to_pixel(xy + _project(st.vel[b]) * self.arrow_seconds)
         self._arrows(draw, px[alive], tips[alive])
         self._copters(draw, px, alive, (st.colliding[b] > 0) & alive, n)
         phi = float(metrics.velocity_correlation(st.vel[b, :n][alive[:n]]))
         events = int(flock.stats.sums["collision_events"][b])
-        self._readout(draw, f"t {sim.time(st)[b]:.1f} s   Φ {phi:.2f}   collisions {events}")
+        self._readout(draw, f"t {t[b]:.1f} s   Φ {phi:.2f}   collisions {events}")
         return np.asarray(img)
 
     def _target(self, draw, point) -> None:
@@ -509,13 +509,13 @@ class TraceWriter:
         self._file = open(path, "w", newline="")
         self._csv = csv.writer(self._file)
         self._csv.writerow(["time", "agent", *state, *(f"gps_{c}" for c in state)])
-        self._names = [f"drone_{i}" for i in range(flock.N)] + ["leader"] * (flock.sim.M - flock.N)
+        self._names = [f"drone_{i}" for i in range(flock.N)] + ["leader"] * flock.cfg.n_leaders
         self.rows = 0
 
     def add(self, b: int = 0) -> None:
         """Rows for the current state of flock ``b``."""
         st = self.flock.state
-        t = f"{self.flock.sim.time(st)[b]:.3f}"
+        t = f"{self.flock.time()[b]:.3f}"
         values = np.concatenate([st.pos[b], st.vel[b], st.fix_pos[b], st.fix_vel[b]], axis=-1)
         self._csv.writerows([t, name, *(f"{v:.4f}" for v in row)]
                             for name, row in zip(self._names, values))

@@ -1,20 +1,9 @@
 """Per-agent reward terms, computed from the true states after a decision step.
 
-The reward of agent ``i`` is the sum of these terms (weights in :class:`RewardConfig`):
-
-=============  ==============================================================
-term           value
-=============  ==============================================================
-``phi``        ``w_phi * Phi_i``: mean cosine between the agent's true velocity and
-               those of the agents within ``phi_radius`` (0 if none), eq. 10 made local
-``collision``  ``-w_collision * n_i``: ``n_i`` copters the agent was in collision with
-               (closer than ``r_collision``) at any time during the step
-``wall``       ``-w_wall * d_out / obs_pos_scale``: distance outside the flight area
-               (outside the arena or inside an obstacle), 0 inside
-``speed``      ``-w_speed * | |v_i| - v_flock | / v_max``
-``target``     ``-w_target * max(0, |x_i - x_target| - target_radius) / obs_pos_scale``;
-               0 when there is no target
-=============  ==============================================================
+The reward of an agent is the sum of the registered :class:`~flockenv.task.spec.RewardTerm`
+values, each times its weight: the built-in terms (:data:`flockenv.task.terms.TERMS`,
+computed together by one compiled loop) and then the scenario's own.  A copter lost
+before the step earns 0 in every term.
 """
 
 from __future__ import annotations
@@ -24,39 +13,82 @@ import math
 import numba
 import numpy as np
 
+from flockenv.config import FlockConfig
 from flockenv.jit import across_cores
+from flockenv.scenarios import task_for
+from flockenv.task.spec import FlockView, RewardTerm, Task
+from flockenv.task.terms import TERMS
 
-__all__ = ["REWARD_TERMS", "reward_terms"]
+__all__ = ["reward_terms", "term_names", "Rewarder"]
 
-REWARD_TERMS = ("phi", "collision", "wall", "speed", "target")
+_NAMES = tuple(t.name for t in TERMS)
+# where the fused loop stores each built-in term (registry order)
+_PHI, _COLLISION, _WALL, _SPEED, _TARGET = (_NAMES.index(k) for k in
+                                            ("phi", "collision", "wall", "speed", "target"))
 
 
-def reward_terms(sim, st, data, signed_distance: np.ndarray, flying: np.ndarray):
-    """(terms, reward, outside): each term of :data:`REWARD_TERMS` as a (B, N) array
-    (already weighted; 0 for an agent lost before the step, ``flying`` False), their sum,
-    and each agent's distance outside the flight area (0 inside, and for a lost copter:
-    :func:`flockenv.metrics.arena_exits`), from the simulator's
-    :class:`~flockenv.sim.core.StepData` of the step and the agents' signed distances to
-    the edge of the flight area (positive inside)."""
-    c = sim.cfg
-    w = c.reward
-    B, N = signed_distance.shape
-    out, reward, outside = np.empty((len(REWARD_TERMS), B, N)), np.empty((B, N)), np.empty((B, N))
-    has_target = c.target.target_kind != "none"
-    tp = sim.target_state(st)[0] if has_target else np.zeros((B, st.pos.shape[2]))
-    _terms[sim.par](st.pos, st.vel, st.alive, data.touched, data.phi_agent, signed_distance,
-                    flying, has_target, tp, w.w_phi, w.w_collision, w.w_wall, w.w_speed,
-                    w.w_target, c.obs.obs_pos_scale, c.physics.v_max, c.task.v_flock,
-                    c.target_radius, out, reward, outside)
-    return dict(zip(REWARD_TERMS, out)), reward, outside
+def reward_terms(cfg: FlockConfig, task: Task | None = None) -> list[RewardTerm]:
+    """The terms of ``cfg``'s reward: the built-in ones, then the task's."""
+    task = task_for(cfg) if task is None else task
+    return [*TERMS, *task.terms]
+
+
+def term_names(cfg: FlockConfig, task: Task | None = None) -> tuple[str, ...]:
+    return tuple(t.name for t in reward_terms(cfg, task))
+
+
+def _weight(cfg: FlockConfig, term: RewardTerm) -> float:
+    if hasattr(cfg.reward, term.weight):
+        return getattr(cfg.reward, term.weight)
+    return cfg.param(term.weight)
+
+
+class Rewarder:
+    """Rewards of B flocks of one config; ``target`` is their
+    :class:`~flockenv.task.target.Target`, ``par`` picks the serial or multi-core loop."""
+
+    def __init__(self, cfg: FlockConfig, task: Task, target, par: int):
+        self.cfg, self.task, self.target, self.par = cfg, task, target, par
+        self.names = term_names(cfg, task)
+        self.custom = [(t, _weight(cfg, t)) for t in task.terms]
+        w = cfg.reward
+        self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target)
+        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max, cfg.task.v_flock,
+                        cfg.target_radius)
+        self._has_target = cfg.target.target_kind != "none"
+
+    def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
+                 view: FlockView | None = None):
+        """(terms, reward, outside): each term as a (B, N) array (already weighted; 0 for
+        an agent lost before the step, ``flying`` False), their sum, and each agent's
+        distance outside the flight area (0 inside, and for a lost copter:
+        :func:`flockenv.metrics.arena_exits`), from the simulator's
+        :class:`~flockenv.sim.core.StepData` of the step and the agents' signed distances
+        to the edge of the flight area (positive inside).  ``view`` (the true state, for
+        the task's own terms) is needed only when the task has terms."""
+        B, N = signed_distance.shape
+        out = np.empty((len(self.names), B, N))
+        reward, outside = np.empty((B, N)), np.empty((B, N))
+        tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
+        _terms[self.par]((st.pos, st.vel, st.alive, flying),
+                         (data.touched, data.phi_agent, signed_distance), self._has_target, tp,
+                         self._weights, self._consts, (out, reward, outside))
+        for k, (term, w) in enumerate(self.custom, start=len(TERMS)):
+            out[k] = np.where(flying, w * term.value(view), 0.0)
+            reward += out[k]
+        return dict(zip(self.names, out)), reward, outside
 
 
 @across_cores
-def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, w_phi,
-           w_collision, w_wall, w_speed, w_target, pos_scale, v_max, v_flock, target_radius, out,
-           reward, outside):
-    """The table above, per agent, into ``out`` (terms, B, N) and ``reward`` (B, N), and
-    the distance outside the flight area into ``outside`` (B, N)."""
+def _terms(agents, pairs, has_target, target, weights, consts, outputs):
+    """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
+    (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
+    flight area into ``outside`` (B, N)."""
+    pos, vel, alive, flying = agents
+    touched, phi_agent, sd = pairs
+    w_phi, w_collision, w_wall, w_speed, w_target = weights
+    pos_scale, v_max, v_flock, target_radius = consts
+    out, reward, outside = outputs
     B, N = reward.shape
     D = pos.shape[2]
     for b in numba.prange(B):
@@ -68,15 +100,16 @@ def _terms(pos, vel, alive, touched, phi_agent, sd, flying, has_target, target, 
                 diff = pos[b, i, k] - target[b, k]
                 d2 += diff * diff
             outside[b, i] = max(0.0, -sd[b, i]) if alive[b, i] else 0.0
-            t = (w_phi * phi_agent[b, i],
-                 -w_collision * touched[b, i],
-                 -w_wall * outside[b, i] / pos_scale,
-                 -w_speed * abs(math.sqrt(s2) - v_flock) / v_max,
-                 -w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
-                 if has_target else 0.0)
-            total = 0.0
-            for k in range(len(t)):
-                v = t[k] if flying[b, i] else t[k] * 0.0
-                out[k, b, i] = v
-                total += v
-            reward[b, i] = total
+            keep = 1.0 if flying[b, i] else 0.0
+            phi = w_phi * phi_agent[b, i] * keep
+            collision = -w_collision * touched[b, i] * keep
+            wall = -w_wall * outside[b, i] / pos_scale * keep
+            speed = -w_speed * abs(math.sqrt(s2) - v_flock) / v_max * keep
+            tracking = (-w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
+                        if has_target else 0.0) * keep
+            out[_PHI, b, i] = phi
+            out[_COLLISION, b, i] = collision
+            out[_WALL, b, i] = wall
+            out[_SPEED, b, i] = speed
+            out[_TARGET, b, i] = tracking
+            reward[b, i] = 0.0 + phi + collision + wall + speed + tracking  # (0.0 +: as a sum)

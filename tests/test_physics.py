@@ -283,14 +283,12 @@ def test_obstacle_is_observed_where_it_is():
                       fault_lost_at=0.4, comm_range=15.0))])
 def test_observation_writes_every_entry(name, kw):
     """What is observed does not depend on what the buffer held before."""
-    from flockenv.observation import observe
-
     core = BatchedFlock(flockenv.make_config(name, **kw), batch_size=2)
     core.reset([0, 1])
     for _ in range(4):
         core.step(np.zeros((2, core.N, 2)))
     shape = (2, core.N, core.obs_dim)
-    filled = [observe(core.sim, core.state, core.layout, out=np.full(shape, v, np.float32))
+    filled = [core.observer(core.state, core.task_state, out=np.full(shape, v, np.float32))
               for v in (np.nan, 0.0, 7.0)]
     assert np.isfinite(filled[0]).all()
     for o in filled[1:] + [core.observe()]:

@@ -6,9 +6,9 @@ the ~260 s of the published flight).  Followers track the leader's radio message
 with r0 = 10 m and v0 = 2 m/s; the leader flies above them.
 """
 
-NAME = "fig5"
+from flockenv.scenarios.paths import RECTANGLE_60x40 as _CORNERS
 
-_CORNERS = ((-30.0, -20.0), (30.0, -20.0), (30.0, 20.0), (-30.0, 20.0))
+NAME = "fig5"
 
 DEFAULTS = dict(
     n_agents=9,

@@ -6,24 +6,30 @@ follow a leader flying above them around a 60 m x 40 m rectangle at 1 m/s; r0 is
 changed it by remote control (the copters observe the current r0).
 """
 
+from flockenv.scenarios.paths import RECTANGLE_60x40
+
 _COMMON = dict(
     n_agents=9,
     max_seconds=360.0,
     arena_shape="none",
     target_kind="leader",
-    target_waypoints=((-30.0, -20.0), (30.0, -20.0), (30.0, 20.0), (-30.0, 20.0)),
+    target_waypoints=RECTANGLE_60x40,
     target_speed=1.0,
     r0=7.0,
     r0_schedule=((120.0, 17.0), (240.0, 7.0)),
     v_flock=0.0,
     v0=2.0,
-    init_center=(-30.0, -20.0),
+    init_center=RECTANGLE_60x40[0],
     init_spacing=7.0,
     init_speed=0.0,
     w_target=1.0,
 )
 
 VARIANTS = (
-    ("fig6-ring", dict(_COMMON, formation="ring", v_rot=2.0)),
-    ("fig6-line", dict(_COMMON, formation="line")),
+    ("fig6-ring", dict(_COMMON, formation="ring", v_rot=2.0),
+     "Paper Fig. 6, left: 9 copters in a ring rotating at 2 m/s behind a leader on the "
+     "60 m x 40 m rectangle, r0 stepped 7 -> 17 -> 7 m."),
+    ("fig6-line", dict(_COMMON, formation="line"),
+     "Paper Fig. 6, bottom right: 9 copters in a line behind a leader on the 60 m x 40 m "
+     "rectangle, r0 stepped 7 -> 17 -> 7 m."),
 )

@@ -5,6 +5,8 @@ the flock should keep its centre on the target at ``r0`` spacing without
 collisions.  No walls.  One lap takes 100 s at the target's 2 m/s.
 """
 
+from flockenv.scenarios.paths import RECTANGLE_60x40
+
 NAME = "tracking"
 
 DEFAULTS = dict(
@@ -12,7 +14,7 @@ DEFAULTS = dict(
     max_seconds=100.0,
     arena_shape="none",
     target_kind="path",
-    target_waypoints=((-30.0, -20.0), (30.0, -20.0), (30.0, 20.0), (-30.0, 20.0)),
+    target_waypoints=RECTANGLE_60x40,
     target_speed=2.0,
     formation="grid",
     r0=10.0,

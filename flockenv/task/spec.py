@@ -1,0 +1,136 @@
+"""What a task is made of: observation fields, reward terms, and a scenario's hooks.
+
+An observation is a flat float32 vector of **fields**; a reward is a sum of weighted
+**terms**.  Each is a small registered object that says its name, its size (or weight),
+when the config enables it, and what it holds.  The observation layout, the reward
+table, the metric columns and the docs' tables are all derived from these objects, so no
+index is written by hand.  The built-in fields and terms (:mod:`flockenv.task.fields`,
+:mod:`flockenv.task.terms`) are filled by fused compiled loops for speed; a scenario's
+own (:class:`Task`) are plain batched numpy functions.
+
+A scenario module may add a :class:`Task` with fields, terms, per-episode state, reset
+and step logic and metrics of its own, over the shared core: see
+:mod:`flockenv.scenarios.predator` for one that does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+__all__ = ["ObsField", "RewardTerm", "Task", "SensorView", "FlockView", "size_of"]
+
+
+def _always(cfg) -> bool:
+    return True
+
+
+def size_of(size: int | str, cfg) -> int:
+    """A field's size for ``cfg``: an int, or an expression in ``D`` (the dimension),
+    ``K`` (neighbour slots) and ``N`` (agents), e.g. ``"K*D"``."""
+    if isinstance(size, int):
+        return size
+    names = {"D": cfg.physics.dim, "K": cfg.n_neighbors, "N": cfg.n_agents}
+    return int(eval(size, {"__builtins__": {}}, names))  # noqa: S307 (names only)
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One field of the observation.
+
+    ``size`` is an int or an expression in ``D``, ``K``, ``N`` (shown as is in the docs);
+    ``enabled(cfg)`` says whether the config has it; ``doc`` is its content and scale, one
+    line, for the tables; ``fill(view, out)`` writes the field into ``out`` (B, N, size)
+    float32 (a view of the observation).  Built-in fields written together by one
+    compiled loop share a ``group`` and leave ``fill`` unset.
+    """
+
+    name: str
+    size: int | str
+    doc: str
+    enabled: Callable[[Any], bool] = _always
+    fill: Callable[["SensorView", np.ndarray], None] | None = None
+    group: str = ""
+    when: str = ""   # when the field is present, in words (docs); "" = always
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One term of the per-agent reward: ``weight`` (config key) times its value.
+
+    ``doc`` gives the value for the tables; ``value(view)`` returns the unweighted
+    (B, N) value (signed: penalties are negative).  Built-in terms are computed together
+    by one compiled loop and leave ``value`` unset.  A term is 0 for a copter lost
+    before the step.
+    """
+
+    name: str
+    weight: str
+    doc: str
+    value: Callable[["FlockView"], np.ndarray] | None = None
+
+
+class SensorView(NamedTuple):
+    """What the agents sense at the end of a step (never the true state): each agent's
+    own held GPS fix and the time, for a task's observation fields."""
+
+    cfg: Any               # the FlockConfig
+    time: np.ndarray       # (B,) s since each flock's reset
+    fix_pos: np.ndarray    # (B, N, D) each agent's own measured position
+    fix_vel: np.ndarray    # (B, N, D) and velocity
+    alive: np.ndarray      # (B, N) bool
+    task: dict             # the task's own state (:meth:`Task.init_state`)
+
+
+class FlockView(NamedTuple):
+    """The true state at the end of a step, for a task's reward terms, metrics and step."""
+
+    cfg: Any               # the FlockConfig
+    time: np.ndarray       # (B,)
+    pos: np.ndarray        # (B, N, D) true positions of the agents
+    vel: np.ndarray        # (B, N, D) true velocities
+    alive: np.ndarray      # (B, N) bool: still flying
+    task: dict             # the task's own state
+
+
+class Task:
+    """A scenario's own part of the task; every hook is optional.
+
+    - ``fields``: :class:`ObsField` objects appended to the observation (after the
+      built-in fields), filled from a :class:`SensorView`;
+    - ``terms``: :class:`RewardTerm` objects added to the reward; their weights are
+      scenario parameters (``params``);
+    - ``params``: ``{name: flockenv.config.param(default, lo=..., doc=...)}`` config values the scenario adds
+      (set like any other key: ``make_config(name, w_x=2.0)``, ``--set w_x=2``;
+      read with ``cfg.param("w_x")``);
+    - ``metrics``: names of step metrics :meth:`measure` returns (their time means are
+      in the episode summary as ``<name>_mean``);
+    - ``init_state(B, cfg)`` -> dict of (B, ...) arrays; ``reset(state, flocks, rngs,
+      view)`` draws each reset flock's start from its own generator; ``step(state,
+      view)`` advances it by one decision, after the copters moved.
+    """
+
+    fields: tuple[ObsField, ...] = ()
+    terms: tuple[RewardTerm, ...] = ()
+    params: dict = {}   # name -> flockenv.config.param(...)
+    metrics: tuple[str, ...] = ()
+
+    @property
+    def active(self) -> bool:
+        """Whether any hook does something (the engine skips the rest otherwise)."""
+        return bool(self.fields or self.terms or self.metrics) or \
+            type(self).init_state is not Task.init_state
+
+    def init_state(self, batch_size: int, cfg) -> dict:
+        return {}
+
+    def reset(self, state: dict, flocks: np.ndarray, rngs: list, view: FlockView) -> None:
+        pass
+
+    def step(self, state: dict, view: FlockView) -> None:
+        pass
+
+    def measure(self, view: FlockView) -> dict:
+        return {}

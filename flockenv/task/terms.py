@@ -1,0 +1,20 @@
+"""The built-in reward terms (:class:`~flockenv.task.spec.RewardTerm`), computed together
+from the true states by one fused loop in :mod:`flockenv.rewards`."""
+
+from __future__ import annotations
+
+from flockenv.task.spec import RewardTerm
+
+__all__ = ["TERMS"]
+
+TERMS = (
+    RewardTerm("phi", "w_phi", "`w_phi` × Φᵢ, the mean cosine between the agent's velocity and "
+               "those within `phi_radius` (default `comm_range`); 0 if none"),
+    RewardTerm("collision", "w_collision", "−`w_collision` × copters it came within "
+               "`r_collision` of during the step"),
+    RewardTerm("wall", "w_wall", "−`w_wall` × distance outside the flight area (outside the "
+               "arena or inside an obstacle) / `obs_pos_scale`"),
+    RewardTerm("speed", "w_speed", "−`w_speed` × \\|\\|v\\| − `v_flock`\\| / `v_max`"),
+    RewardTerm("target", "w_target", "−`w_target` × distance beyond `target_radius` from the "
+               "target / `obs_pos_scale`; 0 without a target"),
+)
