@@ -637,7 +637,8 @@ class FlockConfig:
         own = PARAM_SPECS.get(overrides.get("scenario", self.scenario), {})
         per_section: dict[str, dict] = {}
         top: dict[str, Any] = {}
-        params = dict(self.params)
+        # a scenario's own parameters stay with it (another scenario starts from its defaults)
+        params = {k: v for k, v in self.params if k in own}
         for k, v in overrides.items():
             if k in SECTIONS and isinstance(v, SECTIONS[k]):
                 top[k] = v

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from flockenv import docs
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, episode_seed
 from flockenv.scenarios import make_config
@@ -34,37 +35,17 @@ class FlockEnv(ParallelEnv):
 
     ## Observation Space
     ``Box(-inf, inf, (obs_dim,), float32)`` per agent; ``env.obs_layout`` maps each
-    field to its slice.  With ``D = dim`` and ``K = n_neighbors`` slots:
+    field to its slice.  With ``D = dim`` and ``K = n_neighbors`` slots (default
+    ``n_agents - 1``: no heard neighbour is dropped), the fields the config enables, in
+    this order (only messages younger than ``comm_timeout`` are shown; neighbour fields are
+    field-major: ``obs[env.obs_layout["neighbor_rel_pos"]].reshape(K, D)``):
 
-    | field               | size | content / scale |
-    |---------------------|------|-----------------|
-    | `own_velocity`      | D    | own measured velocity / `v_max` |
-    | `target`            | D    | target (arena centre if none) minus own measured position / `obs_pos_scale` |
-    | `target_velocity`   | D    | target velocity / `v_max` |
-    | `target_mask`       | 1    | leader targets only: 1 once a leader message has arrived |
-    | `wall`              | D    | (arena) vector to the nearest wall / `obs_pos_scale` |
-    | `wall_distance`     | 1    | (arena) signed distance to it, positive inside / `obs_pos_scale` |
-    | `obstacle`          | D    | (obstacles) vector to the nearest obstacle / `obs_pos_scale` |
-    | `obstacle_distance` | 1    | (obstacles) signed distance, positive outside / `obs_pos_scale` |
-    | `r0`                | 1    | (r0_schedule) the current preferred distance / `obs_pos_scale` |
-    | `neighbor_rel_pos`  | K*D  | per slot, nearest first: neighbour's message position minus own / `obs_pos_scale` |
-    | `neighbor_rel_vel`  | K*D  | per slot: message velocity minus own / `v_max` |
-    | `neighbor_age`      | K    | per slot: age of the message / `obs_age_scale` |
-    | `neighbor_mask`     | K    | per slot: 1 if it holds a neighbour (else the slot is 0) |
-
-    Neighbour fields are field-major: ``obs[env.obs_layout["neighbor_rel_pos"]]
-    .reshape(K, D)``.  Only messages younger than ``comm_timeout`` are shown.
-    ``K`` defaults to ``n_agents - 1``: no heard neighbour is dropped.
+    <observation table>
 
     ## Rewards
-    Per agent, the sum of (weights ``w_*``; see :mod:`flockenv.rewards`):
-    ``phi`` = ``w_phi`` x local velocity correlation Phi_i (mean cosine with the
-    agents within ``phi_radius``); ``collision`` = -``w_collision`` x copters it was
-    within ``r_collision`` of during the step; ``wall`` = -``w_wall`` x distance
-    outside the flight area / ``obs_pos_scale``; ``speed`` = -``w_speed`` x
-    ||v| - v_flock| / ``v_max``; ``target`` = -``w_target`` x distance beyond
-    ``target_radius`` from the target / ``obs_pos_scale``.  Every term of the step
-    is in ``infos[agent]["reward_terms"]``.
+    Per agent, the sum of these terms (each in ``infos[agent]["reward_terms"]``):
+
+    <reward table>
 
     ## Infos
     ``infos[agent]`` holds the flock metrics of the step (true states): ``time``,
@@ -317,6 +298,14 @@ class FlockEnv(ParallelEnv):
     def close(self):
         if self._window is not None:
             self._window.close()
+
+
+def _indented(table: str) -> str:
+    return table.replace("\n", "\n    ")
+
+
+FlockEnv.__doc__ = FlockEnv.__doc__.replace("<observation table>", _indented(docs.observation_table())) \
+    .replace("<reward table>", _indented(docs.reward_table()))
 
 
 def parallel_env(scenario: str = "flocking", render_mode: str | None = None,

@@ -1,8 +1,7 @@
 """A stable-baselines3 ``VecEnv`` over the batched simulator: B flocks x N agents.
 
 Every agent of every flock is one slot of the VecEnv, so a single policy learns
-from all of them (parameter sharing).  It steps the batched core directly: no
-SuperSuit, no Python loop per agent.
+from all of them (parameter sharing).
 
 - ``seed(s)`` (what ``PPO(seed=s)`` calls) seeds flock ``b`` with ``s + b``: flock b
   then flies exactly the episodes of ``flockenv.parallel_env`` reset with ``seed=s + b``.
@@ -15,12 +14,8 @@ SuperSuit, no Python loop per agent.
   there as a true termination (done, ``TimeLimit.truncated`` False, so nothing is
   bootstrapped past it, ``infos[i]["lost"] = True``).  Until its flock resets, the
   slot is a spectator: every step it reports done with reward 0, a zero
-  observation and ``{"lost": True}``.  Each such step is a one-step episode of
-  reward 0 from the zero observation; its advantage vanishes once the value of
-  the zero observation is learned, so spectators add (almost) no gradient.  Count
-  them out with ``infos[i].get("lost")``.
-- Every other slot's info is :data:`NO_INFO`: one empty dict, shared and read-only
-  (a fresh empty dict per slot would cost more a step than the radio's merge).
+  observation and ``{"lost": True}``.  Count them out with ``infos[i].get("lost")``.
+- Every other slot's info is :data:`NO_INFO`: one empty dict, shared and read-only.
   Adding a key to it raises ``TypeError``; copy it first (``dict(info)``), as SB3's
   ``VecMonitor`` does.  Copies and pickles of it are plain empty dicts.
 """

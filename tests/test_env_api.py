@@ -540,3 +540,32 @@ def test_float32_and_list_actions_are_accepted():
     c, d = twins()
     same(c.step({ag: [0.5, 0.5] for ag in c.agents}),
          d.step({ag: (0.5, 0.5) for ag in d.agents}))
+
+
+def test_every_interface_shapes_actions_the_same_way():
+    """The env, the VecEnv and a rollout fly the same episode under the same over-long
+    actions: their actions are shaped in one place (the engine)."""
+    from flockenv.rollout import rollout
+
+    cfg = flockenv.make_config("flocking", max_seconds=4.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.6, 1.6, (cfg.n_steps, cfg.n_agents, 2))
+
+    class Replay:
+        k = 0
+
+        def act_batch(self, obs):
+            self.k += 1
+            return actions[self.k - 1]
+
+    res = rollout(cfg, Replay(), [3], record=True)
+    env = flockenv.parallel_env(config=cfg)
+    env.reset(seed=3)
+    vec = flockenv.make_vec_env(config=cfg, num_envs=1)
+    vec.seed(3)
+    vec.reset()
+    for k in range(cfg.n_steps - 1):  # (the VecEnv resets its flock at the last step)
+        env.step({a: actions[k, i] for i, a in enumerate(env.agents)})
+        vec.step(actions[k])
+        np.testing.assert_array_equal(env.core.state.pos, res.positions[k + 1])
+        np.testing.assert_array_equal(vec.core.state.pos, res.positions[k + 1])

@@ -16,32 +16,36 @@ from __future__ import annotations
 import difflib
 from types import MappingProxyType
 
-from flockenv.config import FlockConfig, register_params
+from flockenv.config import PARAM_SPECS, FlockConfig, register_params
 from flockenv.scenarios import (fig5, fig6, fig7, fig8, flocking, predator, ring_arena,
                                 tracking)
 from flockenv.task.spec import Task
 
 __all__ = ["register", "list_scenarios", "scenario_defaults", "scenario_description",
-           "make_config", "task_for"]
+           "make_config", "task_for", "scenario_task"]
 
 _MODULES = (flocking, ring_arena, tracking, predator, fig5, fig6, fig7, fig8)
 _REGISTRY: dict[str, tuple[str, MappingProxyType, type]] = {}
 
 
-def register(name: str, defaults: dict, description: str = "", task: type = Task) -> None:
+def register(name: str, defaults: dict, description: str = "", task: type = Task,
+             check: bool = True) -> None:
     """Register a scenario: ``make_config(name)`` applies ``defaults`` to the base config,
-    and ``task`` (a :class:`Task` subclass) adds its fields, terms and hooks."""
+    and ``task`` (a :class:`Task` subclass) adds its fields, terms and hooks.  The config
+    is built once now (``check``), so a bad default fails here, not at first use (the
+    built-in scenarios are checked by the tests instead, so that listing them stays
+    cheap)."""
     if name in _REGISTRY:
         raise ValueError(f"scenario {name!r} is already registered")
     if not (isinstance(task, type) and issubclass(task, Task)):
         raise ValueError(f"task must be a subclass of flockenv.task.Task (got {task!r})")
     register_params(name, task.params)
-    try:
-        FlockConfig(scenario=name).replace(**defaults)  # fail now, not at first use
-    except ValueError:
-        from flockenv.config import PARAM_SPECS
-        PARAM_SPECS.pop(name, None)
-        raise
+    if check:
+        try:
+            FlockConfig(scenario=name).replace(**defaults)
+        except ValueError:
+            PARAM_SPECS.pop(name, None)
+            raise
     _REGISTRY[name] = (description.strip(), MappingProxyType(dict(defaults)), task)
 
 
@@ -67,6 +71,11 @@ def scenario_description(name: str) -> str:
     return _get(name)[0]
 
 
+def scenario_task(name: str) -> Task:
+    """The task of scenario ``name``."""
+    return _get(name)[2]()
+
+
 def task_for(cfg: FlockConfig) -> Task:
     """The task of ``cfg``'s scenario (the plain :class:`Task`, with no hooks, for a config
     of no registered scenario)."""
@@ -87,4 +96,4 @@ for _m in _MODULES:  # a module holds one scenario, or VARIANTS of one
     _variants = getattr(_m, "VARIANTS", None) or (
         (getattr(_m, "NAME", ""), getattr(_m, "DEFAULTS", {}), _m.__doc__ or ""),)
     for _name, _defaults, _doc in _variants:
-        register(_name, _defaults, _doc, getattr(_m, "TASK", Task))
+        register(_name, _defaults, _doc, getattr(_m, "TASK", Task), check=False)
