@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import numbers
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -53,6 +54,16 @@ def _p(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
     return field(default=default, metadata=meta)
 
 
+#: Bounds of the physically meaningful ranges (SI units): far beyond any flock, finite, so
+#: nothing a valid config asks for overflows.
+LENGTH_MAX = 1e6      # m
+SPEED_MAX = 1e3       # m/s
+TIME_MAX = 1e7        # s (about 116 days)
+RATE_MAX = 1e3        # Hz
+WEIGHT_MAX = 1e6
+MAX_RANDOM_FAULTS = 1e5  # random faults drawn an episode, at most
+
+
 def _range_text(m) -> str:
     if m["choices"] is not None:
         return f"one of {list(m['choices'])}"
@@ -76,17 +87,20 @@ def check_value(name: str, value, m: dict):
         return value
     kind = m["kind"]
     if kind == "bool":
-        if not isinstance(value, bool):
+        if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"{name} must be True or False (got {value!r})")
-        return value
+        return bool(value)
     if kind == "str":
         if value not in m["choices"]:
             raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
         return value
     if kind == "tuple":
+        if isinstance(value, (str, bytes, dict)) or not isinstance(value, (tuple, list)):
+            raise ValueError(f"{name} must be a sequence (a tuple or list) (got {value!r})")
         return value  # structure is checked by the section's own __post_init__
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a number {_range_text(m)} (got {value!r})")
+    value = value.item() if isinstance(value, np.generic) else value  # numpy scalars
     if kind == "int" and not float(value).is_integer():
         raise ValueError(f"{name} must be an integer {_range_text(m)} (got {value!r})")
     if math.isnan(value):
@@ -148,8 +162,9 @@ def _points(name: str, value, dim: int | None = None) -> tuple:
     for p in pts:
         if dim is not None and len(p) != dim:
             raise ValueError(f"{name} points must have {dim} coordinates (got {p!r})")
-        if not all(math.isfinite(c) for c in p):
-            raise ValueError(f"{name} coordinates must be finite (got {p!r})")
+        if not all(math.isfinite(c) and abs(c) <= LENGTH_MAX for c in p):
+            raise ValueError(f"{name} coordinates must be finite and in [-{LENGTH_MAX:g}, "
+                             f"{LENGTH_MAX:g}] m (got {p!r})")
     return pts
 
 
@@ -158,59 +173,69 @@ class PhysicsConfig(_Section):
     """Velocity controller of each copter and the time steps."""
 
     dim: int = _p(2, lo=1, hi=3, kind="int", doc="spatial dimension")
-    dt_physics: float = _p(0.01, lo=0.0, hi=1.0, lo_open=True, doc="physics step h (s)")
-    dt_decision: float = _p(0.2, lo=0.0, lo_open=True,
+    dt_physics: float = _p(0.01, lo=1e-4, hi=1.0, doc="physics step h (s)")
+    dt_decision: float = _p(0.2, lo=0.0, lo_open=True, hi=3600.0,
                             doc="time between two decisions of every agent (s)")
-    tau_ctrl: float = _p(1.0, lo=0.0, lo_open=True, doc="velocity controller relaxation time (s)")
-    a_max: float = _p(6.0, lo=0.0, lo_open=True, doc="acceleration cap (m/s^2)")
-    v_max: float = _p(6.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    tau_ctrl: float = _p(1.0, lo=0.0, lo_open=True, hi=math.inf,
+                         doc="velocity controller relaxation time (s); at least dt_physics "
+                             "(explicit Euler overshoots below it); inf: no control")
+    a_max: float = _p(6.0, lo=0.0, lo_open=True, hi=math.inf, doc="acceleration cap (m/s^2); inf allowed")
+    v_max: float = _p(6.0, lo=1e-3, hi=SPEED_MAX,
                       doc="speed cap of the desired velocity (m/s)")
-    noise_sigma: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
+    noise_sigma: float = _p(0.2, lo=0.0, hi=100.0,
                             doc="velocity noise strength: dv = sqrt(2 sigma h) xi per axis (m^2/s^3)")
 
     def _check(self):
         _ticks("dt_decision", self.dt_decision, self.dt_physics)
+        if self.tau_ctrl < self.dt_physics:
+            raise ValueError(f"tau_ctrl must be >= dt_physics = {self.dt_physics} (got "
+                             f"{self.tau_ctrl}): the controller's explicit Euler step overshoots "
+                             "below it")
 
 
 @dataclass(frozen=True)
 class GPSConfig(_Section):
     """GPS error: Ornstein-Uhlenbeck processes sampled at the GPS rate, held in between."""
 
-    gps_sigma: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+    gps_sigma: float = _p(1.0, lo=0.0, hi=1e3,
                           doc="stationary std of the position error per axis (m); 0 disables")
-    gps_vel_sigma: float = _p(0.1, lo=0.0, hi=math.inf, hi_open=True,
+    gps_vel_sigma: float = _p(0.1, lo=0.0, hi=1e2,
                               doc="stationary std of the velocity error per axis (m/s)")
-    gps_tau: float = _p(10.0, lo=0.0, lo_open=True, doc="correlation time of the position error (s)")
-    gps_vel_tau: float = _p(1.0, lo=0.0, lo_open=True, doc="correlation time of the velocity error (s)")
-    gps_rate: float = _p(5.0, lo=0.0, lo_open=True, doc="GPS update rate (Hz)")
+    gps_tau: float = _p(10.0, lo=0.0, lo_open=True, hi=TIME_MAX,
+                        doc="correlation time of the position error (s)")
+    gps_vel_tau: float = _p(1.0, lo=0.0, lo_open=True, hi=TIME_MAX,
+                            doc="correlation time of the velocity error (s)")
+    gps_rate: float = _p(5.0, lo=0.01, hi=RATE_MAX, doc="GPS update rate (Hz)")
 
 
 @dataclass(frozen=True)
 class RadioConfig(_Section):
     """Delayed, lossy, range-limited broadcast of every copter's GPS fix."""
 
-    comm_rate: float = _p(10.0, lo=0.0, lo_open=True, doc="broadcast rate (Hz)")
-    comm_range: float = _p(80.0, lo=0.0, doc="range r_C within which a message is heard (m); inf allowed")
-    comm_delay: float = _p(0.4, lo=0.0, hi=math.inf, hi_open=True,
+    comm_rate: float = _p(10.0, lo=0.01, hi=RATE_MAX, doc="broadcast rate (Hz)")
+    comm_range: float = _p(80.0, lo=0.0, hi=math.inf,
+                           doc="range r_C within which a message is heard (m); inf allowed")
+    comm_delay: float = _p(0.4, lo=0.0, hi=60.0,
                            doc="mean delay from GPS fix to reception t_del (s)")
-    comm_jitter: float = _p(0.2, lo=0.0, hi=math.inf, hi_open=True,
+    comm_jitter: float = _p(0.2, lo=0.0, hi=60.0,
                             doc="half-width of the uniform delay jitter (s); a message never "
                                 "arrives before it is sent, so jitter beyond comm_delay is cut")
-    comm_timeout: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+    comm_timeout: float | None = _p(None, lo=0.0, lo_open=True, hi=3600.0, optional=True,
                                     doc="messages older than this are forgotten (s); None = "
                                         "max(2, comm_delay + comm_jitter + 1)")
-    comm_capacity: int = _p(128, lo=1, kind="int",
+    comm_capacity: int = _p(128, lo=1, hi=4096, kind="int",
                             doc="senders a copter hears per broadcast (the nearest) and keeps "
                                 "messages of (the latest heard); flocks up to comm_capacity + 1 "
                                 "are never limited")
     packet_loss: float = _p(0.0, lo=0.0, hi=1.0, doc="loss probability at packet_loss_distance")
-    packet_loss_distance: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+    packet_loss_distance: float | None = _p(None, lo=0.0, lo_open=True, hi=LENGTH_MAX,
+                                            optional=True,
                                             doc="reference distance d_loss (m); None = comm_range")
-    packet_loss_exponent: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    packet_loss_exponent: float = _p(0.0, lo=0.0, hi=16.0,
                                      doc="P(d) = packet_loss * (d / d_loss)**exponent; 0 = constant")
-    outage_rate: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    outage_rate: float = _p(0.0, lo=0.0, hi=10.0,
                             doc="rate at which a copter's radio goes silent (1/s per copter)")
-    outage_duration: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    outage_duration: float = _p(2.0, lo=0.0, lo_open=True, hi=3600.0,
                                 doc="mean length of an outage, exponentially distributed (s)")
 
     @property
@@ -233,9 +258,9 @@ class ArenaConfig(_Section):
     """Flight area: square, circle or ring-shaped area, optional obstacles."""
 
     arena_shape: str = _p("square", kind="str", choices=("none", "square", "circle", "ring"))
-    arena_size: float = _p(200.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    arena_size: float = _p(200.0, lo=0.0, lo_open=True, hi=LENGTH_MAX,
                            doc="square: side length; circle and ring: outer radius (m)")
-    arena_inner_radius: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    arena_inner_radius: float = _p(0.0, lo=0.0, hi=LENGTH_MAX,
                                    doc="ring: inner radius (m)")
     arena_center: tuple | None = _p(None, kind="tuple", optional=True,
                                     doc="centre of the arena; None = origin")
@@ -256,6 +281,9 @@ class ArenaConfig(_Section):
                 raise
             raise ValueError("obstacle_circles must be ((centre, radius), ...) "
                              f"(got {self.obstacle_circles!r})") from None
+        for _, r in circles:
+            if not 0.0 < r <= LENGTH_MAX:
+                raise ValueError(f"obstacle_circles radii must be in (0, {LENGTH_MAX:g}] m (got {r!r})")
         object.__setattr__(self, "obstacle_circles", circles)
         polys = tuple(_points("obstacle_polygons", p, 2) for p in self.obstacle_polygons)
         object.__setattr__(self, "obstacle_polygons", polys)
@@ -270,10 +298,10 @@ class TargetConfig(_Section):
                                        doc="static target point (m); None = the arena centre")
     target_waypoints: tuple = _p((), kind="tuple",
                                  doc="waypoints of the path followed by a moving target or leader (m)")
-    target_speed: float = _p(2.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    target_speed: float = _p(2.0, lo=0.0, lo_open=True, hi=SPEED_MAX,
                              doc="speed along the waypoint path (m/s)")
     target_loop: bool = _p(True, kind="bool", doc="repeat the path (closed polygon)")
-    leader_tau: float = _p(1.0, lo=0.0, lo_open=True,
+    leader_tau: float = _p(1.0, lo=1e-3, hi=TIME_MAX,
                            doc="leader copter: time constant of its pursuit of the path point (s)")
     leader_collides: bool = _p(False, kind="bool",
                                doc="the leader flies at the flock's altitude, so its near passes "
@@ -295,13 +323,13 @@ class TargetConfig(_Section):
 class TaskConfig(_Section):
     """Constants the flock is told (pre-loaded on the real copters): spacing, speeds, formation."""
 
-    r0: float = _p(10.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    r0: float = _p(10.0, lo=0.0, lo_open=True, hi=1e4,
                    doc="preferred distance between neighbours r0 (m)")
-    v_flock: float = _p(2.0, lo=0.0, hi=math.inf, hi_open=True, doc="self-propelled flocking speed (m/s)")
-    v0: float = _p(2.0, lo=0.0, hi=math.inf, hi_open=True, doc="maximal target-tracking speed (m/s)")
+    v_flock: float = _p(2.0, lo=0.0, hi=SPEED_MAX, doc="self-propelled flocking speed (m/s)")
+    v0: float = _p(2.0, lo=0.0, hi=SPEED_MAX, doc="maximal target-tracking speed (m/s)")
     formation: str = _p("none", kind="str", choices=("none", "grid", "ring", "line"))
-    v_rot: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True, doc="ring formation rotation speed (m/s)")
-    target_radius: float | None = _p(None, lo=0.0, optional=True,
+    v_rot: float = _p(0.0, lo=0.0, hi=SPEED_MAX, doc="ring formation rotation speed (m/s)")
+    target_radius: float | None = _p(None, lo=0.0, hi=LENGTH_MAX, optional=True,
                                      doc="radius around the target within which an agent is on "
                                          "station (m); None = packing radius of N disks of "
                                          "diameter r0")
@@ -317,10 +345,11 @@ class TaskConfig(_Section):
             raise ValueError("r0_schedule must be ((time, r0), ...) "
                              f"(got {self.r0_schedule!r})") from None
         times = [t for t, _ in sched]
-        if any(not math.isfinite(t) or t < 0 for t in times) or times != sorted(times):
-            raise ValueError(f"r0_schedule times must be finite, >= 0 and increasing (got {times})")
-        if any(not (math.isfinite(r) and r > 0) for _, r in sched):
-            raise ValueError(f"r0_schedule values must be > 0 (got {[r for _, r in sched]})")
+        if any(not 0 <= t <= TIME_MAX for t in times) or times != sorted(times):
+            raise ValueError(f"r0_schedule times must be in [0, {TIME_MAX:g}] s and increasing "
+                             f"(got {times})")
+        if any(not 0 < r <= 1e4 for _, r in sched):
+            raise ValueError(f"r0_schedule values must be in (0, 1e4] m (got {[r for _, r in sched]})")
         object.__setattr__(self, "r0_schedule", sched)
 
     def r0_at(self, t):
@@ -337,14 +366,14 @@ class TaskConfig(_Section):
 class InitConfig(_Section):
     """Initial state: a jittered lattice of spacing init_spacing around init_center."""
 
-    init_spacing: float = _p(10.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    init_spacing: float = _p(10.0, lo=0.0, lo_open=True, hi=1e5,
                              doc="lattice spacing of the start positions (m)")
     init_jitter: float = _p(0.25, lo=0.0, hi=0.5, hi_open=True,
                             doc="uniform jitter of each start position, as a fraction of the spacing")
     init_center: tuple | None = _p(None, kind="tuple", optional=True,
                                    doc="centre of the start lattice; None = arena centre, or the "
                                        "target's start when there is a target")
-    init_speed: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+    init_speed: float = _p(1.0, lo=0.0, hi=SPEED_MAX,
                            doc="initial speed in a uniformly random direction (m/s)")
 
     def _check(self):
@@ -356,17 +385,17 @@ class InitConfig(_Section):
 class RewardConfig(_Section):
     """Weights of the per-agent reward terms (see :mod:`flockenv.rewards`)."""
 
-    w_phi: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+    w_phi: float = _p(1.0, lo=0.0, hi=WEIGHT_MAX,
                       doc="weight of the local velocity correlation Phi_i")
-    w_collision: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+    w_collision: float = _p(1.0, lo=0.0, hi=WEIGHT_MAX,
                             doc="penalty per copter the agent is in collision with during the step")
-    w_wall: float = _p(1.0, lo=0.0, hi=math.inf, hi_open=True,
+    w_wall: float = _p(1.0, lo=0.0, hi=WEIGHT_MAX,
                        doc="penalty per obs_pos_scale of distance outside the flight area")
-    w_speed: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    w_speed: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
                         doc="penalty on |speed - v_flock| / v_max")
-    w_target: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    w_target: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
                          doc="penalty per obs_pos_scale of distance beyond target_radius")
-    phi_radius: float | None = _p(None, lo=0.0, lo_open=True, optional=True,
+    phi_radius: float | None = _p(None, lo=0.0, lo_open=True, hi=math.inf, optional=True,
                                   doc="neighbours within this true distance enter Phi_i (m); "
                                       "None = comm_range")
 
@@ -375,11 +404,12 @@ class RewardConfig(_Section):
 class ObsConfig(_Section):
     """Observation layout and scales."""
 
-    n_neighbors: int | None = _p(None, lo=0, kind="int", optional=True,
-                                 doc="neighbour slots K; None = n_agents - 1 (every copter heard)")
-    obs_pos_scale: float = _p(25.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    n_neighbors: int | None = _p(None, lo=0, hi=4096, kind="int", optional=True,
+                                 doc="neighbour slots K; None = min(n_agents - 1, comm_capacity): "
+                                     "every copter a copter keeps a message of")
+    obs_pos_scale: float = _p(25.0, lo=1e-3, hi=LENGTH_MAX,
                               doc="positions and distances are divided by this (m)")
-    obs_age_scale: float = _p(1.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    obs_age_scale: float = _p(1.0, lo=1e-3, hi=TIME_MAX,
                               doc="message ages are divided by this (s)")
 
 
@@ -406,17 +436,17 @@ class FaultConfig(_Section):
     faults: tuple = _p((), kind="tuple")
     fault_lost_fraction: float = _p(0.0, lo=0.0, hi=1.0,
                                     doc="share of the flock (rounded) lost at fault_lost_at")
-    fault_lost_at: float = _p(30.0, lo=0.0, hi=math.inf, hi_open=True,
+    fault_lost_at: float = _p(30.0, lo=0.0, hi=TIME_MAX,
                               doc="time at which fault_lost_fraction of the flock is lost (s)")
-    fault_rate_radio: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    fault_rate_radio: float = _p(0.0, lo=0.0, hi=1.0,
                                  doc="random radio_off faults per copter per second")
-    fault_rate_gps: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    fault_rate_gps: float = _p(0.0, lo=0.0, hi=1.0,
                                doc="random GPS glitches (half jumps, half freezes) per copter per s")
-    fault_rate_lost: float = _p(0.0, lo=0.0, hi=math.inf, hi_open=True,
+    fault_rate_lost: float = _p(0.0, lo=0.0, hi=1.0,
                                 doc="random losses per copter per second")
-    fault_duration: float = _p(5.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    fault_duration: float = _p(5.0, lo=0.0, lo_open=True, hi=TIME_MAX,
                                doc="mean length of a random radio or GPS fault, exponential (s)")
-    gps_jump_size: float = _p(10.0, lo=0.0, hi=math.inf, hi_open=True,
+    gps_jump_size: float = _p(10.0, lo=0.0, hi=1e5,
                               doc="size of a gps_jump (m)")
 
     def _check(self):
@@ -487,10 +517,11 @@ class FlockConfig:
     """The complete, validated configuration of a flock environment."""
 
     scenario: str = "custom"
-    n_agents: int = _p(10, lo=1, kind="int", doc="number of controlled copters N")
-    max_seconds: float = _p(60.0, lo=0.0, lo_open=True, hi=math.inf, hi_open=True,
+    n_agents: int = _p(10, lo=1, hi=100_000, kind="int", doc="number of controlled copters N")
+    max_seconds: float = _p(60.0, lo=0.0, lo_open=True, hi=TIME_MAX,
                             doc="episode length in simulated seconds (truncation)")
-    r_collision: float = _p(3.0, lo=0.0, lo_open=True, doc="pairs closer than this are in collision (m)")
+    r_collision: float = _p(3.0, lo=0.0, lo_open=True, hi=1e3,
+                            doc="pairs closer than this are in collision (m)")
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     gps: GPSConfig = field(default_factory=GPSConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -538,6 +569,16 @@ class FlockConfig:
             if agent >= self.n_agents:
                 raise ValueError(f"faults[{i}] agent must be in [0, n_agents - 1 = {self.n_agents - 1}] "
                                  f"(got {agent})")
+        f = self.faults
+        expected = (f.fault_rate_radio + f.fault_rate_gps + f.fault_rate_lost) * self.max_seconds \
+            * self.n_agents
+        if expected > MAX_RANDOM_FAULTS:
+            raise ValueError(
+                f"fault_rate_radio + fault_rate_gps + fault_rate_lost = "
+                f"{f.fault_rate_radio + f.fault_rate_gps + f.fault_rate_lost:g} per copter per s "
+                f"would draw about {expected:.3g} random faults an episode of {self.n_agents} "
+                f"copters and max_seconds={self.max_seconds:g}; at most {MAX_RANDOM_FAULTS:g} "
+                "are allowed: lower the rates")
         k = self.obs.n_neighbors
         if k is not None and k > self.n_agents - 1:
             raise ValueError(f"n_neighbors must be in [0, n_agents - 1 = {self.n_agents - 1}] (got {k})")
@@ -587,8 +628,11 @@ class FlockConfig:
 
     @property
     def n_neighbors(self) -> int:
+        """Neighbour slots K: ``n_neighbors``, or by default every copter a copter can hold
+        a message of, ``min(n_agents - 1, comm_capacity)`` (so no heard neighbour is dropped,
+        and the observation stays small in large flocks)."""
         k = self.obs.n_neighbors
-        return self.n_agents - 1 if k is None else k
+        return min(self.n_agents - 1, self.radio.comm_capacity) if k is None else k
 
     @property
     def phi_radius(self) -> float:
