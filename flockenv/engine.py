@@ -23,7 +23,37 @@ from flockenv.task.target import Target
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 from flockenv.sim.kernels import clip_norm, within_unit
 
-__all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed"]
+__all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed",
+           "check_seed", "as_actions"]
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as a Python int, if it is a non-negative integer (numpy integers too, not a
+    bool or a float); else a ``ValueError`` naming ``name``."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"{name} must be a non-negative integer (got {seed!r})")
+    return int(seed)
+
+
+def as_actions(actions, shape: tuple, name: str = "actions", rows: str = "rows") -> np.ndarray:
+    """``actions`` as a float64 array of ``shape``: real numbers (not strings, bools or
+    complex numbers), finite; else a ``ValueError`` naming ``name`` and what is wrong (the
+    ``rows``, first indices, that are not finite)."""
+    try:
+        raw = np.asarray(actions)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {shape} (got {actions!r})") from None
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers, shape {shape} (got dtype {raw.dtype}: "
+                         f"{actions!r})"[:300])
+    if raw.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} (got shape {raw.shape})")
+    x = raw.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(x)):
+        bad = np.flatnonzero(~np.isfinite(x).reshape(len(x), -1).all(1)) if x.ndim else []
+        where = f" ({rows} {list(map(int, bad[:10]))} are not)" if x.ndim else ""
+        raise ValueError(f"{name} must be finite{where}")
+    return x
 
 
 def episode_seed(root: np.random.SeedSequence, episode: int) -> np.random.SeedSequence:
@@ -55,8 +85,9 @@ class Transition:
     table: np.ndarray          # (B, len(STEP_METRICS)): the step metrics (see ``metrics``)
     agent_collisions: np.ndarray  # (B, N) int: copters each agent touched in the step
     truncated: np.ndarray      # (B,) bool: the episode reached max_seconds
-    terminated: np.ndarray     # (B, N) bool: the agent was lost in this step (faults)
+    terminated: np.ndarray     # (B, N) bool: the agent was lost in this step, or at its start (faults)
     alive: np.ndarray          # (B, N) bool: the agent is still flying
+    over: np.ndarray           # (B,) bool: the episode ended (truncated, or nobody is left)
 
     metric_names: tuple = STEP_METRICS  # the columns of ``table``
 
@@ -229,6 +260,9 @@ class BatchedFlock:
         self.state = None
         self.task_state = self.task.init_state(self.B, config)
         self.steps = np.zeros(self.B, dtype=np.int64)
+        # (B, N) agents not yet reported lost: a copter lost at t = 0 is reported at the
+        # first step (an agent terminates in a step, never at a reset)
+        self._unreported = np.ones((self.B, self.N), bool)
         self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision, self.task.metrics)
 
     def reset(self, seeds, pos=None, vel=None) -> np.ndarray:
@@ -239,6 +273,7 @@ class BatchedFlock:
         gens = _generators(seeds)
         self.state = self.sim.init_state(gens, pos, vel)
         self.steps[:] = 0
+        self._unreported[:] = True
         self.stats.reset(slice(None))
         self._reset_task(np.arange(self.B), gens)
         return self.observe()
@@ -248,6 +283,7 @@ class BatchedFlock:
         gens = _generators(seeds)
         self.sim.reset_flocks(self.state, idx, gens)
         self.steps[idx] = 0
+        self._unreported[idx] = True
         self.stats.reset(idx)
         self._reset_task(np.atleast_1d(np.asarray(idx, dtype=np.int64)), gens)
 
@@ -296,14 +332,21 @@ class BatchedFlock:
             table = np.concatenate([table, np.stack([extra[k] for k in self.task.metrics], 1)], 1)
         self.steps += 1
         self.stats.add(table, reward)
+        alive = st.alive[:, :N].copy()
+        if self._unreported.all() and alive.all():  # (no faults: nothing to report)
+            terminated = data.newly_lost[:, :N].copy()
+        else:
+            terminated = self._unreported & ~alive
+            self._unreported &= alive
+        truncated = self.steps >= self.cfg.n_steps
         return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,
-                          agent_collisions=data.touched[:, :N],
-                          truncated=self.steps >= self.cfg.n_steps,
-                          terminated=data.newly_lost[:, :N].copy(), alive=st.alive[:, :N].copy(),
+                          agent_collisions=data.touched[:, :N], truncated=truncated,
+                          terminated=terminated, alive=alive, over=truncated | ~alive.any(1),
                           metric_names=self.metric_names)
 
 
 def _generators(seeds) -> list:
-    """One ``numpy.random.Generator`` per seed (a Generator is used as it is)."""
-    return [s if isinstance(s, np.random.Generator) else np.random.default_rng(s)
-            for s in seeds]
+    """One ``numpy.random.Generator`` per seed: a non-negative integer, a ``SeedSequence``
+    or a ``Generator`` (used as it is)."""
+    return [s if isinstance(s, np.random.Generator) else np.random.default_rng(
+        s if isinstance(s, np.random.SeedSequence) else check_seed(s, "seeds")) for s in seeds]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+import warnings
 from collections.abc import Mapping
 
 import gymnasium
@@ -10,8 +12,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from flockenv import docs
-from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock, episode_seed
+from flockenv.config import LENGTH_MAX, FlockConfig
+from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
 
 __all__ = ["FlockEnv", "parallel_env", "env"]
@@ -84,7 +86,7 @@ class FlockEnv(ParallelEnv):
     parameter and its allowed range.
 
     ``state()`` returns the true positions then the true velocities of all agents,
-    agent-major, flattened (``2 * n_agents * dim`` floats).
+    agent-major, flattened (``2 * n_agents * dim`` float32, like the observations).
 
     ## Rendering
     ``render_mode="rgb_array"``: ``render()`` returns a 480 x 480 x 3 uint8 top-down
@@ -134,7 +136,7 @@ class FlockEnv(ParallelEnv):
             a: spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32) for a in self.possible_agents}
         self.action_spaces = {
             a: spaces.Box(-1.0, 1.0, (d,), np.float32) for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (2 * n * d,), np.float64)
+        self.state_space = spaces.Box(-np.inf, np.inf, (2 * n * d,), np.float32)
         self._root: np.random.SeedSequence | None = None
         self._episode = 0
         self._obs: np.ndarray | None = None
@@ -153,19 +155,22 @@ class FlockEnv(ParallelEnv):
         return self.action_spaces[self._check_agent(agent)]
 
     # -------------------------------------------------------------------- api
+    #: the keys ``reset(options=...)`` accepts
+    RESET_OPTIONS = ("positions", "velocities")
+
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode.  ``options`` may hold ``positions`` and ``velocities``
-        ((n_agents, dim) arrays, m and m/s) to replace the random start; other keys
-        are ignored."""
+        ((n_agents, dim) arrays, m and m/s) to replace the random start; any other key
+        is an error."""
         options = {} if options is None else options
         if not isinstance(options, Mapping):
             raise ValueError(f"options must be a dict or None (got {type(options).__name__})")
-        start = [self._start_option(options, k) for k in ("positions", "velocities")]
+        self._check_options(options)
+        start = [self._start_option(options, k) for k in self.RESET_OPTIONS]
         root, episode = self._root, self._episode
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be a non-negative integer or None (got {seed!r})")
-            root, episode = np.random.SeedSequence(int(seed)), 0
+            seed = check_seed(seed)
+            root, episode = np.random.SeedSequence(seed), 0
         elif root is None:
             root, episode = np.random.SeedSequence(), 0
         obs = self.core.reset([episode_seed(root, episode)], *start)  # validates the options
@@ -194,7 +199,7 @@ class FlockEnv(ParallelEnv):
         truncated = bool(tr.truncated[0])
         agents, ix = self.agents, self._index
         lost = {a: bool(tr.terminated[0, ix[a]]) for a in agents}
-        last = truncated or all(lost.values())
+        last = bool(tr.over[0])
         summary = self.core.stats.summary(0) if last else None
         infos = {}
         for a in agents:
@@ -230,43 +235,39 @@ class FlockEnv(ParallelEnv):
         if missing:
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
         d = self.config.physics.dim
-        try:  # the common case in one go; anything odd gets the per-agent checks below
-            x = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
-        except (TypeError, ValueError):
-            x = None
-        if x is None or x.shape != (len(self.agents), d) or not np.isfinite(x).all():
-            x = np.stack([self._action(a, actions[a], d) for a in self.agents])
+        given = [actions[a] for a in self.agents]
+        try:  # the common case, real arrays, in one go; anything else is checked per agent
+            if not all(isinstance(x, np.ndarray) and x.dtype.kind in "iuf" for x in given):
+                raise ValueError
+            x = as_actions(given, (len(self.agents), d))
+        except ValueError:
+            x = np.stack([as_actions(actions[a], (d,), f"action for {a}") for a in self.agents])
         out = np.zeros((len(self.possible_agents), d))
         out[[self._index[a] for a in self.agents]] = x
         return out
 
-    @staticmethod
-    def _action(agent: str, action, d: int) -> np.ndarray:
-        """One agent's action as a (d,) array, or the error that names what is wrong."""
-        try:
-            x = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action for {agent} must be a numeric array of shape ({d},) "
-                             f"(got {action!r})") from None
-        if x.shape != (d,):
-            raise ValueError(f"action for {agent} must have shape ({d},) (got shape {x.shape})")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"action for {agent} must be finite (got {x.tolist()})")
-        return x
+    def _check_options(self, options: Mapping) -> None:
+        """A key close to an option's name is a misspelling (an error); any other key is
+        not ours (tools and wrappers pass their own; PettingZoo's API test does) and is
+        ignored with a warning."""
+        for k in options:
+            if k in self.RESET_OPTIONS:
+                continue
+            close = difflib.get_close_matches(str(k), self.RESET_OPTIONS, n=1, cutoff=0.8)
+            if close:
+                raise ValueError(f"unknown reset option {k!r}; did you mean {close[0]!r}? "
+                                 f"(options are {list(self.RESET_OPTIONS)})")
+            warnings.warn(f"reset option {k!r} is not one of {list(self.RESET_OPTIONS)}; it is "
+                          "ignored", stacklevel=3)
 
     def _start_option(self, options: Mapping, key: str):
         """``options[key]`` as a (1, N, D) array, or None; raises naming the key."""
         if options.get(key) is None:
             return None
         shape = (self.config.n_agents, self.config.physics.dim)
-        try:
-            a = np.asarray(options[key], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"options[{key!r}] must be a numeric array of shape {shape}") from None
-        if a.shape != shape:
-            raise ValueError(f"options[{key!r}] must have shape {shape} (got {a.shape})")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"options[{key!r}] must be finite")
+        a = as_actions(options[key], shape, f"options[{key!r}]")
+        if np.abs(a).max(initial=0.0) > LENGTH_MAX:
+            raise ValueError(f"options[{key!r}] must lie in [-{LENGTH_MAX:g}, {LENGTH_MAX:g}]")
         return a[None]
 
     def _dict(self, obs: np.ndarray) -> dict:
@@ -279,7 +280,7 @@ class FlockEnv(ParallelEnv):
         if self._obs is None:
             raise RuntimeError("state() called before reset(); call reset() first")
         st, n = self.core.state, self.config.n_agents
-        return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()])
+        return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()]).astype(np.float32)
 
     def render(self):
         """The frame of the true state (``rgb_array``), or show it (``human``; returns None)."""

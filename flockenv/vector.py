@@ -29,7 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock, episode_seed
+from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
 
 __all__ = ["FlockVecEnv", "make_vec_env", "NO_INFO"]
@@ -64,7 +64,8 @@ class FlockVecEnv(VecEnv):
     """``num_envs = n_flocks * n_agents`` slots; slot ``b * N + i`` is agent i of flock b."""
 
     def __init__(self, config: FlockConfig, n_flocks: int = 8):
-        if int(n_flocks) != n_flocks or n_flocks < 1:
+        if isinstance(n_flocks, (bool, np.bool_)) or not isinstance(n_flocks, (int, np.integer)) \
+                or n_flocks < 1:
             raise ValueError(f"num_envs (flocks) must be an integer >= 1 (got {n_flocks!r})")
         self.config = config
         self.render_mode = None
@@ -85,7 +86,8 @@ class FlockVecEnv(VecEnv):
     def seed(self, seed: int | None = None):
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
-        self._flock_seeds = [int(seed) + b for b in range(self.n_flocks)]
+        seed = check_seed(seed)
+        self._flock_seeds = [seed + b for b in range(self.n_flocks)]
         return [s for s in self._flock_seeds for _ in range(self.n_agents)]
 
     def _next_seeds(self, flocks) -> list:
@@ -108,13 +110,9 @@ class FlockVecEnv(VecEnv):
         return obs.reshape(self.num_envs, -1)
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, self.dim):
-            raise ValueError(f"actions must have shape ({self.num_envs}, {self.dim}) (got {a.shape})")
-        if not np.all(np.isfinite(a)):
-            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=-1))
-            raise ValueError(f"actions must be finite (slots {bad[:10].tolist()} are not)")
-        self._actions = a
+        if self.core.state is None:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        self._actions = as_actions(actions, (self.num_envs, self.dim), rows="slots")
 
     def step_wait(self):
         if self._actions is None:
@@ -139,13 +137,15 @@ class FlockVecEnv(VecEnv):
                                      "episode": {"r": float(self._returns[i]), "l": int(steps[i]),
                                                  "t": elapsed}})
             self._returns[dead] = 0.0
-        ended = np.flatnonzero(tr.truncated)
+        ended = np.flatnonzero(tr.over)  # truncated, or nobody of the flock is left
         if ended.size:
             length = int(self.config.n_steps)
             for b in ended:
                 summary = self.core.stats.summary(b)
                 for i in range(b * N, (b + 1) * N):
-                    if dead[i]:
+                    if dead[i]:  # (a flock whose last copters were lost now: they carry it)
+                        if "episode" in infos[i]:
+                            infos[i]["flock"] = summary
                         continue
                     infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": True,
                                 "episode": {"r": float(self._returns[i]), "l": length, "t": elapsed},

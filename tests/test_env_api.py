@@ -65,10 +65,12 @@ def action_sequence(env, n, seed):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.filterwarnings("ignore:reset option 'options'")  # the test's own option
 def test_parallel_api(scenario):
     parallel_api_test(make(scenario), num_cycles=50)  # > 20 steps: crosses an episode end
 
 
+@pytest.mark.filterwarnings("ignore:reset option 'options'")
 def test_aec_api():
     api_test(flockenv.env("flocking", max_seconds=SHORT), num_cycles=30)
 
@@ -216,10 +218,11 @@ def test_state_is_true_positions_then_velocities(scenario):
     for step in range(4):
         s = env.state()
         assert s.shape == env.state_space.shape
+        assert s.dtype == env.state_space.dtype == np.float32  # as the observations
         assert env.state_space.contains(s)
         st = env.core.state
-        np.testing.assert_array_equal(s[: n * d], st.pos[0, :n].ravel())
-        np.testing.assert_array_equal(s[n * d:], st.vel[0, :n].ravel())
+        np.testing.assert_array_equal(s[: n * d], st.pos[0, :n].ravel().astype(np.float32))
+        np.testing.assert_array_equal(s[n * d:], st.vel[0, :n].ravel().astype(np.float32))
         env.step(random_actions(env, rng))
 
 
