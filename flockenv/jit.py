@@ -4,18 +4,82 @@
 zero divisor at each division: the loops never divide by zero, and the tests cost the
 radio's merge a fifth of its time).  ``across_cores`` compiles one source twice, serially
 and across cores; the simulator picks which a batch runs.
+
+The disk cache never stops the package from working:
+
+- Where numba finds no writable place for it (a read-only install, run by a user
+  without a writable home), it goes to a per-user folder under the system's temporary
+  directory, and one line on stderr says where (``NUMBA_CACHE_DIR`` chooses it instead).
+- A cache file that cannot be read (truncated by a full disk or a killed process) is
+  discarded, with a warning, and the function compiled again.
 """
 
 from __future__ import annotations
 
-import functools
+import os
+import sys
+import tempfile
 import types
+import warnings
 
 import numba
+from numba.core import config as numba_config
+from numba.core.caching import FunctionCache
 
-__all__ = ["jit", "across_cores"]
+__all__ = ["jit", "across_cores", "fallback_cache_dir"]
 
-jit = functools.partial(numba.njit, cache=True, error_model="numpy")
+
+def fallback_cache_dir() -> str:
+    """Where the compiled loops are cached when numba has no writable place of its own."""
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    return os.path.join(tempfile.gettempdir(), f"flockenv-numba-cache-{uid}")
+
+
+class _Cache(FunctionCache):
+    """numba's function cache, but an unreadable cache file is discarded, not fatal."""
+
+    def load_overload(self, sig, target_context):
+        try:
+            return super().load_overload(sig, target_context)
+        except Exception as e:  # a truncated or garbled index or data file
+            path = self._cache_file._index_path
+            warnings.warn(f"numba cache of {self._name} was unreadable ({type(e).__name__}); "
+                          f"it is discarded and compiled again ({path})", RuntimeWarning,
+                          stacklevel=2)
+            try:
+                os.remove(path)
+            except OSError:
+                pass
+            return None
+
+
+def _use_fallback_cache() -> None:
+    if numba_config.CACHE_DIR:
+        return
+    path = fallback_cache_dir()
+    os.makedirs(path, mode=0o700, exist_ok=True)
+    numba_config.CACHE_DIR = path
+    print(f"flockenv: the package folder and the home folder are not writable; compiled loops "
+          f"are cached in {path}", file=sys.stderr)
+
+
+def _cached(dispatcher):
+    try:
+        dispatcher._cache = _Cache(dispatcher.py_func)
+    except RuntimeError as e:
+        if "no locator available" not in str(e):
+            raise
+        _use_fallback_cache()
+        dispatcher._cache = _Cache(dispatcher.py_func)
+    return dispatcher
+
+
+def jit(f=None, **options):
+    """``numba.njit`` with the package's options (``@jit`` or ``@jit(inline="always")``)."""
+    def build(fn):
+        return _cached(numba.njit(cache=False, error_model="numpy", **options)(fn))
+
+    return build if f is None else build(f)
 
 
 def _parallel(f):
@@ -30,3 +94,4 @@ def across_cores(f):
     """``f`` (its outer loop a ``numba.prange``) compiled twice: ``[0]`` serially, ``[1]``
     across cores (``Simulator.par`` says which a batch runs)."""
     return jit(f), _parallel(f)
+
