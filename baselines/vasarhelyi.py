@@ -195,6 +195,7 @@ class VasarhelyiPolicy(Policy):
         self.v0 = t.v0 if p.v0 is None else p.v0
         self.v_rot = t.v_rot if p.v_rot is None else p.v_rot
         self.v_shill = p.v_shill if p.v_shill is not None else (self.v_flock or self.v0)
+        self.p_v_shill = p.v_shill
         self.v_limit = self.v_max if p.v_limit is None else min(p.v_limit, self.v_max)
         self.tracking = cfg.target.target_kind != "none"
         self.formation = t.formation
@@ -230,16 +231,21 @@ class VasarhelyiPolicy(Policy):
         push, slip = _pair_sums(rel_obs, rv_obs, mask, ps, vs, r0[:, 0], r1[:, 0], r2[:, 0])
         a_pot = -p.D * push
         a_slip = p.C_frict * slip
-        # eq. 3: self-propulsion
-        v_spp = self.v_flock * _unit(v)
-        # eqs. 4-5: walls (and obstacles) as shill agents
+        # eq. 3: self-propulsion (at the commanded speed, when it is observed)
+        v_flock = (self._field(obs, "v_flock") * vs if "v_flock" in self.layout
+                   else np.full((len(obs), 1), self.v_flock))
+        v_spp = v_flock * _unit(v)
+        v_shill = v_flock if self.p_v_shill is None and self.v_flock else self.v_shill
+        # eqs. 4-5: walls (and obstacles) as shill agents, where they exist (their masks)
         a_wall = np.zeros_like(v)
         for name, margin in (("wall", 0.0), ("obstacle", p.obstacle_margin)):
             if name in self.layout:
                 sd = self._field(obs, f"{name}_distance")[:, 0] * ps
                 inward = -np.sign(sd)[:, None] * _unit(self._field(obs, name) * ps)
                 f = transfer(margin - sd, 0.0, p.d_wall)[:, None]
-                a_wall += p.C_shill * f * (self.v_shill * inward - v)
+                if f"{name}_mask" in self.layout:
+                    f = f * self._field(obs, f"{name}_mask")
+                a_wall += p.C_shill * f * (v_shill * inward - v)
         v_track = 0.0
         if self.tracking:
             v_track = self._track(obs, v, rel_obs.astype(np.float64) * ps,

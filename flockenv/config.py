@@ -337,6 +337,12 @@ class TaskConfig(_Section):
                             doc="((time, r0), ...): r0 changes to each value at its time (s, m), "
                                 "as the paper's pilots changed it by remote control; the current "
                                 "r0 is then part of the observation")
+    r0_range: tuple | None = _p(None, kind="tuple", optional=True,
+                                doc="(low, high): r0 drawn uniformly for each episode, as an "
+                                    "operator sets it (m); observed")
+    v_flock_range: tuple | None = _p(None, kind="tuple", optional=True,
+                                     doc="(low, high): v_flock drawn uniformly for each episode "
+                                         "(m/s); observed")
 
     def _check(self):
         try:
@@ -351,6 +357,21 @@ class TaskConfig(_Section):
         if any(not 0 < r <= 1e4 for _, r in sched):
             raise ValueError(f"r0_schedule values must be in (0, 1e4] m (got {[r for _, r in sched]})")
         object.__setattr__(self, "r0_schedule", sched)
+        for name, hi in (("r0_range", 1e4), ("v_flock_range", SPEED_MAX)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            try:
+                low, high = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be (low, high) (got {value!r})") from None
+            if not 0 <= low <= high <= hi or (name == "r0_range" and low <= 0):
+                raise ValueError(f"{name} must be (low, high) with {'0 <' if name == 'r0_range' else '0 <='}"
+                                 f" low <= high <= {hi:g} (got {value!r})")
+            object.__setattr__(self, name, (low, high))
+        if self.r0_range is not None and self.r0_schedule:
+            raise ValueError("r0_range and r0_schedule exclude each other: r0 is either drawn "
+                             "for each episode or scheduled")
 
     def r0_at(self, t):
         """r0 at time(s) ``t`` (s): ``r0`` until the first scheduled change."""
@@ -409,6 +430,14 @@ class ObsConfig(_Section):
                                      "every copter a copter keeps a message of")
     obs_pos_scale: float = _p(25.0, lo=1e-3, hi=LENGTH_MAX,
                               doc="positions and distances are divided by this (m)")
+    obs_contract: bool = _p(False, kind="bool",
+                            doc="every built-in field in every config, so one policy flies any: "
+                                "a field the config lacks is 0 with its mask 0 (the target in a "
+                                "self-propelled task too), and r0 and v_flock are observed")
+    obs_frame: str = _p("world", kind="str", choices=("world", "episode"),
+                        doc="'episode': observations and actions are in a frame rotated by an "
+                            "angle drawn for each episode (about the vertical axis), so no "
+                            "world direction can be learned; the physics is unchanged")
     obs_age_scale: float = _p(1.0, lo=1e-3, hi=TIME_MAX,
                               doc="message ages are divided by this (s)")
 

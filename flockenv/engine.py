@@ -18,7 +18,8 @@ from flockenv.jit import jit
 from flockenv.observation import Observer
 from flockenv.rewards import Rewarder
 from flockenv.scenarios import task_for
-from flockenv.task.spec import FlockView
+from flockenv.task.frame import draw_frames, to_world
+from flockenv.task.spec import Episode, FlockView
 from flockenv.task.target import Target
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 from flockenv.sim.kernels import clip_norm, within_unit
@@ -258,7 +259,11 @@ class BatchedFlock:
         self.obs_dim = self.observer.size
         self.metric_names = STEP_METRICS + tuple(self.task.metrics)
         self.state = None
-        self.task_state = self.task.init_state(self.B, config)
+        t = config.task
+        frames = np.tile(np.eye(self.D), (self.B, 1, 1)) if config.obs.obs_frame == "episode" else None
+        self.episode = Episode(task=self.task.init_state(self.B, config),
+                               r0=np.full(self.B, t.r0), v_flock=np.full(self.B, t.v_flock),
+                               frames=frames)
         self.steps = np.zeros(self.B, dtype=np.int64)
         # (B, N) agents not yet reported lost: a copter lost at t = 0 is reported at the
         # first step (an agent terminates in a step, never at a reset)
@@ -287,11 +292,23 @@ class BatchedFlock:
         self.stats.reset(idx)
         self._reset_task(np.atleast_1d(np.asarray(idx, dtype=np.int64)), gens)
 
+    @property
+    def task_state(self) -> dict:
+        """The scenario's task's own state (:meth:`flockenv.task.spec.Task.init_state`)."""
+        return self.episode.task
+
     def _reset_task(self, flocks: np.ndarray, gens: list) -> None:
-        """The task's own start of the reset flocks, drawn after the simulator's from each
-        flock's generator (so the simulator's draws do not depend on the task)."""
+        """The task's own start, the commands and the frame of the reset flocks, drawn in
+        this order after the simulator's from each flock's generator (so the simulator's
+        draws do not depend on them, nor the task's on the commands)."""
         if self.task.active:
             self.task.reset(self.task_state, flocks, gens, self.view())
+        t, ep = self.cfg.task, self.episode
+        for name, rng in (("r0", t.r0_range), ("v_flock", t.v_flock_range)):
+            if rng is not None:
+                getattr(ep, name)[flocks] = [g.uniform(*rng) for g in gens]
+        if ep.frames is not None:
+            ep.frames[flocks] = draw_frames(gens, self.D)
 
     def time(self) -> np.ndarray:
         """(B,) simulated seconds since each flock's reset."""
@@ -305,13 +322,16 @@ class BatchedFlock:
                          task=self.task_state)
 
     def observe(self) -> np.ndarray:
-        return self.observer(self.state, self.task_state)
+        return self.observer(self.state, self.episode)
 
     def command(self, actions: np.ndarray) -> np.ndarray:
         """(B, N, D) desired velocities (m/s) of actions (B, N, D): each action longer than
         1 scaled to norm 1, times ``v_max``, and that clipped to ``v_max`` again (so rounding
-        can never leave a command an ulp beyond it)."""
+        can never leave a command an ulp beyond it); in the episode's frame, if the config
+        has one (:mod:`flockenv.task.frame`)."""
         par, v_max = self.par, self.cfg.physics.v_max
+        if self.episode.frames is not None:  # actions are given in the episode's frame
+            actions = to_world(np.asarray(actions, dtype=np.float64), self.episode.frames)
         return clip_norm(within_unit(actions, par) * v_max, v_max, par)
 
     def step(self, actions: np.ndarray) -> Transition:
@@ -325,7 +345,8 @@ class BatchedFlock:
             self.task.step(self.task_state, view)
         sd, _ = self.arena.signed_distance(st.pos[:, :N], self.par)
         # a copter lost before this step earns nothing
-        terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N], view)
+        terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N],
+                                               self.episode.v_flock, view)
         table = step_metrics(self.sim, st, data, outside)
         if self.task.metrics:
             extra = self.task.measure(view)

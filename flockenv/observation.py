@@ -20,7 +20,8 @@ from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
 from flockenv.sim import kernels
 from flockenv.task.fields import FIELDS
-from flockenv.task.spec import ObsField, SensorView, Task, size_of
+from flockenv.task.frame import to_frame
+from flockenv.task.spec import Episode, ObsField, SensorView, Task, size_of
 
 __all__ = ["obs_layout", "obs_fields", "Observer"]
 
@@ -56,17 +57,22 @@ class Observer:
         self.layout = obs_layout(cfg, task)
         self.size = next(reversed(self.layout.values())).stop
         self.custom = [f for f in self.fields if f.fill is not None]
+        self.vectors = [self.layout[f.name] for f in self.fields if f.vector]
         self.N, self.K = cfg.n_agents, cfg.n_neighbors
+        self.contract = cfg.obs.obs_contract
+        self.has_target = cfg.target.target_kind != "none"
+        self.has_wall = cfg.arena.arena_shape != "none"
+        self.has_obstacles = bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons)
         start = {k: v.start for k, v in self.layout.items()}
         # where _own_fields writes each of its fields (-1: not written there)
-        self._offsets = (start["own_velocity"],
-                         -1 if "target_mask" in start else start["target"],
-                         -1 if "target_mask" in start else start["target_velocity"],
+        leader = cfg.target.target_kind == "leader"  # (its target comes from messages)
+        self._offsets = (start["own_velocity"], -1 if leader else start["target"],
+                         -1 if leader else start["target_velocity"],
                          start.get("wall", -1), start.get("wall_distance", -1))
 
-    def __call__(self, st, task_state: dict, out: np.ndarray | None = None) -> np.ndarray:
-        """The observations of state ``st`` (into ``out``, if given: each of its entries is
-        written)."""
+    def __call__(self, st, episode: Episode, out: np.ndarray | None = None) -> np.ndarray:
+        """The observations of state ``st`` in ``episode`` (into ``out``, if given: each of
+        its entries is written)."""
         c, layout, N, K = self.cfg, self.layout, self.N, self.K
         B = st.pos.shape[0]
         ps, vs, ags = c.obs.obs_pos_scale, c.physics.v_max, c.obs.obs_age_scale
@@ -89,12 +95,30 @@ class Observer:
         has_wall = "wall" in layout
         sd, vec = self.arena.wall(own_p, self.par) if has_wall else (own_p[..., 0], own_p)
         _own_fields[self.par](out, own_p, own_v, tp, tv, sd, vec, self._offsets, (ps, vs))
+        if self.contract:  # what this config lacks is 0, with its mask 0
+            if not self.has_target:
+                out[..., layout["target"]] = 0.0
+                out[..., layout["target_velocity"]] = 0.0
+            if not leader:
+                out[..., layout["target_mask"]] = float(self.has_target)
+            if not self.has_wall:
+                out[..., layout["wall"]] = 0.0
+                out[..., layout["wall_distance"]] = 0.0
+            out[..., layout["wall_mask"]] = float(self.has_wall)
+            out[..., layout["obstacle_mask"]] = float(self.has_obstacles)
         if "obstacle" in layout:
-            sd, vec = self.arena.obstacles(own_p)
-            out[..., layout["obstacle"]] = vec / ps
-            out[..., layout["obstacle_distance"]] = sd[..., None] / ps
+            if self.has_obstacles:
+                sd, vec = self.arena.obstacles(own_p)
+                out[..., layout["obstacle"]] = vec / ps
+                out[..., layout["obstacle_distance"]] = sd[..., None] / ps
+            else:
+                out[..., layout["obstacle"]] = 0.0
+                out[..., layout["obstacle_distance"]] = 0.0
         if "r0" in layout:
-            out[..., layout["r0"]] = c.task.r0_at(t)[:, None, None] / ps
+            r0 = c.task.r0_at(t) if c.task.r0_schedule else episode.r0
+            out[..., layout["r0"]] = r0[:, None, None] / ps
+        if "v_flock" in layout:
+            out[..., layout["v_flock"]] = episode.v_flock[:, None, None] / vs
         if K > 0:
             self.loops["neighbor_slots"](
                 out, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel, st.msg_time, own_p,
@@ -103,9 +127,12 @@ class Observer:
                 layout["neighbor_mask"].start, self.split)
         if self.custom:
             view = SensorView(cfg=c, time=t, fix_pos=own_p, fix_vel=own_v,
-                              alive=st.alive[:, :N], task=task_state)
+                              alive=st.alive[:, :N], task=episode.task)
             for f in self.custom:
                 f.fill(view, out[..., layout[f.name]])
+        if episode.frames is not None:
+            for sl in self.vectors:
+                out[..., sl] = to_frame(out[..., sl], episode.frames)
         if not st.alive.all():  # a lost copter (faults) observes nothing: its rows are zero
             out *= st.alive[:, :N, None]
         return out

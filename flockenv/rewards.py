@@ -53,18 +53,18 @@ class Rewarder:
         self.custom = [(t, _weight(cfg, t)) for t in task.terms]
         w = cfg.reward
         self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target)
-        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max, cfg.task.v_flock,
-                        cfg.target_radius)
+        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max, cfg.target_radius)
         self._has_target = cfg.target.target_kind != "none"
 
     def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
-                 view: FlockView | None = None):
+                 v_flock: np.ndarray, view: FlockView | None = None):
         """(terms, reward, outside): each term as a (B, N) array (already weighted; 0 for
         an agent lost before the step, ``flying`` False), their sum, and each agent's
         distance outside the flight area (0 inside, and for a lost copter:
         :func:`flockenv.metrics.arena_exits`), from the simulator's
-        :class:`~flockenv.sim.core.StepData` of the step and the agents' signed distances
-        to the edge of the flight area (positive inside).  ``view`` (the true state, for
+        :class:`~flockenv.sim.core.StepData` of the step, the agents' signed distances
+        to the edge of the flight area (positive inside) and each flock's commanded speed
+        ``v_flock`` (B,).  ``view`` (the true state, for
         the task's own terms) is needed only when the task has terms."""
         B, N = signed_distance.shape
         out = np.empty((len(self.names), B, N))
@@ -72,7 +72,7 @@ class Rewarder:
         tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
         _terms[self.par]((st.pos, st.vel, st.alive, flying),
                          (data.touched, data.phi_agent, signed_distance), self._has_target, tp,
-                         self._weights, self._consts, (out, reward, outside))
+                         v_flock, self._weights, self._consts, (out, reward, outside))
         for k, (term, w) in enumerate(self.custom, start=len(TERMS)):
             out[k] = np.where(flying, w * term.value(view), 0.0)
             reward += out[k]
@@ -80,14 +80,14 @@ class Rewarder:
 
 
 @across_cores
-def _terms(agents, pairs, has_target, target, weights, consts, outputs):
+def _terms(agents, pairs, has_target, target, v_flock, weights, consts, outputs):
     """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
     (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
     flight area into ``outside`` (B, N)."""
     pos, vel, alive, flying = agents
     touched, phi_agent, sd = pairs
     w_phi, w_collision, w_wall, w_speed, w_target = weights
-    pos_scale, v_max, v_flock, target_radius = consts
+    pos_scale, v_max, target_radius = consts
     out, reward, outside = outputs
     B, N = reward.shape
     D = pos.shape[2]
@@ -104,7 +104,7 @@ def _terms(agents, pairs, has_target, target, weights, consts, outputs):
             phi = w_phi * phi_agent[b, i] * keep
             collision = -w_collision * touched[b, i] * keep
             wall = -w_wall * outside[b, i] / pos_scale * keep
-            speed = -w_speed * abs(math.sqrt(s2) - v_flock) / v_max * keep
+            speed = -w_speed * abs(math.sqrt(s2) - v_flock[b]) / v_max * keep
             tracking = (-w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
                         if has_target else 0.0) * keep
             out[_PHI, b, i] = phi

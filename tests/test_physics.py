@@ -288,7 +288,7 @@ def test_observation_writes_every_entry(name, kw):
     for _ in range(4):
         core.step(np.zeros((2, core.N, 2)))
     shape = (2, core.N, core.obs_dim)
-    filled = [core.observer(core.state, core.task_state, out=np.full(shape, v, np.float32))
+    filled = [core.observer(core.state, core.episode, out=np.full(shape, v, np.float32))
               for v in (np.nan, 0.0, 7.0)]
     assert np.isfinite(filled[0]).all()
     for o in filled[1:] + [core.observe()]:

@@ -239,3 +239,125 @@ def test_the_readme_tables_are_the_registries():
     stale = readme.replace("| `own_velocity` | D |", "| `own_velocity` | 3 |")
     assert docs.update(stale) != stale
     assert docs.observation_table() in flockenv.FlockEnv.__doc__.replace("\n    ", "\n")
+
+
+# --- one observation contract; the episode's frame; the operator's commands ----------
+
+CONTRACT = dict(obs_contract=True, n_agents=9)
+
+
+def test_under_the_contract_every_scenario_has_the_same_layout():
+    from flockenv.scenarios import scenario_task
+
+    layouts = {name: obs_layout(flockenv.make_config(name, **CONTRACT))
+               for name in list_scenarios() if not scenario_task(name).fields}
+    first = next(iter(layouts.values()))
+    assert all(lay == first for lay in layouts.values())
+    assert {"target_mask", "wall_mask", "obstacle_mask", "r0", "v_flock"} <= set(first)
+
+
+@pytest.mark.parametrize("name, target, wall", [("flocking", 0, 1), ("tracking", 1, 0),
+                                               ("fig5", 1, 0), ("fig7", 0, 1)])
+def test_absent_fields_are_zero_with_their_mask_zero(name, target, wall):
+    env = flockenv.parallel_env(name, **CONTRACT)
+    obs, _ = env.reset(seed=1)
+    for _ in range(10):
+        obs, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    lay = env.obs_layout
+    o = np.stack(list(obs.values()))
+    assert (o[:, lay["wall_mask"]] == wall).all() and (o[:, lay["obstacle_mask"]] == 0).all()
+    assert (o[:, lay["obstacle"]] == 0).all() and (o[:, lay["obstacle_distance"]] == 0).all()
+    if not wall:
+        assert (o[:, lay["wall"]] == 0).all() and (o[:, lay["wall_distance"]] == 0).all()
+    if not target:  # no arena-centre anchor in a self-propelled task
+        assert (o[:, lay["target"]] == 0).all() and (o[:, lay["target_mask"]] == 0).all()
+    else:
+        assert (o[:, lay["target_mask"]] == 1).all()
+    cfg = env.config
+    np.testing.assert_allclose(o[:, lay["r0"]], cfg.task.r0_at(env.core.time())[0] / 25.0, rtol=1e-6)
+    np.testing.assert_allclose(o[:, lay["v_flock"]], cfg.task.v_flock / cfg.physics.v_max, rtol=1e-6)
+
+
+def test_the_law_flies_the_same_under_the_contract():
+    from flockenv.baselines import VasarhelyiPolicy
+    from flockenv.rollout import rollout
+
+    for name in ("flocking", "fig5"):
+        plain = flockenv.make_config(name, max_seconds=30.0)
+        a = rollout(plain, VasarhelyiPolicy(plain), [0, 1], record=True)
+        b = rollout(plain.replace(obs_contract=True), VasarhelyiPolicy(plain.replace(obs_contract=True)),
+                    [0, 1], record=True)
+        # (r0 and v_flock are then read from the float32 observation: rounding only)
+        np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
+
+
+def test_the_episode_frame_turns_what_is_observed_and_acted_but_not_the_world():
+    cfg = flockenv.make_config("flocking", obs_frame="episode")
+    world = BatchedFlock(cfg.replace(obs_frame="world"), batch_size=3)
+    turned = BatchedFlock(cfg, batch_size=3)
+    ow, ot = world.reset([4, 5, 6]), turned.reset([4, 5, 6])
+    np.testing.assert_array_equal(world.state.pos, turned.state.pos)  # the same start
+    R = turned.episode.frames
+    assert len({round(float(np.arctan2(r[1, 0], r[0, 0])), 6) for r in R}) == 3
+    lay = turned.layout
+    for name in ("own_velocity", "wall", "neighbor_rel_pos"):
+        w = ow[..., lay[name]].reshape(3, 10, -1, 2)
+        np.testing.assert_allclose(ot[..., lay[name]].reshape(3, 10, -1, 2),
+                                   np.einsum("bnkd,bde->bnke", w, R), atol=1e-6)
+    np.testing.assert_array_equal(ot[..., lay["neighbor_age"]], ow[..., lay["neighbor_age"]])
+    # an action given in the frame is the world action turned
+    act_world = np.random.default_rng(0).uniform(-0.7, 0.7, (3, 10, 2))
+    world.step(act_world)
+    turned.step(np.einsum("bnd,bde->bne", act_world, R))
+    np.testing.assert_allclose(world.state.pos, turned.state.pos, atol=1e-9)
+    again = BatchedFlock(cfg, batch_size=1)
+    again.reset([5])
+    np.testing.assert_array_equal(again.episode.frames[0], R[1])  # drawn from the seed
+
+
+def test_a_world_frame_route_is_of_no_use_in_the_episode_frame():
+    from flockenv.rollout import rollout
+
+    class East:
+        def act_batch(self, obs):
+            return np.tile([1.0, 0.0], (len(obs), 1))
+
+    def resultant(cfg):
+        r = rollout(cfg, East(), range(12), record=True)
+        v = r.velocities[-1, :, :10].mean(1)
+        u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+        return np.linalg.norm(u.mean(0))
+
+    cfg = flockenv.make_config("flocking", arena_shape="none", max_seconds=10.0)
+    assert resultant(cfg) > 0.99
+    assert resultant(cfg.replace(obs_frame="episode")) < 0.6
+
+
+def test_commanded_r0_and_speed_are_drawn_for_each_episode_and_observed():
+    from flockenv.baselines import VasarhelyiPolicy
+    from flockenv.rollout import rollout
+
+    cfg = flockenv.make_config("flocking", r0_range=(6.0, 14.0), v_flock_range=(1.0, 3.0),
+                               max_seconds=60.0)
+    core = BatchedFlock(cfg, batch_size=4)
+    obs = core.reset(range(4))
+    r0, v = core.episode.r0.copy(), core.episode.v_flock.copy()
+    assert len(set(r0)) == 4 and (6 <= r0).all() and (r0 <= 14).all() and (1 <= v).all() and (v <= 3).all()
+    np.testing.assert_allclose(obs[:, 0, core.layout["r0"]][:, 0], r0 / 25.0, rtol=1e-6)
+    np.testing.assert_allclose(obs[:, 0, core.layout["v_flock"]][:, 0], v / 6.0, rtol=1e-6)
+    tr = core.step(np.zeros((4, 10, 2)))
+    speed = np.linalg.norm(core.state.vel[:, :10], axis=-1)
+    np.testing.assert_allclose(tr.terms["speed"], -0.5 * np.abs(speed - v[:, None]) / 6.0, rtol=1e-12)
+    res = rollout(cfg, VasarhelyiPolicy(cfg), range(4))
+    speeds = np.array([s["mean_speed"] for s in res.summaries])
+    one = BatchedFlock(cfg, batch_size=1)
+    v_drawn = []
+    for s in range(4):
+        from flockenv.engine import episode_seed
+        one.reset([episode_seed(np.random.SeedSequence(s), 0)])
+        v_drawn.append(one.episode.v_flock[0])
+    np.testing.assert_allclose(speeds, v_drawn, atol=0.35)  # the law flies the commanded speed
+    with pytest.raises(ValueError, match="r0_range"):
+        flockenv.make_config("flocking", r0_range=(5.0, 1.0))
+    with pytest.raises(ValueError, match="exclude"):
+        flockenv.make_config("fig6-ring", r0_range=(5.0, 9.0))

@@ -1,9 +1,11 @@
 """The built-in observation fields, in layout order (:class:`~flockenv.task.spec.ObsField`).
 
 Their groups are filled by fused loops in :mod:`flockenv.observation`: ``own`` (the agent's
-velocity, its target and the arena wall, from its own GPS fix), ``obstacles``, ``r0`` and
-``neighbors`` (the delayed messages in neighbour slots, nearest first).  A scenario's own
-fields come after these.
+velocity, its target and the arena wall, from its own GPS fix), ``obstacles``, ``commands``
+(what the operator set: r0, v_flock) and ``neighbors`` (the delayed messages in neighbour
+slots, nearest first).  A scenario's own fields come after these.  With
+``obs_contract=True`` every one of them is present whatever the config (absent things are
+0 with their mask 0), so one policy can fly every config.
 """
 
 from __future__ import annotations
@@ -13,44 +15,61 @@ from flockenv.task.spec import ObsField
 __all__ = ["FIELDS", "NEIGHBOR_FIELDS"]
 
 
-def _leader(cfg) -> bool:
-    return cfg.target.target_kind == "leader"
+def _contract(cfg) -> bool:
+    return cfg.obs.obs_contract
+
+
+def _target_mask(cfg) -> bool:
+    return cfg.target.target_kind == "leader" or _contract(cfg)
 
 
 def _arena(cfg) -> bool:
-    return cfg.arena.arena_shape != "none"
+    return cfg.arena.arena_shape != "none" or _contract(cfg)
 
 
 def _obstacles(cfg) -> bool:
-    return bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons)
+    return bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons) or _contract(cfg)
 
 
 def _r0(cfg) -> bool:
-    return bool(cfg.task.r0_schedule)
+    return bool(cfg.task.r0_schedule) or cfg.task.r0_range is not None or _contract(cfg)
+
+
+def _v_flock(cfg) -> bool:
+    return cfg.task.v_flock_range is not None or _contract(cfg)
 
 
 FIELDS = (
-    ObsField("own_velocity", "D", "own measured velocity / `v_max`", group="own"),
-    ObsField("target", "D", "target (arena centre if none) minus own measured position / "
-             "`obs_pos_scale`", group="own"),
+    ObsField("own_velocity", "D", "own measured velocity / `v_max`", group="own", vector=True),
+    ObsField("target", "D", "target (arena centre if none; 0 under `obs_contract` without a "
+             "target) minus own measured position / `obs_pos_scale`", group="own", vector=True),
     ObsField("target_velocity", "D", "target velocity / `v_max` (0 for a static target)",
-             group="own"),
-    ObsField("target_mask", "1", "1 once a leader message has arrived", enabled=_leader,
-             group="own", when="leader targets"),
+             group="own", vector=True),
+    ObsField("target_mask", "1", "1 while there is a target to track (for a leader: once a "
+             "leader message has arrived)", enabled=_target_mask, group="own",
+             when="leader targets, `obs_contract`"),
     ObsField("wall", "D", "vector to the nearest wall / `obs_pos_scale`", enabled=_arena,
-             group="own", when="walled arenas"),
+             group="own", when="walled arenas, `obs_contract`", vector=True),
     ObsField("wall_distance", "1", "signed distance to it (positive inside) / `obs_pos_scale`",
-             enabled=_arena, group="own", when="walled arenas"),
+             enabled=_arena, group="own", when="walled arenas, `obs_contract`"),
+    ObsField("wall_mask", "1", "1 when the arena has walls", enabled=_contract, group="own",
+             when="`obs_contract`"),
     ObsField("obstacle", "D", "vector to the nearest obstacle surface / `obs_pos_scale`",
-             enabled=_obstacles, group="obstacles", when="obstacles"),
+             enabled=_obstacles, group="obstacles", when="obstacles, `obs_contract`",
+             vector=True),
     ObsField("obstacle_distance", "1", "signed distance to it (positive outside it) / "
-             "`obs_pos_scale`", enabled=_obstacles, group="obstacles", when="obstacles"),
+             "`obs_pos_scale`", enabled=_obstacles, group="obstacles",
+             when="obstacles, `obs_contract`"),
+    ObsField("obstacle_mask", "1", "1 when there are obstacles", enabled=_contract,
+             group="obstacles", when="`obs_contract`"),
     ObsField("r0", "1", "the current preferred distance / `obs_pos_scale`", enabled=_r0,
-             group="r0", when="an `r0_schedule`"),
+             group="commands", when="`r0_schedule`, `r0_range`, `obs_contract`"),
+    ObsField("v_flock", "1", "the commanded flocking speed / `v_max`", enabled=_v_flock,
+             group="commands", when="`v_flock_range`, `obs_contract`"),
     ObsField("neighbor_rel_pos", "K*D", "per slot, nearest first: message position minus own "
-             "measured position / `obs_pos_scale`", group="neighbors"),
+             "measured position / `obs_pos_scale`", group="neighbors", vector=True),
     ObsField("neighbor_rel_vel", "K*D", "per slot: message velocity minus own measured "
-             "velocity / `v_max`", group="neighbors"),
+             "velocity / `v_max`", group="neighbors", vector=True),
     ObsField("neighbor_age", "K", "per slot: age of the message (now − its fix time) / "
              "`obs_age_scale`", group="neighbors"),
     ObsField("neighbor_mask", "K", "per slot: 1 if it holds a neighbour (else the slot is all 0)",

@@ -20,7 +20,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ["ObsField", "RewardTerm", "Task", "SensorView", "FlockView", "size_of"]
+__all__ = ["ObsField", "RewardTerm", "Task", "SensorView", "FlockView", "Episode", "size_of"]
 
 
 def _always(cfg) -> bool:
@@ -44,7 +44,9 @@ class ObsField:
     ``enabled(cfg)`` says whether the config has it; ``doc`` is its content and scale, one
     line, for the tables; ``fill(view, out)`` writes the field into ``out`` (B, N, size)
     float32 (a view of the observation).  Built-in fields written together by one
-    compiled loop share a ``group`` and leave ``fill`` unset.
+    compiled loop share a ``group`` and leave ``fill`` unset.  ``vector`` fields hold
+    D-vectors (a size that is a multiple of D), which are expressed in the episode's
+    frame when the config asks for one (``obs_frame="episode"``).
     """
 
     name: str
@@ -54,6 +56,7 @@ class ObsField:
     fill: Callable[["SensorView", np.ndarray], None] | None = None
     group: str = ""
     when: str = ""   # when the field is present, in words (docs); "" = always
+    vector: bool = False  # made of D-vectors, which turn with the observation frame
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,18 @@ class RewardTerm:
     weight: str
     doc: str
     value: Callable[["FlockView"], np.ndarray] | None = None
+
+
+@dataclass
+class Episode:
+    """What is drawn for each flock's episode besides the simulator's start: the task's own
+    state, the operator's commands (r0 and v_flock, fixed or drawn from their ranges) and
+    the episode's frame (``None`` in the world frame)."""
+
+    task: dict
+    r0: np.ndarray                 # (B,) m
+    v_flock: np.ndarray            # (B,) m/s
+    frames: np.ndarray | None      # (B, D, D) rotations (flockenv.task.frame), or None
 
 
 class SensorView(NamedTuple):
