@@ -18,7 +18,10 @@ __all__ = ["trajectories_with_phi", "neighbor_distance_bands", "trajectory_perio
 
 def _save(fig, path):
     if path is not None:
-        fig.savefig(path, dpi=110, bbox_inches="tight")
+        from flockenv.provenance import atomic_write
+
+        with atomic_write(path, "wb") as f:   # never half a picture, even when interrupted
+            fig.savefig(f, format="png", dpi=110, bbox_inches="tight")
         plt.close(fig)
     return fig
 

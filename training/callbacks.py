@@ -1,4 +1,5 @@
-"""Training callbacks: a progress bar with time left, and flock metrics in the logs."""
+"""Training callbacks: a progress bar with time left, flock metrics in the logs, and
+snapshots of the run (``checkpoints/policy_<STEPS>_steps.npz``)."""
 
 from __future__ import annotations
 
@@ -7,16 +8,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 
 class ProgressBarCallback(BaseCallback):
-    """tqdm bar over agent-steps, with rate and estimated time left."""
+    """Bar over agent-steps, with rate and time left once the first steps are timed."""
 
     def __init__(self, total: int, disable: bool = False):
         super().__init__()
         self.total, self.disable, self.bar = total, disable, None
 
     def _on_training_start(self) -> None:
-        from tqdm import tqdm
+        from flockenv.progress import Bar
 
-        self.bar = tqdm(total=self.total, unit=" steps", unit_scale=True, desc="train",
+        self.bar = Bar(total=self.total, unit=" steps", unit_scale=True, desc="train",
                         disable=self.disable, mininterval=1.0)
 
     def _on_step(self) -> bool:
@@ -52,3 +53,24 @@ class FlockMetricsCallback(BaseCallback):
             for k, v in self.buffer.items():
                 self.logger.record(f"flock/{k}", float(np.mean(v)))
             self.buffer = {k: [] for k in self.KEYS}
+
+
+class SnapshotCallback(BaseCallback):
+    """Calls ``save(num_timesteps)`` at the start of each rollout once another ``every``
+    agent-steps have passed since the last call: the weights then include every update
+    so far, so a snapshot never claims steps its weights have not learned from."""
+
+    def __init__(self, every: int, save):
+        super().__init__()
+        self.every, self.save, self.last = every, save, None
+
+    def _on_training_start(self) -> None:
+        self.last = self.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps // self.every > self.last // self.every:
+            self.save(self.num_timesteps)
+            self.last = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True

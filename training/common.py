@@ -1,13 +1,19 @@
 """What every training backend shares: the arguments of a run, its command line, and
-the run folder's bookkeeping (one algorithm a folder, the training curve)."""
+the run folder's bookkeeping: one run a folder (refused when one is there, unless
+``--resume`` continues it or ``--force`` starts afresh), one algorithm a folder, the
+resumed run's recorded arguments, and the training curve."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["ALGOS", "TrainArgs", "command_line", "check_run_folder", "plot_curve"]
+from flockenv.training.runfolder import RUN_JSON, clear_run_folder, holds_a_run
+
+__all__ = ["ALGOS", "TrainArgs", "command_line", "prepare_run_folder", "resumed_args",
+           "plot_curve"]
 
 #: ``ppo``: stable-baselines3 (the ``train`` extra); ``rllib-ppo``: RLlib (the ``rllib`` extra).
 ALGOS = ("ppo", "rllib-ppo")
@@ -23,7 +29,9 @@ class TrainArgs:
     seed: int = 0
     out: str = "runs/ppo-flocking"
     overrides: dict = field(default_factory=dict)  # flat flock config overrides (--set)
-    resume: bool = False
+    resume: bool = False           # continue the run in out from its latest snapshot
+    force: bool = False            # out holds a run: remove its files and start afresh
+    trust: bool = False            # rllib-ppo --resume: its checkpoint is pickles (see policy.py)
     # 16 flocks x 10 copters = 160 parallel slots: enough diverse experience per update,
     # and the batched core steps them all at once.
     num_envs: int = 16
@@ -70,18 +78,81 @@ class TrainArgs:
                              f"'HOST:6379' (got {self.address!r})")
 
 
-def check_run_folder(args: TrainArgs) -> None:
-    """A run folder holds one algorithm's run: refuse to mix them."""
-    record = Path(args.out) / "run.json"
-    if not record.exists():
-        return
-    try:
-        algo = json.loads(record.read_text())["args"].get("algo", "ppo")
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
-        return  # not a run record this code wrote; leave it to the trainer
-    if algo != args.algo:
-        raise ValueError(f"{args.out} holds a run of algo {algo!r}; choose another out folder "
+def prepare_run_folder(args: TrainArgs) -> dict | None:
+    """Make ``args.out`` ready for a run and return its record when resuming.
+
+    A folder that holds a run is refused unless ``resume`` (continue it: its record is
+    returned) or ``force`` (its run files are removed first); a run of the other
+    algorithm is never continued; nothing to resume is an error, not a fresh start.
+    """
+    out = Path(args.out)
+    if args.resume and args.force:
+        raise ValueError("--resume continues the run in --out and --force starts it afresh: "
+                         "give one of them")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a run folder")
+    found = holds_a_run(out) if out.is_dir() else []
+    record = _read_record(out) if (out / RUN_JSON).exists() else None
+    algo = (record or {}).get("args", {}).get("algo", "ppo") if record else None
+    if algo is not None and algo != args.algo and not args.force:
+        raise ValueError(f"{out} holds a run of algo {algo!r}; choose another out folder "
                          f"for algo {args.algo!r}")
+    if args.resume:
+        if record is None:
+            raise ValueError(f"nothing to resume in {out}: it holds no {RUN_JSON} of flock "
+                             f"train (leave out --resume to start a run there)")
+        return record
+    if found:
+        if not args.force:
+            shown = ", ".join(found[:4]) + (", ..." if len(found) > 4 else "")
+            raise ValueError(f"{out} already holds a run ({shown}): --resume continues it, "
+                             f"--force removes its files and starts afresh")
+        clear_run_folder(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot create the run folder {out}: {e.strerror}") from None
+    return None
+
+
+def _read_record(out: Path) -> dict:
+    path = out / RUN_JSON
+    try:
+        record = json.loads(path.read_text())
+        if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
+            raise ValueError("it has no 'args' object")
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path} is not a run record of flock train: {e}") from None
+    return record
+
+
+#: Arguments a resumed run takes from the call, not from the record.
+_PER_CALL = ("timesteps", "out", "resume", "force", "trust", "progress", "threads", "address")
+
+
+def resumed_args(args: TrainArgs, record: dict) -> TrainArgs:
+    """The recorded run's arguments, with this call's ``timesteps`` (and the other
+    per-call settings).  A setting given here that differs from both its default and
+    the record is an error: ``--resume`` continues the run that was recorded."""
+    recorded = record["args"]
+    defaults = TrainArgs(algo=args.algo)
+    merged, clashes = {}, []
+    for f in dataclasses.fields(TrainArgs):
+        mine = getattr(args, f.name)
+        if f.name in _PER_CALL or f.name not in recorded:
+            merged[f.name] = mine
+            continue
+        theirs = recorded[f.name]
+        if _plain(mine) == _plain(theirs):
+            merged[f.name] = mine
+        elif _plain(mine) == _plain(getattr(defaults, f.name)):
+            merged[f.name] = _tuples(theirs)
+        else:
+            clashes.append(f"{f.name} {theirs!r} (got {mine!r})")
+    if clashes:
+        raise ValueError(f"--resume continues the run recorded in {Path(args.out) / RUN_JSON}, "
+                         f"which has {'; '.join(clashes)}: leave these out or start another run")
+    return TrainArgs(**merged)
 
 
 def command_line(args: TrainArgs) -> str:
@@ -94,11 +165,21 @@ def command_line(args: TrainArgs) -> str:
             f"--seed {args.seed} --out {args.out}{extra} {sets}").strip()
 
 
-def plot_curve(run_dir) -> Path | None:
-    """``curve.png`` from ``progress.csv``: episode return and flock Φ / collisions."""
-    import csv
+def _plain(v):
+    return json.loads(json.dumps(v))
 
-    from flockenv import plots
+
+def _tuples(v):
+    """JSON's lists back into the tuples of the arguments and config values."""
+    if isinstance(v, dict):
+        return {k: _tuples(x) for k, x in v.items()}
+    return tuple(_tuples(x) for x in v) if isinstance(v, list) else v
+
+
+def plot_curve(run_dir) -> Path | None:
+    """``curve.png`` from ``progress.csv``: episode return and flock Φ / collisions; None
+    (and nothing written) when no episode has finished yet."""
+    import csv
 
     path = Path(run_dir) / "progress.csv"
     if not path.exists():
@@ -108,11 +189,14 @@ def plot_curve(run_dir) -> Path | None:
     if not rows:
         return None
 
+    from flockenv import plots
+
     def col(name):
         return [float(r[name]) if r.get(name) not in (None, "") else float("nan") for r in rows]
 
-    return plots.training_curve(col("time/total_timesteps"), {
+    plots.training_curve(col("time/total_timesteps"), {
         "episode return per agent": col("rollout/ep_rew_mean"),
         "Φ (episode mean)": col("flock/phi_mean"),
         "collision events per episode": col("flock/collision_events"),
     }, path_out=Path(run_dir) / "curve.png")
+    return Path(run_dir) / "curve.png"

@@ -2,9 +2,15 @@
 
 ``load_policy(spec, config)`` accepts ``vasarhelyi``, ``random``, ``zero``,
 ``pretrained`` (the PPO policy shipped with the package) or the path of a run
-folder written by ``flock train`` (or of its ``model.zip``): its ``run.json``
-says which algorithm made it, stable-baselines3 (:class:`LearnedPolicy`) or
-RLlib (``--algo rllib-ppo``, :class:`RLlibPolicy`).
+folder written by ``flock train`` (or of a ``policy.npz`` in it or in its
+``checkpoints/``): its ``run.json`` says which algorithm made it,
+stable-baselines3 (:class:`LearnedPolicy`) or RLlib (``--algo rllib-ppo``,
+:class:`RLlibPolicy`).  Both rebuild the network from the architecture in
+``run.json`` and fill it from ``policy.npz`` (:mod:`flockenv.training.runfolder`):
+nothing is unpickled.  A folder with only stable-baselines3's ``model.zip`` (and
+``vecnormalize.pkl``) or an RLlib checkpoint holds pickles, which can run any code
+when loaded: it is loaded only with ``trust=True`` (``--trust-pickles``), with a
+warning; ``flock convert`` turns it into the safe format once.
 
 A trained model can fly a flock of another size: its observation has K neighbour
 slots (nearest first), and :class:`TrainedPolicy` maps the evaluated flock's
@@ -17,7 +23,6 @@ from __future__ import annotations
 
 import json
 import pickle
-import zipfile
 from abc import abstractmethod
 from pathlib import Path
 
@@ -28,28 +33,41 @@ from flockenv.baselines.base import Policy
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 from flockenv.scenarios import make_config
+from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, ObsNormalization,
+                                         read_snapshot, untrusted, warn_pickle)
 
 __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
-           "policy_label", "read_run"]
+           "policy_label", "read_run", "run_files"]
 
 PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
 _NEIGHBOR_FIELDS = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_age", "neighbor_mask")
+RLLIB_HINT = 'pip install "flockenv[rllib]"'
+
+
+def run_files(path) -> tuple[Path, Path | None]:
+    """(run folder, the file asked for or None) of a path given as a policy: a folder,
+    its ``policy.npz`` or ``model.zip``, or a ``checkpoints/policy_*_steps.npz``."""
+    p = Path(path)
+    if p.suffix in (".npz", ".zip"):
+        folder = p.parent.parent if p.parent.name == CHECKPOINTS else p.parent
+        return folder, p
+    return p, None
 
 
 def policy_label(spec: str) -> str:
     if spec in ("vasarhelyi", "random", "zero", "pretrained"):
         return spec
-    p = Path(spec)
-    folder = p.parent if p.suffix == ".zip" else p
+    folder, _ = run_files(spec)
     try:
-        algo = json.loads((folder / "run.json").read_text())["args"]["algo"]
+        algo = json.loads((folder / RUN_JSON).read_text())["args"]["algo"]
     except (OSError, json.JSONDecodeError, KeyError, TypeError):
         algo = "ppo"
     return f"{'rllib' if algo == 'rllib-ppo' else 'ppo'}:{folder.name}"
 
 
-def load_policy(spec: str, config: FlockConfig, seed: int = 0):
-    """The policy ``spec`` for flocks of ``config`` (see the module docstring)."""
+def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = False):
+    """The policy ``spec`` for flocks of ``config`` (see the module docstring);
+    ``trust`` allows unpickling a folder's foreign files (a warning says so)."""
     from flockenv.baselines import POLICIES, make_policy
 
     if spec in POLICIES:
@@ -58,17 +76,17 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0):
     if not path.exists():
         raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
                          f"nor an existing model path")
-    folder = path.parent if path.suffix == ".zip" else path
-    if (folder / "run.json").exists() and read_run(folder)["args"]["algo"] == "rllib-ppo":
-        return RLlibPolicy(folder, config)
-    return LearnedPolicy(path, config)
+    folder, _ = run_files(path)
+    if read_run(folder)["args"]["algo"] == "rllib-ppo":
+        return RLlibPolicy(path, config, trust=trust)
+    return LearnedPolicy(path, config, trust=trust)
 
 
 def read_run(folder) -> dict:
     """The ``run.json`` of a run folder, checked: it holds the scenario and config the
     model was trained on (``model_config``, a :class:`FlockConfig`, is added) and the
     training algorithm (``args.algo``: ``ppo`` when the record predates the field)."""
-    run_json = Path(folder) / "run.json"
+    run_json = Path(folder) / RUN_JSON
     if not run_json.exists():
         raise ValueError(f"{run_json} is missing: it records the config the model was trained on")
     try:
@@ -77,8 +95,8 @@ def read_run(folder) -> dict:
         run.setdefault("args", {}).setdefault("algo", "ppo")
         if run["args"]["algo"] not in ("ppo", "rllib-ppo"):
             raise ValueError(f"unknown algo {run['args']['algo']!r}")
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as e:
-        raise ValueError(f"{run_json} is not a valid run record: {e}") from None
+    except Exception as e:   # any defect of the record's data, which is checked by building it
+        raise ValueError(f"{run_json} is not a valid run record: {type(e).__name__}: {e}") from None
     return run
 
 
@@ -144,73 +162,156 @@ class TrainedPolicy(Policy):
         """(M, model obs_dim) model inputs -> (M, dim) actions (clipped by act_batch)."""
 
 
+def _snapshot_of(folder: Path, asked: Path | None):
+    """The ``policy.npz`` to load: the one asked for, else the folder's; None if none."""
+    path = asked if asked is not None and asked.suffix == ".npz" else folder / POLICY_FILE
+    return read_snapshot(path) if path.exists() or asked is not None and asked.suffix == ".npz" \
+        else None
+
+
 class LearnedPolicy(TrainedPolicy):
     """A model trained by ``flock train`` (stable-baselines3), with its observation
-    normalisation."""
+    normalisation: the ``ActorCriticPolicy`` rebuilt from ``run.json`` and filled from
+    ``policy.npz``; or, with ``trust``, stable-baselines3's own ``model.zip`` and
+    ``vecnormalize.pkl``."""
 
     name = "ppo"
 
-    def __init__(self, path, config: FlockConfig):
-        from stable_baselines3 import PPO
-
-        path = Path(path)
-        folder = path.parent if path.suffix == ".zip" else path
-        model_zip = path if path.suffix == ".zip" else path / "model.zip"
-        if not model_zip.exists():
-            raise ValueError(f"no model at {model_zip} (expected a run folder of flock train)")
+    def __init__(self, path, config: FlockConfig, trust: bool = False):
+        folder, asked = run_files(path)
         run = read_run(folder)
-        try:
-            self.model = PPO.load(model_zip, device="cpu")
-        except (zipfile.BadZipFile, ValueError, KeyError, RuntimeError, EOFError) as e:
-            raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: {e}") from None
-        self._bind(folder, run, config, self.model.observation_space.shape, model_zip)
-        self.norm = None
+        snapshot = None if asked is not None and asked.suffix == ".zip" else _snapshot_of(folder, asked)
+        if snapshot is not None:
+            self._load_safe(folder, run, snapshot)
+        else:
+            self._load_pickles(folder, asked or folder / "model.zip", trust)
+        self._bind(folder, run, config, self.policy.observation_space.shape, self.source)
+
+    def _load_safe(self, folder: Path, run: dict, snapshot) -> None:
+        from flockenv.training.sb3_files import build_policy, load_policy_group
+
+        arch = run.get("policy")
+        if not isinstance(arch, dict) or arch.get("library") != "stable-baselines3":
+            raise ValueError(f"{folder / RUN_JSON} has no stable-baselines3 policy architecture "
+                             f"('policy'), which {snapshot.path.name} needs to be rebuilt")
+        self.policy = build_policy(arch, folder / RUN_JSON)
+        load_policy_group(self.policy, snapshot.group("policy"), snapshot.path)
+        self.policy.set_training_mode(False)
+        size = self.policy.observation_space.shape[0]
+        norm = snapshot.groups.get("normalize")
+        if arch.get("normalize", True) and norm is None:
+            raise ValueError(f"{snapshot.path} has no normalize/* statistics, which the policy "
+                             f"of {folder / RUN_JSON} was trained with")
+        use = norm is not None and bool(norm.get("norm_obs", True))
+        self.norm = ObsNormalization.from_group(norm, snapshot.path, size) if use else None
+        self.source, self.timesteps = snapshot.path, snapshot.timesteps
+
+    def _load_pickles(self, folder: Path, model_zip: Path, trust: bool) -> None:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        if not model_zip.exists():
+            raise ValueError(f"no model in {folder}: no {POLICY_FILE} (nor model.zip); expected "
+                             f"a run folder of flock train")
         norm_path = folder / "vecnormalize.pkl"
+        pickles = [model_zip] + ([norm_path] if norm_path.exists() else [])
+        if not trust:
+            raise untrusted(pickles, "stable-baselines3's model format")
+        warn_pickle(pickles, "stable-baselines3's model format")
+        try:
+            model = PPO.load(model_zip, device="cpu")
+        except Exception as e:   # unpickling a foreign file can fail in any way
+            raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: "
+                             f"{type(e).__name__}: {e}") from None
+        self.policy, self.norm, self.source = model.policy, None, model_zip
+        self.timesteps = int(model.num_timesteps)
         if norm_path.exists():
-            with open(norm_path, "rb") as f:
-                self.norm = pickle.load(f)
+            try:
+                with open(norm_path, "rb") as f:
+                    venv = pickle.load(f)
+            except Exception as e:
+                raise ValueError(f"{norm_path} is not a readable VecNormalize: "
+                                 f"{type(e).__name__}: {e}") from None
+            if not isinstance(venv, VecNormalize):
+                raise ValueError(f"{norm_path} holds a {type(venv).__name__}, not a VecNormalize")
+            size = self.policy.observation_space.shape[0]
+            self.norm = ObsNormalization.from_group(
+                {"obs_mean": venv.obs_rms.mean, "obs_var": venv.obs_rms.var,
+                 "obs_count": venv.obs_rms.count, "clip_obs": venv.clip_obs,
+                 "epsilon": venv.epsilon}, norm_path, size) if venv.norm_obs else None
 
     def _act(self, x: np.ndarray) -> np.ndarray:
         if self.norm is not None:
-            x = self.norm.normalize_obs(x)
-        actions, _ = self.model.predict(x, deterministic=True)
+            x = self.norm.normalize(x)
+        actions, _ = self.policy.predict(x, deterministic=True)
         return actions
 
 
 class RLlibPolicy(TrainedPolicy):
-    """A policy trained by ``flock train --algo rllib-ppo``: the shared RLModule of its
-    checkpoint, loaded without starting Ray, behind the observation filter it was
-    trained with (the same :meth:`training.rllib.SharedObsFilter.normalize`), acting
-    with the mean of its action distribution."""
+    """A policy trained by ``flock train --algo rllib-ppo``: the shared RLModule rebuilt
+    from ``run.json`` and filled from ``policy.npz`` (or, with ``trust``, read from the
+    pickled checkpoint), loaded without starting Ray, behind the observation
+    normalisation it was trained with, acting with the mean of its action
+    distribution."""
 
     name = "rllib-ppo"
 
-    def __init__(self, path, config: FlockConfig):
-        folder = Path(path)
+    def __init__(self, path, config: FlockConfig, trust: bool = False):
+        folder, asked = run_files(path)
         run = read_run(folder)
         try:
-            from ray.rllib.core.rl_module.rl_module import RLModule
-
-            from flockenv.training.rllib import (CHECKPOINT, SharedObsFilter, filter_path, module_path,
-                                        quiet_rllib)
+            from flockenv.training.rllib import (CHECKPOINT, SharedObsFilter, build_module,
+                                                 filter_path, module_path, quiet_rllib)
         except ImportError as e:
             raise ValueError(f"{folder} is an RLlib run; loading it needs RLlib: "
-                             f"pip install -e \".[rllib]\" ({e})") from None
-        checkpoint = (folder / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
-        if not module_path(checkpoint).is_dir():
-            raise ValueError(f"no RLlib checkpoint with a module at {module_path(checkpoint)} "
-                             f"(expected a run folder of flock train --algo rllib-ppo)")
-        try:  # unpickling arbitrary checkpoint files can fail in many ways; report them all
-            with quiet_rllib():
-                self.module = RLModule.from_checkpoint(module_path(checkpoint))
-                self.filter = (SharedObsFilter.from_checkpoint(filter_path(checkpoint))
-                               if run["args"].get("normalize", True) else None)
-        except Exception as e:
-            raise ValueError(f"{checkpoint} is not a readable RLlib checkpoint: "
-                             f"{type(e).__name__}: {e}") from None
+                             f"{RLLIB_HINT} ({e})") from None
+        snapshot = _snapshot_of(folder, asked)
+        if snapshot is not None:
+            self.module = build_module(run.get("policy"), folder / RUN_JSON)
+            self._fill(snapshot)
+            norm = snapshot.groups.get("normalize")
+            if run["args"].get("normalize", True) and norm is None:
+                raise ValueError(f"{snapshot.path} has no normalize/* statistics, which the "
+                                 f"policy of {folder / RUN_JSON} was trained with")
+            size = self.module.observation_space.shape[0]
+            self.filter = ObsNormalization.from_group(norm, snapshot.path, size) if norm else None
+            source = snapshot.path
+        else:
+            checkpoint = (folder / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
+            if not module_path(checkpoint).is_dir():
+                raise ValueError(f"no model in {folder}: no {POLICY_FILE} and no RLlib checkpoint "
+                                 f"with a module at {module_path(checkpoint)} (expected a run "
+                                 f"folder of flock train --algo rllib-ppo)")
+            if not trust:
+                raise untrusted([folder / CHECKPOINT], "an RLlib checkpoint")
+            warn_pickle([folder / CHECKPOINT], "an RLlib checkpoint")
+            from ray.rllib.core.rl_module.rl_module import RLModule
+
+            try:  # unpickling arbitrary checkpoint files can fail in many ways; report them all
+                with quiet_rllib():
+                    self.module = RLModule.from_checkpoint(module_path(checkpoint))
+                    self.filter = (SharedObsFilter.from_checkpoint(filter_path(checkpoint))
+                                   if run["args"].get("normalize", True) else None)
+            except Exception as e:
+                raise ValueError(f"{checkpoint} is not a readable RLlib checkpoint: "
+                                 f"{type(e).__name__}: {e}") from None
+            source = checkpoint
         self.module.eval()
         self._dist = self.module.get_inference_action_dist_cls()
-        self._bind(folder, run, config, self.module.observation_space.shape, checkpoint)
+        self._bind(folder, run, config, self.module.observation_space.shape, source)
+
+    def _fill(self, snapshot) -> None:
+        import torch
+
+        arrays, expected = snapshot.group("module"), self.module.state_dict()
+        missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
+        bad = [k for k in expected if k in arrays and arrays[k].shape != tuple(expected[k].shape)]
+        if missing or extra or bad:
+            raise ValueError(f"{snapshot.path}: the weights do not fit the architecture in "
+                             f"run.json (missing {missing}, unexpected {extra}, other shapes "
+                             f"{bad}): the files do not belong together")
+        self.module.load_state_dict({k: torch.as_tensor(np.array(arrays[k])).to(expected[k].dtype)
+                                     for k in expected}, strict=True)
 
     def _act(self, x: np.ndarray) -> np.ndarray:
         import torch

@@ -11,6 +11,14 @@ flock's Φ and collisions) and ``curve.png``.  ``flock evaluate`` / ``flock
 compare`` load it with :class:`training.policy.RLlibPolicy`; ``--resume``
 continues from the checkpoint.
 
+RLlib writes its checkpoints with pickle (``class_and_ctor_args.pkl``, ``*state.pkl``),
+and loading one can run any code in it.  So the run folder also holds
+``policy.npz`` (:mod:`flockenv.training.runfolder`): the module's weights and the
+observation filter's statistics as plain arrays, with the module's architecture in
+``run.json`` (``policy``); evaluation rebuilds the module from those.  ``--resume``
+restores the whole algorithm from ``checkpoint/`` and so needs ``--trust-pickles``
+(``TrainArgs.trust``).
+
 Every copter is an agent of :class:`ray.rllib.env.wrappers.pettingzoo_env.
 ParallelPettingZooEnv` over :func:`flockenv.parallel_env` and all of them map to
 one RLModule (``shared``), so, as in the stable-baselines3 path, one policy learns
@@ -60,6 +68,7 @@ import dataclasses
 import json
 import logging
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -344,15 +353,80 @@ def filter_path(checkpoint) -> Path:
             / SharedObsFilter.__name__)
 
 
-def train_rllib(args) -> Path:
+def architecture(config, args) -> dict:
+    """What :func:`build_module` needs to rebuild the shared module (plain JSON)."""
+    from flockenv.observation import obs_layout
+
+    act = gymnasium.spaces.Box(-1.0, 1.0, (config.physics.dim,), np.float32)
+    return {"library": "ray.rllib", "class": "DefaultPPOTorchRLModule",
+            "observation_shape": [next(reversed(obs_layout(config).values())).stop],
+            "action_low": act.low.astype(float).tolist(), "action_high": act.high.astype(float).tolist(),
+            "fcnet_hiddens": list(args.net_arch), "fcnet_activation": "tanh",
+            "vf_share_layers": False, "free_log_std": True, "normalize": args.normalize}
+
+
+_ACTIVATIONS = ("tanh", "relu", "linear", "silu", "elu")
+
+
+def build_module(arch: dict, source="run.json"):
+    """A new shared module of architecture ``arch`` (from :func:`architecture`)."""
+    from ray.rllib.algorithms.ppo.ppo_catalog import PPOCatalog
+    from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    keys = ("observation_shape", "action_low", "action_high", "fcnet_hiddens",
+            "fcnet_activation", "vf_share_layers", "free_log_std")
+    if not isinstance(arch, dict) or any(k not in arch for k in keys):
+        raise ValueError(f"{source}: the policy architecture must have {list(keys)}")
+    shape, hidden = arch["observation_shape"], arch["fcnet_hiddens"]
+    ok = (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int) and shape[0] > 0
+          and isinstance(hidden, list) and all(isinstance(h, int) and h > 0 for h in hidden)
+          and arch["fcnet_activation"] in _ACTIVATIONS
+          and isinstance(arch["vf_share_layers"], bool) and isinstance(arch["free_log_std"], bool)
+          and isinstance(arch["action_low"], list) and isinstance(arch["action_high"], list)
+          and len(arch["action_low"]) == len(arch["action_high"]) > 0)
+    if not ok:
+        raise ValueError(f"{source}: invalid policy architecture {arch!r}")
+    model_config = dataclasses.asdict(DefaultModelConfig(
+        fcnet_hiddens=hidden, fcnet_activation=arch["fcnet_activation"],
+        vf_share_layers=arch["vf_share_layers"], free_log_std=arch["free_log_std"]))
+    obs = gymnasium.spaces.Box(-np.inf, np.inf, tuple(shape), np.float32)
+    act = gymnasium.spaces.Box(np.array(arch["action_low"], np.float32),
+                               np.array(arch["action_high"], np.float32), dtype=np.float32)
+    with quiet_rllib():
+        return DefaultPPOTorchRLModule(observation_space=obs, action_space=act, inference_only=False,
+                                       learner_only=False, model_config=model_config,
+                                       catalog_class=PPOCatalog)
+
+
+def export_policy(checkpoint: Path, path: Path, steps: int, normalize: bool) -> None:
+    """``policy.npz`` from the checkpoint this process has just written: the module's
+    weights and the filter's statistics as plain arrays."""
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from flockenv.training.runfolder import write_snapshot
+
+    with quiet_rllib():
+        module = RLModule.from_checkpoint(module_path(checkpoint))
+        groups = {"module": {k: np.asarray(v) for k, v in module.get_state().items()}}
+        if normalize:
+            f = SharedObsFilter.from_checkpoint(filter_path(checkpoint))
+            groups["normalize"] = {"obs_mean": f.mean, "obs_var": f.var, "obs_count": f.count,
+                                   "clip_obs": f.clip, "epsilon": f.EPSILON}
+    write_snapshot(path, timesteps=steps, **groups)
+
+
+def train_rllib(args, record: dict | None = None) -> Path:
     import ray
     import torch
     from ray.tune.registry import register_env
-    from tqdm import tqdm
 
-    from flockenv.provenance import versions
+    from flockenv.progress import Bar
+    from flockenv.provenance import versions, write_json
     from flockenv.scenarios import make_config
     from flockenv.training.common import command_line, plot_curve
+    from flockenv.training.runfolder import (POLICY_FILE, PROGRESS, RUN_JSON, truncate_progress,
+                                             untrusted, warn_pickle)
 
     if args.num_env_runners is None:
         args = dataclasses.replace(args, num_env_runners=DEFAULT_ENV_RUNNERS)
@@ -361,10 +435,35 @@ def train_rllib(args) -> Path:
     torch.set_num_threads(args.threads)
     config = make_config(args.scenario, **args.overrides)
     checkpoint = (out / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
-    resuming = args.resume and checkpoint.exists()
+    resuming = args.resume
+    if resuming:
+        if not checkpoint.is_dir():
+            raise ValueError(f"nothing to resume in {out}: no RLlib {CHECKPOINT}/")
+        if not args.trust:
+            raise untrusted([out / CHECKPOINT], "an RLlib checkpoint, which --resume restores")
+        warn_pickle([out / CHECKPOINT], "--resume restores the RLlib algorithm")
     with quiet_rllib():
         ppo = build_config(args, config)
         ppo.validate()                          # bad settings fail before Ray starts
+    previous = record or {}
+    segments = list(previous.get("segments", []))
+    start = steps = 0
+    t0 = time.perf_counter()
+
+    def save(status: str) -> None:
+        """The checkpoint, its safe export, and the record (in that order)."""
+        algo.save_to_path(checkpoint)
+        export_policy(checkpoint, out / POLICY_FILE, steps, args.normalize)
+        wall = time.perf_counter() - t0
+        write_json(out / RUN_JSON, {
+            "args": dataclasses.asdict(args), "config": config.to_dict(),
+            "scenario": args.scenario, "seed": args.seed, "timesteps": steps,
+            "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
+            "command": command_line(args), "status": status,
+            "policy": architecture(config, args),
+            "segments": segments + [{"from": start, "to": steps, "wall_seconds": wall,
+                                     "status": status}],
+        })
 
     started = not ray.is_initialized()
     if started:
@@ -383,38 +482,38 @@ def train_rllib(args) -> Path:
                 algo.restore_from_path(checkpoint)
 
             # 6. Learn, one iteration (num_envs x n_steps decisions of every copter) at a time,
-            # with a progress bar over agent-steps and a row of progress.csv per iteration.
+            # with a progress bar over agent-steps and a row of progress.csv per iteration
+            # (rows logged after the checkpoint, by an interrupted run, are dropped first).
             steps = start = _agent_steps(algo)
+            if resuming:
+                truncate_progress(out / PROGRESS, start)
             every = args.checkpoint_every
             t0 = time.perf_counter()
-            with _ProgressLog(out / "progress.csv", append=resuming) as log, tqdm(
-                    total=max(args.timesteps - start, 0), unit=" steps", unit_scale=True,
-                    desc="train", disable=not args.progress, mininterval=1.0) as bar:
-                while steps < args.timesteps:
-                    result = algo.train()
-                    before, steps = steps, _agent_steps(algo)
-                    bar.update(min(steps, args.timesteps) - before)
-                    log.write(_progress_row(result, steps, time.perf_counter() - t0, args))
-                    if steps // every > before // every and steps < args.timesteps:
-                        algo.save_to_path(checkpoint)
-            wall = time.perf_counter() - t0
+            try:
+                with _ProgressLog(out / PROGRESS, append=resuming) as log, Bar(
+                        total=max(args.timesteps - start, 0), unit=" steps", unit_scale=True,
+                        desc="train", disable=not args.progress, mininterval=1.0) as bar:
+                    while steps < args.timesteps:
+                        result = algo.train()
+                        before, steps = steps, _agent_steps(algo)
+                        bar.update(min(steps, args.timesteps) - before)
+                        log.write(_progress_row(result, steps, time.perf_counter() - t0, args))
+                        if steps // every > before // every and steps < args.timesteps:
+                            save("training")
+            except KeyboardInterrupt:
+                save("interrupted")
+                print(f"\ninterrupted at {steps:,} agent-steps: saved {out / CHECKPOINT} and "
+                      f"{out / POLICY_FILE}; continue with --resume --trust-pickles",
+                      file=sys.stderr)
+                raise
 
             # 7. Save the algorithm (module, optimiser, filter, counters), and what made it.
-            algo.save_to_path(checkpoint)
+            save("complete")
         finally:
             algo.stop()
     finally:
         if started:
             ray.shutdown()
-    record = out / "run.json"
-    previous = json.loads(record.read_text()) if resuming and record.exists() else {}
-    run = {
-        "args": dataclasses.asdict(args), "config": config.to_dict(),
-        "scenario": args.scenario, "seed": args.seed, "timesteps": steps,
-        "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
-        "command": command_line(args),
-    }
-    record.write_text(json.dumps(run, indent=2))
     plot_curve(out)
     return out
 

@@ -1,85 +1,164 @@
 """PPO with stable-baselines3: one policy shared by every copter of every flock.
 
-Reads top to bottom: arguments, environment, model, callbacks, learning, saving.
+Reads top to bottom: the starting point, environment, model, logs and callbacks,
+learning, saving.  The run folder is data (:mod:`flockenv.training.runfolder`):
+``policy.npz`` (weights, Adam state, normalisation), ``run.json`` (arguments, config,
+the network's architecture), ``checkpoints/``, ``progress.csv``.  ``--resume`` starts
+from the snapshot with the most agent-steps, drops the rows of ``progress.csv``
+logged after it, and appends; its flocks are seeded ``seed + steps`` so that they do
+not fly the first segment's episodes again.  An interrupt (Ctrl-C) saves
+``policy.npz`` and ``run.json`` (status ``interrupted``) before it stops the run.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
-import json
+import sys
 import time
 from pathlib import Path
 
 from flockenv.training.common import TrainArgs, command_line, plot_curve
+from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, PROGRESS, RUN_JSON,
+                                         checkpoint_path, latest_snapshot, truncate_progress,
+                                         write_snapshot)
 
 __all__ = ["train_sb3"]
 
 
-def train_sb3(args: TrainArgs) -> Path:
+def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
+    """Train as ``args`` says into ``args.out`` (made ready by
+    :func:`~flockenv.training.common.prepare_run_folder`; ``record`` is the run.json
+    of the run being resumed)."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from flockenv.provenance import versions
+    from flockenv.provenance import versions, write_json
     from flockenv.scenarios import make_config
+    from flockenv.training import sb3_files as files
+    from flockenv.training.callbacks import (FlockMetricsCallback, ProgressBarCallback,
+                                             SnapshotCallback)
     from flockenv.vector import FlockVecEnv
-    from flockenv.training.callbacks import FlockMetricsCallback, ProgressBarCallback
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(args.threads)
 
-    # 1. The environment: B flocks x N copters, all slots feed one policy.
+    # 1. Where to start: nothing, or the newest snapshot of the run being resumed.
+    snapshot = _resume_point(out) if args.resume else None
+    start = snapshot.timesteps if snapshot else 0
+
+    # 2. The environment: B flocks x N copters, all slots feed one policy.
     config = make_config(args.scenario, **args.overrides)
     env = FlockVecEnv(config, args.num_envs)
-    resuming = args.resume and (out / "model.zip").exists()
-    if resuming:
-        env = VecNormalize.load(str(out / "vecnormalize.pkl"), env)
+    if snapshot is not None and args.normalize:
+        env = files.load_normalize_group(VecNormalize, env, snapshot.group("normalize"),
+                                         snapshot.path)
     elif args.normalize:
         env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=args.gamma)
 
-    # 2. The model: new, or the last save of this run folder.
-    if resuming:
-        model = PPO.load(out / "model.zip", env=env, device="cpu")
-    else:
-        model = PPO(
-            "MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
-            n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-            gae_lambda=args.gae_lambda, clip_range=args.clip_range, ent_coef=args.ent_coef,
-            policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
-            seed=args.seed, device="cpu", verbose=0)
-    model.set_logger(configure(str(out), ["csv", "tensorboard"]))
+    # 3. The model: new, then filled with the snapshot's weights and optimiser state.
+    model = PPO(
+        "MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
+        n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
+        gae_lambda=args.gae_lambda, clip_range=args.clip_range, ent_coef=args.ent_coef,
+        policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
+        seed=args.seed + start, device="cpu", verbose=0)
+    if snapshot is not None:
+        files.load_policy_group(model.policy, snapshot.group("policy"), snapshot.path)
+        files.load_optimizer_group(model.policy.optimizer, snapshot.group("optimizer"),
+                                   snapshot.path)
+        model.num_timesteps = start
+        model._n_updates = int(snapshot.group("train")["n_updates"])
+        truncate_progress(out / PROGRESS, start)
 
-    # 3. Callbacks: a progress bar with time left, flock metrics in the log, checkpoints.
-    slots = env.num_envs
-    remaining = args.timesteps - (model.num_timesteps if resuming else 0)
+    def groups() -> dict:
+        g = {"policy": files.policy_group(model.policy),
+             "optimizer": files.optimizer_group(model.policy.optimizer),
+             "train": {"n_updates": model._n_updates}}
+        if isinstance(env, VecNormalize):
+            g["normalize"] = files.normalize_group(env)
+        return g
+
+    previous = record or {}
+    segments = list(previous.get("segments", []))
+
+    def save_record(status: str, timesteps: int, wall: float) -> None:
+        seg = [{"from": start, "to": timesteps, "wall_seconds": wall, "status": status}]
+        write_json(out / RUN_JSON, {
+            "args": dataclasses.asdict(args), "config": config.to_dict(),
+            "scenario": args.scenario, "seed": args.seed, "timesteps": timesteps,
+            "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
+            "command": command_line(args), "status": status,
+            "policy": {**files.architecture(model.policy), "normalize": args.normalize},
+            "segments": segments + seg,
+        })
+
+    def save_checkpoint(steps: int) -> None:
+        (out / CHECKPOINTS).mkdir(exist_ok=True)
+        write_snapshot(checkpoint_path(out, steps), timesteps=steps, **groups())
+
+    # A record from the start, so that a run stopped hard can be resumed from its checkpoints.
+    save_record("training", previous.get("timesteps", 0), 0.0)
+
+    # 4. Logs (progress.csv appended on resume, TensorBoard) and callbacks.
+    model.set_logger(Logger(str(out), [AppendingCSV(out / PROGRESS),
+                                       TensorBoardOutputFormat(str(out))]))
+    remaining = args.timesteps - start
     callbacks = CallbackList([
-        ProgressBarCallback(remaining, disable=not args.progress),
+        ProgressBarCallback(max(remaining, 0), disable=not args.progress),
         FlockMetricsCallback(),
-        CheckpointCallback(save_freq=max(1, args.checkpoint_every // slots),
-                           save_path=str(out / "checkpoints"), name_prefix="model",
-                           save_vecnormalize=isinstance(env, VecNormalize)),
+        SnapshotCallback(args.checkpoint_every, save_checkpoint),
     ])
 
-    # 4. Learn.
+    # 5. Learn; an interrupt keeps what was learnt.
     t0 = time.perf_counter()
-    if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not resuming)
-    wall = time.perf_counter() - t0
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False)
+    except KeyboardInterrupt:
+        write_snapshot(out / POLICY_FILE, timesteps=model.num_timesteps, **groups())
+        save_record("interrupted", int(model.num_timesteps), time.perf_counter() - t0)
+        print(f"\ninterrupted at {model.num_timesteps:,} agent-steps: saved {out / POLICY_FILE}; "
+              f"continue with --resume", file=sys.stderr)
+        raise
+    finally:
+        model.logger.close()
 
-    # 5. Save the policy, its normalisation, and what made it.
-    model.save(out / "model.zip")
-    if isinstance(env, VecNormalize):
-        env.save(str(out / "vecnormalize.pkl"))
-    previous = json.loads((out / "run.json").read_text()) if resuming else {}
-    run = {
-        "args": dataclasses.asdict(args), "config": config.to_dict(),
-        "scenario": args.scenario, "seed": args.seed, "timesteps": int(model.num_timesteps),
-        "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
-        "command": command_line(args),
-    }
-    (out / "run.json").write_text(json.dumps(run, indent=2))
+    # 6. Save the policy, its optimiser and normalisation, and what made it.
+    write_snapshot(out / POLICY_FILE, timesteps=model.num_timesteps, **groups())
+    save_record("complete", int(model.num_timesteps), time.perf_counter() - t0)
     plot_curve(out)
     return out
+
+
+def _resume_point(out: Path):
+    snapshot = latest_snapshot(out)
+    if snapshot is not None:
+        return snapshot
+    if (out / "model.zip").exists():
+        raise ValueError(f"{out} holds a stable-baselines3 model.zip and no {POLICY_FILE}: "
+                         f"--resume continues from {POLICY_FILE} only. Convert it once, if you "
+                         f"trust it: flock convert {out} --trust-pickles")
+    raise ValueError(f"nothing to resume in {out}: no {POLICY_FILE} and no "
+                     f"{CHECKPOINTS}/policy_*_steps.npz")
+
+
+def AppendingCSV(path: Path):
+    """stable-baselines3's CSV log, continuing an existing ``progress.csv``: its header
+    is read back, rows are appended (new columns still widen the whole file)."""
+    from stable_baselines3.common.logger import CSVOutputFormat
+
+    class _Appending(CSVOutputFormat):
+        def __init__(self, filename: Path):
+            keys = []
+            if filename.exists() and filename.stat().st_size:
+                with open(filename, newline="") as f:
+                    keys = next(csv.reader(f), [])
+            self.file = open(filename, "r+" if keys else "w+")
+            self.file.seek(0, 2)
+            self.keys, self.separator, self.quotechar = keys, ",", '"'
+
+    return _Appending(path)

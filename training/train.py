@@ -2,33 +2,39 @@
 
     flock train --scenario flocking --timesteps 2000000 --seed 0 --out runs/ppo-flocking
 
-``ppo`` is stable-baselines3 (:mod:`flockenv.training.sb3`); ``rllib-ppo`` trains the same
-kind of policy on RLlib (:mod:`flockenv.training.rllib`).  The run folder then holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the
-observation and reward normalisation it was trained with), ``run.json`` (flock
-config, arguments, seed, package versions, time), ``progress.csv`` and TensorBoard
-logs (the training curve), ``curve.png`` and ``checkpoints/``.  Run the same
-command with ``--resume`` to continue from the last save.
+``ppo`` is stable-baselines3 (:mod:`flockenv.training.sb3`); ``rllib-ppo`` trains the
+same kind of policy on RLlib (:mod:`flockenv.training.rllib`).  The run folder holds
+``policy.npz`` (weights, optimiser state and normalisation as plain arrays),
+``run.json`` (flock config, arguments, the network's architecture, seed, package
+versions, time), ``progress.csv`` and TensorBoard logs (the training curve),
+``curve.png`` and ``checkpoints/``; see :mod:`flockenv.training.runfolder`.  A folder
+that holds a run is refused unless ``--resume`` continues it (from its newest
+snapshot) or ``--force`` starts it afresh.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from flockenv.training.common import ALGOS, TrainArgs, check_run_folder
+from flockenv.training.common import ALGOS, TrainArgs, prepare_run_folder, resumed_args
 
 __all__ = ["ALGOS", "TrainArgs", "train"]
+
+RLLIB_HINT = 'pip install "flockenv[rllib]"'
 
 
 def train(args: TrainArgs) -> Path:
     """Train as ``args.algo`` says; returns the run folder."""
-    check_run_folder(args)
     if args.algo == "rllib-ppo":
         try:
             from flockenv.training.rllib import train_rllib
         except ImportError as e:
-            raise ValueError(f"algo 'rllib-ppo' needs RLlib: pip install -e \".[rllib]\" "
-                             f"({e})") from None
-        return train_rllib(args)
+            raise ValueError(f"algo 'rllib-ppo' needs RLlib: {RLLIB_HINT} ({e})") from None
+    record = prepare_run_folder(args)
+    if record is not None:
+        args = resumed_args(args, record)
+    if args.algo == "rllib-ppo":
+        return train_rllib(args, record)
     from flockenv.training.sb3 import train_sb3
 
-    return train_sb3(args)
+    return train_sb3(args, record)

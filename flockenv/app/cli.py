@@ -4,9 +4,14 @@
     flock evaluate POLICY                 episode metrics of one policy
     flock sweep --param comm_delay=0,1,2  policies across a parameter grid
     flock train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
+    flock convert RUN --trust-pickles     a stable-baselines3 run folder into the safe format
     flock reproduce all --quick           the paper's figures with the analytic law
     flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flock scenarios | flock config S      list scenarios, print a validated config
+
+Every output path is checked before the work starts (:mod:`flockenv.app.outputs`);
+bad input of any kind ends in one line ``flock: error: ...`` and exit status 2.
+Modules are imported when a command needs them, so that ``flock --help`` is quick.
 """
 
 from __future__ import annotations
@@ -15,12 +20,18 @@ import argparse
 import ast
 import json
 import sys
+import warnings
 from pathlib import Path
 
-import numpy as np
+from flockenv.app.outputs import check_distinct, check_file, check_folder, staged
 
-import flockenv
-from flockenv.scenarios import list_scenarios, make_config, scenario_description
+#: ``flock reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
+#: code; a test checks the two agree, so that this help does not import the simulator).
+EXPERIMENT_IDS = ("fig5", "fig6", "fig7", "fig8", "gap")
+POLICY_HELP = "vasarhelyi, random, zero, pretrained, or a run folder of flock train"
+TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
+              "RLlib checkpoints), which can run any code: only for files you trust")
+
 
 def parse_overrides(items: list[str]) -> dict:
     """``["comm_delay=1.0", "arena_shape=ring"]`` -> ``{"comm_delay": 1.0, "arena_shape": "ring"}``."""
@@ -31,7 +42,7 @@ def parse_overrides(items: list[str]) -> dict:
         key, text = item.split("=", 1)
         try:
             value = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
             value = text  # a bare word such as ring
         out[key.strip()] = value
     return out
@@ -48,28 +59,53 @@ def parse_grid(items: list[str]) -> dict:
     return grid
 
 
+def make_config(scenario: str, overrides: dict):
+    """The scenario's config; a value of the wrong kind is a ValueError naming --set."""
+    from flockenv.scenarios import make_config as make
+
+    try:
+        return make(scenario, **overrides)
+    except TypeError as e:
+        raise ValueError(f"--set: a value has the wrong type: {e}") from None
+
+
 def _write_json(path, doc, args) -> None:
     """Write ``doc`` with the command line that made it, so it can be made again."""
+    from flockenv.provenance import write_json
+
     if path:
-        doc = {"command": "flock " + " ".join(args.argv), **doc}
-        with open(path, "w") as f:
-            json.dump(doc, f, indent=2, default=float)
+        write_json(path, {"command": "flock " + " ".join(args.argv), **doc}, default=float)
+
+
+def _compile_notice() -> None:
+    from flockenv.progress import compile_notice
+
+    compile_notice()
 
 
 def _policy_command(args) -> int:
+    import numpy as np
+
     from flockenv import plots
     from flockenv.app.evaluate import compare, format_table, sweep
 
+    plot = getattr(args, "plot", None)
+    check_distinct(**{"--json": args.json, "--plot": plot})
+    check_file(args.json, "--json", args.force)
+    check_file(plot, "--plot", args.force)
     overrides = parse_overrides(args.set)
     if args.command == "sweep":
         policies = args.policies or ["pretrained", "vasarhelyi", "random"]
         grid = parse_grid(args.param)
+        for point in _grid_points(grid):
+            make_config(args.scenario, {**overrides, **point})
+        _compile_notice()
         doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides,
-                    backend=args.backend, address=args.address)
+                    backend=args.backend, address=args.address, trust=args.trust_pickles)
         names = list(grid)
         print(_sweep_table(doc))
         _write_json(args.json, doc, args)
-        if args.plot:
+        if plot:
             x = grid[names[0]]
             panels = {"Φ": {}, "collision events": {}}
             for row_key in dict.fromkeys((r["policy"],) + tuple(r[n] for n in names[1:])
@@ -80,26 +116,34 @@ def _policy_command(args) -> int:
                 for panel, key in (("Φ", "phi_mean"), ("collision events", "collision_events")):
                     panels[panel][label] = (np.array([r["metrics"][key]["mean"] for r in rows]),
                                             np.array([r["metrics"][key]["ci95"] for r in rows]))
-            plots.sweep_lines(x, panels, xlabel=names[0], path_out=args.plot,
+            plots.sweep_lines(x, panels, xlabel=names[0], path_out=plot,
                               title=f"{args.scenario}: {args.episodes} episodes per point")
         return 0
-    cfg = make_config(args.scenario, **overrides)
+    cfg = make_config(args.scenario, overrides)
     policies = [args.policy] if args.command == "evaluate" else (
         args.policies or ["pretrained", "vasarhelyi", "random"])
-    doc = compare(policies, cfg, args.episodes, args.seed)
+    _compile_notice()
+    doc = compare(policies, cfg, args.episodes, args.seed, trust=args.trust_pickles)
     print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
           f" (mean ± 95% CI)")
     print(format_table(doc["results"]))
     _write_json(args.json, doc, args)
-    if getattr(args, "plot", None):
+    if plot:
         labels = [r["policy"] for r in doc["results"]]
         metrics = {name: (np.array([r["metrics"][k]["mean"] for r in doc["results"]]),
                           np.array([r["metrics"][k]["ci95"] for r in doc["results"]]))
                    for k, name in (("phi_mean", "Φ"), ("collision_events", "collision events"),
                                    ("nn_std", "nn distance std (m)"), ("return_mean", "return"))}
-        plots.compare_bars(labels, metrics, path_out=args.plot,
+        plots.compare_bars(labels, metrics, path_out=plot,
                            title=f"{args.scenario}: {args.episodes} episodes (95% CI)")
     return 0
+
+
+def _grid_points(grid: dict) -> list[dict]:
+    import itertools
+
+    names = list(grid)
+    return [dict(zip(names, p)) for p in itertools.product(*(grid[n] for n in names))]
 
 
 def _sweep_table(doc: dict) -> str:
@@ -117,8 +161,10 @@ def _sweep_table(doc: dict) -> str:
 
 def _simulate(args) -> int:
     """``flock simulate``: fly one episode of a policy; write an animation and / or a trace."""
-    from tqdm import tqdm
+    import contextlib
 
+    import flockenv
+    from flockenv.progress import Bar
     from flockenv.render import AnimationWriter, Renderer, TraceWriter
     from flockenv.training.policy import load_policy
 
@@ -126,35 +172,46 @@ def _simulate(args) -> int:
         raise ValueError("simulate needs at least one output: --gif FILE, --mp4 FILE or --trace FILE")
     if args.every < 1:
         raise ValueError(f"--every must be >= 1 (got {args.every})")
+    for option in ("gif", "mp4"):
+        path = getattr(args, option)
+        if path and Path(path).suffix.lower() != f".{option}":
+            raise ValueError(f"--{option} {path} must end in .{option}")
+    check_distinct(**{"--gif": args.gif, "--mp4": args.mp4, "--trace": args.trace})
+    for option in ("gif", "mp4", "trace"):
+        check_file(getattr(args, option), f"--{option}", args.force)
     overrides = parse_overrides(args.set)
     if args.seconds is not None:
         overrides["max_seconds"] = args.seconds
-    cfg = make_config(args.scenario, **overrides)
+    cfg = make_config(args.scenario, overrides)
+    policy = load_policy(args.policy, cfg, seed=args.seed, trust=args.trust_pickles)
+    _compile_notice()
     env = flockenv.parallel_env(config=cfg)
-    policy = load_policy(args.policy, cfg, seed=args.seed)
     fps = 1.0 / (cfg.physics.dt_decision * args.every) if args.fps is None else args.fps  # real time
-    # Writers first, so that a missing encoder fails before the flight.
-    movies = [AnimationWriter(path, fps) for path in (args.gif, args.mp4) if path]
-    renderer = Renderer(env.core, size=args.size, links=not args.no_links) if movies else None
-    trace = TraceWriter(args.trace, env.core) if args.trace else None
+    with contextlib.ExitStack() as stack:
+        # Writers first, so that a missing encoder fails before the flight; each writes
+        # to a temporary name, renamed once the flight is complete.
+        tmp = {o: stack.enter_context(staged(getattr(args, o))) for o in ("gif", "mp4", "trace")
+               if getattr(args, o)}
+        movies = [stack.enter_context(AnimationWriter(tmp[o], fps)) for o in ("gif", "mp4")
+                  if o in tmp]
+        renderer = Renderer(env.core, size=args.size, links=not args.no_links) if movies else None
+        trace = stack.enter_context(TraceWriter(tmp["trace"], env.core)) if "trace" in tmp else None
 
-    def record(step: int) -> None:
-        if trace is not None:
-            trace.add()
-        if movies and step % args.every == 0:
-            frame = renderer.frame()
-            for m in movies:
-                m.append(frame)
+        def record(step: int) -> None:
+            if trace is not None:
+                trace.add()
+            if movies and step % args.every == 0:
+                frame = renderer.frame()
+                for m in movies:
+                    m.append(frame)
 
-    obs, _ = env.reset(seed=args.seed)
-    record(0)
-    with tqdm(total=cfg.n_steps, desc=f"simulate {args.policy}", unit="step") as bar:
-        while env.agents:  # to the time limit, or until every copter is lost
-            obs, _, _, _, infos = env.step(policy.act({a: obs[a] for a in env.agents}))
-            bar.update()
-            record(bar.n)
-    for out in [*movies, *([trace] if trace else [])]:
-        out.close()
+        obs, _ = env.reset(seed=args.seed)
+        record(0)
+        with Bar(total=cfg.n_steps, desc=f"simulate {args.policy}", unit="step") as bar:
+            while env.agents:  # to the time limit, or until every copter is lost
+                obs, _, _, _, infos = env.step(policy.act({a: obs[a] for a in env.agents}))
+                bar.update()
+                record(bar.n)
     ep = next((info["episode"] for info in infos.values() if "episode" in info), None)
     if ep is not None:
         print(f"{args.scenario}, {args.policy}, seed {args.seed}, {ep['seconds']:g} s: "
@@ -169,9 +226,89 @@ def _simulate(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def _train(args) -> int:
+    from flockenv.training.runfolder import POLICY_FILE
+    from flockenv.training.train import TrainArgs, train
+
+    out = args.out or f"runs/{args.algo}-flocking"
+    train_args = TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
+                           seed=args.seed, out=out, num_envs=args.num_envs,
+                           overrides=parse_overrides(args.set), resume=args.resume,
+                           force=args.force, trust=args.trust_pickles,
+                           num_env_runners=args.num_env_runners, address=args.address)
+    make_config(train_args.scenario, train_args.overrides)
+    check_folder(out, "--out")
+    names = [POLICY_FILE, "run.json", "progress.csv", "curve.png", "checkpoint"]
+
+    def stamps() -> dict:
+        return {n: (Path(out) / n).stat().st_mtime_ns for n in names if (Path(out) / n).exists()}
+
+    before = stamps()
+    _compile_notice()
+    folder = train(train_args)
+    written = [n for n, t in stamps().items() if before.get(n) != t]
+    print(f"{folder}/: wrote {', '.join(written) or 'nothing'}"
+          + ("" if "curve.png" in written else " (curve.png not drawn: no episode has finished yet)"))
+    return 0
+
+
+def _convert(args) -> int:
+    from flockenv.training.convert import convert_sb3
+    from flockenv.training.runfolder import POLICY_FILE
+
+    out = Path(args.out) if args.out else Path(args.run)
+    if args.out:
+        check_folder(args.out, "--out")
+    target = out / POLICY_FILE
+    if target.exists() and not args.force:
+        raise ValueError(f"{target} exists (use --force to overwrite)")
+    folder = convert_sb3(args.run, args.out, trust=args.trust_pickles)
+    print(f"{folder}/: wrote {POLICY_FILE} and run.json (the pickles in {args.run} were left as "
+          f"they are; the folder no longer needs them)")
+    return 0
+
+
+def _reproduce(args) -> int:
+    ids = EXPERIMENT_IDS if "all" in args.experiments or not args.experiments \
+        else list(dict.fromkeys(args.experiments))
+    unknown = [i for i in ids if i not in EXPERIMENT_IDS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(EXPERIMENT_IDS)} or all")
+    if args.seeds is not None and args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1 (got {args.seeds})")
+    out = check_folder(args.out, "--out")
+    existing = [n for n in ("results.json", "results.md", *(f"{i}.png" for i in ids))
+                if (out / n).exists()]
+    if existing and not args.force:
+        raise ValueError(f"--out {args.out} already holds {', '.join(existing)} "
+                         f"(use --force to overwrite)")
+    from flockenv.app.reproduce import reproduce
+
+    _compile_notice()
+    reproduce(list(ids), quick=args.quick, out=out, seeds=args.seeds, backend=args.backend,
+              address=args.address)
+    print((out / "results.md").read_text(), end="")
+    print(f"figures, results.json and results.md in {args.out}/")
+    return 0
+
+
+def _scenarios() -> int:
+    from flockenv.scenarios import list_scenarios, scenario_description
+
+    for name in list_scenarios():
+        print(f"{name:<12} {scenario_description(name).splitlines()[0]}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flock", description="Delayed, noisy quadcopter flocks.")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    def force(p):
+        p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+    def trust(p):
+        p.add_argument("--trust-pickles", action="store_true", help=TRUST_HELP)
 
     sub.add_parser("scenarios", help="list the scenarios")
 
@@ -179,10 +316,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", default="flocking")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
 
-    p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace")
-    p.add_argument("--scenario", default="flocking", help="one of: " + ", ".join(list_scenarios()))
-    p.add_argument("--policy", default="vasarhelyi",
-                   help="vasarhelyi, random, zero, pretrained, or a run folder")
+    p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace",
+                       description="Output files go into existing folders; an existing file is "
+                                   "replaced only with --force.")
+    p.add_argument("--scenario", default="flocking", help="a scenario (flock scenarios lists them)")
+    p.add_argument("--policy", default="vasarhelyi", help=POLICY_HELP)
     p.add_argument("--seconds", type=float, default=None,
                    help="seconds of flight (default: the scenario's max_seconds)")
     p.add_argument("--seed", type=int, default=0)
@@ -196,18 +334,30 @@ def main(argv: list[str] | None = None) -> int:
                    help="frames per second of the animation (default: real time)")
     p.add_argument("--size", type=int, default=480, help="frame width and height in pixels")
     p.add_argument("--no-links", action="store_true", help="do not draw the communication links")
+    force(p)
+    trust(p)
 
     p = sub.add_parser("train", help="train a shared policy with PPO (needs the train extra; "
-                                     "--algo rllib-ppo needs the rllib extra)")
+                                     "--algo rllib-ppo needs the rllib extra)",
+                       description="A run folder that already holds a run is refused unless "
+                                   "--resume continues it or --force starts it afresh.")
     p.add_argument("--scenario", default="flocking")
     p.add_argument("--algo", default="ppo", choices=["ppo", "rllib-ppo"],
                    help="ppo: stable-baselines3; rllib-ppo: RLlib, env runners on Ray (default ppo)")
     p.add_argument("--timesteps", type=int, default=2_000_000, help="agent-steps to train for")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="run folder (default runs/ALGO-flocking)")
+    p.add_argument("--out", default=None,
+                   help="run folder, created if missing (default runs/ALGO-flocking)")
     p.add_argument("--num-envs", type=int, default=16, help="flocks stepped together")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its newest snapshot (policy.npz or "
+                        "checkpoints/); its recorded settings apply")
+    p.add_argument("--force", action="store_true",
+                   help="--out holds a run: remove its files and start afresh")
+    p.add_argument("--trust-pickles", action="store_true",
+                   help="rllib-ppo --resume: restore the RLlib checkpoint, which is pickled "
+                        "(can run any code): only for a folder you trust")
     p.add_argument("--num-env-runners", type=int, default=None, metavar="N",
                    help="rllib-ppo only: Ray actors that sample, each with its share of "
                         "--num-envs (0: sample in this process; default 1)")
@@ -215,6 +365,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="rllib-ppo only: join the Ray cluster at this address, e.g. auto or "
                         "HOST:6379, so that env runners can run on its other machines "
                         "(default: start a local instance)")
+
+    p = sub.add_parser("convert", help="turn a run folder of stable-baselines3 pickles (model.zip, "
+                                       "vecnormalize.pkl) into the safe policy.npz format")
+    p.add_argument("run", help="the run folder (with model.zip and run.json)")
+    p.add_argument("--out", default=None, help="write there instead of into RUN (created if missing)")
+    p.add_argument("--trust-pickles", action="store_true",
+                   help="required: the pickles are loaded once, which can run any code in them")
+    force(p)
 
     def backend_args(p):
         p.add_argument("--backend", default="local", choices=["local", "ray"],
@@ -226,15 +384,16 @@ def main(argv: list[str] | None = None) -> int:
     def policy_run_args(p, many: bool):
         if many:
             p.add_argument("policies", nargs="*", metavar="POLICY",
-                           help="vasarhelyi, random, zero, pretrained, or a run folder "
-                                "(default: pretrained vasarhelyi random)")
+                           help=f"{POLICY_HELP} (default: pretrained vasarhelyi random)")
         else:
-            p.add_argument("policy", help="vasarhelyi, random, zero, pretrained, or a run folder")
+            p.add_argument("policy", help=POLICY_HELP)
         p.add_argument("--scenario", default="flocking")
         p.add_argument("--episodes", type=int, default=10)
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
         p.add_argument("--json", metavar="FILE", help="write the results, config and versions")
+        force(p)
+        trust(p)
 
     p = sub.add_parser("evaluate", help="episode metrics of one policy")
     policy_run_args(p, many=False)
@@ -248,50 +407,64 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", metavar="FILE", help="Φ and collisions against the parameter (PNG)")
     backend_args(p)
 
-    from flockenv.app.reproduce import EXPERIMENTS
-
-    p = sub.add_parser("reproduce", help="reproduce the paper's figures with the analytic law")
+    p = sub.add_parser("reproduce", help="reproduce the paper's figures with the analytic law",
+                       description="Results appear in --out only when the run is complete; an "
+                                   "interrupted run leaves the folder as it was.")
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
-                   help=f"any of {', '.join(EXPERIMENTS)}, or all (the default)")
-    p.add_argument("--quick", action="store_true", help="fewer seeds, shorter runs (about a minute)")
-    p.add_argument("--out", default="reproduction", help="folder for the figures and results")
+                   help=f"any of {', '.join(EXPERIMENT_IDS)}, or all (the default)")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer seeds, shorter runs (all five: about 10 s on 2 cores)")
+    p.add_argument("--out", default="reproduction",
+                   help="folder for the figures and results (created if missing)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
+    force(p)
     backend_args(p)
+    return parser
 
-    args = parser.parse_args(argv)
+
+def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
+    print(f"flock: warning: {message}", file=file or sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
+    from flockenv.training.runfolder import PickleWarning
+
+    shown = warnings.showwarning
     try:
-        if args.command == "scenarios":
-            for name in list_scenarios():
-                print(f"{name:<12} {scenario_description(name).splitlines()[0]}")
-        elif args.command == "config":
-            cfg = make_config(args.scenario, **parse_overrides(args.set))
-            print(json.dumps(cfg.to_dict(), indent=2))
-        elif args.command == "simulate":
-            return _simulate(args)
-        elif args.command == "train":
-            from flockenv.training.train import TrainArgs, train
-
-            out = train(TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
-                                  seed=args.seed, out=args.out or f"runs/{args.algo}-flocking",
-                                  num_envs=args.num_envs, overrides=parse_overrides(args.set),
-                                  resume=args.resume, num_env_runners=args.num_env_runners,
-                                  address=args.address))
-            saved = "checkpoint" if args.algo == "rllib-ppo" else "model, normalisation"
-            print(f"{saved}, run.json and curve.png in {out}/")
-        elif args.command in ("evaluate", "compare", "sweep"):
-            return _policy_command(args)
-        elif args.command == "reproduce":
-            from flockenv.app.reproduce import reproduce
-
-            reproduce(args.experiments or ["all"], quick=args.quick, out=args.out,
-                            seeds=args.seeds, backend=args.backend, address=args.address)
-            print((Path(args.out) / "results.md").read_text(), end="")
-            print(f"figures, results.json and results.md in {args.out}/")
+        warnings.showwarning = lambda m, c, *a, **k: (
+            _one_line_warnings(m, c, *a, **k) if issubclass(c, PickleWarning) else shown(m, c, *a, **k))
+        return _dispatch(args)
     except ValueError as e:
-        print(f"flock: error: {e}", file=sys.stderr)
+        print(f"flock: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    return 0
+    except OSError as e:
+        print(f"flock: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("flock: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        warnings.showwarning = shown
+
+
+def _dispatch(args) -> int:
+    if args.command == "scenarios":
+        return _scenarios()
+    if args.command == "config":
+        cfg = make_config(args.scenario, parse_overrides(args.set))
+        print(json.dumps(cfg.to_dict(), indent=2))
+        return 0
+    if args.command == "simulate":
+        return _simulate(args)
+    if args.command == "train":
+        return _train(args)
+    if args.command == "convert":
+        return _convert(args)
+    if args.command in ("evaluate", "compare", "sweep"):
+        return _policy_command(args)
+    return _reproduce(args)
 
 
 if __name__ == "__main__":

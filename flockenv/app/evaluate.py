@@ -45,10 +45,12 @@ def confidence(values) -> tuple[float, float]:
     return float(x.mean()), float(half)
 
 
-def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int = 0) -> list[dict]:
+def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int = 0,
+                      trust: bool = False) -> list[dict]:
     """The episode summary of ``policy`` on each seed (one episode per seed); a random
-    policy is seeded with ``policy_seed``."""
-    return rollout(config, load_policy(policy, config, seed=policy_seed), list(seeds)).summaries
+    policy is seeded with ``policy_seed``; ``trust``: see :func:`load_policy`."""
+    return rollout(config, load_policy(policy, config, seed=policy_seed, trust=trust),
+                   list(seeds)).summaries
 
 
 def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float) -> dict:
@@ -61,31 +63,33 @@ def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float) 
     }
 
 
-def evaluate(policy: str, config: FlockConfig, episodes: int = 10, seed: int = 0) -> dict:
+def evaluate(policy: str, config: FlockConfig, episodes: int = 10, seed: int = 0,
+             trust: bool = False) -> dict:
     """Fly ``episodes`` episodes of ``policy`` on seeds ``seed ...``; metrics with CIs."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
     t0 = time.perf_counter()
-    summaries = episode_summaries(policy, config, range(seed, seed + episodes), seed)
+    summaries = episode_summaries(policy, config, range(seed, seed + episodes), seed, trust)
     return _with_intervals(policy, summaries, seed, time.perf_counter() - t0)
 
 
-def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0) -> dict:
+def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0,
+            trust: bool = False) -> dict:
     """:func:`evaluate` each policy on the same seeds."""
-    results = [evaluate(p, config, episodes, seed) for p in policies]
+    results = [evaluate(p, config, episodes, seed, trust) for p in policies]
     return {"scenario": config.scenario, "config": config.to_dict(), "episodes": episodes,
             "seed": seed, "versions": versions(), "results": results}
 
 
 def _sweep_cell(cell) -> list[dict]:
-    """One cell of a sweep: (scenario, overrides, policy, seeds, base seed) -> summaries."""
-    scenario, overrides, policy, seeds, base = cell
-    return episode_summaries(policy, make_config(scenario, **overrides), seeds, base)
+    """One cell of a sweep: (scenario, overrides, policy, seeds, base seed, trust) -> summaries."""
+    scenario, overrides, policy, seeds, base, trust = cell
+    return episode_summaries(policy, make_config(scenario, **overrides), seeds, base, trust)
 
 
 def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
           overrides: dict | None = None, progress: bool = True, backend: str = "local",
-          address: str | None = None) -> dict:
+          address: str | None = None, trust: bool = False) -> dict:
     """Each policy at every point of ``grid`` ({param: [values]}, one or two params).
 
     With ``backend="ray"`` every (point, policy, seed) cell is one Ray task (see
@@ -103,7 +107,7 @@ def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
     chunks = [[s] for s in seeds] if backend == "ray" else [seeds]
     settings = [dict(zip(names, point)) for point in itertools.product(*(grid[n] for n in names))]
     configs = [make_config(scenario, **{**(overrides or {}), **s}) for s in settings]  # validate first
-    cells = [(scenario, {**(overrides or {}), **s}, p, c, seed) for s in settings for p in policies
+    cells = [(scenario, {**(overrides or {}), **s}, p, c, seed, trust) for s in settings for p in policies
              for c in chunks]
     t0 = time.perf_counter()
     done = iter(run_cells(_sweep_cell, cells, backend, address, desc="sweep", progress=progress))

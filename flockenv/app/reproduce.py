@@ -6,25 +6,55 @@ the paper's band, and a figure in the paper's style).  All runs of all requested
 experiments fly under one progress bar, then the analyses write
 ``OUT/<id>.png``, ``OUT/results.json`` (numbers, configs, seeds, package versions)
 and ``OUT/results.md`` (the table).
+
+Nothing in ``OUT`` changes until every run and analysis is done: the figures are
+drawn in a staging folder inside it (``OUT/.reproduce-*``, removed when the run
+stops, whichever way), then moved into place under an ``OUT/INCOMPLETE`` marker
+that is removed once ``results.json`` and ``results.md`` are written.  So an
+interrupted reproduction leaves the folder as it was, or, if stopped while moving
+its files, marked.  The simulator and the plots are imported when first needed.
 """
 
 from __future__ import annotations
 
-import json
 import math
+import os
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flockenv import plots
-from flockenv.config import FlockConfig
-from flockenv.rollout import Rollout, rollout
-from flockenv.scenarios import make_config
+if TYPE_CHECKING:
+    from flockenv.config import FlockConfig
+    from flockenv.rollout import Rollout
 
-__all__ = ["EXPERIMENTS", "Run", "Result", "reproduce"]
+__all__ = ["EXPERIMENTS", "Run", "Result", "reproduce", "INCOMPLETE"]
+
+#: Marker file of a reproduction folder whose files are being replaced.
+INCOMPLETE = "INCOMPLETE"
+
+
+def make_config(scenario: str, **overrides):
+    from flockenv.scenarios import make_config as make
+
+    return make(scenario, **overrides)
+
+
+class _LazyPlots:
+    """``plots.<figure>``: flockenv.plots (and matplotlib) imported at the first figure."""
+
+    def __getattr__(self, name):
+        from flockenv import plots as module
+
+        return getattr(module, name)
+
+
+plots = _LazyPlots()
 
 
 @dataclass
@@ -67,7 +97,7 @@ def plan_fig5(quick: bool, k: int) -> list[Run]:
 
 
 def analyse_fig5(runs: dict, out: Path) -> Result:
-    r: Rollout = runs["fig5"]
+    r = runs["fig5"]
     t = r.times
     phi = r.metrics["phi"]                                       # (T, B)
     window = (t >= 25.0) & (t <= 250.0)
@@ -255,6 +285,7 @@ EXPERIMENTS = {
 def execute(run: Run, progress=None) -> Rollout:
     """Fly one run with the paper's law."""
     from flockenv.baselines import VasarhelyiPolicy
+    from flockenv.rollout import rollout
 
     policy = VasarhelyiPolicy(run.config, **run.law)
     step = len(run.seeds) * run.config.n_agents
@@ -271,12 +302,13 @@ def _execute_seed(cell) -> Rollout:
 def _fly_all(plans: dict, backend: str, address, show_progress: bool) -> dict:
     """Every run of every plan: {run key: Rollout}.  On Ray each (run, seed) is a task,
     and the per-seed results are joined back into one batch per run."""
-    from tqdm import tqdm
+    from flockenv.progress import Bar
+    from flockenv.rollout import Rollout
 
     runs = [r for rs in plans.values() for r in rs]
     if backend == "local":
         total = sum(r.cost for r in runs)
-        with tqdm(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
+        with Bar(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
                   desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
             return {r.key: execute(r, bar.update) for r in runs}
     from flockenv.app.backends import run_cells
@@ -307,23 +339,40 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
     plans = {i: EXPERIMENTS[i][0](quick, k) for i in ids}
     t0 = time.perf_counter()
     done = _fly_all(plans, backend, address, show_progress)
-    results: dict[str, dict] = {}
-    for i, runs in plans.items():
-        res = EXPERIMENTS[i][1]({r.key: done[r.key] for r in runs}, out)
-        results[i] = {
-            "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
-            "values": res.values, "figure": res.figure,
-            "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
-                      "wall_seconds": done[r.key].wall_seconds} for r in runs],
-        }
-    wall = time.perf_counter() - t0
-    doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall, "backend": backend,
-           "versions": versions(),
-           "command": "flock reproduce " + " ".join(ids) + (" --quick" if quick else "")
-                      + (f" --seeds {seeds}" if seeds is not None else "")}
-    (out / "results.json").write_text(json.dumps(doc, indent=2, default=float))
-    (out / "results.md").write_text(markdown_table(doc))
+    stage = Path(tempfile.mkdtemp(prefix=".reproduce-", dir=out))
+    try:
+        results: dict[str, dict] = {}
+        for i, runs in plans.items():
+            res = EXPERIMENTS[i][1]({r.key: done[r.key] for r in runs}, stage)
+            results[i] = {
+                "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
+                "values": res.values, "figure": res.figure,
+                "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
+                          "wall_seconds": done[r.key].wall_seconds} for r in runs],
+            }
+        wall = time.perf_counter() - t0
+        doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall,
+               "backend": backend, "versions": versions(),
+               "command": "flock reproduce " + " ".join(ids) + (" --quick" if quick else "")
+                          + (f" --seeds {seeds}" if seeds is not None else "")}
+        _publish(stage, out, doc)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
     return doc
+
+
+def _publish(stage: Path, out: Path, doc: dict) -> None:
+    """Move the staged figures into ``out``, then write the results, under the marker."""
+    from flockenv.provenance import write_json, write_text
+
+    marker = out / INCOMPLETE
+    write_text(marker, f"{doc['command']}: replacing this folder's results; if this file is "
+                       f"still here, that was interrupted and the folder mixes two runs\n")
+    for f in sorted(stage.iterdir()):
+        os.replace(f, out / f.name)
+    write_json(out / "results.json", doc, default=float)
+    write_text(out / "results.md", markdown_table(doc))
+    marker.unlink()
 
 
 def markdown_table(doc: dict) -> str:

@@ -3,7 +3,8 @@ config values in which it differs from the defaults (arena, target, formation,
 reward weights).  Everything else is the shared simulator core.
 
 To add one, write a module with ``NAME``, a docstring and ``DEFAULTS`` (or
-``VARIANTS``, a tuple of ``(name, defaults)`` pairs) and list it
+``VARIANTS``, a tuple of ``(name, defaults)`` pairs, each with an optional third item,
+the variant's own first line for ``flock scenarios``) and list it
 in ``_MODULES`` (or call :func:`register` from your own code).  The paper presets
 (``fig5`` ... ``fig8``) are such modules.
 """
@@ -61,6 +62,6 @@ def make_config(scenario: str = "flocking", **overrides) -> FlockConfig:
     return FlockConfig(scenario=scenario).replace(**{**defaults, **overrides})
 
 
-for _m in _MODULES:  # a module holds one scenario, or VARIANTS of one
-    for _name, _defaults in getattr(_m, "VARIANTS", ((getattr(_m, "NAME", ""), getattr(_m, "DEFAULTS", {})),)):
-        register(_name, _defaults, _m.__doc__ or "")
+for _m in _MODULES:  # a module holds one scenario, or VARIANTS of one (each may add its own line)
+    for _name, _defaults, *_own in getattr(_m, "VARIANTS", ((getattr(_m, "NAME", ""), getattr(_m, "DEFAULTS", {})),)):
+        register(_name, _defaults, "\n\n".join([*_own, _m.__doc__ or ""]))

@@ -23,7 +23,9 @@ _COMMON = dict(
     w_target=1.0,
 )
 
-VARIANTS = (
-    ("fig6-ring", dict(_COMMON, formation="ring", v_rot=2.0)),
-    ("fig6-line", dict(_COMMON, formation="line")),
+VARIANTS = (  # (name, defaults, the variant's own first line for flock scenarios)
+    ("fig6-ring", dict(_COMMON, formation="ring", v_rot=2.0),
+     "Paper Fig. 6, ring: a ring rotating at 2 m/s behind a leader while r0 steps 7 -> 17 -> 7 m."),
+    ("fig6-line", dict(_COMMON, formation="line"),
+     "Paper Fig. 6, line: a line formation behind a leader while r0 steps 7 -> 17 -> 7 m."),
 )

@@ -1,0 +1,169 @@
+"""A stable-baselines3 PPO policy as data, and back again.
+
+Its architecture goes into ``run.json`` (``policy``), its weights, Adam state, update
+count and VecNormalize statistics into groups of ``policy.npz``
+(:mod:`flockenv.training.runfolder`); :func:`build_policy` rebuilds the
+``ActorCriticPolicy`` from the record alone, and the ``load_*`` functions fill it (or
+a new VecNormalize) after checking that every array fits.  Nothing here unpickles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["architecture", "build_policy", "policy_group", "load_policy_group",
+           "optimizer_group", "load_optimizer_group", "normalize_group", "load_normalize_group"]
+
+_ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
+_ARCH_KEYS = ("observation_shape", "action_low", "action_high", "net_arch", "activation_fn",
+              "ortho_init", "log_std_init", "share_features_extractor")
+
+
+def architecture(policy) -> dict:
+    """What :func:`build_policy` needs to rebuild ``policy`` (a plain-JSON dict)."""
+    act = policy.action_space
+    return {"library": "stable-baselines3", "class": "ActorCriticPolicy",
+            "observation_shape": list(policy.observation_space.shape),
+            "action_low": act.low.astype(float).tolist(), "action_high": act.high.astype(float).tolist(),
+            "net_arch": policy.net_arch, "activation_fn": policy.activation_fn.__name__,
+            "ortho_init": bool(policy.ortho_init), "log_std_init": float(policy.log_std_init),
+            "share_features_extractor": bool(policy.share_features_extractor)}
+
+
+def _check_architecture(arch, source) -> None:
+    if not isinstance(arch, dict):
+        raise ValueError(f"{source} has no policy architecture (a 'policy' object)")
+    missing = [k for k in _ARCH_KEYS if k not in arch]
+    if missing:
+        raise ValueError(f"{source}: the policy architecture lacks {missing}")
+
+    def ints(v):
+        return isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool)
+                                                 and x > 0 for x in v)
+
+    def floats(v):
+        return isinstance(v, list) and v and all(isinstance(x, (int, float))
+                                                 and not isinstance(x, bool) for x in v)
+
+    net = arch["net_arch"]
+    good_net = ints(net) or (isinstance(net, dict) and set(net) == {"pi", "vf"}
+                             and all(ints(v) for v in net.values()))
+    problems = [
+        (len(arch["observation_shape"]) == 1 if ints(arch["observation_shape"]) else False,
+         "observation_shape must be [size]"),
+        (floats(arch["action_low"]) and floats(arch["action_high"])
+         and len(arch["action_low"]) == len(arch["action_high"]),
+         "action_low and action_high must be lists of numbers of one length"),
+        (good_net, "net_arch must be a list of layer sizes or {'pi': [...], 'vf': [...]}"),
+        (arch["activation_fn"] in _ACTIVATIONS, f"activation_fn must be one of {list(_ACTIVATIONS)}"),
+        (isinstance(arch["ortho_init"], bool), "ortho_init must be true or false"),
+        (isinstance(arch["share_features_extractor"], bool),
+         "share_features_extractor must be true or false"),
+        (isinstance(arch["log_std_init"], (int, float)) and not isinstance(arch["log_std_init"], bool),
+         "log_std_init must be a number"),
+    ]
+    for ok, what in problems:
+        if not ok:
+            raise ValueError(f"{source}: invalid policy architecture: {what}")
+
+
+def build_policy(arch: dict, source="run.json"):
+    """A new ``ActorCriticPolicy`` of architecture ``arch`` (from :func:`architecture`)."""
+    import gymnasium
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    _check_architecture(arch, source)
+    obs_space = gymnasium.spaces.Box(-np.inf, np.inf, tuple(arch["observation_shape"]), np.float32)
+    act_space = gymnasium.spaces.Box(np.array(arch["action_low"], np.float32),
+                                     np.array(arch["action_high"], np.float32), dtype=np.float32)
+    return ActorCriticPolicy(obs_space, act_space, lambda _progress: 0.0,
+                             net_arch=arch["net_arch"],
+                             activation_fn=getattr(torch.nn, arch["activation_fn"]),
+                             ortho_init=arch["ortho_init"], log_std_init=float(arch["log_std_init"]),
+                             share_features_extractor=arch["share_features_extractor"])
+
+
+def policy_group(policy) -> dict:
+    return {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
+
+
+def load_policy_group(policy, arrays: dict, source) -> None:
+    """Fill ``policy`` with ``arrays`` (its state dict), which must fit it exactly."""
+    import torch
+
+    expected = policy.state_dict()
+    missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
+    if missing or extra:
+        raise ValueError(f"{source}: the weights do not fit the architecture in run.json "
+                         f"(missing {missing}, unexpected {extra}): the files do not belong together")
+    for key, tensor in expected.items():
+        if arrays[key].shape != tuple(tensor.shape):
+            raise ValueError(f"{source}: policy/{key} has shape {arrays[key].shape}, the "
+                             f"architecture in run.json needs {tuple(tensor.shape)}: the files "
+                             f"do not belong together")
+    policy.load_state_dict({k: torch.as_tensor(np.array(arrays[k])).to(expected[k].dtype)
+                            for k in expected}, strict=True)
+
+
+def optimizer_group(optimizer) -> dict:
+    """Adam's per-parameter state as ``INDEX.NAME`` arrays (``0.exp_avg``, ...)."""
+    out = {}
+    for index, state in optimizer.state_dict()["state"].items():
+        for name, value in state.items():
+            out[f"{index}.{name}"] = (value.detach().cpu().numpy() if hasattr(value, "detach")
+                                      else np.asarray(value))
+    return out
+
+
+def load_optimizer_group(optimizer, arrays: dict, source) -> None:
+    import torch
+
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    state: dict[int, dict] = {}
+    for key, value in arrays.items():
+        index, _, name = key.partition(".")
+        if not index.isdigit() or int(index) >= len(params) or not name:
+            raise ValueError(f"{source}: optimizer/{key} names no parameter of the policy")
+        if name in ("exp_avg", "exp_avg_sq", "max_exp_avg_sq") and \
+                value.shape != tuple(params[int(index)].shape):
+            raise ValueError(f"{source}: optimizer/{key} has shape {value.shape}, its parameter "
+                             f"{tuple(params[int(index)].shape)}")
+        state.setdefault(int(index), {})[name] = torch.as_tensor(np.array(value))
+    try:
+        optimizer.load_state_dict({"state": state,
+                                   "param_groups": optimizer.state_dict()["param_groups"]})
+    except (ValueError, KeyError, RuntimeError) as e:
+        raise ValueError(f"{source}: the optimizer state does not fit: {e}") from None
+
+
+_NORMALIZE = ("obs_mean", "obs_var", "obs_count", "ret_mean", "ret_var", "ret_count",
+              "clip_obs", "clip_reward", "epsilon", "gamma", "norm_obs", "norm_reward")
+
+
+def normalize_group(venv) -> dict:
+    """VecNormalize's statistics and settings (what its pickle would hold that matters)."""
+    return {"obs_mean": venv.obs_rms.mean, "obs_var": venv.obs_rms.var,
+            "obs_count": venv.obs_rms.count, "ret_mean": venv.ret_rms.mean,
+            "ret_var": venv.ret_rms.var, "ret_count": venv.ret_rms.count,
+            "clip_obs": venv.clip_obs, "clip_reward": venv.clip_reward, "epsilon": venv.epsilon,
+            "gamma": venv.gamma, "norm_obs": venv.norm_obs, "norm_reward": venv.norm_reward}
+
+
+def load_normalize_group(venv_class, env, arrays: dict, source):
+    """A new ``venv_class`` (VecNormalize) over ``env`` with the statistics ``arrays``."""
+    missing = [k for k in _NORMALIZE if k not in arrays]
+    if missing:
+        raise ValueError(f"{source}: the normalisation lacks {missing}")
+    size = env.observation_space.shape
+    if arrays["obs_mean"].shape != size or arrays["obs_var"].shape != size:
+        raise ValueError(f"{source}: the normalisation statistics have shape "
+                         f"{arrays['obs_mean'].shape}, the environment's observations {size}")
+    venv = venv_class(env, norm_obs=bool(arrays["norm_obs"]), norm_reward=bool(arrays["norm_reward"]),
+                      clip_obs=float(arrays["clip_obs"]), clip_reward=float(arrays["clip_reward"]),
+                      gamma=float(arrays["gamma"]), epsilon=float(arrays["epsilon"]))
+    venv.obs_rms.mean, venv.obs_rms.var = (np.array(arrays[k], np.float64) for k in ("obs_mean", "obs_var"))
+    venv.obs_rms.count = float(arrays["obs_count"])
+    venv.ret_rms.mean, venv.ret_rms.var = (np.array(arrays[k], np.float64) for k in ("ret_mean", "ret_var"))
+    venv.ret_rms.count = float(arrays["ret_count"])
+    return venv
