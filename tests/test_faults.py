@@ -170,7 +170,7 @@ def test_ppo_trains_through_faults(tmp_path):
                     out=str(tmp_path), progress=False,
                     overrides={"max_seconds": 6.0, "fault_lost_fraction": 0.3, "fault_lost_at": 2.0,
                                "fault_rate_radio": 0.05}))
-    assert (tmp_path / "model.zip").exists()
+    assert (tmp_path / "policy.npz").exists()
 
 
 @pytest.mark.parametrize("faults, match", [

@@ -61,8 +61,9 @@ def _tiny(out, **kw):
 def test_run_folder_holds_checkpoint_record_and_progress(run):
     record = json.loads((run / "run.json").read_text())
     sb3_keys = {"args", "config", "scenario", "seed", "timesteps", "wall_seconds", "versions",
-                "command"}
-    assert set(record) == sb3_keys
+                "command", "status", "policy", "segments"}
+    assert set(record) == sb3_keys and record["status"] == "complete"
+    assert record["policy"]["fcnet_hiddens"] == [64, 64] and (run / "policy.npz").exists()
     assert record["args"]["algo"] == "rllib-ppo" and record["args"]["num_env_runners"] == 1
     assert record["timesteps"] == STEPS and record["seed"] == 0 and record["wall_seconds"] > 0
     assert record["config"]["n_agents"] == N and record["config"]["max_seconds"] == SECONDS
@@ -132,7 +133,7 @@ def test_same_seed_trains_the_same_policy_in_any_process(local_ray, tmp_path):
 
     def weights(out):
         p = load_policy(str(out), _cfg(max_seconds=6.0))
-        return p.module.state_dict(), p.filter.get_state()
+        return p.module.state_dict(), (p.filter.mean.tolist(), p.filter.var.tolist(), p.filter.count)
 
     # a saves a checkpoint after its first iteration, b does not: saving changes nothing
     a, fa = weights(train(_tiny(tmp_path / "a", checkpoint_every=256)))
@@ -157,11 +158,17 @@ def test_resume_continues_the_run(run, tmp_path):
     shutil.copytree(run, out)
     more = train(TrainArgs(algo="rllib-ppo", timesteps=STEPS + ITERATION, num_envs=FLOCKS,
                            overrides={"n_agents": N, "max_seconds": SECONDS}, out=str(out),
-                           num_env_runners=1, resume=True, progress=False))
+                           num_env_runners=1, resume=True, progress=False, trust=True))
     record = json.loads((more / "run.json").read_text())
     assert record["timesteps"] == STEPS + ITERATION
-    with open(more / "progress.csv") as f:
-        assert [int(r["time/total_timesteps"]) for r in csv.DictReader(f)][-1] == record["timesteps"]
+    with open(more / "progress.csv") as f:   # appended: the first run's rows, then one more
+        assert [int(r["time/total_timesteps"]) for r in csv.DictReader(f)] == [
+            ITERATION, 2 * ITERATION, STEPS, STEPS + ITERATION]
+    # the checkpoint is pickles: resuming needs trust
+    with pytest.raises(ValueError, match="--trust-pickles"):
+        train(TrainArgs(algo="rllib-ppo", timesteps=STEPS + 2 * ITERATION, num_envs=FLOCKS,
+                        overrides={"n_agents": N, "max_seconds": SECONDS}, out=str(out),
+                        num_env_runners=1, resume=True, progress=False))
 
 
 def test_flocks_fly_distinct_seeds_across_env_runners():
@@ -196,8 +203,8 @@ def test_bad_arguments_get_clear_errors(tmp_path, capsys, monkeypatch):
     with pytest.raises(ValueError, match="holds a run of algo 'ppo'"):
         train(_tiny(sb3))
     # without RLlib installed
-    monkeypatch.setitem(sys.modules, "training.rllib", None)
-    with pytest.raises(ValueError, match=r'pip install -e "\.\[rllib\]"'):
+    monkeypatch.setitem(sys.modules, "flockenv.training.rllib", None)
+    with pytest.raises(ValueError, match=r'pip install "flockenv\[rllib\]"'):
         train(_tiny(tmp_path / "y"))
 
 
@@ -205,10 +212,17 @@ def test_missing_corrupt_or_mismatched_checkpoints_get_clear_errors(run, tmp_pat
     cfg = _cfg()
     broken = tmp_path / "broken"
     shutil.copytree(run, broken)
+    (broken / "policy.npz").write_bytes(b"not an archive")
+    with pytest.raises(ValueError, match="policy.npz is not a readable policy.npz"):
+        load_policy(str(broken), cfg)
+    (broken / "policy.npz").unlink()                           # the pickled checkpoint is left
+    with pytest.raises(ValueError, match="checkpoint is an RLlib checkpoint, stored with pickle"):
+        load_policy(str(broken), cfg)
     state = next(module_path(broken / "checkpoint").glob("module_state.*"))
     state.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable RLlib checkpoint"):
-        load_policy(str(broken), cfg)
+    with pytest.warns(UserWarning, match="unpickling"), \
+            pytest.raises(ValueError, match="not a readable RLlib checkpoint"):
+        load_policy(str(broken), cfg, trust=True)
     shutil.rmtree(broken / "checkpoint")
     with pytest.raises(ValueError, match="no RLlib checkpoint"):
         load_policy(str(broken), cfg)
@@ -225,6 +239,20 @@ def test_missing_corrupt_or_mismatched_checkpoints_get_clear_errors(run, tmp_pat
 
 
 def test_an_rllib_run_without_rllib_says_what_to_install(run, monkeypatch):
-    monkeypatch.setitem(sys.modules, "training.rllib", None)
-    with pytest.raises(ValueError, match=r'loading it needs RLlib: pip install -e "\.\[rllib\]"'):
+    monkeypatch.setitem(sys.modules, "flockenv.training.rllib", None)
+    with pytest.raises(ValueError, match=r'loading it needs RLlib: pip install "flockenv\[rllib\]"'):
         load_policy(str(run), _cfg())
+
+
+def test_policy_npz_flies_exactly_as_the_pickled_checkpoint(run, tmp_path):
+    cfg = _cfg()
+    safe = load_policy(str(run), cfg)
+    pickled = tmp_path / "pickled"
+    shutil.copytree(run, pickled)
+    (pickled / "policy.npz").unlink()
+    with pytest.warns(UserWarning, match="unpickling"):
+        trusted = load_policy(str(pickled), cfg, trust=True)
+    obs, _ = flockenv.parallel_env(config=cfg).reset(seed=5)
+    x = np.stack(list(obs.values()))
+    x = np.concatenate([x, x * 3.0 + 1.0, -x])
+    assert np.array_equal(safe.act_batch(x), trusted.act_batch(x))

@@ -96,8 +96,10 @@ def test_training_smoke_saves_a_model_that_loads_and_acts(tmp_path):
     run = json.loads((out / "run.json").read_text())
     assert run["seed"] == 0 and run["timesteps"] >= 2560 and "stable-baselines3" in run["versions"]
     assert run["config"]["max_seconds"] == 10.0
-    assert (out / "vecnormalize.pkl").exists() and (out / "progress.csv").exists()
-    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    assert (out / "policy.npz").exists() and (out / "progress.csv").exists()
+    assert not list(out.rglob("*.pkl")) and not list(out.rglob("*.zip"))   # no pickles
+    assert run["policy"]["net_arch"] == [64, 64] and run["status"] == "complete"
+    assert list((out / "checkpoints").glob("policy_*_steps.npz"))
     cfg = flockenv.make_config("flocking", max_seconds=10.0)
     pol = load_policy(str(out), cfg)
     env = flockenv.parallel_env(config=cfg)
@@ -114,8 +116,8 @@ def test_same_seed_trains_the_same_model(tmp_path):
 
     a = train(_tiny(tmp_path / "a"))
     b = train(_tiny(tmp_path / "b"))
-    pa = LearnedPolicy(a, flockenv.make_config("flocking")).model.policy.state_dict()
-    pb = LearnedPolicy(b, flockenv.make_config("flocking")).model.policy.state_dict()
+    pa = LearnedPolicy(a, flockenv.make_config("flocking")).policy.state_dict()
+    pb = LearnedPolicy(b, flockenv.make_config("flocking")).policy.state_dict()
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
 
 
@@ -135,13 +137,13 @@ def test_trained_policy_refuses_a_scenario_it_cannot_read():
 def test_corrupted_or_mismatched_model_files_get_clear_errors(tmp_path):
     run = tmp_path / "broken"
     run.mkdir()
-    (run / "model.zip").write_bytes(b"not a zip")
+    (run / "policy.npz").write_bytes(b"not an archive")
     with pytest.raises(ValueError, match="run.json is missing"):
         LearnedPolicy(run, flockenv.make_config("flocking"))
     (run / "run.json").write_text((PRETRAINED / "run.json").read_text())
-    with pytest.raises(ValueError, match="not a readable stable-baselines3 model"):
+    with pytest.raises(ValueError, match="policy.npz is not a readable policy.npz"):
         LearnedPolicy(run, flockenv.make_config("flocking"))
-    (run / "model.zip").write_bytes((PRETRAINED / "model.zip").read_bytes())
+    (run / "policy.npz").write_bytes((PRETRAINED / "policy.npz").read_bytes())
     record = json.loads((PRETRAINED / "run.json").read_text())
     record["config"]["n_agents"] = 5
     (run / "run.json").write_text(json.dumps(record))

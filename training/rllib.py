@@ -406,7 +406,10 @@ def export_policy(checkpoint: Path, path: Path, steps: int, normalize: bool) -> 
 
     from flockenv.training.runfolder import write_snapshot
 
-    with quiet_rllib():
+    import torch
+
+    # Building the module draws its initial weights: keep the run's random stream as it was.
+    with quiet_rllib(), torch.random.fork_rng(devices=[]):
         module = RLModule.from_checkpoint(module_path(checkpoint))
         groups = {"module": {k: np.asarray(v) for k, v in module.get_state().items()}}
         if normalize:

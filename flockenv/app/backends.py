@@ -6,7 +6,7 @@ Ray each cell is a task: without ``address`` a local Ray instance is started (an
 stopped afterwards), with it the cluster at that address is joined.  A task that
 fails or whose worker dies is retried ``retries`` times; cells that still fail are
 reported together in one error, never left out of the results.  Ray is an optional
-extra (``pip install -e ".[ray]"``).
+extra (``pip install "flockenv[ray]"``).
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ BACKENDS = ("local", "ray")
 
 def run_cells(fn, cells: list, backend: str = "local", address: str | None = None,
               retries: int = 2, desc: str = "cells", progress: bool = True) -> list:
-    from tqdm import tqdm
+    from flockenv.progress import Bar
 
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {list(BACKENDS)} (got {backend!r})")
     if address is not None and backend != "ray":
         raise ValueError("address is only used with backend='ray'")
     cells = list(cells)
-    bar = tqdm(total=len(cells), desc=desc, disable=not progress, mininterval=1.0, file=sys.stderr)
+    bar = Bar(total=len(cells), desc=desc, disable=not progress, mininterval=1.0, file=sys.stderr)
     if backend == "local":
         results = []
         for cell in cells:
@@ -39,7 +39,7 @@ def run_cells(fn, cells: list, backend: str = "local", address: str | None = Non
     try:
         import ray
     except ImportError:
-        raise ValueError("backend 'ray' needs Ray: pip install -e \".[ray]\"") from None
+        raise ValueError('backend "ray" needs Ray: pip install "flockenv[ray]"') from None
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=False,

@@ -172,13 +172,13 @@ def _simulate(args) -> int:
         raise ValueError("simulate needs at least one output: --gif FILE, --mp4 FILE or --trace FILE")
     if args.every < 1:
         raise ValueError(f"--every must be >= 1 (got {args.every})")
+    check_distinct(**{"--gif": args.gif, "--mp4": args.mp4, "--trace": args.trace})
+    for option in ("gif", "mp4", "trace"):
+        check_file(getattr(args, option), f"--{option}", args.force)
     for option in ("gif", "mp4"):
         path = getattr(args, option)
         if path and Path(path).suffix.lower() != f".{option}":
             raise ValueError(f"--{option} {path} must end in .{option}")
-    check_distinct(**{"--gif": args.gif, "--mp4": args.mp4, "--trace": args.trace})
-    for option in ("gif", "mp4", "trace"):
-        check_file(getattr(args, option), f"--{option}", args.force)
     overrides = parse_overrides(args.set)
     if args.seconds is not None:
         overrides["max_seconds"] = args.seconds
@@ -413,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
                    help=f"any of {', '.join(EXPERIMENT_IDS)}, or all (the default)")
     p.add_argument("--quick", action="store_true",
-                   help="fewer seeds, shorter runs (all five: about 10 s on 2 cores)")
+                   help="fewer seeds, shorter runs (all five: about 8 s on 2 cores)")
     p.add_argument("--out", default="reproduction",
                    help="folder for the figures and results (created if missing)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")

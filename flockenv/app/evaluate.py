@@ -82,9 +82,9 @@ def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0,
 
 
 def _sweep_cell(cell) -> list[dict]:
-    """One cell of a sweep: (scenario, overrides, policy, seeds, base seed, trust) -> summaries."""
-    scenario, overrides, policy, seeds, base, trust = cell
-    return episode_summaries(policy, make_config(scenario, **overrides), seeds, base, trust)
+    """One cell of a sweep: (scenario, overrides, policy, seeds, base seed[, trust]) -> summaries."""
+    scenario, overrides, policy, seeds, base, *trust = cell
+    return episode_summaries(policy, make_config(scenario, **overrides), seeds, base, any(trust))
 
 
 def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,

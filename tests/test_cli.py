@@ -1,0 +1,220 @@
+"""The command line never surprises: outputs are checked before any work, files appear
+whole or not at all, bad input is one line and exit status 2, help and README agree."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flockenv import progress
+from flockenv.app import cli, reproduce as rp
+from flockenv.app.cli import main
+from flockenv.provenance import atomic_write
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Any simulation started by a command fails the test: checks must come first."""
+    def work(*a, **k):
+        raise AssertionError("the work started before the outputs were checked")
+
+    import flockenv.app.evaluate as ev
+    import flockenv.training.policy as pol
+
+    for module, name in ((ev, "compare"), (ev, "sweep"), (pol, "load_policy"), (rp, "reproduce")):
+        monkeypatch.setattr(module, name, work)
+
+
+def _fails(argv, capsys, match):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("flock: error: "), err
+    assert re.search(match, err), err
+
+
+OUTPUTS = [  # (command, option) for every file output of the command line
+    (["compare", "zero", "--episodes", "1"], "--json"),
+    (["compare", "zero", "--episodes", "1"], "--plot"),
+    (["evaluate", "zero", "--episodes", "1"], "--json"),
+    (["sweep", "zero", "--param", "comm_delay=0", "--episodes", "1"], "--json"),
+    (["sweep", "zero", "--param", "comm_delay=0", "--episodes", "1"], "--plot"),
+    (["simulate", "--seconds", "1"], "--gif"),
+    (["simulate", "--seconds", "1"], "--mp4"),
+    (["simulate", "--seconds", "1"], "--trace"),
+]
+
+
+@pytest.mark.parametrize("argv,option", OUTPUTS)
+def test_every_file_output_is_checked_before_the_work(argv, option, tmp_path, capsys, no_work):
+    suffix = {"--gif": ".gif", "--mp4": ".mp4", "--plot": ".png"}.get(option, ".json")
+    existing = tmp_path / f"old{suffix}"
+    existing.write_text("keep me")
+    _fails([*argv, option, str(existing)], capsys, r"exists \(use --force to overwrite\)")
+    assert existing.read_text() == "keep me"
+    _fails([*argv, option, str(tmp_path)], capsys, "is a folder")
+    _fails([*argv, option, str(existing / f"x{suffix}")], capsys, "is a file, not a folder")
+    _fails([*argv, option, str(tmp_path / "no" / "such" / f"x{suffix}")], capsys,
+           "the folder .* does not exist")
+    _fails([*argv, option, f"/proc/flock{suffix}"], capsys, "cannot write in /proc")
+    with pytest.raises(AssertionError, match="the work started"):       # --force lets it run
+        main([*argv, option, str(existing), "--force"])
+
+
+def test_reproduce_out_is_checked_before_the_work(tmp_path, capsys, no_work):
+    (tmp_path / "file").write_text("")
+    _fails(["reproduce", "fig7", "--out", str(tmp_path / "file")], capsys, "is a file, not a folder")
+    _fails(["reproduce", "fig7", "--out", str(tmp_path / "file" / "x")], capsys, "is a file")
+    (tmp_path / "done").mkdir()
+    (tmp_path / "done" / "results.json").write_text("{}")
+    _fails(["reproduce", "fig7", "--out", str(tmp_path / "done")], capsys,
+           r"already holds results.json \(use --force")
+    _fails(["reproduce", "fig9", "--out", str(tmp_path / "new")], capsys, "unknown experiment")
+    _fails(["reproduce", "--seeds", "0", "--out", str(tmp_path / "new")], capsys, "--seeds must be")
+    _fails(["simulate", "--gif", str(tmp_path / "a.gif"), "--trace", str(tmp_path / "a.gif")],
+           capsys, "name the same file")
+    _fails(["simulate", "--gif", str(tmp_path / "a.png")], capsys, r"must end in \.gif")
+
+
+@pytest.mark.parametrize("setting", ["faults=5", "obstacle_polygons=5", "n_agents=ten", "dim"])
+def test_bad_settings_are_one_line_errors(setting, capsys):
+    _fails(["evaluate", "zero", "--episodes", "1", "--set", setting], capsys, "error: ")
+    _fails(["config", "--set", setting], capsys, "error: ")
+
+
+def test_a_file_written_by_the_cli_appears_whole(tmp_path):
+    target = tmp_path / "doc.json"
+    target.write_text("old")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_write(target) as f:
+            f.write("half of a new")
+            raise KeyboardInterrupt
+    assert target.read_text() == "old" and os.listdir(tmp_path) == ["doc.json"]
+    assert main(["evaluate", "zero", "--episodes", "1", "--set", "max_seconds=1",
+                 "--json", str(target), "--force"]) == 0
+    assert json.loads(target.read_text())["results"][0]["policy"] == "zero"
+    assert sorted(os.listdir(tmp_path)) == ["doc.json"]
+
+
+def test_simulate_writes_its_files_only_when_the_flight_is_complete(tmp_path, monkeypatch):
+    import flockenv.flock_env as fe
+
+    gif, trace = tmp_path / "a.gif", tmp_path / "a.csv"
+    steps = {"n": 0}
+    original = fe.FlockEnv.step if hasattr(fe, "FlockEnv") else None
+
+    def step(self, actions):
+        steps["n"] += 1
+        if steps["n"] == 3:
+            raise KeyboardInterrupt
+        return original(self, actions)
+
+    monkeypatch.setattr(fe.FlockEnv, "step", step)
+    assert main(["simulate", "--seconds", "2", "--gif", str(gif), "--trace", str(trace)]) == 130
+    assert os.listdir(tmp_path) == []                           # nothing half-written
+    monkeypatch.setattr(fe.FlockEnv, "step", original)
+    assert main(["simulate", "--seconds", "1", "--gif", str(gif), "--trace", str(trace)]) == 0
+    assert gif.read_bytes()[:3] == b"GIF" and trace.read_text().startswith("time,agent")
+    assert sorted(os.listdir(tmp_path)) == ["a.csv", "a.gif"]
+
+
+def test_an_interrupted_reproduction_leaves_the_folder_as_it_was(tmp_path, monkeypatch):
+    out = tmp_path / "rep"
+    rp.reproduce(["fig7"], quick=True, seeds=1, out=out, show_progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == {"fig7.png", "results.json", "results.md"}
+
+    def analysis(runs, out_dir):                        # draws its figure, then is interrupted
+        (out_dir / "fig7.png").write_bytes(b"new")
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(rp.EXPERIMENTS, "fig7", (rp.plan_fig7, analysis))
+    with pytest.raises(KeyboardInterrupt):
+        rp.reproduce(["fig7"], quick=True, seeds=1, out=out, show_progress=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before    # no staging left either
+    # stopped while publishing: the folder is marked
+    monkeypatch.setitem(rp.EXPERIMENTS, "fig7", (rp.plan_fig7, rp.analyse_fig7))
+
+    def no_json(*a, **k):
+        raise KeyboardInterrupt
+
+    import flockenv.provenance as prov
+
+    monkeypatch.setattr(prov, "write_json", no_json)
+    with pytest.raises(KeyboardInterrupt):
+        rp.reproduce(["fig7"], quick=True, seeds=1, out=out, show_progress=False)
+    assert (out / rp.INCOMPLETE).exists()
+    monkeypatch.undo()
+    rp.reproduce(["fig7"], quick=True, seeds=1, out=out, show_progress=False)
+    assert not (out / rp.INCOMPLETE).exists()
+
+
+def test_scenarios_each_have_their_own_line(capsys):
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    descriptions = [line.split(None, 1)[1] for line in lines]
+    assert len(set(descriptions)) == len(descriptions)
+    assert any(line.startswith("fig6-ring") and "ring" in line.split(None, 1)[1] for line in lines)
+
+
+def test_help_and_readme_agree_and_help_needs_no_simulator():
+    assert cli.EXPERIMENT_IDS == tuple(rp.EXPERIMENTS)
+    quick = next(a for a in cli.build_parser()._subparsers._group_actions[0].choices["reproduce"]
+                 ._actions if "--quick" in a.option_strings).help
+    figure = re.search(r"about (\d+ s)", quick).group(1)
+    readme = README.read_text()
+    assert re.search(rf"flock reproduce all --quick\s+# about {figure}", readme)
+    code = ("import sys; from flockenv.app.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in sys.modules if m.startswith(('numba', 'matplotlib', "
+            "'torch', 'flockenv.sim'))))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
+
+
+def test_the_rllib_hint_is_for_wheel_users(tmp_path, monkeypatch):
+    from flockenv.training.train import TrainArgs, train
+
+    monkeypatch.setitem(sys.modules, "flockenv.training.rllib", None)
+    with pytest.raises(ValueError, match=r'pip install "flockenv\[rllib\]"'):
+        train(TrainArgs(algo="rllib-ppo", out=str(tmp_path / "r")))
+
+
+def test_the_compile_notice_shows_only_when_the_cache_is_cold(monkeypatch, capsys):
+    monkeypatch.setattr(progress, "simulator_compiled", lambda: False)
+    assert main(["evaluate", "zero", "--episodes", "1", "--set", "max_seconds=1"]) == 0
+    assert capsys.readouterr().err.count(progress.COMPILE_NOTICE) == 1
+    monkeypatch.setattr(progress, "simulator_compiled", lambda: True)
+    assert main(["evaluate", "zero", "--episodes", "1", "--set", "max_seconds=1"]) == 0
+    assert progress.COMPILE_NOTICE not in capsys.readouterr().err
+
+
+def test_cache_detection_reads_numbas_index(tmp_path):
+    code = "from flockenv.progress import simulator_compiled; print(simulator_compiled())"
+    cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
+    assert cold.stdout.strip() == "False"
+    import flockenv
+
+    flockenv.parallel_env(max_seconds=1).reset(seed=0)          # compiled (or loaded) here
+    assert progress.simulator_compiled()
+
+
+def test_bars_show_no_time_left_before_steps_are_timed():
+    import io
+
+    out = io.StringIO()
+    bar = progress.Bar(total=100, file=out, mininterval=0)
+    bar.refresh()
+    assert "timing the first steps" in out.getvalue() and "<" not in out.getvalue()
+    bar.update(1)                                                 # the first step: compiling
+    bar.refresh()
+    assert out.getvalue().rstrip().endswith("timing the first steps]")
+    bar.update(9)
+    bar.refresh()
+    assert re.search(r"<\d\d:\d\d", out.getvalue().split("\r")[-1])
+    bar.close()
