@@ -10,10 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from flockenv import progress
 from flockenv.app import cli, reproduce as rp
 from flockenv.app.cli import main
-from flockenv.provenance import atomic_write
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -88,6 +86,8 @@ def test_bad_settings_are_one_line_errors(setting, capsys):
 
 
 def test_a_file_written_by_the_cli_appears_whole(tmp_path):
+    from flockenv.provenance import atomic_write
+
     target = tmp_path / "doc.json"
     target.write_text("old")
     with pytest.raises(KeyboardInterrupt):
@@ -185,6 +185,8 @@ def test_the_rllib_hint_is_for_wheel_users(tmp_path, monkeypatch):
 
 
 def test_the_compile_notice_shows_only_when_the_cache_is_cold(monkeypatch, capsys):
+    from flockenv import progress
+
     monkeypatch.setattr(progress, "simulator_compiled", lambda: False)
     assert main(["evaluate", "zero", "--episodes", "1", "--set", "max_seconds=1"]) == 0
     assert capsys.readouterr().err.count(progress.COMPILE_NOTICE) == 1
@@ -194,6 +196,8 @@ def test_the_compile_notice_shows_only_when_the_cache_is_cold(monkeypatch, capsy
 
 
 def test_cache_detection_reads_numbas_index(tmp_path):
+    from flockenv import progress
+
     code = "from flockenv.progress import simulator_compiled; print(simulator_compiled())"
     cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                           env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
@@ -205,6 +209,8 @@ def test_cache_detection_reads_numbas_index(tmp_path):
 
 
 def test_bars_show_no_time_left_before_steps_are_timed():
+    from flockenv import progress
+
     import io
 
     out = io.StringIO()

@@ -19,7 +19,6 @@ import flockenv  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
 from flockenv.training import callbacks  # noqa: E402
 from flockenv.training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
-from flockenv.training.runfolder import read_snapshot, write_snapshot  # noqa: E402
 from flockenv.training.train import TrainArgs, train  # noqa: E402
 
 CFG = flockenv.make_config("flocking")
@@ -230,6 +229,18 @@ def _tiny(out, **kw):
     args = dict(timesteps=2560, num_envs=2, n_steps=64, batch_size=640, n_epochs=1, out=str(out),
                 overrides={"max_seconds": 10.0}, progress=False, checkpoint_every=1280)
     return TrainArgs(**{**args, **kw})
+
+
+def read_snapshot(path):
+    from flockenv.training.runfolder import read_snapshot
+
+    return read_snapshot(path)
+
+
+def write_snapshot(path, **kw):
+    from flockenv.training.runfolder import write_snapshot
+
+    return write_snapshot(path, **kw)
 
 
 def _steps(out):
