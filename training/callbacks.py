@@ -21,7 +21,8 @@ class ProgressBarCallback(BaseCallback):
                         disable=self.disable, mininterval=1.0)
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        # the last rollout may run past the total (rollouts are whole): the bar stops at it
+        self.bar.update(max(0, min(self.training_env.num_envs, self.total - self.bar.n)))
         return True
 
     def _on_training_end(self) -> None:

@@ -164,9 +164,10 @@ class TrainedPolicy(Policy):
 
 def _snapshot_of(folder: Path, asked: Path | None):
     """The ``policy.npz`` to load: the one asked for, else the folder's; None if none."""
-    path = asked if asked is not None and asked.suffix == ".npz" else folder / POLICY_FILE
-    return read_snapshot(path) if path.exists() or asked is not None and asked.suffix == ".npz" \
-        else None
+    if asked is not None and asked.suffix == ".npz":
+        return read_snapshot(asked)
+    path = folder / POLICY_FILE
+    return read_snapshot(path) if path.exists() else None
 
 
 class LearnedPolicy(TrainedPolicy):

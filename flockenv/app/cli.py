@@ -66,7 +66,19 @@ def make_config(scenario: str, overrides: dict):
     try:
         return make(scenario, **overrides)
     except TypeError as e:
-        raise ValueError(f"--set: a value has the wrong type: {e}") from None
+        culprit = next((f"{k}={v!r}" for k, v in overrides.items() if _type_error(make, scenario, k, v)),
+                       "a value")
+        raise ValueError(f"--set {culprit} has the wrong type ({e})") from None
+
+
+def _type_error(make, scenario: str, key: str, value) -> bool:
+    try:
+        make(scenario, **{key: value})
+    except TypeError:
+        return True
+    except ValueError:
+        return False
+    return False
 
 
 def _write_json(path, doc, args) -> None:

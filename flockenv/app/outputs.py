@@ -56,9 +56,8 @@ def check_file(path, option: str, force: bool = False) -> Path | None:
         raise ValueError(f"{option} {path} is a folder; give a file name")
     parent = p.parent
     if not parent.is_dir():
-        nearest = _nearest_folder(p, option, path)
-        raise ValueError(f"{option} {path}: the folder {parent} does not exist (create it first; "
-                         f"{nearest} does)")
+        _nearest_folder(p, option, path)
+        raise ValueError(f"{option} {path}: the folder {parent} does not exist (create it first)")
     if p.exists() and not force:
         raise ValueError(f"{option} {path} exists (use --force to overwrite)")
     _probe(parent, option, path)
