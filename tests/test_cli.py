@@ -204,7 +204,9 @@ def test_cache_detection_reads_numbas_index(tmp_path):
     assert cold.stdout.strip() == "False"
     import flockenv
 
-    flockenv.parallel_env(max_seconds=1).reset(seed=0)          # compiled (or loaded) here
+    env = flockenv.parallel_env(max_seconds=1)                  # compiled (or loaded) here
+    env.reset(seed=0)
+    env.step({a: env.action_space(a).sample() * 0 for a in env.agents})
     assert progress.simulator_compiled()
 
 
