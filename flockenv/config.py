@@ -434,10 +434,11 @@ class ObsConfig(_Section):
                             doc="every built-in field in every config, so one policy flies any: "
                                 "a field the config lacks is 0 with its mask 0 (the target in a "
                                 "self-propelled task too), and r0 and v_flock are observed")
-    obs_frame: str = _p("world", kind="str", choices=("world", "episode"),
-                        doc="'episode': observations and actions are in a frame rotated by an "
+    obs_frame: str = _p("world", kind="str", choices=("world", "episode", "agent"),
+                        doc="'episode': observations and actions are in a frame turned by an "
                             "angle drawn for each episode (about the vertical axis), so no "
-                            "world direction can be learned; the physics is unchanged")
+                            "world direction can be learned; 'agent': a frame of its own for "
+                            "each agent; the physics is unchanged")
     obs_age_scale: float = _p(1.0, lo=1e-3, hi=TIME_MAX,
                               doc="message ages are divided by this (s)")
 

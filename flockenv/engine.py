@@ -260,7 +260,8 @@ class BatchedFlock:
         self.metric_names = STEP_METRICS + tuple(self.task.metrics)
         self.state = None
         t = config.task
-        frames = np.tile(np.eye(self.D), (self.B, 1, 1)) if config.obs.obs_frame == "episode" else None
+        frames = (np.tile(np.eye(self.D), (self.B, self.N, 1, 1))
+                  if config.obs.obs_frame != "world" else None)
         self.episode = Episode(task=self.task.init_state(self.B, config),
                                r0=np.full(self.B, t.r0), v_flock=np.full(self.B, t.v_flock),
                                frames=frames)
@@ -308,7 +309,7 @@ class BatchedFlock:
             if rng is not None:
                 getattr(ep, name)[flocks] = [g.uniform(*rng) for g in gens]
         if ep.frames is not None:
-            ep.frames[flocks] = draw_frames(gens, self.D)
+            ep.frames[flocks] = draw_frames(gens, self.D, self.N, self.cfg.obs.obs_frame == "agent")
 
     def time(self) -> np.ndarray:
         """(B,) simulated seconds since each flock's reset."""

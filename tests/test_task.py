@@ -298,17 +298,18 @@ def test_the_episode_frame_turns_what_is_observed_and_acted_but_not_the_world():
     ow, ot = world.reset([4, 5, 6]), turned.reset([4, 5, 6])
     np.testing.assert_array_equal(world.state.pos, turned.state.pos)  # the same start
     R = turned.episode.frames
-    assert len({round(float(np.arctan2(r[1, 0], r[0, 0])), 6) for r in R}) == 3
+    assert (R == R[:, :1]).all()  # one frame a flock
+    assert len({round(float(np.arctan2(r[0, 1, 0], r[0, 0, 0])), 6) for r in R}) == 3
     lay = turned.layout
     for name in ("own_velocity", "wall", "neighbor_rel_pos"):
         w = ow[..., lay[name]].reshape(3, 10, -1, 2)
         np.testing.assert_allclose(ot[..., lay[name]].reshape(3, 10, -1, 2),
-                                   np.einsum("bnkd,bde->bnke", w, R), atol=1e-6)
+                                   np.einsum("bnkd,bnde->bnke", w, R), atol=1e-6)
     np.testing.assert_array_equal(ot[..., lay["neighbor_age"]], ow[..., lay["neighbor_age"]])
     # an action given in the frame is the world action turned
     act_world = np.random.default_rng(0).uniform(-0.7, 0.7, (3, 10, 2))
     world.step(act_world)
-    turned.step(np.einsum("bnd,bde->bne", act_world, R))
+    turned.step(np.einsum("bnd,bnde->bne", act_world, R))
     np.testing.assert_allclose(world.state.pos, turned.state.pos, atol=1e-9)
     again = BatchedFlock(cfg, batch_size=1)
     again.reset([5])
@@ -331,6 +332,21 @@ def test_a_world_frame_route_is_of_no_use_in_the_episode_frame():
     cfg = flockenv.make_config("flocking", arena_shape="none", max_seconds=10.0)
     assert resultant(cfg) > 0.99
     assert resultant(cfg.replace(obs_frame="episode")) < 0.6
+    # with a frame per agent, such a flock is not even ordered
+    r = rollout(cfg.replace(obs_frame="agent"), East(), range(6))
+    assert np.mean([s["phi_mean"] for s in r.summaries]) < 0.3
+    assert np.mean([s["phi_mean"] for s in rollout(cfg, East(), range(6)).summaries]) > 0.95
+
+
+def test_a_frame_per_agent_leaves_the_law_as_it_is():
+    from flockenv.baselines import VasarhelyiPolicy
+    from flockenv.rollout import rollout
+
+    cfg = flockenv.make_config("flocking", max_seconds=20.0)
+    a = rollout(cfg, VasarhelyiPolicy(cfg), [0, 1], record=True)
+    turned = cfg.replace(obs_frame="agent")
+    b = rollout(turned, VasarhelyiPolicy(turned), [0, 1], record=True)
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-3)  # (float32 rounding)
 
 
 def test_commanded_r0_and_speed_are_drawn_for_each_episode_and_observed():

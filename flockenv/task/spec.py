@@ -84,7 +84,7 @@ class Episode:
     task: dict
     r0: np.ndarray                 # (B,) m
     v_flock: np.ndarray            # (B,) m/s
-    frames: np.ndarray | None      # (B, D, D) rotations (flockenv.task.frame), or None
+    frames: np.ndarray | None      # (B, N, D, D) rotations (flockenv.task.frame), or None
 
 
 class SensorView(NamedTuple):
