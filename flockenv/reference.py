@@ -8,11 +8,14 @@ the pass over pairs).  Every function works on arrays with any leading dimension
 normals ``xi``/``z``, uniforms ``u`` in [0, 1).  Which word of a flock's random
 stream feeds which number is the simulator's business (see ``tests/test_reference.py``).
 
-One decision of ``n_sub`` physics steps of ``h`` goes, in order:
+At a reset the GPS errors are drawn from their stationary law (:func:`stationary_error`),
+the fix is the true state plus the error, and every copter broadcasts it at t = 0 (the
+merge of decision 0 takes in what has arrived by then).  Then one decision of
+``n_sub`` physics steps of ``h`` goes, in order:
 
 1. every physics step, every copter that flies (not lost): :func:`controller_step`;
-2. after a step that ends a GPS period: :func:`gps_error_step` of both errors, then
-   :func:`gps_fix`;
+2. after a step that ends a GPS period, every copter (a lost one too): both errors
+   take a :func:`gps_error_step`, then a new :func:`gps_fix` is taken;
 3. after a step that ends a radio period: every copter broadcasts its latest fix;
    :func:`heard`, :func:`nearest` and :func:`arrival_time` say who gets it and when,
    :func:`merge_decision` which decision's merge takes it in;
@@ -73,7 +76,7 @@ def _squared_norm(v: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------- actuator
 
 
-def acceleration(v_des, v, err_vel, tau_ctrl: float, a_max: float) -> np.ndarray:
+def acceleration(v_des, v, err_vel, *, tau_ctrl: float, a_max: float) -> np.ndarray:
     """The velocity controller's command, ``(..., D)``::
 
         a = (v_des - v_measured) / tau_ctrl,   v_measured = v + e_v,
@@ -97,7 +100,7 @@ def controller_step(x, v, v_des, err_vel, xi, *, h: float, tau_ctrl: float, a_ma
     A copter not ``flying`` (``(..., M)`` bool; lost) has landed: it stays where it is,
     at rest, and draws no noise (its ``xi`` is ignored).
     """
-    a = acceleration(v_des, v, err_vel, tau_ctrl, a_max)
+    a = acceleration(v_des, v, err_vel, tau_ctrl=tau_ctrl, a_max=a_max)
     v_new = v + (a * h + math.sqrt(2.0 * noise_sigma * h) * xi)
     x_new = x + v_new * h
     if flying is None:
@@ -109,7 +112,7 @@ def controller_step(x, v, v_des, err_vel, xi, *, h: float, tau_ctrl: float, a_ma
 # -------------------------------------------------------------------------- GPS
 
 
-def gps_coefficients(period: float, tau: float, sigma: float) -> tuple[float, float]:
+def gps_coefficients(*, period: float, tau: float, sigma: float) -> tuple[float, float]:
     """``(a, b)`` of the exact discretisation of an Ornstein-Uhlenbeck error of
     correlation time ``tau`` and stationary std ``sigma`` at the GPS ``period``::
 
@@ -133,7 +136,7 @@ def gps_error_step(err, z, a: float, b: float) -> np.ndarray:
     return a * err + b * z
 
 
-def gps_fix(x, v, err_pos, err_vel, fix_pos, fix_vel, frozen=None, jump=None):
+def gps_fix(x, v, err_pos, err_vel, fix_pos, fix_vel, *, frozen=None, jump=None):
     """The new fix ``(fix_pos, fix_vel)``, taken at a GPS update and held until the next::
 
         fix_pos = x + e_x (+ jump),   fix_vel = v + e_v
@@ -165,7 +168,7 @@ def in_range(d2, comm_range: float) -> np.ndarray:
     return np.sqrt(d2) <= comm_range
 
 
-def loss_probability(d2, packet_loss: float, loss_distance: float,
+def loss_probability(d2, *, packet_loss: float, loss_distance: float,
                      exponent: float) -> np.ndarray:
     """The chance a packet sent over ``d = sqrt(d2)`` is lost::
 
@@ -191,7 +194,8 @@ def heard(d2, u_loss, silent, sending, *, comm_range: float, packet_loss: float,
     M = np.shape(d2)[-1]
     ok = ~np.eye(M, dtype=bool) & ~np.asarray(silent, bool)[..., :, None] \
         & np.asarray(sending, bool)[..., None, :]
-    p = loss_probability(d2, packet_loss, loss_distance, exponent)
+    p = loss_probability(d2, packet_loss=packet_loss, loss_distance=loss_distance,
+                         exponent=exponent)
     return ok & in_range(d2, comm_range) & ~(u_loss < p)
 
 
@@ -208,7 +212,7 @@ def nearest(heard_pairs, d2, capacity: int) -> np.ndarray:
     return heard_pairs & (rank < capacity)
 
 
-def arrival_time(t_send, t_fix, u_jitter, delay: float, jitter: float) -> np.ndarray:
+def arrival_time(t_send, t_fix, u_jitter, *, delay: float, jitter: float) -> np.ndarray:
     """When a broadcast sent at ``t_send`` with a fix of time ``t_fix`` reaches a
     receiver (``u_jitter`` a uniform per pair)::
 
@@ -219,7 +223,7 @@ def arrival_time(t_send, t_fix, u_jitter, delay: float, jitter: float) -> np.nda
     return np.maximum(t_fix + delay + (2.0 * u_jitter - 1.0) * jitter, t_send)
 
 
-def merge_decision(t_arrive, h: float, n_sub: int) -> np.ndarray:
+def merge_decision(t_arrive, *, h: float, n_sub: int) -> np.ndarray:
     """The decision whose merge takes in an arrival at ``t_arrive``: the first ``k >= 0``
     with ``t_arrive <= t_k + CLOCK_TOL h``, ``t_k = (k n_sub) h`` the simulator's clock at
     the end of decision k (rounded as that clock is: ``float(tick) * h``)."""
@@ -234,18 +238,20 @@ def merge_decision(t_arrive, h: float, n_sub: int) -> np.ndarray:
     return np.where(a > clock(k), k + 1, k)
 
 
-def held_messages(merged_at, fix_time, fix_pos, fix_vel, k, capacity: int):
-    """What each receiver holds after the merge of decision ``k``: ``(pos, vel, time)``,
+def held_messages(merged_at, fix_time, fix_pos, fix_vel, *, decision: int, capacity: int):
+    """What each receiver holds after the merge of decision ``decision``: ``(pos, vel, time)``,
     ``(..., M, M, D)`` twice and ``(..., M, M)`` (time -inf: nothing from that sender).
 
     ``merged_at`` ``(..., E, M, M)`` is the decision whose merge takes broadcast e from
     sender j in at receiver i (inf: never, not heard); broadcast e carries the fixes
     ``fix_pos``/``fix_vel`` ``(..., E, M, D)`` of time ``fix_time`` ``(..., E)``.
     Per sender the newest fix merged so far is kept, whatever the order of arrival.  A
-    receiver keeps at most ``capacity`` senders: those whose newest fix is newest
-    (equally new: the higher sender), never more than the ``comm_capacity`` a table holds.
+    table holds at most ``capacity`` (``comm_capacity``) senders: those whose newest fix
+    is the newest (equally new: the higher sender), as a full table that forgets its
+    oldest message keeps them.
     """
-    t = np.where(np.asarray(merged_at) <= k, np.asarray(fix_time)[..., :, None, None], -np.inf)
+    t = np.where(np.asarray(merged_at) <= decision, np.asarray(fix_time)[..., :, None, None],
+                 -np.inf)                                        # (..., E, M, M)
     newest = t.argmax(-3)[..., None, :, :]                      # (..., 1, M, M)
     time = np.take_along_axis(t, newest, -3)[..., 0, :, :]
     pick = newest[..., None]                                     # (..., 1, M, M, 1)
@@ -262,11 +268,13 @@ def held_messages(merged_at, fix_time, fix_pos, fix_vel, k, capacity: int):
 
 def shown(msg_time, t, timeout: float) -> np.ndarray:
     """Held messages an observation at time ``t`` shows: those younger than
-    ``comm_timeout``, ``msg_time > t - timeout`` (older ones are forgotten)."""
+    ``comm_timeout``, ``msg_time > t - timeout`` (older ones are forgotten; a table
+    still holds them).  Only agents' messages fill the neighbour slots: a leader
+    copter's are the target's."""
     return np.asarray(msg_time) > np.asarray(t) - timeout
 
 
-def outage_probability(rate: float, dt_decision: float) -> float:
+def outage_probability(*, rate: float, dt_decision: float) -> float:
     """The chance a radio's outage begins in a decision: ``1 - exp(-outage_rate dt)``."""
     return 1.0 - math.exp(-rate * dt_decision)
 
@@ -278,14 +286,15 @@ def outage_step(outage_until, t, u_start, u_length, *, rate: float, duration: fl
     ``u_start < 1 - exp(-rate dt_decision)``, lasting ``-duration log(1 - u_length)``
     (exponential, mean ``outage_duration``)."""
     t = np.asarray(t, float)[..., None]
-    begins = (u_start < outage_probability(rate, dt_decision)) & (outage_until <= t)
+    begins = (u_start < outage_probability(rate=rate, dt_decision=dt_decision)) \
+        & (outage_until <= t)
     return np.where(begins, t + -np.log1p(-u_length) * duration, outage_until)
 
 
 # ----------------------------------------------------------------------- faults
 
 
-def active_faults(t, agent, kind, start, end, jump, n_copters: int) -> dict:
+def active_faults(t, *, agent, kind, start, end, jump, n_copters: int) -> dict:
     """The faults in force at times ``t`` ``(...,)``: per kind of
     :data:`flockenv.config.FAULT_KINDS`, ``(..., M)`` bool, and ``"jump"``, the
     ``(..., M, D)`` summed offset of the ``gps_jump`` faults in force.

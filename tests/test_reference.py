@@ -72,19 +72,21 @@ class Flight:
         self.x, self.v, self.ex, self.ev = s.pos, s.vel, s.gps_err_pos, s.gps_err_vel
         self.fix_pos, self.fix_vel, self.fix_time = s.fix_pos, s.fix_vel, s.fix_time
         self.outage_until = s.outage_until
-        self.fault_arrays = (s.fault_agent, s.fault_kind, s.fault_start, s.fault_end, s.fault_jump)
+        self.fault_arrays = dict(agent=s.fault_agent, kind=s.fault_kind, start=s.fault_start,
+                                 end=s.fault_end, jump=s.fault_jump, n_copters=sim.M)
         self.tick = 0
         self.stream = Stream(s.rng_key, np.zeros_like(s.rng_counter))
-        c, p = self.cfg, sim.gps_ticks * sim.h
-        self.gps_pos = R.gps_coefficients(p, c.gps.gps_tau, c.gps.gps_sigma)
-        self.gps_vel = R.gps_coefficients(p, c.gps.gps_vel_tau, c.gps.gps_vel_sigma)
+        g, p = self.cfg.gps, sim.gps_ticks * sim.h
+        self.gps_pos = R.gps_coefficients(period=p, tau=g.gps_tau, sigma=g.gps_sigma)
+        self.gps_vel = R.gps_coefficients(period=p, tau=g.gps_vel_tau, sigma=g.gps_vel_sigma)
         self.sent = {"merged_at": [], "fix_time": [], "fix_pos": [], "fix_vel": []}
         self.capped = self.uncapped = 0  # copter-steps the acceleration cap bound / did not
+        self.beyond_capacity = 0  # senders heard in a broadcast but not among the nearest
         f = self.faults(0.0)
         self.broadcast(f["radio_off"] | f["lost"])  # the reset's
 
     def faults(self, t):
-        return R.active_faults(np.full(self.sim.B, t), *self.fault_arrays, self.sim.M)
+        return R.active_faults(np.full(self.sim.B, t), **self.fault_arrays)
 
     def broadcast(self, silent):
         """Every copter sends its latest fix: who gets it, and by which decision's merge."""
@@ -99,11 +101,13 @@ class Flight:
                       packet_loss=r.packet_loss,
                       loss_distance=r.packet_loss_distance or r.comm_range,
                       exponent=r.packet_loss_exponent)
-        got = R.nearest(got, d2, r.comm_capacity)
-        arrive = R.arrival_time(t, self.fix_time[:, None, None], u[..., 1], r.comm_delay,
-                                r.comm_jitter)
-        self.sent["merged_at"].append(np.where(got, R.merge_decision(arrive, sim.h, sim.n_sub),
-                                               np.inf))
+        kept = R.nearest(got, d2, r.comm_capacity)
+        self.beyond_capacity += int((got & ~kept).sum())
+        got = kept
+        arrive = R.arrival_time(t, self.fix_time[:, None, None], u[..., 1], delay=r.comm_delay,
+                                jitter=r.comm_jitter)
+        merged_at = R.merge_decision(arrive, h=sim.h, n_sub=sim.n_sub)
+        self.sent["merged_at"].append(np.where(got, merged_at, np.inf))
         self.sent["fix_time"].append(self.fix_time.copy())
         self.sent["fix_pos"].append(self.fix_pos.copy())
         self.sent["fix_vel"].append(self.fix_vel.copy())
@@ -117,7 +121,8 @@ class Flight:
         silent = f["radio_off"] | f["lost"]
         for _ in range(sim.n_sub):
             xi = self.stream.noise(flying, sim.D)
-            raw = np.linalg.norm(R.acceleration(v_des, self.v, self.ev, ph.tau_ctrl, np.inf), axis=-1)
+            raw = np.linalg.norm(R.acceleration(v_des, self.v, self.ev, tau_ctrl=ph.tau_ctrl,
+                                                a_max=np.inf), axis=-1)
             self.capped += int((flying & (raw > ph.a_max)).sum())
             self.uncapped += int((flying & (raw < ph.a_max)).sum())
             self.x, self.v = R.controller_step(self.x, self.v, v_des, self.ev, xi, h=h,
@@ -130,7 +135,7 @@ class Flight:
                 self.ev = R.gps_error_step(self.ev, z[..., 1], *self.gps_vel)
                 self.fix_pos, self.fix_vel = R.gps_fix(self.x, self.v, self.ex, self.ev,
                                                        self.fix_pos, self.fix_vel,
-                                                       f["gps_freeze"], f["jump"])
+                                                       frozen=f["gps_freeze"], jump=f["jump"])
                 self.fix_time = np.full(sim.B, self.tick * h)
             if self.tick % sim.comm_ticks == 0:
                 self.broadcast(silent)
@@ -146,8 +151,8 @@ class Flight:
         """(pos, vel, time) each receiver holds from each sender (B, M, M, ...)."""
         k = self.tick // self.sim.n_sub
         s = {key: np.stack(a, axis=1) for key, a in self.sent.items()}
-        return R.held_messages(s["merged_at"], s["fix_time"], s["fix_pos"], s["fix_vel"], k,
-                               self.cfg.radio.comm_capacity)
+        return R.held_messages(s["merged_at"], s["fix_time"], s["fix_pos"], s["fix_vel"],
+                               decision=k, capacity=self.cfg.radio.comm_capacity)
 
 
 def messages(sim, st):
@@ -195,7 +200,8 @@ def fly(cfg, seeds, n_decisions, check_every=1, speed=5.0):
     flight = Flight(sim, st)
     layout = obs_layout(cfg)
     g = np.random.default_rng(len(seeds) + n_decisions)
-    seen = {"shown": 0, "timed out": 0, "held": 0, "not held": 0}
+    seen = {"shown": 0, "timed out": 0, "held": 0, "not held": 0, "forgotten": 0}
+    before = np.full((sim.B, sim.M, sim.M), -np.inf)
     for k in range(1, n_decisions + 1):
         v_des = g.uniform(-speed, speed, (sim.B, sim.N, sim.D))
         sim.step(st, v_des)
@@ -218,6 +224,8 @@ def fly(cfg, seeds, n_decisions, check_every=1, speed=5.0):
             off = ~np.eye(sim.M, dtype=bool)
             seen["held"] += int((time > -np.inf).sum())
             seen["not held"] += int(((time == -np.inf) & off).sum())
+            seen["forgotten"] += int(((before > -np.inf) & (time == -np.inf)).sum())
+            before = time
     return flight, sim, st, seen
 
 
@@ -240,6 +248,8 @@ FLIGHTS = {
     "faults": dict(faults=((1, "gps_jump", 0.4, 1.6), (2, "gps_freeze", 0.2, 1.2), (3, "lost", 0.6),
                            (4, "radio_off", 0.2, 1.0), (5, "gps_jump", 1.0)),
                    gps_jump_size=7.0),
+    "random faults, each flock its own": dict(fault_rate_radio=0.3, fault_rate_gps=0.3,
+                                              fault_rate_lost=0.1, max_seconds=4.0),
     "outages": dict(outage_rate=1.0, outage_duration=0.5),
     # the radio's delay and loss
     "no delay, jitter": dict(comm_delay=0.0, comm_jitter=0.3, comm_rate=5.0, packet_loss=0.3),
@@ -250,8 +260,10 @@ FLIGHTS = {
     "older fixes arriving late": dict(gps_rate=10.0, comm_rate=10.0, comm_delay=0.5,
                                       comm_jitter=0.45),
     # the radio kept in lists (a table smaller than the flock)
-    "lists, capacity 4 of 12": dict(n_agents=12, comm_capacity=4, comm_range=30.0,
-                                    packet_loss=0.2, comm_jitter=0.3),
+    "lists, capacity 4 of 12, faults and outages": dict(
+        n_agents=12, comm_capacity=4, comm_range=30.0, packet_loss=0.2, comm_jitter=0.3,
+        outage_rate=0.5, outage_duration=0.6,
+        faults=((2, "radio_off", 0.2, 1.0), (5, "lost", 0.8))),
 }
 
 
@@ -271,24 +283,31 @@ def test_simulator_flies_the_reference_models(case):
         assert seen["timed out"] > 0  # held, but too old to be shown
     if "range" in case or "capacity" in case:
         assert seen["not held"] > 0
+    if "capacity" in case:  # more heard than a broadcast keeps; full tables forget
+        assert flight.beyond_capacity > 0 and seen["forgotten"] > 0
+    else:
+        assert flight.beyond_capacity == 0 and seen["forgotten"] == 0
     if case == "older fixes arriving late":  # a later broadcast merged before an earlier one
         m = np.stack(flight.sent["merged_at"], axis=1)  # (B, E, M, M)
         later_first = (m[:, 1:] < m[:, :-1]) & np.isfinite(m[:, 1:])
         assert later_first.any()
     if case == "faults":
         assert not st.alive[:, 3].any() and np.all(st.vel[:, 3] == 0.0)
-    if case == "outages":
+    if case.startswith("random faults"):  # flocks lost different numbers of copters
+        assert len(set(st.alive.sum(-1))) > 1
+    if "outages" in case:
         assert np.isfinite(st.outage_until).any()
 
 
-def test_a_flock_over_127_copters_keeps_its_radio_in_lists():
-    """Above 127 copters the radio is kept in lists (and the cell list finds who hears
-    whom) even with room for every sender: the same reference models."""
-    cfg = make_config("flocking", n_agents=130, comm_capacity=200, comm_range=25.0,
+@pytest.mark.parametrize("n_agents", [127, 130])
+def test_large_flocks_fly_the_reference_models(n_agents):
+    """Up to 127 copters with room for every sender the radio is kept per pair; above,
+    in lists (and a cell list finds who hears whom): the same reference models."""
+    cfg = make_config("flocking", n_agents=n_agents, comm_capacity=200, comm_range=25.0,
                       packet_loss=0.3, packet_loss_exponent=2.0, init_spacing=6.0,
-                      arena_size=400.0)
+                      arena_size=400.0, outage_rate=0.3, faults=((7, "radio_off", 0.2),))
     flight, sim, st, seen = fly(cfg, [3], 6, check_every=3)
-    assert not sim.pairwise and sim.C == sim.M - 1
+    assert sim.pairwise == (n_agents <= 127) and sim.C == sim.M - 1
     assert seen["held"] > 0 and seen["not held"] > 0
 
 
@@ -317,23 +336,28 @@ def test_range_cut_off_includes_the_boundary():
     np.testing.assert_array_equal(R.in_range(d2, 30.0)[0], [True, True, False])
 
 
+@pytest.mark.parametrize("kept", ["per pair", "in lists"])
 @pytest.mark.parametrize("delay", [0.0, 0.4, 1.0])
-def test_a_fix_is_held_from_the_decision_after_fix_time_plus_delay(delay):
+def test_a_fix_is_held_from_the_decision_after_fix_time_plus_delay(delay, kept):
     """Without jitter a fix of time f arrives at f + delay (never before it is sent) and
     is held from the first decision at or after that on: receiver 0 holds sender 1's
-    newest such fix (a fix every 0.2 s, as the decisions)."""
-    sim, st = still_flock([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], comm_delay=delay)
+    newest such fix (a fix every 0.2 s, as the decisions).  The arrivals fall on decision
+    times, so the merge's clock must not miss them by a rounding.  A table of one sender
+    (the nearest) keeps the radio in lists."""
+    sim, st = still_flock([[0.0, 0.0], [10.0, 0.0], [0.0, 20.0]], comm_delay=delay,
+                          comm_capacity=1 if kept == "in lists" else 128)
+    assert sim.pairwise == (kept == "per pair")
     for k in range(1, 12):
         sim.step(st, np.zeros((1, 3, 2)))
         t = st.tick[0] * sim.h
-        fixes = 0.2 * np.arange(k + 1)  # the fix times so far (decision times)
-        arrive = R.arrival_time(fixes, fixes, 0.5, delay, 0.0)
-        due = fixes[R.merge_decision(arrive, sim.h, sim.n_sub) <= k]
+        fixes = (np.arange(k + 1) * sim.n_sub) * sim.h  # the fix times so far (decisions')
+        arrive = R.arrival_time(fixes, fixes, 0.5, delay=delay, jitter=0.0)
+        due = fixes[R.merge_decision(arrive, h=sim.h, n_sub=sim.n_sub) <= k]
         got = sim.message(st, 0, 0, 1)
         if due.size == 0:
             assert got is None
             continue
-        assert got[2] == pytest.approx(due.max(), abs=1e-12) and got[2] <= t + 1e-12
+        assert got[2] == due.max() and got[2] <= t
         np.testing.assert_array_equal(got[0], st.pos[0, 1])  # exact fixes of a still copter
 
 
@@ -376,9 +400,10 @@ def test_gps_errors_start_stationary_and_fixes_are_true_plus_error():
     np.testing.assert_array_equal(st.fix_time, 0.0)
 
 
-@pytest.mark.parametrize("period, tau, sigma", [(0.2, 10.0, 1.0), (0.15, 0.7, 2.5), (1.0, 0.1, 0.3)])
+@pytest.mark.parametrize("period, tau, sigma",
+                         [(0.2, 10.0, 1.0), (0.15, 0.7, 2.5), (1.0, 0.1, 0.3)])
 def test_a_gps_step_keeps_the_stationary_law(period, tau, sigma):
-    a, b = R.gps_coefficients(period, tau, sigma)
+    a, b = R.gps_coefficients(period=period, tau=tau, sigma=sigma)
     assert a == pytest.approx(math.exp(-period / tau), rel=1e-15)
     assert a * a * sigma ** 2 + b * b == pytest.approx(sigma ** 2, rel=1e-12)
     z = np.random.default_rng(0).standard_normal((2, 100_000))
