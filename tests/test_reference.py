@@ -193,8 +193,9 @@ def assert_same_observed(sim, st, layout, time, alive):
 
 
 def fly(cfg, seeds, n_decisions, check_every=1, speed=5.0):
-    """Fly ``cfg`` in the simulator and in the reference side by side; compare after
-    every decision.  Returns the flight and counts of what was in play."""
+    """Fly ``cfg`` in the simulator and in the reference side by side, under random
+    commands; compare after every decision (the messages every ``check_every``).
+    Returns the reference flight, the simulator, its state and counts of what was in play."""
     sim = Simulator(cfg, len(seeds))
     st = sim.init_state(seeds)
     flight = Flight(sim, st)
