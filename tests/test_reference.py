@@ -26,9 +26,23 @@ import numpy as np
 import pytest
 
 from flockenv import reference as R
-from flockenv.observation import obs_layout, observe
+from flockenv.observation import Observer, obs_layout
+from flockenv.scenarios import task_for
+from flockenv.task.spec import Episode
+from flockenv.task.target import Target
 from flockenv.scenarios import make_config
 from flockenv.sim import Simulator, kernels
+
+
+def observe(sim, st, layout):
+    """The observations of state ``st`` of simulator ``sim`` (as the engine builds them)."""
+    cfg = sim.cfg
+    observer = Observer(cfg, task_for(cfg), cfg.make_arena(), Target(cfg, sim.B), sim.loops,
+                        sim.par, sim.split)
+    assert observer.layout == layout
+    episode = Episode(task={}, r0=np.full(sim.B, cfg.task.r0),
+                      v_flock=np.full(sim.B, cfg.task.v_flock), frames=None)
+    return observer(st, episode)
 
 
 class Stream:
@@ -187,8 +201,9 @@ def assert_same_observed(sim, st, layout, time, alive):
     np.testing.assert_array_equal(mask.sum(-1), fresh.sum(-1))
     ages = np.where(mask == 1.0, obs[..., layout["neighbor_age"]], np.inf)
     ref = np.where(fresh, ((t[:, None, None] - time[:, :N, :N]) / c.obs.obs_age_scale), np.inf)
-    np.testing.assert_array_equal(np.sort(ages, -1)[..., :N - 1],
-                                  np.sort(ref.astype(np.float32), -1)[..., :N - 1])
+    K = c.n_neighbors  # (at least every message a copter holds)
+    np.testing.assert_array_equal(np.sort(ages, -1)[..., :K],
+                                  np.sort(ref.astype(np.float32), -1)[..., :K])
     return int(fresh.sum()), int(((time[:, :N, :N] > -np.inf) & ~fresh).sum())
 
 
