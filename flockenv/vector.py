@@ -18,21 +18,32 @@ from all of them (parameter sharing).
 - Every other slot's info is :data:`NO_INFO`: one empty dict, shared and read-only.
   Adding a key to it raises ``TypeError``; copy it first (``dict(info)``), as SB3's
   ``VecMonitor`` does.  Copies and pickles of it are plain empty dicts.
+- Episode statistics: wrap with :class:`FlockMonitor` where SB3's ``VecMonitor`` would
+  go (under ``VecNormalize``).  ``VecMonitor`` counts every done, so each spectator step
+  becomes a one-step episode of return 0; :class:`FlockMonitor` counts one episode per
+  slot per flock episode (a lost copter's ends when it is lost, with its return).
+- Rendering: ``render_mode="rgb_array"`` draws each flock with its own
+  :class:`flockenv.render.Renderer`; ``get_images()`` returns one frame per *flock*
+  (``n_flocks`` frames, not ``num_envs``: the N slots of a flock share one picture) and
+  ``render()`` tiles them into one image, which is what SB3's ``VecVideoRecorder``
+  records.  ``metadata["render_fps"]`` is ``1 / dt_decision``, real time.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
 
-__all__ = ["FlockVecEnv", "make_vec_env", "NO_INFO"]
+__all__ = ["FlockVecEnv", "FlockMonitor", "make_vec_env", "NO_INFO", "RENDER_MODES"]
 
 
 class _NoInfo(dict):
@@ -59,22 +70,30 @@ class _NoInfo(dict):
 #: The info of every VecEnv slot with nothing to report in a step (see the module docstring).
 NO_INFO = _NoInfo()
 
+#: The render modes of :class:`FlockVecEnv` besides None.
+RENDER_MODES = ("rgb_array",)
+
 
 class FlockVecEnv(VecEnv):
     """``num_envs = n_flocks * n_agents`` slots; slot ``b * N + i`` is agent i of flock b."""
 
-    def __init__(self, config: FlockConfig, n_flocks: int = 8):
+    def __init__(self, config: FlockConfig, n_flocks: int = 8, render_mode: str | None = None):
         if isinstance(n_flocks, (bool, np.bool_)) or not isinstance(n_flocks, (int, np.integer)) \
                 or n_flocks < 1:
             raise ValueError(f"num_envs (flocks) must be an integer >= 1 (got {n_flocks!r})")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {list(RENDER_MODES)} "
+                             f"(got {render_mode!r})")
         self.config = config
-        self.render_mode = None
+        self.render_mode = render_mode
         self.core = BatchedFlock(config, batch_size=int(n_flocks))
         self.n_flocks, self.n_agents, self.dim = self.core.B, self.core.N, self.core.D
         self.obs_layout = dict(self.core.layout)
         obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (self.dim,), np.float32)
         super().__init__(self.n_flocks * self.n_agents, obs_space, act_space)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / config.physics.dt_decision}
+        self._renderers: list | None = None
         self._flock_seeds: list[int | None] = [None] * self.n_flocks
         self._roots: list[np.random.SeedSequence | None] = [None] * self.n_flocks
         self._episodes = np.zeros(self.n_flocks, dtype=np.int64)
@@ -158,6 +177,24 @@ class FlockVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
+    # ----------------------------------------------------------- rendering
+    def get_images(self) -> list:
+        """One ``(480, 480, 3)`` uint8 frame per flock (``n_flocks`` of them), each drawn by
+        its own :class:`~flockenv.render.Renderer` (a view that follows a flock is kept per
+        flock); ``[None] * n_flocks`` with a warning unless ``render_mode="rgb_array"``."""
+        if self.render_mode != "rgb_array":
+            warnings.warn(f"get_images() needs render_mode='rgb_array' (got {self.render_mode!r}); "
+                          "make the VecEnv with render_mode='rgb_array' to get frames",
+                          stacklevel=2)
+            return [None] * self.n_flocks
+        if self.core.state is None:
+            raise RuntimeError("get_images() called before reset(); call reset() first")
+        if self._renderers is None:
+            from flockenv.render import Renderer
+
+            self._renderers = [Renderer(self.core) for _ in range(self.n_flocks)]
+        return [r.frame(b) for b, r in enumerate(self._renderers)]
+
     # ---------------------------------------------- attributes (one env: us)
     def _indices(self, indices) -> list:
         if indices is None:
@@ -179,10 +216,63 @@ class FlockVecEnv(VecEnv):
 
 
 def make_vec_env(scenario: str = "flocking", num_envs: int = 8, config: FlockConfig | None = None,
-                 **overrides) -> FlockVecEnv:
-    """The SB3 VecEnv of ``num_envs`` flocks of ``scenario`` (``num_envs * n_agents`` slots)."""
+                 render_mode: str | None = None, **overrides) -> FlockVecEnv:
+    """The SB3 VecEnv of ``num_envs`` flocks of ``scenario`` (``num_envs * n_agents`` slots);
+    ``render_mode`` is None or ``"rgb_array"``."""
     if config is None:
         config = make_config(scenario, **overrides)
     elif overrides:
         config = config.replace(**overrides)
-    return FlockVecEnv(config, num_envs)
+    return FlockVecEnv(config, num_envs, render_mode=render_mode)
+
+
+class FlockMonitor(VecMonitor):
+    """SB3's ``VecMonitor`` for :class:`FlockVecEnv`: one episode per slot per flock episode.
+
+    Use it where ``VecMonitor`` would go (``VecNormalize(FlockMonitor(venv))``); it is a
+    ``VecMonitor``, so SB3's ``evaluate_policy`` and callbacks read its episodes.  Like
+    ``VecMonitor`` it sums the rewards it sees and writes ``infos[i]["episode"]`` (``r``,
+    ``l``, ``t``, and the ``info_keywords``), and a row of ``filename`` if given, at the
+    end of each episode: when the slot's flock reaches ``max_seconds``, or when its copter
+    is lost (a true termination, with the return up to then).  The spectator steps that
+    follow a loss (done, reward 0, info ``{"lost": True}`` without a
+    ``terminal_observation``) are no episodes and add to none; the slot's next episode
+    starts when its flock resets.  :attr:`episode_count` counts the episodes.
+    """
+
+    def __init__(self, venv, filename: str | None = None, info_keywords: tuple = ()):
+        super().__init__(venv, filename=filename, info_keywords=info_keywords)
+        self.episode_returns = np.zeros(self.num_envs)
+
+    def reset(self):
+        obs = super().reset()
+        self.episode_returns = np.zeros(self.num_envs)
+        return obs
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        ended = np.asarray(dones, bool)
+        spectating = np.array([d and _spectator(info) for d, info in zip(ended, infos)])
+        self.episode_returns += np.where(spectating, 0.0, rewards)
+        self.episode_lengths += ~spectating
+        new_infos = list(infos)
+        elapsed = round(time.time() - self.t_start, 6)
+        for i in np.flatnonzero(ended & ~spectating):
+            info = dict(infos[i])
+            episode = {"r": float(self.episode_returns[i]), "l": int(self.episode_lengths[i]),
+                       "t": elapsed}
+            for key in self.info_keywords:
+                episode[key] = info[key]
+            info["episode"] = episode
+            new_infos[i] = info
+            self.episode_count += 1
+            if self.results_writer:
+                self.results_writer.write_row(episode)
+        self.episode_returns[ended] = 0.0
+        self.episode_lengths[ended] = 0
+        return obs, rewards, dones, new_infos
+
+
+def _spectator(info) -> bool:
+    """Is this a spectator step of a lost copter's slot (not the step it was lost)?"""
+    return bool(info.get("lost")) and "terminal_observation" not in info

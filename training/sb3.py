@@ -41,7 +41,7 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     from flockenv.training import sb3_files as files
     from flockenv.training.callbacks import (FlockMetricsCallback, ProgressBarCallback,
                                              SnapshotCallback)
-    from flockenv.vector import FlockVecEnv
+    from flockenv.vector import FlockMonitor, FlockVecEnv
 
     out = Path(args.out)
     torch.set_num_threads(args.threads)
@@ -50,9 +50,10 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     snapshot = _resume_point(out) if args.resume else None
     start = snapshot.timesteps if snapshot else 0
 
-    # 2. The environment: B flocks x N copters, all slots feed one policy.
+    # 2. The environment: B flocks x N copters, all slots feed one policy; the monitor
+    #    counts one episode per copter per flock episode (ep_rew_mean, ep_len_mean).
     config = make_config(args.scenario, **args.overrides)
-    env = FlockVecEnv(config, args.num_envs)
+    env = FlockMonitor(FlockVecEnv(config, args.num_envs))
     if snapshot is not None and args.normalize:
         env = files.load_normalize_group(VecNormalize, env, snapshot.group("normalize"),
                                          snapshot.path)
