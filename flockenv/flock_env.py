@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 import warnings
 from collections.abc import Mapping
 
@@ -72,7 +73,8 @@ class FlockEnv(ParallelEnv):
     ``env.agents`` with ``infos[agent]["lost"] = True`` and its teammates fly on.
 
     ## Arguments
-    ``parallel_env(scenario="flocking", render_mode=None, config=None, **overrides)``:
+    ``parallel_env(scenario="flocking", render_mode=None, config=None, max_cycles=None,
+    **overrides)``:
     ``scenario`` is one of :func:`flockenv.list_scenarios`; ``config`` a
     :class:`FlockConfig` to use instead of the scenario's; ``overrides`` are flat
     config keys (all listed by :func:`flockenv.config.flat_keys`), e.g.
@@ -84,6 +86,11 @@ class FlockEnv(ParallelEnv):
     ``target_kind``, ``target_speed``, ``r0``, ``v_flock``, ``n_neighbors``,
     ``w_phi``, ``w_collision``, ...  Invalid values raise ``ValueError`` naming the
     parameter and its allowed range.
+
+    ``max_cycles`` (PettingZoo's name, as in its ``max_cycles_test``) is the episode's
+    length in decisions: it sets ``max_seconds = max_cycles * dt_decision`` (with the
+    ``dt_decision`` of the config).  Giving ``max_seconds`` too is allowed only when the two
+    agree; otherwise it is a ``ValueError``.
 
     ``state()`` returns the true positions then the true velocities of all agents,
     agent-major, flattened (``2 * n_agents * dim`` float32, like the observations).
@@ -104,13 +111,15 @@ class FlockEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, scenario: str = "flocking", render_mode: str | None = None,
-                 config: FlockConfig | None = None, **overrides):
+                 config: FlockConfig | None = None, max_cycles: int | None = None, **overrides):
         if config is None:
             config = make_config(scenario, **overrides)
         elif not isinstance(config, FlockConfig):
             raise ValueError(f"config must be a FlockConfig (got {type(config).__name__})")
         elif overrides:
             config = config.replace(**overrides)
+        if max_cycles is not None:
+            config = _with_max_cycles(config, max_cycles, overrides.get("max_seconds"))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']} "
                              f"(got {render_mode!r})")
@@ -301,6 +310,21 @@ class FlockEnv(ParallelEnv):
             self._window.close()
 
 
+def _with_max_cycles(config: FlockConfig, max_cycles, max_seconds) -> FlockConfig:
+    """``config`` with episodes of ``max_cycles`` decisions; ``max_seconds``, if the caller
+    gave it as well, must say the same."""
+    if isinstance(max_cycles, (bool, np.bool_)) or not isinstance(max_cycles, (int, np.integer)) \
+            or max_cycles < 1:
+        raise ValueError(f"max_cycles must be an integer >= 1 (got {max_cycles!r})")
+    dt = config.physics.dt_decision
+    seconds = int(max_cycles) * dt
+    if max_seconds is not None and not math.isclose(float(max_seconds), seconds, rel_tol=1e-9):
+        raise ValueError(f"max_cycles={max_cycles} and max_seconds={max_seconds:g} disagree: "
+                         f"max_cycles sets max_seconds = max_cycles * dt_decision = {seconds:g} "
+                         f"(dt_decision={dt:g}); give one of them")
+    return config.replace(max_seconds=seconds)
+
+
 def _indented(table: str) -> str:
     return table.replace("\n", "\n    ")
 
@@ -310,14 +334,17 @@ FlockEnv.__doc__ = FlockEnv.__doc__.replace("<observation table>", _indented(doc
 
 
 def parallel_env(scenario: str = "flocking", render_mode: str | None = None,
-                 config: FlockConfig | None = None, **overrides) -> FlockEnv:
-    """The PettingZoo parallel env of ``scenario`` (see :class:`FlockEnv`)."""
-    return FlockEnv(scenario=scenario, render_mode=render_mode, config=config, **overrides)
+                 config: FlockConfig | None = None, max_cycles: int | None = None,
+                 **overrides) -> FlockEnv:
+    """The PettingZoo parallel env of ``scenario`` (see :class:`FlockEnv`; ``max_cycles``
+    is the episode's length in decisions)."""
+    return FlockEnv(scenario=scenario, render_mode=render_mode, config=config,
+                    max_cycles=max_cycles, **overrides)
 
 
 def env(scenario: str = "flocking", render_mode: str | None = None,
-        config: FlockConfig | None = None, **overrides):
+        config: FlockConfig | None = None, max_cycles: int | None = None, **overrides):
     """The AEC form of :func:`parallel_env`, for PettingZoo tools that need it."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(parallel_env(scenario, render_mode, config, **overrides))
+    return parallel_to_aec(parallel_env(scenario, render_mode, config, max_cycles, **overrides))
