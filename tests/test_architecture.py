@@ -29,7 +29,7 @@ LAYERS = (
     ("flockenv.observation", "flockenv.rewards"),
     ("flockenv.engine",),
     ("flockenv.flock_env", "flockenv.vector", "flockenv.rollout", "flockenv.render",
-     "flockenv.docs"),
+     "flockenv.docs", "flockenv.progress"),
     ("flockenv.baselines",),
     ("flockenv.training",),
     ("flockenv.app",),
