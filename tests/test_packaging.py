@@ -15,7 +15,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -65,8 +64,9 @@ def venv(wheel, tmp_path_factory) -> Path:
     assert r.returncode == 0, r.stdout + r.stderr
     site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()"
                            "['purelib'])"], capture_output=True, text=True, check=True)
-    ours = {sysconfig.get_paths()[k] for k in ("purelib", "platlib")}
-    (Path(site.stdout.strip()) / "zz_current_env.pth").write_text("\n".join(sorted(ours)) + "\n")
+    ours = [p for p in dict.fromkeys(sys.path)                 # also folders added by .pth
+            if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir()]
+    (Path(site.stdout.strip()) / "zz_current_env.pth").write_text("\n".join(ours) + "\n")
     return env
 
 
