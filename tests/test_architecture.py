@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Lowest layer first; a module belongs to the first entry that is it or its package.
 LAYERS = (
     ("flockenv.jit", "flockenv.provenance", "flockenv.plots"),
-    ("flockenv.geometry", "flockenv.metrics", "flockenv.reference"),
+    ("flockenv.geometry", "flockenv.metrics"),
     ("flockenv.config",),
-    ("flockenv.sim",),
+    ("flockenv.sim", "flockenv.reference"),
     ("flockenv.task",),
     ("flockenv.scenarios",),
     ("flockenv.observation", "flockenv.rewards"),
