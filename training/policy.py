@@ -16,7 +16,11 @@ A trained model can fly a flock of another size: its observation has K neighbour
 slots (nearest first), and :class:`TrainedPolicy` maps the evaluated flock's
 observation onto them, keeping the K nearest neighbours when more are heard and
 leaving slots empty (mask 0) when fewer are.  Every other field must exist in
-both scenarios with the same size.
+both scenarios with the same size.  A field the evaluated flock has and the model was
+never trained with (a model trained before the observation contract has no masks, r0 or
+v_flock) is refused by default; ``unseen="drop"`` leaves such fields out of the model's
+input instead (:attr:`TrainedPolicy.unseen_fields` names them), which ``flock benchmark``
+uses so that older models fly every condition, and says so on its scorecard.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_
 PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
 _NEIGHBOR_FIELDS = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_age", "neighbor_mask")
 RLLIB_HINT = 'pip install "flockenv[rllib]"'
+#: What a trained model does with observation fields it never saw (:func:`_remap`).
+UNSEEN = ("error", "drop")
 
 
 def run_files(path) -> tuple[Path, Path | None]:
@@ -65,9 +71,12 @@ def policy_label(spec: str) -> str:
     return f"{'rllib' if algo == 'rllib-ppo' else 'ppo'}:{folder.name}"
 
 
-def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = False):
+def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = False,
+                unseen: str = "error"):
     """The policy ``spec`` for flocks of ``config`` (see the module docstring);
-    ``trust`` allows unpickling a folder's foreign files (a warning says so)."""
+    ``trust`` allows unpickling a folder's foreign files (a warning says so); ``unseen``
+    (trained models only): ``"error"`` refuses a flock whose observation has fields the
+    model never saw, ``"drop"`` leaves them out of its input."""
     from flockenv.baselines import POLICIES, make_policy
 
     if spec in POLICIES:
@@ -78,8 +87,8 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
                          f"nor an existing model path")
     folder, _ = run_files(path)
     if read_run(folder)["args"]["algo"] == "rllib-ppo":
-        return RLlibPolicy(path, config, trust=trust)
-    return LearnedPolicy(path, config, trust=trust)
+        return RLlibPolicy(path, config, trust=trust, unseen=unseen)
+    return LearnedPolicy(path, config, trust=trust, unseen=unseen)
 
 
 def read_run(folder) -> dict:
@@ -100,8 +109,13 @@ def read_run(folder) -> dict:
     return run
 
 
-def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig) -> np.ndarray:
-    """Index into the evaluated observation for each model input (-1: fill with 0)."""
+def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig, unseen: str = "error") -> np.ndarray:
+    """Index into the evaluated observation for each model input (-1: fill with 0).
+
+    Fields of the evaluated observation that the model never saw raise a ``ValueError``
+    (``unseen="error"``) or are left out of the model's input (``unseen="drop"``)."""
+    if unseen not in UNSEEN:
+        raise ValueError(f"unseen must be one of {list(UNSEEN)} (got {unseen!r})")
     src_layout, dst_layout = obs_layout(eval_cfg), obs_layout(model_cfg)
     D = model_cfg.physics.dim
     if eval_cfg.physics.dim != D:
@@ -124,7 +138,7 @@ def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig) -> np.ndarray:
         else:
             index[dst] = np.arange(src.start, src.stop)
     extra = set(src_layout) - set(dst_layout)
-    if extra:
+    if extra and unseen == "error":
         raise ValueError(f"scenario {eval_cfg.scenario!r} has observation fields the model never "
                          f"saw: {sorted(extra)}")
     return index
@@ -136,14 +150,19 @@ class TrainedPolicy(Policy):
     model's input.  Subclasses load the model and turn model inputs into actions
     (:meth:`_act`)."""
 
-    def _bind(self, folder: Path, run: dict, config: FlockConfig, input_shape, source) -> None:
+    #: Fields of the evaluated observation left out of the model's input (``unseen="drop"``).
+    unseen_fields: tuple = ()
+
+    def _bind(self, folder: Path, run: dict, config: FlockConfig, input_shape, source,
+              unseen: str = "error") -> None:
         model_cfg = run["model_config"]
         expected = (next(reversed(obs_layout(model_cfg).values())).stop,)
         if tuple(input_shape) != expected:
             raise ValueError(f"{source} takes observations of shape {tuple(input_shape)} but its "
                              f"run.json describes {expected}: the files do not belong together")
         self.run, self.model_config, self.config = run, model_cfg, config
-        self.index = _remap(model_cfg, config)
+        self.index = _remap(model_cfg, config, unseen)
+        self.unseen_fields = tuple(n for n in obs_layout(config) if n not in obs_layout(model_cfg))
         self.obs_dim = next(reversed(obs_layout(config).values())).stop
         self.path = folder
 
@@ -178,7 +197,7 @@ class LearnedPolicy(TrainedPolicy):
 
     name = "ppo"
 
-    def __init__(self, path, config: FlockConfig, trust: bool = False):
+    def __init__(self, path, config: FlockConfig, trust: bool = False, unseen: str = "error"):
         folder, asked = run_files(path)
         run = read_run(folder)
         snapshot = None if asked is not None and asked.suffix == ".zip" else _snapshot_of(folder, asked)
@@ -186,7 +205,7 @@ class LearnedPolicy(TrainedPolicy):
             self._load_safe(folder, run, snapshot)
         else:
             self._load_pickles(folder, asked or folder / "model.zip", trust)
-        self._bind(folder, run, config, self.policy.observation_space.shape, self.source)
+        self._bind(folder, run, config, self.policy.observation_space.shape, self.source, unseen)
 
     def _load_safe(self, folder: Path, run: dict, snapshot) -> None:
         from flockenv.training.sb3_files import build_policy, load_policy_group
@@ -257,7 +276,7 @@ class RLlibPolicy(TrainedPolicy):
 
     name = "rllib-ppo"
 
-    def __init__(self, path, config: FlockConfig, trust: bool = False):
+    def __init__(self, path, config: FlockConfig, trust: bool = False, unseen: str = "error"):
         folder, asked = run_files(path)
         run = read_run(folder)
         try:
@@ -299,7 +318,7 @@ class RLlibPolicy(TrainedPolicy):
             source = checkpoint
         self.module.eval()
         self._dist = self.module.get_inference_action_dist_cls()
-        self._bind(folder, run, config, self.module.observation_space.shape, source)
+        self._bind(folder, run, config, self.module.observation_space.shape, source, unseen)
 
     def _fill(self, snapshot) -> None:
         import torch
