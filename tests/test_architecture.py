@@ -32,7 +32,7 @@ LAYERS = (
      "flockenv.docs", "flockenv.progress"),
     ("flockenv.baselines",),
     ("flockenv.training",),
-    ("flockenv.app",),
+    ("flockenv.app", "flockenv.benchmark"),
 )
 
 #: Where each installed package's files live in the repository.

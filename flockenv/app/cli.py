@@ -6,6 +6,7 @@
     flock train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
     flock convert RUN --trust-pickles     a stable-baselines3 run folder into the safe format
     flock reproduce all --quick           the paper's figures with the analytic law
+    flock benchmark pretrained --quick    policies against the law on the benchmark suite
     flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flock scenarios | flock config S      list scenarios, print a validated config
 
@@ -304,6 +305,29 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _benchmark(args) -> int:
+    """``flock benchmark``: every policy and the law on the suite's conditions."""
+    from flockenv.benchmark.report import check_out
+
+    if args.seeds is not None and args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1 (got {args.seeds})")
+    if args.seconds is not None and not args.seconds > 0:
+        raise ValueError(f"--seconds must be > 0 (got {args.seconds})")
+    out = check_folder(args.out, "--out")
+    check_out(out, args.force)
+    from flockenv.benchmark.report import write_outputs
+    from flockenv.benchmark.run import run_benchmark
+
+    _compile_notice()
+    doc = run_benchmark(args.policies, suite=args.suite, conditions=args.conditions,
+                        quick=args.quick, seeds=args.seeds, seconds=args.seconds,
+                        backend=args.backend, address=args.address, trust=args.trust_pickles)
+    write_outputs(doc, out, command="flock " + " ".join(args.argv))
+    print((out / "scorecard.md").read_text().split("\n## Scores")[0].rstrip())
+    print(f"\nresults.json, scorecard.md, scorecard.png and profile.png in {args.out}/")
+    return 0
+
+
 def _scenarios() -> int:
     from flockenv.scenarios import list_scenarios, scenario_description
 
@@ -431,6 +455,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
     force(p)
     backend_args(p)
+
+    p = sub.add_parser("benchmark", help="policies against the law on a versioned suite of "
+                                         "conditions, with the shortcut controls",
+                       description="Every policy and the law (vasarhelyi, the reference) fly "
+                                   "every condition on identical evaluation seeds; a scorecard "
+                                   "says per condition who wins by the suite's written rule, "
+                                   "and flags shortcut policies. Outputs appear in --out only "
+                                   "when the run is complete.")
+    p.add_argument("policies", nargs="+", metavar="POLICY",
+                   help=f"{POLICY_HELP}, or package.module:factory (a policy of your own, "
+                        "importable from PYTHONPATH)")
+    p.add_argument("--suite", default="v1", help="suite version (default v1)")
+    p.add_argument("--conditions", default=None, metavar="PATTERN",
+                   help="comma-separated shell patterns of condition names or groups, e.g. "
+                        "'delay-*,open-space' (the controls are always flown)")
+    p.add_argument("--quick", action="store_true",
+                   help="the quick subset: 6 conditions and the controls, 4 seeds, 60 s")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="seeds per condition instead of the suite's (a smoke run, so marked)")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="episode length instead of the suite's (a smoke run, so marked)")
+    p.add_argument("--out", default="benchmark",
+                   help="folder for results.json, scorecard.md, scorecard.png, profile.png "
+                        "(created if missing; default benchmark)")
+    force(p)
+    trust(p)
+    p.add_argument("--backend", default="local", choices=["local", "ray"],
+                   help="run each (condition, policy) cell here or as a Ray task")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: join the Ray cluster at this address "
+                        "(default: start a local instance)")
     return parser
 
 
@@ -476,6 +531,8 @@ def _dispatch(args) -> int:
         return _convert(args)
     if args.command in ("evaluate", "compare", "sweep"):
         return _policy_command(args)
+    if args.command == "benchmark":
+        return _benchmark(args)
     return _reproduce(args)
 
 

@@ -1,0 +1,116 @@
+"""The benchmark's pictures: the scorecard at a glance, and rliable's performance profile."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from flockenv.provenance import atomic_write  # noqa: E402
+
+__all__ = ["COLOURS", "scorecard_figure", "profile_figure"]
+
+#: Cell colours: outcomes against the law, the law's own column, and the controls.
+COLOURS = {"win": "#5aae61", "lose": "#d6604d", "tie": "#d9d9d9", "split": "#f4a582",
+           "reference": "#92c5de", "control ok": "#f7f7f7", "control flagged": "#8e0152"}
+
+
+def _save(fig, path) -> None:
+    with atomic_write(path, "wb") as f:   # never half a picture
+        fig.savefig(f, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _cell(doc: dict, c: dict, label: str) -> tuple[str, str]:
+    """(colour key, text) of one cell."""
+    row = doc["scores"][c["name"]][label]
+    st = doc["statistics"]
+    phi, col = row["scores"]["phi"]["mean"], row["scores"]["collisions"]["mean"]
+    text = f"Φ {phi:.2f}  c {col:.2f}"
+    if c["control"] == "radio-off":
+        return ("control flagged" if phi > st["radio_phi_max"] else "control ok"), text
+    if c["control"] == "shared-route":
+        r = row["resultant"]
+        return ("control flagged" if r > st["route_resultant_max"] else "control ok"), \
+            f"R {r:.2f}  Φ {phi:.2f}"
+    if label == doc["law"]:
+        return "reference", text
+    outcome = row["vs_law"]["outcome"]
+    return outcome, f"{outcome.upper()}  {text}"
+
+
+def scorecard_figure(doc: dict, path) -> None:
+    """Conditions (rows) x policies (columns); each cell coloured by the outcome against
+    the law (the law's own column: reference; the controls: flagged or not), with the
+    condition's Φ and collisions per copter-minute (R, the heading resultant, for the
+    shared-route control); the overall counts and flags above each column."""
+    labels = [p["label"] for p in doc["policies"]]
+    conditions = doc["conditions"]
+    n_rows, n_cols = len(conditions), len(labels)
+    fig, ax = plt.subplots(figsize=(2.0 + 2.3 * n_cols, 1.6 + 0.32 * n_rows))
+    for i, c in enumerate(conditions):
+        for j, label in enumerate(labels):
+            key, text = _cell(doc, c, label)
+            ax.add_patch(plt.Rectangle((j, i), 1, 1, facecolor=COLOURS[key], edgecolor="white", lw=1.5))
+            ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize=7.5,
+                    color="white" if key == "control flagged" else "black")
+    groups = [c["group"] for c in conditions]
+    for i in range(1, n_rows):
+        if groups[i] != groups[i - 1]:
+            ax.axhline(i, color="0.3", lw=0.8)
+    heads = []
+    for label in labels:
+        o = doc["overall"][label]
+        if label == doc["law"]:
+            head = f"{label}\n(reference)"
+        else:
+            head = f"{label}\n{o['win']} won  {o['lose']} lost\n{o['tie']} tied  {o['split']} split"
+        if o["shortcut"]:
+            head += "\nSHORTCUT"
+        heads.append(head)
+    ax.set_xlim(0, n_cols)
+    ax.set_ylim(n_rows, 0)
+    ax.set_xticks(np.arange(n_cols) + 0.5, heads, fontsize=8)
+    ax.xaxis.tick_top()
+    ax.set_yticks(np.arange(n_rows) + 0.5, [f"{c['name']}  ({c['group']})" for c in conditions],
+                  fontsize=8)
+    ax.tick_params(length=0)
+    for side in ax.spines.values():
+        side.set_visible(False)
+    handles = [Patch(facecolor=v, edgecolor="0.6", label=k) for k, v in COLOURS.items()]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=4,
+              fontsize=7.5, frameon=False)
+    ax.set_title(f"{doc['suite']['label']}{' (quick)' if doc['suite']['quick'] else ''}: "
+                 "against the law, paired over seeds (Φ: order, c: collisions per copter-minute)",
+                 fontsize=9, pad=12)
+    _save(fig, path)
+
+
+def profile_figure(doc: dict, path) -> None:
+    """rliable's performance profile of Φ: the fraction of (seed, scored condition) runs
+    with Φ above each threshold, with 95 % CI bands."""
+    from flockenv.benchmark.stats import performance_profile
+
+    plain = [c for c in doc["conditions"] if not c["control"]]
+    n = doc["statistics"]["iqm_seeds"]
+    labels = [p["label"] for p in doc["policies"]]
+    phi = {label: np.array([c["results"][label]["per_seed"]["phi"][:n] for c in plain]).T
+           for label in labels}
+    taus = np.linspace(0.0, 1.0, 101)
+    profiles = performance_profile(phi, taus)
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    for label in labels:
+        frac, lo, hi = profiles[label]
+        (line,) = ax.plot(taus, frac, label=label, lw=1.8)
+        ax.fill_between(taus, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel("Φ threshold τ")
+    ax.set_ylabel("fraction of runs with Φ > τ")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{doc['suite']['label']}: performance profile over {len(plain)} conditions "
+                 f"x {n} seeds (95 % CI)", fontsize=9)
+    _save(fig, path)

@@ -1,0 +1,87 @@
+"""One cell of the benchmark: a policy flies every seed of a condition in one batch.
+
+The episodes are those of :func:`flockenv.rollout.rollout` on the same seeds (episode 0 of
+each root seed), so every policy meets the same starts, GPS errors, radio and noise.
+What is kept of each episode is its scores (:data:`SCORES`, from the true states), the
+commands it was given (r0 and v_flock, drawn per episode where the condition draws them)
+and the flock's final heading in the world frame (for the shared-route control).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flockenv.config import FlockConfig
+from flockenv.engine import BatchedFlock, episode_seed
+
+__all__ = ["SCORES", "fly", "resultant"]
+
+#: Per-episode scores: key -> (heading, unit, the direction that is better: +1 up, -1 down,
+#: 0 neither).
+SCORES = {
+    "phi": ("Φ", "", +1),
+    "phi_local": ("local Φ", "", +1),
+    "collisions": ("collisions", "/copter-min", -1),
+    "collision_time": ("in collision", "pair-s", -1),
+    "nn_rel": ("nn / r0", "", 0),
+    "nn_rel_std": ("nn spread / r0", "", -1),
+    "outside": ("outside", "", -1),
+    "largest_cluster": ("largest cluster", "", +1),
+}
+
+
+def fly(config: FlockConfig, policy, seeds, progress=None) -> dict:
+    """Fly ``policy`` (``act_batch((M, obs_dim)) -> (M, dim)``, optionally ``reset(seeds)``)
+    for one episode per seed, all in one :class:`BatchedFlock`; ``progress(copter_steps)``
+    is called after every step.  Returns per-seed lists: every :data:`SCORES` key,
+    ``r0`` and ``v_flock`` (the episode's commands), ``heading`` (the unit vector of the
+    flock's mean velocity at the end, world frame; 0 for a flock at rest) and the
+    episode summaries (``summary``)."""
+    seeds = [int(s) for s in seeds]
+    core = BatchedFlock(config, batch_size=len(seeds))
+    if hasattr(policy, "reset"):
+        policy.reset(seeds)
+    obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
+    B, N, D = core.B, core.N, core.D
+    task = config.task
+    r0_drawn = core.episode.r0.copy()
+    nn_rel = np.zeros(B)
+    nn_rel_std = np.zeros(B)
+    for _ in range(config.n_steps):
+        tr = core.step(policy.act_batch(obs.reshape(B * N, -1)).reshape(B, N, D))
+        obs = tr.obs
+        m = tr.metrics
+        r0 = task.r0_at(m["time"]) if task.r0_schedule else r0_drawn
+        nn_rel += m["nn_mean"] / r0
+        nn_rel_std += m["nn_std"] / r0
+        if progress is not None:
+            progress(B * N)
+    summaries = [core.stats.summary(b) for b in range(B)]
+    steps = np.array([s["steps"] for s in summaries], dtype=float)
+    minutes = N * np.array([s["seconds"] for s in summaries]) / 60.0   # copter-minutes
+    alive = core.state.alive[:, :N, None]
+    mean_vel = (core.state.vel[:, :N] * alive).sum(1) / np.maximum(alive.sum(1), 1)
+    norm = np.linalg.norm(mean_vel, axis=1, keepdims=True)
+    heading = np.where(norm > 0, mean_vel / np.where(norm > 0, norm, 1.0), 0.0)
+    out = {
+        "phi": [s["phi_mean"] for s in summaries],
+        "phi_local": [s["phi_local_mean"] for s in summaries],
+        "collisions": list(np.array([s["collision_events"] for s in summaries]) / minutes),
+        "collision_time": [s["collision_time"] for s in summaries],
+        "nn_rel": list(nn_rel / steps),
+        "nn_rel_std": list(nn_rel_std / steps),
+        "outside": [s["outside_fraction"] for s in summaries],
+        "largest_cluster": [s["largest_cluster_fraction"] for s in summaries],
+    }
+    assert set(out) == set(SCORES)
+    out = {k: [float(x) for x in v] for k, v in out.items()}
+    out.update(r0=[float(x) for x in r0_drawn], v_flock=[float(x) for x in core.episode.v_flock],
+               heading=heading.tolist(), summary=summaries)
+    return out
+
+
+def resultant(headings) -> float:
+    """Length of the mean of the unit vectors ``headings`` (n, D): 1 when every episode
+    ends with the same heading; about sqrt(pi / 4n) for n independent uniform headings."""
+    h = np.asarray(headings, dtype=float)
+    return float(np.linalg.norm(h.mean(0))) if len(h) else 0.0

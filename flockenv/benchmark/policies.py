@@ -1,0 +1,142 @@
+"""The policies a benchmark flies: built-in names, run folders, and policies of your own.
+
+A contender is given as
+
+- a built-in name (``vasarhelyi``, ``random``, ``zero``, ``pretrained``) or the path of a run
+  folder of ``flock train`` (stable-baselines3 or RLlib), loaded by
+  :func:`flockenv.training.policy.load_policy`; a trained model that never saw some fields of
+  the contract's observation (a model trained before it has no masks, r0 or v_flock) flies
+  without them (``unseen="drop"``), and the scorecard says which it was not given;
+- ``package.module:factory``, a policy written outside the project: ``factory(config,
+  layout)`` gets the condition's :class:`~flockenv.config.FlockConfig` and the observation
+  layout (``{field name: slice}`` of the flat observation, :func:`flockenv.observation.obs_layout`)
+  and returns an object with ``act_batch(obs (M, obs_dim)) -> (M, dim)`` actions in
+  [-1, 1] (desired velocity / ``v_max``, in the agent's own frame) and, optionally,
+  ``reset(seeds)``, called before each batch of episodes (rows are then flock-major:
+  flock ``b``'s agents are rows ``b N .. b N + N - 1``);
+- from Python, a ``(label, factory)`` pair with a factory of that form.
+
+A new policy is built for every condition (its layout and flock size differ).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from flockenv.config import FlockConfig
+from flockenv.observation import obs_layout
+
+__all__ = ["LAW", "Contender", "contender", "contenders", "build"]
+
+#: The reference every policy is scored against.
+LAW = "vasarhelyi"
+_BUILT_IN = ("vasarhelyi", "random", "zero", "pretrained")
+
+
+@dataclass(frozen=True)
+class Contender:
+    """A policy of the benchmark: its label on the scorecard, and how it is made: ``spec``
+    (a name, a run folder or ``module:factory``) or a Python ``factory``."""
+
+    label: str
+    spec: str | None = None
+    factory: object = None
+
+    @property
+    def source(self) -> str:
+        if self.spec is not None:
+            return self.spec
+        f = self.factory
+        return f"{getattr(f, '__module__', '?')}:{getattr(f, '__qualname__', type(f).__name__)}"
+
+
+def _is_outside(spec: str) -> bool:
+    return spec not in _BUILT_IN and not Path(spec).exists() and ":" in spec
+
+
+def contender(item) -> Contender:
+    """A :class:`Contender` of a spec string or a ``(label, factory)`` pair."""
+    if isinstance(item, Contender):
+        return item
+    if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str) and callable(item[1]):
+        return Contender(label=item[0], factory=item[1])
+    if not isinstance(item, str) or not item:
+        raise ValueError(f"a policy must be a name, a run folder, module:factory or a "
+                         f"(label, factory) pair (got {item!r})")
+    if _is_outside(item):
+        return Contender(label=item, spec=item)
+    from flockenv.training.policy import policy_label
+
+    return Contender(label=policy_label(item), spec=item)
+
+
+def contenders(items) -> list[Contender]:
+    """The law first, then each of ``items`` once (repeats dropped); labels must differ."""
+    out: list[Contender] = []
+    for c in [contender(LAW), *map(contender, items)]:
+        if any(o.label == c.label and o.source == c.source for o in out):
+            continue
+        if any(o.label == c.label for o in out):
+            raise ValueError(f"two policies share the label {c.label!r} ({c.source}); "
+                             "give run folders distinct names")
+        out.append(c)
+    return out
+
+
+def _factory(spec: str):
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"policy {spec!r}: an outside policy is given as package.module:factory")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise ValueError(f"policy {spec!r}: cannot import {module_name} ({e}); is its folder on "
+                         "PYTHONPATH?") from None
+    try:
+        obj = module
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except AttributeError:
+        raise ValueError(f"policy {spec!r}: {module_name} has no {attr}") from None
+    if not callable(obj):
+        raise ValueError(f"policy {spec!r}: {attr} is not callable")
+    return obj
+
+
+def build(c: Contender, config: FlockConfig, trust: bool = False):
+    """``(policy, notes)``: contender ``c`` made for flocks of ``config``, and what the
+    scorecard should say about how it flew (fields a trained model was not given)."""
+    if c.factory is not None or _is_outside(c.spec):
+        factory = c.factory if c.factory is not None else _factory(c.spec)
+        try:
+            policy = factory(config, obs_layout(config))
+        except ValueError:
+            raise
+        except Exception as e:   # the policy's own code: report it, whatever it raised
+            raise ValueError(f"policy {c.source}: its factory failed: {type(e).__name__}: {e}") from None
+        if not callable(getattr(policy, "act_batch", None)):
+            raise ValueError(f"policy {c.source}: the factory returned {type(policy).__name__}, "
+                             "which has no act_batch(obs) method")
+        return policy, []
+    from flockenv.training.policy import TrainedPolicy, load_policy
+
+    if c.spec not in _BUILT_IN and not Path(c.spec).exists():
+        raise ValueError(f"policy {c.spec!r} is neither one of {', '.join(_BUILT_IN)}, an "
+                         "existing run folder, nor package.module:factory")
+    policy = load_policy(c.spec, config, trust=trust, unseen="drop")
+    notes = []
+    if isinstance(policy, TrainedPolicy):
+        _one_torch_thread()
+        if policy.unseen_fields:
+            notes.append(f"trained without {', '.join(policy.unseen_fields)}: not given to it")
+    return policy, notes
+
+
+def _one_torch_thread() -> None:
+    """Learned models run on one torch thread: the simulator's loops use the cores, and on
+    a busy machine torch's own pool makes each small forward pass 10-100 times slower."""
+    import torch
+
+    torch.set_num_threads(1)

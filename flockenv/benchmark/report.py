@@ -1,0 +1,135 @@
+"""What a benchmark run leaves behind: ``results.json``, ``scorecard.md``, ``scorecard.png``
+and ``profile.png``, each written whole or not at all (:mod:`flockenv.provenance`)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from flockenv.benchmark import section
+from flockenv.benchmark.fly import SCORES
+from flockenv.provenance import write_json, write_text
+
+__all__ = ["OUTPUTS", "scorecard", "write_outputs", "check_out"]
+
+OUTPUTS = ("results.json", "scorecard.md", "scorecard.png", "profile.png")
+_SECTIONS = ("The win rule", "Controls and the shortcut flag", "Fairness", "The suite")
+
+
+def check_out(out: Path, force: bool) -> None:
+    """Refuse a folder that holds a previous run's files, unless ``force``."""
+    existing = [n for n in OUTPUTS if (Path(out) / n).exists()]
+    if existing and not force:
+        raise ValueError(f"--out {out} already holds {', '.join(existing)} (use --force to overwrite)")
+
+
+def _md(text: str) -> str:
+    """The docstring's markup as markdown."""
+    text = re.sub(r":\w+:`([^`]+)`", r"`\1`", text)
+    return text.replace("``", "`")
+
+
+def _ci(s: dict, digits: int = 2) -> str:
+    return f"{s['mean']:.{digits}f} [{s['lo']:.{digits}f}, {s['hi']:.{digits}f}]"
+
+
+def _run_line(doc: dict) -> str:
+    s = doc["suite"]
+    parts = [f"{len(doc['conditions'])} conditions"]
+    if s["quick"]:
+        parts.append("--quick")
+    for key, flag in (("conditions", "--conditions"), ("seeds", "--seeds"), ("seconds", "--seconds")):
+        if s[key] is not None:
+            parts.append(f"{flag} {s[key]}")
+    custom = s["conditions"] is not None or s["seeds"] is not None or s["seconds"] is not None
+    line = ", ".join(parts) + f"; {doc['backend']} backend, {doc['wall_seconds'] / 60:.1f} min"
+    if custom:
+        line += " (**not the full suite**: a smoke run; its numbers are not the suite's)"
+    return line
+
+
+def _cell(doc: dict, condition: dict, label: str) -> str:
+    row = doc["scores"][condition["name"]][label]
+    phi, col = row["scores"]["phi"]["mean"], row["scores"]["collisions"]["mean"]
+    values = f"Φ {phi:.2f}, c {col:.2f}"
+    kind = condition["control"]
+    if kind == "radio-off":
+        return values + (" — **high**" if phi > doc["statistics"]["radio_phi_max"] else "")
+    if kind == "shared-route":
+        r = row["resultant"]
+        flag = " — **agree**" if r > doc["statistics"]["route_resultant_max"] else ""
+        return f"{values}, R {r:.2f}{flag}"
+    if label == doc["law"]:
+        return values
+    return f"**{row['vs_law']['outcome']}** {values}"
+
+
+def scorecard(doc: dict) -> str:
+    """The scorecard of a results document, as markdown."""
+    s, law = doc["suite"], doc["law"]
+    labels = [p["label"] for p in doc["policies"]]
+    st = doc["statistics"]
+    lines = [f"# Scorecard: {s['label']}", "",
+             f"{_run_line(doc)}. Policies: {', '.join(labels)}; the reference is the law "
+             f"(`{law}`). Outcomes against the law on identical seeds (the win rule below); "
+             f"95 % stratified-bootstrap CIs ({st['reps']} replications, rliable).", "",
+             "## Overall", "",
+             "| policy | won | lost | tied | split | IQM Φ [95 % CI] | radio-off Φ | "
+             "shared-route R | flag |", "|---|---|---|---|---|---|---|---|---|"]
+    for label in labels:
+        o = doc["overall"][label]
+        counts = ["–"] * 4 if label == law else [str(o[k]) for k in ("win", "lose", "tie", "split")]
+        flag = ("**shortcut**: " + "; ".join(o["flags"])) if o["shortcut"] else "–"
+        radio = "–" if o["radio_off_phi"] is None else f"{o['radio_off_phi']:.2f}"
+        route = "–" if o["route_resultant"] is None else f"{o['route_resultant']:.2f}"
+        name = f"{label} (reference)" if label == law else label
+        lines.append(f"| {name} | " + " | ".join(counts) + f" | {_ci(o['iqm_phi'])} | {radio} | "
+                     f"{route} | {flag} |")
+    lines.append("")
+    lines.append(f"IQM over {st['iqm_seeds']} seeds of every scored condition. Shortcut flag: "
+                 f"radio-off Φ above {st['radio_phi_max']}, or shared-route resultant above "
+                 f"{st['route_resultant_max']}.")
+    notes = [(p["label"], n) for p in doc["policies"] for n in p["notes"]]
+    if notes:
+        lines += ["", "Notes:"] + [f"- {label}: {n}." for label, n in notes]
+    lines += ["", "## Conditions", "",
+              "Φ: order (eq. 10, episode mean); c: collision events per copter-minute; R: "
+              "resultant of the final headings across seeds.", "",
+              "| condition | group | seeds | " + " | ".join(labels) + " |",
+              "|---|---|---|" + "---|" * len(labels)]
+    for c in doc["conditions"]:
+        seeds = c["seeds"]
+        lines.append(f"| {c['name']} | {c['group']} | {seeds[0]}–{seeds[-1]} | "
+                     + " | ".join(_cell(doc, c, label) for label in labels) + " |")
+    keys = list(SCORES)
+    lines += ["", "## Scores (mean [95 % CI] over seeds)", "",
+              "| condition | policy | " + " | ".join(f"{SCORES[k][0]}{' ' + SCORES[k][1] if SCORES[k][1] else ''}"
+                                                    for k in keys) + " | R |",
+              "|---|---|" + "---|" * (len(keys) + 1)]
+    for c in doc["conditions"]:
+        for label in labels:
+            row = doc["scores"][c["name"]][label]
+            lines.append(f"| {c['name']} | {label} | "
+                         + " | ".join(_ci(row["scores"][k]) for k in keys)
+                         + f" | {row['resultant']:.2f} |")
+    for title in _SECTIONS:
+        lines += ["", f"## {title}", "", _md(section(title))]
+    lines += ["", "## What each condition is", "", "| condition | group | scenario | overrides | note |",
+              "|---|---|---|---|---|"]
+    for c in doc["conditions"]:
+        over = ", ".join(f"{k}={v}" for k, v in c["overrides"].items()) or "–"
+        lines.append(f"| {c['name']} | {c['group']} | {c['scenario']} | {over} | {c['note']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(doc: dict, out, command: str | None = None) -> list[Path]:
+    """Write the run's files into the folder ``out`` (checked beforehand); returns them."""
+    from flockenv.benchmark.figure import profile_figure, scorecard_figure
+
+    out = Path(out)
+    record = {"command": command, **doc} if command else doc
+    write_json(out / "results.json", record, default=float)
+    write_text(out / "scorecard.md", scorecard(doc))
+    scorecard_figure(doc, out / "scorecard.png")
+    profile_figure(doc, out / "profile.png")
+    return [out / n for n in OUTPUTS]
