@@ -158,6 +158,8 @@ def test_the_suite_has_its_conditions_seeds_and_frames():
     assert f"{len(scored)} scored conditions and 2 controls, {s.seeds} seeds" in doc
     assert f"--quick` flies {len(quick)} scored conditions" in doc.replace("``", "`")
     assert len(s.select(quick=True)) == len(quick) + 2
+    flags = benchmark.section("Controls and the shortcut flag")
+    assert f"above {rule.RADIO_PHI_MAX}" in flags and f"above {rule.ROUTE_RESULTANT_MAX}" in flags
 
 
 def test_conditions_are_selected_by_pattern_with_the_controls_always():
@@ -285,6 +287,7 @@ def test_flock_benchmark_runs_an_outside_policy_from_its_own_module(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "| pkg.mod:make |" in r.stdout
+    assert "benchmark: 100%" in r.stderr and "copter-steps" in r.stderr   # the progress bar
     doc = json.loads((out / "results.json").read_text())
     assert [p["label"] for p in doc["policies"]] == [LAW, "pkg.mod:make"]
     assert doc["suite"]["name"] == "flockenv-suite" and doc["suite"]["version"] == "v1"

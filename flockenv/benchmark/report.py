@@ -42,7 +42,9 @@ def _run_line(doc: dict) -> str:
         if s[key] is not None:
             parts.append(f"{flag} {s[key]}")
     custom = s["conditions"] is not None or s["seeds"] is not None or s["seconds"] is not None
-    line = ", ".join(parts) + f"; {doc['backend']} backend, {doc['wall_seconds'] / 60:.1f} min"
+    wall = doc["wall_seconds"]
+    took = f"{wall:.0f} s" if wall < 120 else f"{wall / 60:.1f} min"
+    line = ", ".join(parts) + f"; {doc['backend']} backend, {took} of flight"
     if custom:
         line += " (**not the full suite**: a smoke run; its numbers are not the suite's)"
     return line
@@ -102,9 +104,9 @@ def scorecard(doc: dict) -> str:
         lines.append(f"| {c['name']} | {c['group']} | {seeds[0]}–{seeds[-1]} | "
                      + " | ".join(_cell(doc, c, label) for label in labels) + " |")
     keys = list(SCORES)
+    heads = [" ".join(part for part in SCORES[k][:2] if part) for k in keys]
     lines += ["", "## Scores (mean [95 % CI] over seeds)", "",
-              "| condition | policy | " + " | ".join(f"{SCORES[k][0]}{' ' + SCORES[k][1] if SCORES[k][1] else ''}"
-                                                    for k in keys) + " | R |",
+              "| condition | policy | " + " | ".join(heads) + " | R |",
               "|---|---|" + "---|" * (len(keys) + 1)]
     for c in doc["conditions"]:
         for label in labels:

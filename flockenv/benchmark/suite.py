@@ -42,10 +42,10 @@ class Condition:
 
     ``seconds``: the episode length (None: the suite's); ``seeds``: how many seeds it
     always flies, whatever the run asks (None: the suite's count, or the run's): the route
-    control names its own, on which its heading test is calibrated; ``quick``: part of the ``--quick`` subset; ``control``:
-    :data:`CONTROL_RADIO` or :data:`CONTROL_ROUTE` for a control (flown in the world
-    frame, not scored against the law, read for the shortcut flags); ``note``: what the
-    condition tests, for the scorecard.
+    control names its own, on which its heading test is calibrated; ``quick``: part of the
+    ``--quick`` subset; ``control``: :data:`CONTROL_RADIO` or :data:`CONTROL_ROUTE` for a
+    control (flown in the world frame, not scored against the law, read for the shortcut
+    flags); ``note``: what the condition tests, for the scorecard.
     """
 
     name: str
