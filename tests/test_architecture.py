@@ -32,7 +32,7 @@ LAYERS = (
      "flockenv.docs", "flockenv.progress"),
     ("flockenv.baselines",),
     ("flockenv.training",),
-    ("flockenv.app",),
+    ("flockenv.app", "flockenv.benchmark"),
 )
 
 #: Where each installed package's files live in the repository.
@@ -172,3 +172,14 @@ def test_the_namespace_and_the_command_line_load_no_simulator(module):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def test_every_package_is_installed():
+    """The wheel lists its packages by hand (two of them live in folders of their own):
+    every package folder must be in the list."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    packages = {m for m, path in MODULES.items() if path.name == "__init__.py"}
+    assert packages <= listed, f"add to [tool.setuptools] packages: {sorted(packages - listed)}"
