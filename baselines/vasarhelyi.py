@@ -104,6 +104,7 @@ class VasarhelyiParams:
     C_shill: float = 2.0       # 1/s, viscous coefficient of the wall's shill agents
     d_wall: float = 10.0       # m, softness of the wall (width of its transfer function)
     obstacle_margin: float = 5.0  # m, obstacles act within this distance of their surface
+    wall_margin: float = 0.0   # m, the walls act from this far inside the flight area
     alpha: float = 1.0         # target (COM) tracking coefficient (Table II)
     beta: float = 1.0          # shape (formation) coefficient (Table II)
     slope: float = 0.4         # 1/s, v0 / d of the transfer function (Table II)
@@ -238,7 +239,7 @@ class VasarhelyiPolicy(Policy):
         v_shill = v_flock if self.p_v_shill is None and self.v_flock else self.v_shill
         # eqs. 4-5: walls (and obstacles) as shill agents, where they exist (their masks)
         a_wall = np.zeros_like(v)
-        for name, margin in (("wall", 0.0), ("obstacle", p.obstacle_margin)):
+        for name, margin in (("wall", p.wall_margin), ("obstacle", p.obstacle_margin)):
             if name in self.layout:
                 sd = self._field(obs, f"{name}_distance")[:, 0] * ps
                 inward = -np.sign(sd)[:, None] * _unit(self._field(obs, name) * ps)
