@@ -12,6 +12,9 @@ The disk cache never stops the package from working:
   directory, and one line on stderr says where (``NUMBA_CACHE_DIR`` chooses it instead).
 - A cache file that cannot be read (truncated by a full disk or a killed process) is
   discarded, with a warning, and the function compiled again.
+- With ``NUMBA_BOUNDSCHECK=1`` (every index checked) the loops are cached apart: numba's
+  cache does not tell checked code from unchecked, so a warm cache would otherwise serve
+  unchecked loops.
 """
 
 from __future__ import annotations
@@ -61,6 +64,17 @@ def _use_fallback_cache() -> None:
     numba_config.CACHE_DIR = path
     print(f"flockenv: the package folder and the home folder are not writable; compiled loops "
           f"are cached in {path}", file=sys.stderr)
+
+
+def _boundscheck_cache() -> None:
+    """Checked loops in a cache of their own (see the module docstring)."""
+    if numba_config.BOUNDSCHECK:
+        base = numba_config.CACHE_DIR or fallback_cache_dir()
+        numba_config.CACHE_DIR = os.path.join(base, "boundscheck")
+        os.makedirs(numba_config.CACHE_DIR, mode=0o700, exist_ok=True)
+
+
+_boundscheck_cache()
 
 
 def _cached(dispatcher):
