@@ -71,27 +71,80 @@ def transfer(x, R, d):
     return (np.sin(np.pi * s - np.pi / 2) + 1.0) / 2.0
 
 
+def loop_delay(cfg: FlockConfig) -> float:
+    """The copter's own delay in the loop of the law, s: the base unit's reaction time,
+    half a decision (the command is held between decisions) and half a GPS period (the
+    measured velocity is held between fixes).  The radio delay is not in it: it delays
+    only what a copter hears of its neighbours, and it is not the copter's own to know."""
+    return cfg.physics.ctrl_latency + cfg.physics.dt_decision / 2 + 0.5 / cfg.gps.gps_rate
+
+
+def stable_gain(tau_ctrl: float, delay: float, dt_decision: float, dt_pred: float, tau: float,
+                margin: float = math.radians(45)) -> float:
+    """The largest friction gain ``g = 2 C Δt / r1²`` of a close pair that the sampled,
+    delayed law holds stable (dimensionless: a pair's desired relative velocity is ``-g``
+    times its relative velocity).
+
+    Two conditions, both for the pair's relative velocity ``u``:
+
+    - *no sign flip in one decision*: the controller closes a fraction ``κ = 1 -
+      exp(-dt_decision / tau_ctrl)`` of the gap in a decision, so ``u`` is multiplied by
+      ``1 - κ (Δt/τ + g)``, which must stay in [0, 1): ``g ≤ 1/κ - Δt/τ``;
+    - *a phase margin* (default 45°) for the continuous loop ``tau_ctrl u' = -u - g u(t -
+      delay)``: at the frequency ``ω = sqrt(g² - 1) / tau_ctrl`` where the loop gain is 1,
+      ``atan(ω tau_ctrl) + ω delay ≤ π - margin``.
+    """
+    kappa = 1.0 - math.exp(-dt_decision / tau_ctrl) if math.isfinite(tau_ctrl) else 0.0
+    flip = 1.0 / kappa - dt_pred / tau if kappa > 0 else math.inf
+
+    def phase(g):
+        w = math.sqrt(max(g * g - 1.0, 0.0)) / tau_ctrl
+        return math.atan(w * tau_ctrl) + w * delay
+
+    lo, hi = 1.0, 1e3
+    if phase(hi) <= math.pi - margin:
+        return min(hi, flip)
+    for _ in range(60):  # bisection: the phase grows with g
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if phase(mid) <= math.pi - margin else (lo, mid)
+    return min(lo, flip)
+
+
 @dataclass(frozen=True)
 class VasarhelyiParams:
     """Parameters of the law.  Defaults: Table II of the paper, and our choice of r1, r2.
 
-    ``r1`` and ``r2`` (not given in the paper) are fractions of r0, so that the law
-    keeps its shape when r0 is changed in flight (the paper makes eqs. 1 and 2 depend
-    on r0 for exactly that reason).  Both default to ``0.3 r0`` (3 m at r0 = 10 m):
+    **r1 and r2** (not given in the paper) follow a stability rule, because the law is a
+    sampled-data controller behind a delay: it decides every ``dt_decision``, the base
+    unit reacts ``ctrl_latency`` later, the controller relaxes with ``tau_ctrl``, the GPS
+    is held between fixes.  In eq. 2 a close pair's friction gain is at most C / r1², so
+    its desired relative velocity is ``-g`` times its relative velocity with ``g = 2 C Δt
+    / r1²``.  :func:`stable_gain` gives the largest ``g`` the loop holds stable (no sign
+    flip in one decision, and a 75° phase margin against :func:`loop_delay`, a margin for
+    the radio delay, which the rule leaves out), and r1 is
+    the smallest distance that keeps ``g`` within it: ``r1 = sqrt(2 C Δt / g_max)``, and
+    at least ``r1_min_frac r0`` (0.3 r0, 3 m at r0 = 10 m, the collision radius: GPS errors
+    of ±2 m on close pairs are not amplified by a near-zero denominator).  ``r2 = r1``: the
+    friction gain at the equilibrium distance r0 is then the same C / r1², every pair the
+    repulsion acts on is fully damped, and beyond r0 it falls off as C / (d - r0 + r1)².
+    With the default copter (reaction time 0.45 s, 0.2 s decisions, 5 Hz GPS, tau_ctrl
+    1 s) and C = 20 m²/s this gives r1 = r2 = 4.85 m.  The fixed 0.3 r0 used before gave a
+    per-decision factor of -1.07 for fig8's C = 30 and r0 = 8 m (a pair's relative velocity
+    flipped sign every decision and grew; 43 % of commands saturated), and with the
+    reaction time it made the default flock oscillate (Φ 0.25, 17 % of commands
+    saturated).  Measured on the ``flocking`` scenario (3 seeds, 120 s): Φ 0.59 at a 45°
+    margin (r1 4.3 m), 0.67 at 75° (4.85 m), 0.69 at 90°; ``ring-arena`` 0.27, 0.33, 0.42.
+    Setting ``r1_frac`` / ``r2_frac`` overrides the rule (the paper's reproductions do, per
+    experiment, as the paper tuned per experiment: :mod:`flockenv.app.reproduce`).  The rule uses only the copter's own
+    timing (what the real copters were tuned to), never the radio delay or anything of
+    an evaluation.
 
-    - In eq. 1, ``r1`` caps the repulsion of one neighbour at D r1 = 3 m/s², half the
-      copters' 6 m/s² acceleration limit, so two close neighbours cannot saturate the
-      controller ("over-excitation").  3 m is also the collision radius.
-    - In eq. 2, ``r1`` bounds the friction gain of a pair at C / r1², and with
-      ``r2 = r1`` that cap holds exactly for every pair closer than r0 (the pairs the
-      repulsion acts on are fully damped); beyond r0 the gain falls off as
-      C / (d - 0.7 r0)².  GPS errors of ±2 m on close pairs are not amplified by a
-      near-zero denominator.
-    - Measured on the ``flocking`` scenario with 1 s radio delay (4 seeds, 200 s):
-      Φ = 0.84 and nearest-neighbour std 2.4 m, against Φ = 0.56-0.84 and std
-      3.3-12.6 m for r1 in {0.2, 0.5} r0 and r2 in {0.5, 0.8} r0, and no collisions
-      in any.  C_frict = 20 m²/s, the top of Table II's 10-20 ("more over-damped,
-      slower but more stable"), gave Φ 0.84 against 0.62 at 15 and 0.47 at 10.
+    **Walls** (eqs. 4-5): the shill agents act from ``wall_margin`` = 5 m inside the flight
+    area, with the softness ``d_wall`` = 5 m and ``C_shill`` = 2 s⁻¹: acting only outside
+    (the paper's eq. 4 read literally), a flock reacting 1.5 s late spent 12-30 % of its
+    time outside the arena (10 copters, 120 s, 4 seeds, ``flocking``, ``ring-arena``,
+    ``fig7``), with the margin under 1 %; a larger C_shill changed little and larger
+    margins cost the ring-shaped area its swirl.
 
     Parameters left ``None`` come from the scenario's config (its published
     constants): ``r0``, ``v_flock``, ``v0``, ``v_rot``; ``v_limit`` = ``v_max``.
@@ -99,12 +152,14 @@ class VasarhelyiParams:
 
     D: float = 1.0             # 1/s^2, pair potential spring constant (Table II)
     C_frict: float = 20.0      # m^2/s, friction coefficient (Table II: 10-20)
-    r1_frac: float = 0.3       # r1 / r0
-    r2_frac: float = 0.3       # r2 / r0
+    r1_frac: float | None = None  # r1 / r0; None: the stability rule (above)
+    r2_frac: float | None = None  # r2 / r0; None: r2 = r1
+    r1_min_frac: float = 0.3   # r1 is at least this fraction of r0
+    phase_margin: float = 75.0  # degrees, of the stability rule
     C_shill: float = 2.0       # 1/s, viscous coefficient of the wall's shill agents
-    d_wall: float = 10.0       # m, softness of the wall (width of its transfer function)
+    d_wall: float = 5.0        # m, softness of the wall (width of its transfer function)
     obstacle_margin: float = 5.0  # m, obstacles act within this distance of their surface
-    wall_margin: float = 0.0   # m, the walls act from this far inside the flight area
+    wall_margin: float = 5.0   # m, the walls act from this far inside the flight area
     alpha: float = 1.0         # target (COM) tracking coefficient (Table II)
     beta: float = 1.0          # shape (formation) coefficient (Table II)
     slope: float = 0.4         # 1/s, v0 / d of the transfer function (Table II)
@@ -125,7 +180,7 @@ class VasarhelyiParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"{f.name} must be a finite number (got {v!r})")
             positive = f.name in ("r1_frac", "r2_frac", "slope", "dt_pred", "tau", "r0",
-                                  "d_wall", "v_limit")
+                                  "d_wall", "v_limit", "phase_margin")
             if (positive and v <= 0) or v < 0:
                 raise ValueError(f"{f.name} must be {'> 0' if positive else '>= 0'} (got {v!r})")
 
@@ -200,6 +255,10 @@ class VasarhelyiPolicy(Policy):
         self.v_limit = self.v_max if p.v_limit is None else min(p.v_limit, self.v_max)
         self.tracking = cfg.target.target_kind != "none"
         self.formation = t.formation
+        g = stable_gain(cfg.physics.tau_ctrl, loop_delay(cfg), cfg.physics.dt_decision, p.dt_pred,
+                        p.tau, math.radians(p.phase_margin))
+        #: the stability rule's smallest r1 (m); see VasarhelyiParams
+        self.r1_stable = math.sqrt(2.0 * p.C_frict * p.dt_pred / g) if g > 0 else 0.0
 
     # ------------------------------------------------------------------ api
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -227,7 +286,9 @@ class VasarhelyiPolicy(Policy):
         mask = self._field(obs, "neighbor_mask", raw=True) > 0.5
         r0 = (self._field(obs, "r0")[:, 0] * ps if "r0" in self.layout
               else np.full(len(obs), self.r0))[:, None]
-        r1, r2 = p.r1_frac * r0, p.r2_frac * r0
+        r1 = (p.r1_frac * r0 if p.r1_frac is not None
+              else np.maximum(p.r1_min_frac * r0, self.r1_stable))
+        r2 = p.r2_frac * r0 if p.r2_frac is not None else r1
         # eq. 1: capped half-spring repulsion; eq. 2: viscous friction on the velocity difference
         push, slip = _pair_sums(rel_obs, rv_obs, mask, ps, vs, r0[:, 0], r1[:, 0], r2[:, 0])
         a_pot = -p.D * push

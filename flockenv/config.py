@@ -180,6 +180,9 @@ class PhysicsConfig(_Section):
                          doc="velocity controller relaxation time (s); at least dt_physics "
                              "(explicit Euler overshoots below it); inf: no control")
     a_max: float = _p(6.0, lo=0.0, lo_open=True, hi=math.inf, doc="acceleration cap (m/s^2); inf allowed")
+    ctrl_latency: float = _p(0.45, lo=0.0, hi=10.0,
+                             doc="reaction time of the base unit: a desired velocity takes effect "
+                                 "this long after it is commanded (s, a whole number of physics steps)")
     v_max: float = _p(6.0, lo=1e-3, hi=SPEED_MAX,
                       doc="speed cap of the desired velocity (m/s)")
     noise_sigma: float = _p(0.2, lo=0.0, hi=100.0,
@@ -187,6 +190,8 @@ class PhysicsConfig(_Section):
 
     def _check(self):
         _ticks("dt_decision", self.dt_decision, self.dt_physics)
+        if self.ctrl_latency > 0:
+            _ticks("ctrl_latency", self.ctrl_latency, self.dt_physics)
         if self.tau_ctrl < self.dt_physics:
             raise ValueError(f"tau_ctrl must be >= dt_physics = {self.dt_physics} (got "
                              f"{self.tau_ctrl}): the controller's explicit Euler step overshoots "

@@ -179,3 +179,23 @@ def sweep_lines(x, panels: dict, *, xlabel, title="", path_out=None):
     axes[-1, 0].set_xlabel(xlabel)
     fig.suptitle(title)
     return _save(fig, path_out)
+
+
+def lag_measurement(times, commanded, measured, shifts, corr, lag, *, title="", path_out=None):
+    """Fig. 3: a commanded and a measured velocity component over time, and (inset) their
+    correlation against the time difference, with its peak (the lag)."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(times, commanded, label="commanded velocity (controller input)", lw=1.2)
+    ax.plot(times, measured, label="measured velocity (GPS)", lw=1.2)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("v_x (m/s)")
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    inset = ax.inset_axes([0.68, 0.58, 0.3, 0.38])
+    inset.plot(shifts, corr, color="k", lw=1)
+    inset.axvline(lag, color="C3", lw=1, ls="--")
+    inset.set_xlabel("time difference (s)", fontsize=7)
+    inset.set_ylabel("correlation", fontsize=7)
+    inset.tick_params(labelsize=7)
+    fig.tight_layout()
+    return _save(fig, path_out)

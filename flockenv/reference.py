@@ -109,6 +109,16 @@ def controller_step(x, v, v_des, err_vel, xi, *, h: float, tau_ctrl: float, a_ma
     return np.where(f, x_new, x), np.where(f, v_new, 0.0)
 
 
+def command_in_force(issued: list, start: np.ndarray, tick: int, *, lag_ticks: int,
+                     n_sub: int) -> np.ndarray:
+    """The desired velocity the controller follows in the physics step from ``tick``: the
+    base unit reacts ``lag_ticks`` physics steps late, so it is the command of decision
+    ``(tick - lag_ticks) // n_sub`` (``issued[k]``, ``n_sub`` steps a decision); before
+    the first command takes effect, the start velocity, as if it had been commanded."""
+    k = (tick - lag_ticks) // n_sub
+    return start if k < 0 else issued[k]
+
+
 # -------------------------------------------------------------------------- GPS
 
 

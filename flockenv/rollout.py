@@ -28,6 +28,8 @@ class Rollout:
     wall_seconds: float
     positions: np.ndarray | None = None   # (T + 1, B, M, D) true positions, start included
     velocities: np.ndarray | None = None  # (T + 1, B, M, D)
+    measured: np.ndarray | None = None    # (T + 1, B, M, D) the GPS-measured velocities
+    commands: np.ndarray | None = None    # (T, B, N, D) desired velocities commanded (m/s)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -45,7 +47,9 @@ class Rollout:
                    summaries=[s for p in parts for s in p.summaries],
                    wall_seconds=sum(p.wall_seconds for p in parts),
                    positions=cat([p.positions for p in parts], 1),
-                   velocities=cat([p.velocities for p in parts], 1))
+                   velocities=cat([p.velocities for p in parts], 1),
+                   measured=cat([p.measured for p in parts], 1),
+                   commands=cat([p.commands for p in parts], 1))
 
     def summary_mean(self) -> dict:
         keys = self.summaries[0].keys()
@@ -55,7 +59,8 @@ class Rollout:
 def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None) -> Rollout:
     """Fly ``policy`` (anything with ``act_batch((M, obs_dim)) -> (M, dim)``) for one
     episode per seed.  ``record`` keeps the true positions and velocities of every
-    step; ``progress`` is an optional callable ``progress(steps_done)``."""
+    step, the measured (GPS) velocities and the commanded desired velocities (the
+    engine's :meth:`~flockenv.engine.BatchedFlock.command` of each action); ``progress`` is an optional callable ``progress(steps_done)``."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must hold at least one seed")
@@ -66,9 +71,12 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
     B, N, D, T = core.B, core.N, core.D, config.n_steps
     steps: dict[str, list] = {}
     xs, vs = ([core.state.pos.copy()], [core.state.vel.copy()]) if record else ([], [])
+    ms, cs = ([core.state.fix_vel.copy()], []) if record else ([], [])
     t0 = time.perf_counter()
     for k in range(T):
         actions = policy.act_batch(obs.reshape(B * N, -1)).reshape(B, N, D)
+        if record:
+            cs.append(core.command(actions))
         tr = core.step(actions)
         obs = tr.obs
         for name, value in tr.metrics.items():
@@ -76,6 +84,7 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
         if record:
             xs.append(core.state.pos.copy())
             vs.append(core.state.vel.copy())
+            ms.append(core.state.fix_vel.copy())
         if progress is not None:
             progress(k + 1)
     wall = time.perf_counter() - t0
@@ -83,4 +92,6 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
     return Rollout(config=config, seeds=seeds, times=metrics["time"][:, 0],
                    metrics=metrics, summaries=[core.stats.summary(b) for b in range(B)],
                    wall_seconds=wall, positions=np.array(xs) if record else None,
-                   velocities=np.array(vs) if record else None)
+                   velocities=np.array(vs) if record else None,
+                   measured=np.array(ms) if record else None,
+                   commands=np.array(cs) if record else None)

@@ -136,7 +136,7 @@ def test_analytic_flock_flies_on_when_30_percent_are_lost():
     res = rollout(cfg, baselines.VasarhelyiPolicy(cfg), range(8))
     assert all(s["collision_events"] == 0 for s in res.summaries)
     late = res.times > 60
-    assert res.metrics["phi_local"][late].mean() > 0.65
+    assert res.metrics["phi_local"][late].mean() > 0.6  # (the copters' 1.5 s lag included)
     assert (res.metrics["mean_speed"][late].mean(0) > 1.2).all()
     assert (res.metrics["n_alive"][-1] == 7).all()
 
@@ -204,3 +204,15 @@ def test_compare_takes_a_fault_setting(capsys):
                  "--set", "fault_lost_fraction=0.3", "--set", "fault_lost_at=5"]) == 0
     out = capsys.readouterr().out
     assert "| pretrained |" in out and "| vasarhelyi |" in out
+
+
+def test_a_gps_jump_from_the_start_is_in_the_first_fix():
+    from flockenv.engine import BatchedFlock
+
+    cfg = flockenv.make_config("flocking", gps_sigma=0.0, gps_vel_sigma=0.0,
+                               faults=((3, "gps_jump", 0.0, 5.0),), gps_jump_size=7.0)
+    core = BatchedFlock(cfg)
+    core.reset([0])
+    st = core.state
+    offset = np.linalg.norm(st.fix_pos[0] - st.pos[0], axis=-1)
+    assert offset[3] == pytest.approx(7.0) and np.allclose(np.delete(offset, 3), 0.0)

@@ -27,21 +27,48 @@ def run_env(n_steps, actions, **overrides):
     return env, np.array(xs), np.array(vs)
 
 
-def test_step_response_reaches_63_percent_after_tau():
+@pytest.mark.parametrize("latency", [0.0, 0.45, 0.2, 0.6])
+def test_step_response_reaches_63_percent_tau_after_the_reaction_time(latency):
+    """A step command takes effect after the base unit's reaction time; from then on the
+    response is the first-order relaxation with time constant tau (physics steps of
+    0.01 s resolve both)."""
     tau = 1.0
-    cfg = flockenv.make_config("flocking", n_agents=1, tau_ctrl=tau, max_seconds=10, **QUIET)
+    cfg = flockenv.make_config("flocking", n_agents=1, tau_ctrl=tau, ctrl_latency=latency,
+                               max_seconds=10, **QUIET)
     core = BatchedFlock(cfg)
     core.reset([0], pos=np.zeros((1, 1, 2)), vel=np.zeros((1, 1, 2)))
     v_des = 2.0 / cfg.physics.v_max
     speeds = []
-    for _ in range(25):  # 5 s
+    for _ in range(30):  # 6 s
         core.step(np.array([[[v_des, 0.0]]]))
         speeds.append(core.state.vel[0, 0, 0])
-    t = 0.2 * np.arange(1, 26)
-    # the response after tau is 1 - 1/e of the step, and follows 1 - exp(-t/tau) throughout
-    assert speeds[4] / 2.0 == pytest.approx(1 - math.exp(-1), abs=0.005)
-    np.testing.assert_allclose(np.array(speeds) / 2.0, 1 - np.exp(-t / tau), atol=0.005)
+    t = 0.2 * np.arange(1, 31)
+    expect = np.where(t > latency, 1 - np.exp(-np.maximum(t - latency, 0.0) / tau), 0.0)
+    np.testing.assert_allclose(np.array(speeds) / 2.0, expect, atol=0.005)
+    k = int(round((latency + tau) / 0.2)) - 1  # tau after the reaction time
+    if abs((k + 1) * 0.2 - latency - tau) < 1e-9:
+        assert speeds[k] / 2.0 == pytest.approx(1 - math.exp(-1), abs=0.005)
+    assert np.array(speeds)[t <= latency].max(initial=0.0) == 0.0  # nothing before it
     assert core.state.vel[0, 0, 1] == 0.0
+
+
+def test_a_command_in_force_is_the_one_issued_a_reaction_time_ago():
+    """Each decision's command holds from its issue plus the reaction time, the one before
+    it until then, whatever the commands do in between."""
+    cfg = flockenv.make_config("flocking", n_agents=1, tau_ctrl=0.01, a_max=math.inf,
+                               ctrl_latency=0.3, max_seconds=10, **QUIET)
+    core = BatchedFlock(cfg)
+    core.reset([0], pos=np.zeros((1, 1, 2)), vel=np.zeros((1, 1, 2)))
+    commands = [0.5, -0.25, 1.0, 0.0, 0.75, 0.75, -1.0]
+    seen = []
+    for c in commands:
+        v0 = core.state.vel[0, 0, 0]
+        core.step(np.array([[[c, 0.0]]]))
+        seen.append(core.state.vel[0, 0, 0])
+    # tau_ctrl = one physics step: the velocity is the command in force at the last step of
+    # each decision, issued 0.3 s (1.5 decisions) before it ends: the one before last
+    expect = [0.0] + [commands[k - 1] * 6.0 for k in range(1, len(commands))]
+    np.testing.assert_allclose(seen, expect, atol=1e-9)
 
 
 def test_acceleration_never_exceeds_a_max():
@@ -121,7 +148,7 @@ def test_neighbour_beyond_comm_range_is_never_observed():
 
 def test_neighbour_leaving_range_disappears_after_timeout():
     env = flockenv.parallel_env(n_agents=2, comm_range=30.0, comm_timeout=1.0,
-                                max_seconds=30, **QUIET)
+                                max_seconds=30, ctrl_latency=0.0, **QUIET)
     env.reset(seed=0, options={"positions": [[0.0, 0.0], [10.0, 0.0]]})
     lay = env.obs_layout
     masks = []

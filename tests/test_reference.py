@@ -89,6 +89,8 @@ class Flight:
         self.fault_arrays = dict(agent=s.fault_agent, kind=s.fault_kind, start=s.fault_start,
                                  end=s.fault_end, jump=s.fault_jump, n_copters=sim.M)
         self.tick = 0
+        self.start_v, self.issued = s.vel.copy(), []  # the commands, for the reaction time
+        self.lag_ticks = int(round(self.cfg.physics.ctrl_latency / sim.h))
         self.stream = Stream(s.rng_key, np.zeros_like(s.rng_counter))
         g, p = self.cfg.gps, sim.gps_ticks * sim.h
         self.gps_pos = R.gps_coefficients(period=p, tau=g.gps_tau, sigma=g.gps_sigma)
@@ -133,7 +135,10 @@ class Flight:
         f = self.faults(self.tick * h)
         flying = ~f["lost"]
         silent = f["radio_off"] | f["lost"]
+        self.issued.append(v_des)
         for _ in range(sim.n_sub):
+            v_des = R.command_in_force(self.issued, self.start_v, self.tick,
+                                       lag_ticks=self.lag_ticks, n_sub=sim.n_sub)
             xi = self.stream.noise(flying, sim.D)
             raw = np.linalg.norm(R.acceleration(v_des, self.v, self.ev, tau_ctrl=ph.tau_ctrl,
                                                 a_max=np.inf), axis=-1)
@@ -251,7 +256,9 @@ QUIET = dict(arena_shape="none")
 
 FLIGHTS = {
     # the acceleration cap: binding at almost every step, never, and now and then
-    "cap binding, no noise": dict(tau_ctrl=0.1, a_max=2.0, noise_sigma=0.0),
+    "cap binding, no noise": dict(tau_ctrl=0.1, a_max=2.0, noise_sigma=0.0, ctrl_latency=0.0),
+    "no reaction time": dict(ctrl_latency=0.0),
+    "reaction time of 1.75 decisions": dict(ctrl_latency=0.35, tau_ctrl=0.3),
     "cap never binding, strong noise": dict(a_max=1e3, noise_sigma=2.0),
     "defaults": dict(),
     # GPS: non-default errors, a period across decisions, a fast rate in 3D

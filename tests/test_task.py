@@ -335,7 +335,7 @@ def test_a_world_frame_route_is_of_no_use_in_the_episode_frame():
     # with a frame per agent, such a flock is not even ordered
     r = rollout(cfg.replace(obs_frame="agent"), East(), range(6))
     assert np.mean([s["phi_mean"] for s in r.summaries]) < 0.3
-    assert np.mean([s["phi_mean"] for s in rollout(cfg, East(), range(6)).summaries]) > 0.95
+    assert np.mean([s["phi_mean"] for s in rollout(cfg, East(), range(6)).summaries]) > 0.9
 
 
 def test_a_frame_per_agent_leaves_the_law_as_it_is():

@@ -28,7 +28,7 @@ from flockenv.app.outputs import check_distinct, check_file, check_folder, stage
 
 #: ``flock reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
-EXPERIMENT_IDS = ("fig5", "fig6", "fig7", "fig8", "gap")
+EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap")
 POLICY_HELP = "vasarhelyi, random, zero, pretrained, or a run folder of flock train"
 TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
               "RLlib checkpoints), which can run any code: only for files you trust")
@@ -449,7 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
                    help=f"any of {', '.join(EXPERIMENT_IDS)}, or all (the default)")
     p.add_argument("--quick", action="store_true",
-                   help="fewer seeds, shorter runs (all five: about 8 s on 2 cores)")
+                   help="fewer seeds, shorter runs (all six: about 8 s on 2 cores)")
     p.add_argument("--out", default="reproduction",
                    help="folder for the figures and results (created if missing)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")

@@ -91,9 +91,95 @@ def _pooled(x: np.ndarray) -> tuple[float, float]:
     return float(np.mean(x)), float(np.std(x))
 
 
+# ------------------------------------------------------------------- the law per experiment
+#: The law's parameters per experiment, as the paper tuned its law per experiment (its
+#: defaults elsewhere: :class:`flockenv.baselines.VasarhelyiParams`).  Chosen on tuning
+#: seeds 100-102, never on the reproductions' seeds 0-4:
+#: - formation flights (Figs. 5, 6): r2 = 0.7 r0, a friction gain at the equilibrium
+#:   distance of C / (0.7 r0)^2 (the default r2 = r1 damps it at C / r1^2): the tracking
+#:   term holds the flock together, and the stronger damping cost Fig. 5's flock its order
+#:   after the corners (Φ̄ 0.70 against 0.87 on the tuning seeds);
+#: - Fig. 8: the paper's own C = 30 m²/s, with r2 = r0: the friction beyond r1 is C / d²,
+#:   weaker at the equilibrium distance, where the 1 s radio delay sits in the neighbour
+#:   term (with r2 = r1, Φ(4 r0) was 0.79).
+LAW = {
+    "formation": {"r2_frac": 0.7},
+    "fig8": {"C_frict": 30.0, "D": 1.0, "dt_pred": 1.0, "tau": 1.0, "r2_frac": 1.0},
+}
+
+
+# ------------------------------------------------------------------- fig 3
+#: The paper's overall lag from commanded to measured velocity (§II.D, Fig. 3), and the band
+#: we hold ours to: "approximately 1.5 s".
+LAG_PAPER, LAG_BAND = 1.5, (1.3, 1.7)
+LAG_MAX_SHIFT = 5.0  # s, the longest time difference the correlation is computed for
+
+
+def plan_fig3(quick: bool, k: int) -> list[Run]:
+    """One copter tracking a target that flies the 60 m x 40 m rectangle at 2 m/s (the
+    paper's target-tracking test of the velocity controller)."""
+    cfg = make_config("tracking", n_agents=1, max_seconds=120.0 if quick else 300.0)
+    return [Run("fig3", cfg, _seeds(k), record=True)]
+
+
+def lag_correlation(commanded: np.ndarray, measured: np.ndarray, dt: float,
+                    max_shift: float = LAG_MAX_SHIFT) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 3's inset: the correlation of the commanded velocity (the input of the velocity
+    controller) and the measured velocity (the output of the whole system) as a function of
+    the time ``shift`` by which the measurement trails, both (T, ..., D) sampled every
+    ``dt``: (shifts (S,), correlation (S,)), pooled over the other axes."""
+    c = commanded - commanded.mean(0)
+    m = measured - measured.mean(0)
+    shifts = np.arange(int(round(max_shift / dt)) + 1)
+    corr = [float((c[:len(c) - s] * m[s:]).sum()
+                  / np.sqrt((c[:len(c) - s] ** 2).sum() * (m[s:] ** 2).sum())) for s in shifts]
+    return shifts * dt, np.array(corr)
+
+
+def peak_lag(shifts: np.ndarray, corr: np.ndarray) -> float:
+    """The shift of the correlation's peak, refined by a parabola through its neighbours."""
+    k = int(np.argmax(corr))
+    if 0 < k < len(corr) - 1:
+        y0, y1, y2 = corr[k - 1:k + 2]
+        return float(shifts[k] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2) * (shifts[1] - shifts[0]))
+    return float(shifts[k])
+
+
+def analyse_fig3(runs: dict, out: Path) -> Result:
+    r = runs["fig3"]
+    dt = r.config.physics.dt_decision
+    skip = int(round(20.0 / dt))  # after the take-off transient
+    # the command of step k holds from t_k; the measurement at t_k is the state before it
+    cmd = r.commands[skip:, :, 0]                     # (T, B, D)
+    meas = r.measured[skip:-1, :, 0]                  # (T, B, D)
+    shifts, corr = lag_correlation(cmd, meas, dt)
+    lag = peak_lag(shifts, corr)
+    per_seed = [peak_lag(*lag_correlation(cmd[:, b], meas[:, b], dt)) for b in range(cmd.shape[1])]
+    fig = out / "fig3.png"
+    t = r.times[skip:] - dt
+    plots.lag_measurement(t, cmd[:, 0, 0], meas[:, 0, 0], shifts, corr, lag,
+                          title=f"Fig. 3: commanded and measured velocity, one copter tracking a "
+                                f"moving target; lag {lag:.2f} s", path_out=fig)
+    c = r.config.physics
+    ok = LAG_BAND[0] <= lag <= LAG_BAND[1]
+    return Result("fig3", f"about {LAG_PAPER} s overall lag from commanded to measured velocity "
+                  f"(band {LAG_BAND[0]}-{LAG_BAND[1]} s)",
+                  f"lag {lag:.2f} s (seeds {min(per_seed):.2f}-{max(per_seed):.2f} s): tau_ctrl "
+                  f"{c.tau_ctrl:g} s, reaction time {c.ctrl_latency:g} s, GPS {r.config.gps.gps_rate:g} Hz",
+                  ok, {"lag": lag, "lag_per_seed": per_seed, "shifts": shifts.tolist(),
+                       "correlation": corr.tolist(), "tau_ctrl": c.tau_ctrl,
+                       "ctrl_latency": c.ctrl_latency}, fig.name)
+
+
 # ------------------------------------------------------------------- fig 5
+#: In band (written before the runs): Φ̄ within this of the paper's 0.84, a spread (std over
+#: the window) of at least this, and after every corner a lowest Φ at least this far below
+#: the mid-edge level.
+FIG5_BAND, FIG5_SPREAD, FIG5_DIP = 0.1, 0.1, 0.05
+
+
 def plan_fig5(quick: bool, k: int) -> list[Run]:
-    return [Run("fig5", make_config("fig5"), _seeds(k), record=True)]
+    return [Run("fig5", make_config("fig5"), _seeds(k), LAW["formation"], record=True)]
 
 
 def analyse_fig5(runs: dict, out: Path) -> Result:
@@ -107,28 +193,41 @@ def analyse_fig5(runs: dict, out: Path) -> Result:
     corners = np.cumsum(lengths)[:-1] / path.speed               # leader at each corner
     mids = (corners[:-1] + corners[1:]) / 2                      # half way along each edge
 
-    def lowest(starts):  # mean over windows and seeds of the lowest Φ in the 10 s after each start
-        return float(np.mean([phi[(t >= a) & (t < a + 10.0)].min(axis=0).mean() for a in starts]))
+    def lowest(a):  # the lowest Φ in the 10 s after time a, mean over seeds
+        return float(phi[(t >= a) & (t < a + 10.0)].min(axis=0).mean())
 
-    dip, rest = lowest(corners), lowest(mids)
+    dips = [lowest(c) for c in corners]
+    rest = float(np.mean([lowest(m) for m in mids]))
+    dip = float(np.mean(dips))
     fig = out / "fig5.png"
     plots.trajectories_with_phi(
         r.positions[:, 0, :r.config.n_agents], t, phi[:, 0], leader=r.positions[1:, 0, -1],
         path=list(path.waypoints[1:5]) + [path.waypoints[1]], marks=corners, window=(25, 250),
         title=f"Fig. 5: 9 copters follow a leader (seed {r.seeds[0]}); Φ̄ = {mean:.2f} ± {std:.2f}",
         path_out=fig)
-    ok = abs(mean - 0.84) <= 0.21 and dip < rest
-    return Result("fig5", "Φ̄ = 0.84 ± 0.21 over t = 25-250 s; dips at the corners",
+    seen = [d < rest - FIG5_DIP for d in dips]
+    ok = abs(mean - 0.84) <= FIG5_BAND and std >= FIG5_SPREAD and all(seen)
+    return Result("fig5", f"Φ̄ = 0.84 ± 0.21 over t = 25-250 s, low-Φ spikes at the corners (in "
+                  f"band: Φ̄ within ±{FIG5_BAND} of 0.84, spread ≥ {FIG5_SPREAD}, a dip of "
+                  f"{FIG5_DIP} after every corner)",
                   f"Φ̄ = {mean:.2f} ± {std:.2f}; lowest Φ in the 10 s after a corner {dip:.2f} vs "
-                  f"{rest:.2f} half way along an edge", ok,
+                  f"{rest:.2f} half way along an edge; a dip after {sum(seen)} of {len(seen)} "
+                  "corners", ok,
                   {"phi_mean": mean, "phi_std": std, "phi_min_after_corner": dip,
+                   "phi_min_after_each_corner": dips, "dip_after_each_corner": seen,
                    "phi_min_mid_edge": rest, "corner_times": corners.tolist(),
                    "collision_events": [s["collision_events"] for s in r.summaries]}, fig.name)
 
 
 # ------------------------------------------------------------------- fig 6
+#: In band: in every settled phase, the ring's closest-neighbour std at most this (m) and
+#: its mean within this share of r0.
+FIG6_STD, FIG6_TRACK = 1.5, 0.2
+
+
 def plan_fig6(quick: bool, k: int) -> list[Run]:
-    return [Run(name, make_config(name), _seeds(k)) for name in ("fig6-ring", "fig6-line")]
+    return [Run(name, make_config(name), _seeds(k), LAW["formation"])
+            for name in ("fig6-ring", "fig6-line")]
 
 
 def _phases(cfg: FlockConfig) -> list[tuple[float, float, float]]:
@@ -155,14 +254,21 @@ def analyse_fig6(runs: dict, out: Path) -> Result:
     plots.neighbor_distance_bands(panels, title="Fig. 6: closest-neighbour distance, r0 = 7 → 17 → 7 m",
                                   path_out=fig)
     ring = values["fig6-ring"]
-    ok = all(p["nn_std"] <= 1.5 and abs(p["nn_mean"] - p["r0"]) <= 0.2 * p["r0"] for p in ring)
+    ok = all(p["nn_std"] <= FIG6_STD and abs(p["nn_mean"] - p["r0"]) <= FIG6_TRACK * p["r0"]
+             for p in ring)
     text = "; ".join(f"r0 {p['r0']:.0f} m: {p['nn_mean']:.1f} ± {p['nn_std']:.1f} m" for p in ring)
     line = "; ".join(f"{p['nn_mean']:.1f} ± {p['nn_std']:.1f}" for p in values["fig6-line"])
-    return Result("fig6", "rotating ring: closest-neighbour std ≈ 1 m, mean follows r0 7 → 17 → 7 m",
+    return Result("fig6", "rotating ring: closest-neighbour std ≈ 1 m, mean follows r0 7 → 17 → 7 m "
+                  f"(in band: std ≤ {FIG6_STD} m, mean within {FIG6_TRACK:.0%} of r0)",
                   f"ring {text} (line: {line} m)", ok, values, fig.name)
 
 
 # ------------------------------------------------------------------- fig 7
+#: In band: the swirl order (after take-off) at least this, Φ at or above 0.95 less than this
+#: share of the time, and less than this share of copter-time outside the ring.
+FIG7_SWIRL, FIG7_HIGH_SHARE, FIG7_OUTSIDE = 0.5, 0.2, 0.05
+
+
 def plan_fig7(quick: bool, k: int) -> list[Run]:
     return [Run("fig7", make_config("fig7"), _seeds(k), record=True)]
 
@@ -189,23 +295,30 @@ def analyse_fig7(runs: dict, out: Path) -> Result:
     plots.trajectory_periods(r.positions[1:, 0, :n], t, phi[:, 0], periods, arena=r.config.make_arena(),
                              title=f"Fig. 7: SPP flock in a ring-shaped area (seed {r.seeds[0]})",
                              path_out=fig)
-    ok = s_mean >= 0.5
-    return Result("fig7", "coherent swirling in the ring-shaped area; Φ cannot stay high for long",
+    outside = float(np.mean([s["outside_fraction"] for s in r.summaries]))
+    ok = s_mean >= FIG7_SWIRL and high < FIG7_HIGH_SHARE and outside < FIG7_OUTSIDE
+    return Result("fig7", "coherent swirling in the ring-shaped area; Φ cannot stay high for long "
+                  f"(in band: swirl order ≥ {FIG7_SWIRL}, Φ ≥ 0.95 less than "
+                  f"{FIG7_HIGH_SHARE:.0%} of the time, under {FIG7_OUTSIDE:.0%} outside)",
                   f"swirl order {s_mean:.2f}; Φ per 90 s period {', '.join(f'{p:.2f}' for p in per)}; "
-                  f"Φ ≥ 0.95 {100 * high:.0f} % of the time", ok,
+                  f"Φ ≥ 0.95 {100 * high:.0f} % of the time; {100 * outside:.1f} % outside", ok,
                   {"swirl_order": s_mean, "phi_periods": per, "share_phi_ge_0.95": high,
-                   "outside_fraction": float(np.mean([s["outside_fraction"] for s in r.summaries]))},
+                   "outside_fraction": outside},
                   fig.name)
 
 
 # ------------------------------------------------------------------- fig 8
+#: In band: Φ(5 r0) below the first at r_C = r0, at least the second from r_C > 3 r0 on, and
+#: rising with r_C (no fall larger than the slack between neighbouring ranges).
+FIG8_LOW, FIG8_HIGH, FIG8_SLACK = 0.5, 0.8, 0.03
+
+
 def plan_fig8(quick: bool, k: int) -> list[Run]:
     ranges = (8.0, 16.0, 24.0, 40.0) if quick else (8.0, 16.0, 24.0, 32.0, 40.0, 56.0, 80.0)
     seconds = 150.0 if quick else 600.0
     seeds = _seeds(1 if quick else min(k, 3))
-    law = {"C_frict": 30.0, "D": 1.0, "dt_pred": 1.0, "tau": 1.0}
-    return [Run(f"fig8/{rc:g}", make_config("fig8", comm_range=rc, max_seconds=seconds), seeds, law)
-            for rc in ranges]
+    return [Run(f"fig8/{rc:g}", make_config("fig8", comm_range=rc, max_seconds=seconds), seeds,
+                LAW["fig8"]) for rc in ranges]
 
 
 def analyse_fig8(runs: dict, out: Path) -> Result:
@@ -219,13 +332,15 @@ def analyse_fig8(runs: dict, out: Path) -> Result:
                                ylabel="Φ(r = 5 r0)", band=(3.0, rc.max() / r0), hline=0.8,
                                title=f"Fig. 8: 100 agents, 1 s delay, {runs[keys[0]].config.max_seconds:.0f} s",
                                path_out=fig)
-    high = mean[rc >= 3 * r0]
-    low = mean[rc < 2 * r0]
-    ok = bool(high.size and high.min() >= 0.8 and (not low.size or low.max() < 0.5))
+    high = mean[rc > 3 * r0]
+    first = mean[rc == rc.min()]
+    rising = bool(np.all(np.diff(mean) >= -FIG8_SLACK))
+    ok = bool(high.size and high.min() >= FIG8_HIGH and first.max() < FIG8_LOW and rising)
     rise = float(high.mean() - mean[0]) if high.size else 0.0
     spread = float(high.max() - high.min()) if high.size else 0.0
     text = ", ".join(f"{c / r0:g} r0: {m:.2f}" for c, m in zip(rc, mean))
-    return Result("fig8", "Φ(5 r0) high once r_C > 3 r0 (100 agents, 1 s delay)",
+    return Result("fig8", "Φ(5 r0) high once r_C > 3 r0 (100 agents, 1 s delay; in band: below "
+                  f"{FIG8_LOW} at r_C = r0, rising with r_C, ≥ {FIG8_HIGH} beyond 3 r0)",
                   f"Φ(5 r0) at r_C = {text}", ok,
                   {"r_C": rc.tolist(), "phi_5r0": mean.tolist(), "phi_5r0_std": std.tolist(),
                    "rise_from_1_r0": rise, "spread_beyond_3_r0": spread,
@@ -234,15 +349,20 @@ def analyse_fig8(runs: dict, out: Path) -> Result:
 
 
 # ------------------------------------------------------------------- gap
-GAP_SPEEDS = (2.0, 4.0)
+GAP_SPEEDS = (0.0, 2.0, 4.0)
+#: In band: the smallest collision-free r0 in 6-10 m at every speed (the paper's claim).
+GAP_BAND = (6.0, 10.0)
 
 
 def plan_gap(quick: bool, k: int) -> list[Run]:
     r0s = (3.0, 6.0, 10.0) if quick else (2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
     speeds = (4.0,) if quick else GAP_SPEEDS
     seconds = 120.0 if quick else 300.0
-    # ±2 m GPS (1 m std per axis), 1.5 s overall lag (tau_ctrl 1 s + 0.5 s radio), wind noise
-    env = dict(gps_sigma=1.0, comm_delay=0.5, comm_jitter=0.2, tau_ctrl=1.0, max_seconds=seconds)
+    from flockenv.scenarios.paths import IMPERFECTIONS
+
+    # ±2 m GPS (1 m std per axis), the 1.5 s overall lag (the default copter: fig3), the
+    # radio's 0.4 ± 0.2 s, and wind as in the presets of Figs. 5-7
+    env = dict(gps_sigma=1.0, max_seconds=seconds, **IMPERFECTIONS)
     return [Run(f"gap/{v:g}/{r0:g}", make_config("flocking", r0=r0, v_flock=v, init_spacing=r0, **env),
                 _seeds(k)) for v in speeds for r0 in r0s]
 
@@ -266,13 +386,15 @@ def analyse_gap(runs: dict, out: Path) -> Result:
     plots.sweep_with_errorbars(r0, series, xlabel="r0 (m)", ylabel="collision events per minute",
                                band=(6.0, 10.0), logy=True,
                                title="Smallest safe r0: ±2 m GPS, 1.5 s lag", path_out=fig)
-    ok = all(5.0 <= s <= 12.0 for s in safe.values())
+    ok = all(GAP_BAND[0] <= s <= GAP_BAND[1] for s in safe.values())
     text = "; ".join(f"{v:g} m/s: {s:g} m" for v, s in safe.items())
-    return Result("gap", "6-10 m is the smallest safe r0 at 0-4 m/s (±2 m GPS, 1.5 s lag)",
+    return Result("gap", "6-10 m is the smallest safe r0 at 0-4 m/s (±2 m GPS, 1.5 s lag; in band: "
+                  f"{GAP_BAND[0]:g}-{GAP_BAND[1]:g} m at every speed)",
                   f"smallest r0 with no collision: {text}", ok, values, fig.name)
 
 
 EXPERIMENTS = {
+    "fig3": (plan_fig3, analyse_fig3),
     "fig5": (plan_fig5, analyse_fig5),
     "fig6": (plan_fig6, analyse_fig6),
     "fig7": (plan_fig7, analyse_fig7),

@@ -6,6 +6,7 @@ the ~260 s of the published flight).  Followers track the leader's radio message
 with r0 = 10 m and v0 = 2 m/s; the leader flies above them.
 """
 
+from flockenv.scenarios.paths import IMPERFECTIONS
 from flockenv.scenarios.paths import RECTANGLE_60x40 as _CORNERS
 
 NAME = "fig5"
@@ -26,4 +27,5 @@ DEFAULTS = dict(
     init_spacing=10.0,
     init_speed=0.0,
     w_target=1.0,
+    **IMPERFECTIONS,
 )

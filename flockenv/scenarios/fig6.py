@@ -6,7 +6,7 @@ follow a leader flying above them around a 60 m x 40 m rectangle at 1 m/s; r0 is
 changed it by remote control (the copters observe the current r0).
 """
 
-from flockenv.scenarios.paths import RECTANGLE_60x40
+from flockenv.scenarios.paths import IMPERFECTIONS, RECTANGLE_60x40
 
 _COMMON = dict(
     n_agents=9,
@@ -23,6 +23,7 @@ _COMMON = dict(
     init_spacing=7.0,
     init_speed=0.0,
     w_target=1.0,
+    **IMPERFECTIONS,
 )
 
 VARIANTS = (

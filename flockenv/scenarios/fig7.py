@@ -6,7 +6,9 @@ The flock should organise itself into coherent swirling.
 """
 
 from flockenv.scenarios import ring_arena
+from flockenv.scenarios.paths import IMPERFECTIONS
 
 NAME = "fig7"
 
-DEFAULTS = dict(ring_arena.DEFAULTS, n_agents=9, max_seconds=300.0, init_speed=0.0)
+DEFAULTS = dict(ring_arena.DEFAULTS, n_agents=9, max_seconds=300.0, init_speed=0.0,
+                **IMPERFECTIONS)

@@ -4,6 +4,10 @@ Velocity noise sigma = 0.1, radio delay 1 s, r0 = 8 m, v_flock = 2 m/s; the
 paper's law runs with C_frict = 30 m^2/s, D = 1 s^-2, dt = tau = 1 s.  The local
 order Phi(r = 5 r0) (``phi_radius`` = 40 m, reported as ``phi_local``) is measured
 against the communication range ``comm_range``, which the reproduction sweeps.
+
+Fig. 8 is a simulation made with the group's own simulator, whose velocity controller is
+the first-order relaxation (tau_ctrl = 1 s) with no reaction time of a base unit; its lag
+is the 1 s radio delay.  So this preset flies with ``ctrl_latency = 0``.
 """
 
 NAME = "fig8"
@@ -16,6 +20,7 @@ DEFAULTS = dict(
     noise_sigma=0.1,
     comm_delay=1.0,
     comm_jitter=0.0,
+    ctrl_latency=0.0,
     comm_range=40.0,
     r0=8.0,
     v_flock=2.0,

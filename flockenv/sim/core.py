@@ -101,6 +101,10 @@ class Simulator:
         self.D = c.physics.dim
         self.h = c.physics.dt_physics
         self.n_sub = c.ticks_per_decision
+        # the base unit's reaction time: a command of decision k is in force from physics
+        # step `late_switch` of decision k + late_decisions on (the one before it until then)
+        lag_ticks = int(round(c.physics.ctrl_latency / c.physics.dt_physics))
+        self.late_decisions, self.late_switch = divmod(lag_ticks, self.n_sub)
         self.gps_ticks = c.gps_ticks
         self.comm_ticks = c.comm_ticks
         self.arena = c.make_arena()
@@ -181,6 +185,7 @@ class Simulator:
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
             fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
             rng_key=np.zeros(B, np.uint64), rng_counter=np.zeros(B, np.uint64),
+            commands=z(self.late_decisions + 1, B, M, D), command_head=np.zeros(1, np.int64),
             pair_due=np.full((B, self.Q, Mp, C), -1, np.int32))
         if self.pairwise:  # column c of receiver i: sender c + (c >= i)
             col = np.arange(C)
@@ -220,6 +225,7 @@ class Simulator:
             st.pos[idx, :self.N] = pos
         if vel is not None:
             st.vel[idx, :self.N] = vel
+        st.commands[:, idx] = st.vel[idx]  # as if the start velocity had been commanded
         for b, g in zip(idx, gens):  # GPS errors start stationary
             st.gps_err_pos[b] = g.standard_normal((M, D)) * c.gps.gps_sigma
             st.gps_err_vel[b] = g.standard_normal((M, D)) * c.gps.gps_vel_sigma
@@ -245,6 +251,8 @@ class Simulator:
         st.msg_vel[idx] = 0.0
         st.outage_until[idx] = -np.inf
         faults = self._fault_masks(st, self.time(st))
+        if faults["jump"] is not None:  # a GPS jump in force from the start is in the first fix
+            st.fix_pos[idx] += faults["jump"][idx]
         silent = faults["radio_off"] | faults["lost"]
         self._n_sent[:] = 0
         kernels.send(idx, 0.0, st.pos, st.fix_pos, st.fix_vel, st.fix_time, st.rng_counter,
@@ -366,6 +374,7 @@ class Simulator:
         v_cmd = np.ascontiguousarray(v_des, dtype=np.float64)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
+        v_cmd, v_prev = self._in_force(st, v_cmd)
         pos0 = st.pos.copy()
         steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
         faults = self._no_faults if steady else self._fault_masks(st, self.time(st))  # held
@@ -379,7 +388,7 @@ class Simulator:
         jump = faults["jump"] if faults["jump"] is not None else self._no_jump
         (ap, av), (bp, bv) = self._gps_a, self._gps_b
         self.loops["substeps"](
-            st.pos, st.vel, v_cmd, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
+            st.pos, st.vel, v_cmd, v_prev, self.late_switch, st.gps_err_pos, st.gps_err_vel, st.fix_pos, st.fix_vel,
             st.fix_time, st.tick, st.rng_key, st.rng_counter, self._noise, flying,
             faults["gps_freeze"], jump, h, 1.0 / c.physics.tau_ctrl, c.physics.a_max, self.n_sub,
             self.gps_ticks, self.comm_ticks, ap, bp, av, bv, st.ring_pos, st.ring_vel,
@@ -403,6 +412,20 @@ class Simulator:
                         flock=flock, flying=flying, newly_lost=newly_lost)
         st.alive = alive
         return data
+
+    def _in_force(self, st: SimState, issued: np.ndarray):
+        """The commands in force during this decision, (this one's, the one before): with a
+        reaction time of ``late_decisions`` decisions and ``late_switch`` physics steps, the
+        command issued ``late_decisions`` decisions ago from step ``late_switch`` on."""
+        if self.late_decisions == 0 and self.late_switch == 0:
+            return issued, issued
+        P = st.commands.shape[0]
+        head = int(st.command_head[0])
+        before = st.commands[head].copy()                        # issued late_decisions + 1 ago
+        now = issued if P == 1 else st.commands[(head + 1) % P].copy()
+        st.commands[head] = issued
+        st.command_head[0] = (head + 1) % P
+        return now, before
 
     def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents):
         """:func:`kernels.pair_pass` of a batch of flocks (any number): (touched, events,

@@ -501,7 +501,7 @@ def hear(n_sent, sent_x, sent_t, sent_base, sent_slot, outage_until, silent, key
             ring_first[slot, b], ring_last[slot, b] = firsts.min(), lasts.max()
 
 
-def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
+def substeps(pos, vel, v_cmd, v_prev, switch, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_time, tick,
              key, counter, noise_scale, flying, frozen, jump, h, inv_tau, a_max, n_sub,
              gps_ticks, comm_ticks, gps_a, gps_b, gps_va, gps_vb, ring_pos, ring_vel, ring_time,
              ring_src, ring_head, n_sent, sent_x, sent_t, sent_base, sent_slot):
@@ -524,7 +524,8 @@ def substeps(pos, vel, v_cmd, gps_err_pos, gps_err_vel, fix_pos, fix_vel, fix_ti
                     continue
                 a2 = 0.0
                 for k in range(D):
-                    acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                    held = v_prev[b, m, k] if s < switch else v_cmd[b, m, k]
+                    acc[k] = (held - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
                 # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
                 scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))

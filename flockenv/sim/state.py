@@ -55,6 +55,10 @@ class SimState:
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
     rng_key: np.ndarray       # (B,) uint64: each flock's random stream (drawn from its seed)
     rng_counter: np.ndarray   # (B,) uint64: words of that stream used so far
+    commands: np.ndarray      # (P, B, M, D) the last P desired velocities commanded, not all in
+    #                           force yet (the base unit's reaction time), in a circle from
+    #                           command_head (the oldest)
+    command_head: np.ndarray  # (1,) int64
     pair_due: np.ndarray      # (B, Q, M, C) int32, flocks kept per pair (the ring_* lists are then
     #                           empty): at [b, k % Q, i, c], the ring slot of the newest broadcast
     #                           the merge of decision k takes in from sender c of receiver i (-1: none)
