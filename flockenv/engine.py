@@ -311,6 +311,18 @@ class BatchedFlock:
         if ep.frames is not None:
             ep.frames[flocks] = draw_frames(gens, self.D, self.N, self.cfg.obs.obs_frame == "agent")
 
+    def _not_finite(self):
+        """The state overflowed: say so, and which parameters are the likely cause (the
+        config's ranges are meant to make this impossible; this is the last guard)."""
+        st, p = self.state, self.cfg.physics
+        bad = np.flatnonzero(~(np.isfinite(st.pos).all((1, 2)) & np.isfinite(st.vel).all((1, 2))))
+        raise RuntimeError(
+            f"the simulated state of flock(s) {bad[:10].tolist()} is no longer finite at "
+            f"t = {self.time()[bad[0]]:g} s; the likely causes are the controller (tau_ctrl="
+            f"{p.tau_ctrl:g}, a_max={p.a_max:g}, dt_physics={p.dt_physics:g}), the noise "
+            f"(noise_sigma={p.noise_sigma:g}) or the start (positions, velocities); reset the "
+            "env before stepping it again")
+
     def time(self) -> np.ndarray:
         """(B,) simulated seconds since each flock's reset."""
         return self.state.tick * self.cfg.physics.dt_physics
@@ -339,6 +351,8 @@ class BatchedFlock:
         """Advance every flock one decision under actions (B, N, D) (see :meth:`command`)."""
         st = self.state
         data = self.sim.step(st, self.command(actions))
+        if not (np.isfinite(st.pos.sum()) and np.isfinite(st.vel.sum())):
+            self._not_finite()
         N = self.N
         view = None
         if self.task.active:

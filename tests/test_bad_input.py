@@ -211,3 +211,13 @@ def test_batched_seeds_are_checked():
     core = BatchedFlock(flockenv.make_config("flocking"), batch_size=2)
     with pytest.raises(ValueError, match="seeds"):
         core.reset([1, 2.5])
+
+
+def test_a_state_that_overflows_is_a_clear_error_not_garbage():
+    env = flockenv.parallel_env("flocking")
+    env.reset(seed=0)
+    env.core.state.vel[0, 3, 0] = np.inf  # as an overflow inside the loops would leave it
+    with pytest.raises(RuntimeError, match=r"no longer finite.*tau_ctrl"):
+        env.step({a: np.zeros(2) for a in env.agents})
+    env.reset(seed=0)
+    env.step({a: np.zeros(2) for a in env.agents})
