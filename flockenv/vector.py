@@ -42,8 +42,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
+from flockenv.task.fields import NEIGHBOR_FIELDS
 
-__all__ = ["FlockVecEnv", "FlockMonitor", "make_vec_env", "NO_INFO", "RENDER_MODES"]
+__all__ = ["FlockVecEnv", "MixtureVecEnv", "FlockMonitor", "make_vec_env", "NO_INFO", "RENDER_MODES"]
 
 
 class _NoInfo(dict):
@@ -276,3 +277,158 @@ class FlockMonitor(VecMonitor):
 def _spectator(info) -> bool:
     """Is this a spectator step of a lost copter's slot (not the step it was lost)?"""
     return bool(info.get("lost")) and "terminal_observation" not in info
+
+
+class MixtureVecEnv(VecEnv):
+    """The slots of several :class:`FlockVecEnv` of different configs, one after another:
+    domain randomisation over what one config holds a single value of (delay, noise,
+    flock size, arena, ...), for one policy.
+
+    Member ``m``'s slots follow those of members ``0 .. m - 1``.  Every member must have
+    the same observation fields apart from the neighbour slots (the same non-neighbour
+    fields in the same order and sizes: ``obs_contract=True`` gives that); members with
+    fewer neighbour slots are padded to the mixture's K (``n_neighbors``, default the
+    largest member's) with empty slots (all 0, mask 0), so every slot of the mixture has
+    the layout :attr:`obs_layout`.  ``seed(s)`` seeds the members' flocks with the root
+    seeds ``s, s + 1, ...`` in slot order (member m's first flock gets ``s`` plus the
+    flocks before it), so no two flocks of a mixture fly the same episodes.  Infos are the
+    members' (``terminal_observation`` padded like the observations).
+    """
+
+    def __init__(self, members, n_neighbors: int | None = None):
+        members = list(members)
+        if not members or not all(isinstance(m, FlockVecEnv) for m in members):
+            raise ValueError("members must be a non-empty list of FlockVecEnv")
+        dims = {m.dim for m in members}
+        if len(dims) != 1:
+            raise ValueError(f"the members of a mixture must share dim (got {sorted(dims)})")
+        self.members, self.dim = members, dims.pop()
+        ks = [m.config.n_neighbors for m in members]
+        if n_neighbors is None:
+            n_neighbors = max(ks)
+        if isinstance(n_neighbors, bool) or not isinstance(n_neighbors, (int, np.integer)) \
+                or n_neighbors < max(ks):
+            raise ValueError(f"n_neighbors must be an integer >= the members' largest K "
+                             f"{max(ks)} (got {n_neighbors!r})")
+        self.n_neighbors = int(n_neighbors)
+        own = [_own_fields(m.obs_layout) for m in members]
+        for i, o in enumerate(own[1:], start=1):
+            if o != own[0]:
+                raise ValueError(f"mixture member {i} ({members[i].config.scenario}) has the "
+                                 f"observation fields {o}, member 0 has {own[0]}: every member "
+                                 f"needs the same fields besides the neighbour slots "
+                                 f"(obs_contract=True gives that)")
+        self.obs_layout = _with_k(members[0].obs_layout, members[0].config.n_neighbors,
+                                  self.n_neighbors, self.dim)
+        width = next(reversed(self.obs_layout.values())).stop
+        self._index = [_pad_index(m.obs_layout, self.obs_layout, k, self.n_neighbors, self.dim)
+                       for m, k in zip(members, ks)]
+        sizes = [m.num_envs for m in members]
+        self._bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.member_of = np.repeat(np.arange(len(members)), sizes)
+        self.n_flocks = sum(m.n_flocks for m in members)
+        self.render_mode = None
+        obs_space = spaces.Box(-np.inf, np.inf, (width,), np.float32)
+        super().__init__(int(self._bounds[-1]), obs_space, members[0].action_space)
+
+    def _pad(self, m: int, obs: np.ndarray) -> np.ndarray:
+        idx = self._index[m]
+        if idx is None:
+            return obs
+        out = np.zeros(obs.shape[:-1] + (idx.size,), dtype=np.float32)
+        out[..., idx >= 0] = obs[..., idx[idx >= 0]]
+        return out
+
+    def seed(self, seed: int | None = None):
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        seed = check_seed(seed)
+        out, start = [], seed
+        for m in self.members:
+            out += m.seed(start)
+            start += m.n_flocks
+        return out
+
+    def reset(self) -> np.ndarray:
+        obs = np.concatenate([self._pad(i, m.reset()) for i, m in enumerate(self.members)])
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = as_actions(actions, (self.num_envs, self.dim), rows="slots")
+        for i, m in enumerate(self.members):
+            m.step_async(a[self._bounds[i]:self._bounds[i + 1]])
+
+    def step_wait(self):
+        obs, rewards, dones, infos = [], [], [], []
+        for i, m in enumerate(self.members):
+            o, r, d, info = m.step_wait()
+            obs.append(self._pad(i, o))
+            rewards.append(r)
+            dones.append(d)
+            if self._index[i] is not None:
+                info = [dict(x, terminal_observation=self._pad(i, x["terminal_observation"]))
+                        if "terminal_observation" in x else x for x in info]
+            infos += info
+        return np.concatenate(obs), np.concatenate(rewards), np.concatenate(dones), infos
+
+    def close(self) -> None:
+        for m in self.members:
+            m.close()
+
+    def get_images(self) -> list:
+        """The members' frames, one per flock, in member order."""
+        return [frame for m in self.members for frame in m.get_images()]
+
+    def _slots(self, indices) -> list:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        return [getattr(self.members[self.member_of[i]], attr_name) for i in self._slots(indices)]
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        for m in sorted({int(self.member_of[i]) for i in self._slots(indices)}):
+            setattr(self.members[m], attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+        slots = self._slots(indices)
+        results = {m: getattr(self.members[m], method_name)(*method_args, **method_kwargs)
+                   for m in sorted({int(self.member_of[i]) for i in slots})}
+        return [results[int(self.member_of[i])] for i in slots]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list:
+        return [False] * len(self._slots(indices))
+
+
+def _own_fields(layout: dict) -> list:
+    """The (name, size) of the non-neighbour fields, with the neighbour block's place."""
+    return [(n, s.stop - s.start) if n not in NEIGHBOR_FIELDS else (n, None)
+            for n, s in layout.items()]
+
+
+def _with_k(layout: dict, k: int, k_new: int, dim: int) -> dict:
+    """``layout`` (K = ``k``) with ``k_new`` neighbour slots."""
+    out, start = {}, 0
+    for name, s in layout.items():
+        size = s.stop - s.start
+        if name in NEIGHBOR_FIELDS:
+            size = (dim if name.endswith(("_pos", "_vel")) else 1) * k_new
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def _pad_index(src: dict, dst: dict, k_src: int, k_dst: int, dim: int):
+    """Index into a ``src`` observation for each entry of a ``dst`` one (-1: an empty
+    slot's 0), or None when they are the same layout."""
+    if k_src == k_dst:
+        return None
+    size = next(reversed(dst.values())).stop
+    index = np.full(size, -1, dtype=np.int64)
+    for name, d in dst.items():
+        s = src[name]
+        n = s.stop - s.start
+        index[d.start:d.start + n] = np.arange(s.start, s.stop)
+    return index

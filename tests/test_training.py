@@ -190,3 +190,118 @@ def test_cli_compare_and_sweep_write_tables_json_and_plots(tmp_path, capsys):
     assert png.exists()
     assert main(["sweep", "vasarhelyi", "--param", "comm_delay", "--episodes", "1"]) == 2
     assert main(["evaluate", "nonsense"]) == 2
+
+
+# ------------------------------------------------- set architectures, mixtures, recipes
+CONTRACT = {"obs_contract": True, "obs_frame": "agent", "max_seconds": 4.0}
+
+
+def _set_run(tmp_path, arch="attention", frame="heading", **kw):
+    args = dict(arch=arch, policy_frame=frame, timesteps=320, num_envs=1, n_steps=32,
+                batch_size=160, n_epochs=1, hidden=16, net_arch=(16,), overrides=dict(CONTRACT),
+                out=str(tmp_path / f"{arch}-{frame}"), progress=False, checkpoint_every=10_000)
+    return train(TrainArgs(**{**args, **kw}))
+
+
+@pytest.mark.parametrize("arch", ["deepsets", "attention"])
+def test_a_set_network_trained_on_10_copters_flies_3_and_100(tmp_path, arch):
+    out = _set_run(tmp_path, arch)
+    record = json.loads((out / "run.json").read_text())["policy"]
+    assert record["features_extractor"]["kind"] == arch
+    assert record["features_extractor"]["layout"]["dim"] == 2 and record["frame"]["kind"] == "heading"
+    for n in (3, 100):
+        cfg = flockenv.make_config("flocking", n_agents=n, **CONTRACT)
+        pol = load_policy(str(out), cfg)
+        width = next(reversed(flockenv.observation.obs_layout(cfg).values())).stop
+        # every slot of the flock goes in: the network reads K = n - 1 slots, nothing remapped
+        assert pol.policy.observation_space.shape == (width,)
+        assert (pol.index == np.arange(width)).all()
+        env = flockenv.parallel_env(config=cfg)
+        obs, _ = env.reset(seed=3)
+        for _ in range(5):
+            acts = pol.act(obs)
+            assert all(np.isfinite(a).all() and np.linalg.norm(a) <= 1 + 1e-6 for a in acts.values())
+            obs, *_ = env.step(acts)
+
+
+def _turn(cfg, obs, angle):
+    """Every vector field of ``obs`` turned by ``angle`` (the frame turned by -angle)."""
+    from flockenv.training.heading import vector_fields
+
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    lay = flockenv.observation.obs_layout(cfg)
+    out = obs.copy()
+    for name in vector_fields(cfg):
+        v = obs[:, lay[name]].reshape(len(obs), -1, 2)
+        out[:, lay[name]] = (v @ R.T).reshape(len(obs), -1)
+    return out, R
+
+
+def test_a_heading_frame_policy_turns_its_action_with_the_frame(tmp_path):
+    cfg = flockenv.make_config("flocking", **CONTRACT)
+    env = flockenv.parallel_env(config=cfg)
+    obs, _ = env.reset(seed=4)
+    for _ in range(8):
+        obs, *_ = env.step({a: np.array([0.3, 0.1]) for a in env.agents})
+    x = np.stack([obs[a] for a in env.possible_agents])
+    heading = load_policy(str(_set_run(tmp_path, "deepsets")), cfg)
+    observed = load_policy(str(_set_run(tmp_path, "deepsets", frame="observed")), cfg)
+    base, base_obs = heading.act_batch(x), observed.act_batch(x)
+    for angle in (0.7, 2.0, -2.9):
+        turned, R = _turn(cfg, x, angle)
+        np.testing.assert_allclose(heading.act_batch(turned), base @ R.T, atol=1e-5)
+        # a network that acts in the observed frame has no such symmetry
+        assert not np.allclose(observed.act_batch(turned), base_obs @ R.T, atol=1e-3)
+
+
+def test_a_mixture_trains_one_policy_on_flocks_of_several_configs(tmp_path):
+    mixture = ({"name": "three", "flocks": 1, "set": {"n_agents": 3}},
+               {"name": "slow-radio", "flocks": 1, "set": {"comm_delay": 1.5}})
+    out = _set_run(tmp_path, mixture=mixture, num_envs=2, n_steps=24, batch_size=156, timesteps=312)
+    run = json.loads((out / "run.json").read_text())
+    assert [m["name"] for m in run["mixture"]] == ["three", "slow-radio"]
+    assert run["mixture"][0]["config"]["n_agents"] == 3
+    assert run["mixture"][1]["config"]["radio"]["comm_delay"] == 1.5
+    assert run["args"]["num_envs"] == 2 and run["timesteps"] >= 312
+    # the slots of the 3-copter flock are padded to the 10-copter flock's 9
+    assert run["policy"]["observation_shape"] == [17 + 9 * 6]
+    # resume: the second segment's flocks fly root seeds after the first's
+    train(TrainArgs(**{**json.loads((out / "run.json").read_text())["args"], "mixture": mixture,
+                       "overrides": dict(CONTRACT), "net_arch": (16,), "timesteps": 624,
+                       "resume": True}))
+    assert json.loads((out / "run.json").read_text())["timesteps"] >= 624
+
+
+def test_training_seeds_stay_below_the_benchmarks():
+    from flockenv.benchmark.suite import EVAL_SEED_BASE
+    from flockenv.training.domains import EVAL_SEED_BASE as TRAINING_LIMIT, root_seed
+
+    assert TRAINING_LIMIT == EVAL_SEED_BASE
+    assert root_seed(0, 16, 0) == 0 and root_seed(100, 16, 2) == 132
+    assert root_seed(EVAL_SEED_BASE - 16, 16, 0) == EVAL_SEED_BASE - 16
+    with pytest.raises(ValueError, match="training seeds must stay below 10000"):
+        root_seed(EVAL_SEED_BASE - 15, 16, 0)
+    with pytest.raises(ValueError, match="training seeds must stay below"):
+        root_seed(9000, 100, 10)
+
+
+def test_bad_architecture_mixture_or_frame_arguments_are_refused():
+    for kw, match in [({"arch": "gnn"}, "arch must be one of"),
+                      ({"arch": "attention", "hidden": 30, "heads": 4}, "heads must divide"),
+                      ({"policy_frame": "north"}, "policy_frame must be one of"),
+                      ({"mixture": {"flocks": 2}}, "mixture must be a list"),
+                      ({"mixture": [{"flocks": 0}]}, r"mixture\[0\] flocks must be"),
+                      ({"mixture": [{"flocks": 1, "sett": {}}]}, r"mixture\[0\] must be"),
+                      ({"mixture": [{"flocks": 1}, {"flocks": 2}], "num_envs": 5},
+                       "num_envs must be the mixture's flocks in all, 3"),
+                      ({"algo": "rllib-ppo", "arch": "deepsets"}, "apply to algo='ppo' only")]:
+        with pytest.raises(ValueError, match=match):
+            TrainArgs(**kw)
+    assert TrainArgs(mixture=[{"flocks": 1}, {"flocks": 2, "set": {"n_agents": 4}}]).num_envs == 3
+
+
+def test_a_mixture_member_with_a_bad_value_is_named(tmp_path):
+    mixture = ({"flocks": 1}, {"name": "far", "flocks": 1, "set": {"comm_delay": -1}})
+    with pytest.raises(ValueError, match=r"mixture\[1\] \(far\): comm_delay must be"):
+        _set_run(tmp_path, mixture=mixture, num_envs=2)

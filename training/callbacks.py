@@ -40,11 +40,12 @@ class FlockMetricsCallback(BaseCallback):
         self.buffer: dict[str, list] = {k: [] for k in self.KEYS}
 
     def _on_step(self) -> bool:
-        n_agents = self.training_env.get_attr("n_agents")[0]
         seen = set()
-        for i, info in enumerate(self.locals.get("infos", ())):
-            if "flock" in info and i // n_agents not in seen:  # one summary per flock
-                seen.add(i // n_agents)
+        for info in self.locals.get("infos", ()):
+            # every slot of a flock carries the same summary object: one summary per flock
+            # (flocks of a mixture differ in size, so slots cannot be grouped by number)
+            if "flock" in info and id(info["flock"]) not in seen:
+                seen.add(id(info["flock"]))
                 for k in self.KEYS:
                     self.buffer[k].append(info["flock"][k])
         return True

@@ -12,6 +12,9 @@ from pathlib import Path
 
 from flockenv.training.runfolder import RUN_JSON, clear_run_folder, holds_a_run
 
+#: ``--arch`` choices (see :mod:`flockenv.training.extractors`).
+ARCHS = ("mlp", "deepsets", "attention")
+
 __all__ = ["ALGOS", "TrainArgs", "command_line", "prepare_run_folder", "resumed_args",
            "plot_curve"]
 
@@ -56,12 +59,47 @@ class TrainArgs:
     # it runs on any machine; on a 2-core one 0, 1, 2 gave 7.6k, 6.7k, 10.3k agent-steps/s.
     num_env_runners: int | None = None
     address: str | None = None     # join the Ray cluster there (None: a local instance)
+    # The network (ppo only): "mlp", SB3's MlpPolicy on the flat observation (it flies
+    # another flock size by remapping onto its K slots, and normalises each input by
+    # running statistics); "deepsets" or "attention", a features extractor over the
+    # neighbour slots as a set (training/extractors.py), one network for any K, on the
+    # observation's own scales (rewards are still normalised).
+    arch: str = "mlp"
+    hidden: int = 64               # set architectures: width of every encoding
+    heads: int = 4                 # attention: heads (they divide hidden)
+    # Domain randomisation (ppo only): flocks of several configs trained together, each
+    # member {"flocks": n, "set": {overrides on top of overrides}}; () is num_envs flocks of
+    # one config.  With a mixture, num_envs is its flocks in all.  See training/domains.py.
+    mixture: tuple = ()
+    # The frame the network sees and acts in: "observed" (the env's) or "heading" (turned
+    # to the copter's own velocity, training/heading.py): rotation-equivariant, so it has
+    # no direction of its own that a flock sharing a frame could agree on.
+    policy_frame: str = "observed"
+    recipe: str | None = None      # the recipe these arguments came from (run.json records it)
 
     def __post_init__(self):
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {list(ALGOS)} (got {self.algo!r})")
+        from flockenv.training.domains import check_mixture
+
+        self.mixture = check_mixture(self.mixture)
+        if self.mixture:
+            flocks = sum(m["flocks"] for m in self.mixture)
+            if self.num_envs not in (flocks, TrainArgs.num_envs):
+                raise ValueError(f"num_envs must be the mixture's flocks in all, {flocks} "
+                                 f"(got {self.num_envs}); a member's flocks say how many")
+            self.num_envs = flocks
+        if self.policy_frame not in ("observed", "heading"):
+            raise ValueError(f"policy_frame must be one of ['observed', 'heading'] "
+                             f"(got {self.policy_frame!r})")
+        if self.arch not in ARCHS:
+            raise ValueError(f"arch must be one of {list(ARCHS)} (got {self.arch!r})")
+        if self.algo != "ppo" and (self.arch != "mlp" or self.mixture
+                                   or self.policy_frame != "observed"):
+            raise ValueError(f"arch, mixture and policy_frame apply to algo='ppo' only (got "
+                             f"algo={self.algo!r})")
         for name in ("timesteps", "num_envs", "n_steps", "batch_size", "n_epochs", "threads",
-                     "checkpoint_every"):
+                     "checkpoint_every", "hidden", "heads"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1 (got {v!r})")
@@ -70,6 +108,8 @@ class TrainArgs:
             if given:
                 raise ValueError(f"{' and '.join(given)} only apply to algo='rllib-ppo' "
                                  f"(got algo={self.algo!r})")
+        if self.hidden % self.heads:
+            raise ValueError(f"heads must divide hidden={self.hidden} (got {self.heads})")
         v = self.num_env_runners
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
             raise ValueError(f"num_env_runners must be an integer >= 0 (got {v!r})")
@@ -156,9 +196,24 @@ def resumed_args(args: TrainArgs, record: dict) -> TrainArgs:
 
 
 def command_line(args: TrainArgs) -> str:
+    """The ``flock train`` command of ``args`` (a recipe's run: the recipe and what the
+    call changed of it)."""
+    if args.recipe is not None:
+        from flockenv.training.recipe import load_recipe
+
+        try:
+            theirs = _tuples(load_recipe(args.recipe)["args"].get("overrides", {}))
+        except ValueError:
+            theirs = {}
+        sets = "".join(f" --set {k}={v}" for k, v in args.overrides.items()
+                       if k not in theirs or theirs[k] != v)
+        return (f"flock train --recipe {args.recipe} --timesteps {args.timesteps} "
+                f"--seed {args.seed} --out {args.out}{sets}")
     sets = " ".join(f"--set {k}={v}" for k, v in args.overrides.items())
     extra = "".join([
-        f" --num-envs {args.num_envs}" if args.num_envs != TrainArgs.num_envs else "",
+        f" --arch {args.arch}" if args.arch != TrainArgs.arch else "",
+        f" --num-envs {args.num_envs}" if args.num_envs != TrainArgs.num_envs and not args.mixture
+        else "",
         f" --num-env-runners {args.num_env_runners}" if args.num_env_runners is not None else "",
         f" --address {args.address}" if args.address is not None else ""])
     return (f"flock train --scenario {args.scenario} --algo {args.algo} --timesteps {args.timesteps} "

@@ -144,6 +144,32 @@ def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig, unseen: str = "error")
     return index
 
 
+def _set_remap(layout, eval_cfg: FlockConfig, unseen: str = "error") -> np.ndarray:
+    """Index into the evaluated observation for each input of a set architecture: its own
+    fields (by name, in the recorded order) and every neighbour slot of ``eval_cfg``."""
+    if unseen not in UNSEEN:
+        raise ValueError(f"unseen must be one of {list(UNSEEN)} (got {unseen!r})")
+    if eval_cfg.physics.dim != layout.dim:
+        raise ValueError(f"the model flies dim={layout.dim}; the scenario has "
+                         f"dim={eval_cfg.physics.dim}")
+    src = obs_layout(eval_cfg)
+    dst = layout.layout(eval_cfg.n_neighbors)
+    index = np.full(next(reversed(dst.values())).stop, -1, dtype=np.int64)
+    for name, d in dst.items():
+        if name not in src:
+            raise ValueError(f"the model was trained with observation field {name!r}, which "
+                             f"scenario {eval_cfg.scenario!r} does not have")
+        if src[name].stop - src[name].start != d.stop - d.start:
+            raise ValueError(f"observation field {name!r} differs in size between the model "
+                             f"and scenario {eval_cfg.scenario!r}")
+        index[d] = np.arange(src[name].start, src[name].stop)
+    extra = set(src) - set(dst)
+    if extra and unseen == "error":
+        raise ValueError(f"scenario {eval_cfg.scenario!r} has observation fields the model never "
+                         f"saw: {sorted(extra)}")
+    return index
+
+
 class TrainedPolicy(Policy):
     """What every policy of a run folder shares: the run record, the config the model
     was trained on, and the mapping of the evaluated flock's observation onto the
@@ -154,15 +180,24 @@ class TrainedPolicy(Policy):
     unseen_fields: tuple = ()
 
     def _bind(self, folder: Path, run: dict, config: FlockConfig, input_shape, source,
-              unseen: str = "error") -> None:
+              unseen: str = "error", set_layout=None) -> None:
+        """``set_layout``: a set architecture's :class:`~flockenv.training.extractors.
+        SetLayout`, whose network takes every neighbour slot of ``config`` (no remapping
+        onto K slots of its own)."""
         model_cfg = run["model_config"]
-        expected = (next(reversed(obs_layout(model_cfg).values())).stop,)
-        if tuple(input_shape) != expected:
-            raise ValueError(f"{source} takes observations of shape {tuple(input_shape)} but its "
-                             f"run.json describes {expected}: the files do not belong together")
         self.run, self.model_config, self.config = run, model_cfg, config
-        self.index = _remap(model_cfg, config, unseen)
-        self.unseen_fields = tuple(n for n in obs_layout(config) if n not in obs_layout(model_cfg))
+        if set_layout is not None:
+            self.index = _set_remap(set_layout, config, unseen)
+            seen = {n for n, _ in set_layout.own} | set(_NEIGHBOR_FIELDS)
+        else:
+            expected = (next(reversed(obs_layout(model_cfg).values())).stop,)
+            if tuple(input_shape) != expected:
+                raise ValueError(f"{source} takes observations of shape {tuple(input_shape)} but "
+                                 f"its run.json describes {expected}: the files do not belong "
+                                 f"together")
+            self.index = _remap(model_cfg, config, unseen)
+            seen = set(obs_layout(model_cfg))
+        self.unseen_fields = tuple(n for n in obs_layout(config) if n not in seen)
         self.obs_dim = next(reversed(obs_layout(config).values())).stop
         self.path = folder
 
@@ -179,6 +214,22 @@ class TrainedPolicy(Policy):
     @abstractmethod
     def _act(self, x: np.ndarray) -> np.ndarray:
         """(M, model obs_dim) model inputs -> (M, dim) actions (clipped by act_batch)."""
+
+
+def _heading_frame(run: dict, layout, config: FlockConfig, source):
+    """The :class:`~flockenv.training.heading.HeadingFrame` of a model that sees and acts in
+    its heading frame (``run.json``'s ``policy.frame``), over its input layout; else None."""
+    frame = run["policy"].get("frame")
+    if frame is None:
+        return None
+    if not isinstance(frame, dict) or frame.get("kind") != "heading" \
+            or not isinstance(frame.get("vectors"), list):
+        raise ValueError(f"{source}: invalid policy frame {frame!r} "
+                         f"(expected {{'kind': 'heading', 'vectors': [...]}})")
+    from flockenv.training.heading import HeadingFrame
+
+    inputs = layout.layout(config.n_neighbors) if layout is not None else obs_layout(run["model_config"])
+    return HeadingFrame(inputs, frame["vectors"], config.physics.dim)
 
 
 def _snapshot_of(folder: Path, asked: Path | None):
@@ -201,20 +252,30 @@ class LearnedPolicy(TrainedPolicy):
         folder, asked = run_files(path)
         run = read_run(folder)
         snapshot = None if asked is not None and asked.suffix == ".zip" else _snapshot_of(folder, asked)
+        layout = None
         if snapshot is not None:
-            self._load_safe(folder, run, snapshot)
+            layout = self._load_safe(folder, run, snapshot, config)
         else:
             self._load_pickles(folder, asked or folder / "model.zip", trust)
-        self._bind(folder, run, config, self.policy.observation_space.shape, self.source, unseen)
+        self._bind(folder, run, config, self.policy.observation_space.shape, self.source, unseen,
+                   set_layout=layout)
+        self.frame = (_heading_frame(run, layout, config, folder / RUN_JSON)
+                      if snapshot is not None else None)
 
-    def _load_safe(self, folder: Path, run: dict, snapshot) -> None:
-        from flockenv.training.sb3_files import build_policy, load_policy_group
+    def _load_safe(self, folder: Path, run: dict, snapshot, config: FlockConfig):
+        """Rebuild and fill the policy; returns its set layout (None: a flat network).  A
+        set architecture is built for ``config``'s neighbour slots."""
+        from flockenv.training.sb3_files import build_policy, load_policy_group, set_layout
 
         arch = run.get("policy")
         if not isinstance(arch, dict) or arch.get("library") != "stable-baselines3":
             raise ValueError(f"{folder / RUN_JSON} has no stable-baselines3 policy architecture "
                              f"('policy'), which {snapshot.path.name} needs to be rebuilt")
-        self.policy = build_policy(arch, folder / RUN_JSON)
+        layout = set_layout(arch, folder / RUN_JSON)
+        width = None
+        if layout is not None:
+            width = next(reversed(layout.layout(config.n_neighbors).values())).stop
+        self.policy = build_policy(arch, folder / RUN_JSON, width=width)
         load_policy_group(self.policy, snapshot.group("policy"), snapshot.path)
         self.policy.set_training_mode(False)
         size = self.policy.observation_space.shape[0]
@@ -223,8 +284,12 @@ class LearnedPolicy(TrainedPolicy):
             raise ValueError(f"{snapshot.path} has no normalize/* statistics, which the policy "
                              f"of {folder / RUN_JSON} was trained with")
         use = norm is not None and bool(norm.get("norm_obs", True))
+        if use and layout is not None:
+            raise ValueError(f"{snapshot.path} normalises observations per input, which a set "
+                             f"architecture (any number of neighbour slots) cannot use")
         self.norm = ObsNormalization.from_group(norm, snapshot.path, size) if use else None
         self.source, self.timesteps = snapshot.path, snapshot.timesteps
+        return layout
 
     def _load_pickles(self, folder: Path, model_zip: Path, trust: bool) -> None:
         from stable_baselines3 import PPO
@@ -261,10 +326,12 @@ class LearnedPolicy(TrainedPolicy):
                  "epsilon": venv.epsilon}, norm_path, size) if venv.norm_obs else None
 
     def _act(self, x: np.ndarray) -> np.ndarray:
+        if self.frame is not None:
+            x, R = self.frame.observe(x)
         if self.norm is not None:
             x = self.norm.normalize(x)
         actions, _ = self.policy.predict(x, deterministic=True)
-        return actions
+        return actions if self.frame is None else self.frame.act(actions, R)
 
 
 class RLlibPolicy(TrainedPolicy):

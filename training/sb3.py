@@ -5,8 +5,9 @@ learning, saving.  The run folder is data (:mod:`flockenv.training.runfolder`):
 ``policy.npz`` (weights, Adam state, normalisation), ``run.json`` (arguments, config,
 the network's architecture), ``checkpoints/``, ``progress.csv``.  ``--resume`` starts
 from the snapshot with the most agent-steps, drops the rows of ``progress.csv``
-logged after it, and appends; its flocks are seeded ``seed + steps`` so that they do
-not fly the first segment's episodes again.  An interrupt (Ctrl-C) saves
+logged after it, and appends; its flocks fly root seeds of their own, after those of
+the earlier segments (:func:`flockenv.training.domains.root_seed`: every training seed
+stays below the benchmark's).  An interrupt (Ctrl-C) saves
 ``policy.npz`` and ``run.json`` (status ``interrupted``) before it stops the run.
 """
 
@@ -41,7 +42,9 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     from flockenv.training import sb3_files as files
     from flockenv.training.callbacks import (FlockMetricsCallback, ProgressBarCallback,
                                              SnapshotCallback)
-    from flockenv.vector import FlockMonitor, FlockVecEnv
+    from flockenv.training.domains import member_configs, root_seed, training_env
+    from flockenv.training.heading import HeadingFrame, HeadingFrameVecEnv, vector_fields
+    from flockenv.vector import FlockMonitor
 
     out = Path(args.out)
     torch.set_num_threads(args.threads)
@@ -50,23 +53,36 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     snapshot = _resume_point(out) if args.resume else None
     start = snapshot.timesteps if snapshot else 0
 
-    # 2. The environment: B flocks x N copters, all slots feed one policy; the monitor
-    #    counts one episode per copter per flock episode (ep_rew_mean, ep_len_mean).
+    # 2. The environment: B flocks x N copters (or a mixture of configs), all slots feed one
+    #    policy; the monitor counts one episode per copter per flock episode (ep_rew_mean,
+    #    ep_len_mean).  A set architecture sees the observation on its own scales (per-input
+    #    statistics would tie it to one K); rewards are normalised either way.
+    previous = record or {}
+    segments = list(previous.get("segments", []))
     config = make_config(args.scenario, **args.overrides)
-    env = FlockMonitor(FlockVecEnv(config, args.num_envs))
+    venv = training_env(args)
+    roots = root_seed(args.seed, args.num_envs, len(segments) if snapshot else 0)
+    frame = None
+    if args.policy_frame == "heading":
+        frame = {"kind": "heading", "vectors": list(vector_fields(member_configs(args)[0][1]))}
+        venv = HeadingFrameVecEnv(venv, HeadingFrame(venv.obs_layout, frame["vectors"], venv.dim))
+    env = FlockMonitor(venv)
     if snapshot is not None and args.normalize:
         env = files.load_normalize_group(VecNormalize, env, snapshot.group("normalize"),
                                          snapshot.path)
     elif args.normalize:
-        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=args.gamma)
+        env = VecNormalize(env, norm_obs=args.arch == "mlp", norm_reward=True, gamma=args.gamma)
 
     # 3. The model: new, then filled with the snapshot's weights and optimiser state.
+    policy_kwargs = {"net_arch": list(args.net_arch), "log_std_init": args.log_std_init}
+    if args.arch != "mlp":
+        policy_kwargs.update(extractor_kwargs(args, venv))
     model = PPO(
         "MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
         n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
         gae_lambda=args.gae_lambda, clip_range=args.clip_range, ent_coef=args.ent_coef,
-        policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
-        seed=args.seed + start, device="cpu", verbose=0)
+        policy_kwargs=policy_kwargs, seed=args.seed + start, device="cpu", verbose=0)
+    env.seed(roots)   # the flocks' root seeds (PPO seeded them with its own seed)
     if snapshot is not None:
         files.load_policy_group(model.policy, snapshot.group("policy"), snapshot.path)
         files.load_optimizer_group(model.policy.optimizer, snapshot.group("optimizer"),
@@ -83,17 +99,17 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
             g["normalize"] = files.normalize_group(env)
         return g
 
-    previous = record or {}
-    segments = list(previous.get("segments", []))
-
     def save_record(status: str, timesteps: int, wall: float) -> None:
         seg = [{"from": start, "to": timesteps, "wall_seconds": wall, "status": status}]
         write_json(out / RUN_JSON, {
             "args": dataclasses.asdict(args), "config": config.to_dict(),
+            "mixture": [{**m, "config": c.to_dict()} for m, (_, c) in
+                        zip(args.mixture, member_configs(args))] if args.mixture else None,
             "scenario": args.scenario, "seed": args.seed, "timesteps": timesteps,
             "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
             "command": command_line(args), "status": status,
-            "policy": {**files.architecture(model.policy), "normalize": args.normalize},
+            "policy": {**files.architecture(model.policy), "normalize": args.normalize,
+                       **({"frame": frame} if frame else {})},
             "segments": segments + seg,
         })
 
@@ -133,6 +149,18 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     save_record("complete", int(model.num_timesteps), time.perf_counter() - t0)
     plot_curve(out)
     return out
+
+
+def extractor_kwargs(args: TrainArgs, venv) -> dict:
+    """SB3's ``policy_kwargs`` for the set architecture ``args.arch`` over ``venv``'s
+    observation layout."""
+    from flockenv.training.extractors import SetLayout, extractor_class
+
+    kwargs = {"layout": SetLayout.of(venv.obs_layout, venv.dim).to_json(), "hidden": args.hidden}
+    if args.arch == "attention":
+        kwargs["heads"] = args.heads
+    return {"features_extractor_class": extractor_class(args.arch),
+            "features_extractor_kwargs": kwargs}
 
 
 def _resume_point(out: Path):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["architecture", "build_policy", "policy_group", "load_policy_group",
+__all__ = ["architecture", "set_layout", "build_policy", "policy_group", "load_policy_group",
            "optimizer_group", "load_optimizer_group", "normalize_group", "load_normalize_group"]
 
 _ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
@@ -20,14 +20,37 @@ _ARCH_KEYS = ("observation_shape", "action_low", "action_high", "net_arch", "act
 
 
 def architecture(policy) -> dict:
-    """What :func:`build_policy` needs to rebuild ``policy`` (a plain-JSON dict)."""
+    """What :func:`build_policy` needs to rebuild ``policy`` (a plain-JSON dict).  A set
+    architecture (:mod:`flockenv.training.extractors`) adds ``features_extractor``: its
+    kind (``deepsets``, ``attention``) and the keyword arguments that rebuild it, the
+    observation's own-field layout among them."""
+    from flockenv.training.extractors import SetExtractor
+
     act = policy.action_space
-    return {"library": "stable-baselines3", "class": "ActorCriticPolicy",
+    arch = {"library": "stable-baselines3", "class": "ActorCriticPolicy",
             "observation_shape": list(policy.observation_space.shape),
             "action_low": act.low.astype(float).tolist(), "action_high": act.high.astype(float).tolist(),
             "net_arch": policy.net_arch, "activation_fn": policy.activation_fn.__name__,
             "ortho_init": bool(policy.ortho_init), "log_std_init": float(policy.log_std_init),
             "share_features_extractor": bool(policy.share_features_extractor)}
+    extractor = policy.features_extractor
+    if isinstance(extractor, SetExtractor):
+        arch["features_extractor"] = {"kind": extractor.kind, **extractor.config()}
+    return arch
+
+
+def set_layout(arch: dict, source="run.json"):
+    """The :class:`~flockenv.training.extractors.SetLayout` of a set architecture's
+    record, or None for a flat (MLP) policy."""
+    ext = arch.get("features_extractor")
+    if ext is None:
+        return None
+    from flockenv.training.extractors import SetLayout
+
+    if not isinstance(ext, dict) or "layout" not in ext:
+        raise ValueError(f"{source}: invalid policy architecture: features_extractor must be an "
+                         f"object with kind and layout")
+    return SetLayout.from_json(ext["layout"], source)
 
 
 def _check_architecture(arch, source) -> None:
@@ -67,21 +90,45 @@ def _check_architecture(arch, source) -> None:
             raise ValueError(f"{source}: invalid policy architecture: {what}")
 
 
-def build_policy(arch: dict, source="run.json"):
-    """A new ``ActorCriticPolicy`` of architecture ``arch`` (from :func:`architecture`)."""
+def build_policy(arch: dict, source="run.json", width: int | None = None):
+    """A new ``ActorCriticPolicy`` of architecture ``arch`` (from :func:`architecture`).
+    ``width``: a set architecture's observation width to build it for (any number of
+    neighbour slots; None: the recorded one); a flat policy takes only its own."""
     import gymnasium
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     _check_architecture(arch, source)
-    obs_space = gymnasium.spaces.Box(-np.inf, np.inf, tuple(arch["observation_shape"]), np.float32)
+    shape = tuple(arch["observation_shape"])
+    kwargs = {}
+    layout = set_layout(arch, source)
+    if layout is not None:
+        from flockenv.training.extractors import extractor_class
+
+        ext = dict(arch["features_extractor"])
+        try:
+            cls = extractor_class(ext.pop("kind", None))
+        except ValueError as e:
+            raise ValueError(f"{source}: invalid policy architecture: features_extractor {e}") from None
+        kwargs = {"features_extractor_class": cls, "features_extractor_kwargs": ext}
+        if width is not None:
+            layout.k_of(width)
+            shape = (int(width),)
+    elif width is not None and (int(width),) != shape:
+        raise ValueError(f"{source}: the policy takes observations of shape {shape}, not "
+                         f"({width},): a flat (mlp) network has a fixed input")
+    obs_space = gymnasium.spaces.Box(-np.inf, np.inf, shape, np.float32)
     act_space = gymnasium.spaces.Box(np.array(arch["action_low"], np.float32),
                                      np.array(arch["action_high"], np.float32), dtype=np.float32)
-    return ActorCriticPolicy(obs_space, act_space, lambda _progress: 0.0,
-                             net_arch=arch["net_arch"],
-                             activation_fn=getattr(torch.nn, arch["activation_fn"]),
-                             ortho_init=arch["ortho_init"], log_std_init=float(arch["log_std_init"]),
-                             share_features_extractor=arch["share_features_extractor"])
+    try:
+        return ActorCriticPolicy(obs_space, act_space, lambda _progress: 0.0,
+                                 net_arch=arch["net_arch"],
+                                 activation_fn=getattr(torch.nn, arch["activation_fn"]),
+                                 ortho_init=arch["ortho_init"],
+                                 log_std_init=float(arch["log_std_init"]),
+                                 share_features_extractor=arch["share_features_extractor"], **kwargs)
+    except TypeError as e:   # a features extractor's keyword arguments that do not fit it
+        raise ValueError(f"{source}: invalid policy architecture: {e}") from None
 
 
 def policy_group(policy) -> dict:
@@ -142,9 +189,16 @@ _NORMALIZE = ("obs_mean", "obs_var", "obs_count", "ret_mean", "ret_var", "ret_co
 
 
 def normalize_group(venv) -> dict:
-    """VecNormalize's statistics and settings (what its pickle would hold that matters)."""
-    return {"obs_mean": venv.obs_rms.mean, "obs_var": venv.obs_rms.var,
-            "obs_count": venv.obs_rms.count, "ret_mean": venv.ret_rms.mean,
+    """VecNormalize's statistics and settings (what its pickle would hold that matters);
+    without observation normalisation its observation statistics are the identity's
+    (mean 0, variance 1, count 0), which nothing applies."""
+    if venv.norm_obs:
+        obs = {"obs_mean": venv.obs_rms.mean, "obs_var": venv.obs_rms.var,
+               "obs_count": venv.obs_rms.count}
+    else:
+        shape = venv.observation_space.shape
+        obs = {"obs_mean": np.zeros(shape), "obs_var": np.ones(shape), "obs_count": 0.0}
+    return {**obs, "ret_mean": venv.ret_rms.mean,
             "ret_var": venv.ret_rms.var, "ret_count": venv.ret_rms.count,
             "clip_obs": venv.clip_obs, "clip_reward": venv.clip_reward, "epsilon": venv.epsilon,
             "gamma": venv.gamma, "norm_obs": venv.norm_obs, "norm_reward": venv.norm_reward}
@@ -162,8 +216,10 @@ def load_normalize_group(venv_class, env, arrays: dict, source):
     venv = venv_class(env, norm_obs=bool(arrays["norm_obs"]), norm_reward=bool(arrays["norm_reward"]),
                       clip_obs=float(arrays["clip_obs"]), clip_reward=float(arrays["clip_reward"]),
                       gamma=float(arrays["gamma"]), epsilon=float(arrays["epsilon"]))
-    venv.obs_rms.mean, venv.obs_rms.var = (np.array(arrays[k], np.float64) for k in ("obs_mean", "obs_var"))
-    venv.obs_rms.count = float(arrays["obs_count"])
+    if venv.norm_obs:
+        venv.obs_rms.mean, venv.obs_rms.var = (np.array(arrays[k], np.float64)
+                                               for k in ("obs_mean", "obs_var"))
+        venv.obs_rms.count = float(arrays["obs_count"])
     venv.ret_rms.mean, venv.ret_rms.var = (np.array(arrays[k], np.float64) for k in ("ret_mean", "ret_var"))
     venv.ret_rms.count = float(arrays["ret_count"])
     return venv

@@ -243,12 +243,26 @@ def _train(args) -> int:
     from flockenv.training.runfolder import POLICY_FILE
     from flockenv.training.train import TrainArgs, train
 
-    out = args.out or f"runs/{args.algo}-flocking"
-    train_args = TrainArgs(scenario=args.scenario, algo=args.algo, timesteps=args.timesteps,
-                           seed=args.seed, out=out, num_envs=args.num_envs,
-                           overrides=parse_overrides(args.set), resume=args.resume,
-                           force=args.force, trust=args.trust_pickles,
-                           num_env_runners=args.num_env_runners, address=args.address)
+    call = dict(timesteps=args.timesteps, seed=args.seed, num_envs=args.num_envs, arch=args.arch,
+                resume=args.resume, force=args.force, trust=args.trust_pickles,
+                num_env_runners=args.num_env_runners, address=args.address)
+    if args.recipe is not None:
+        from flockenv.training.recipe import recipe_args
+
+        if args.scenario is not None or args.algo is not None:
+            raise ValueError("--recipe gives the scenario and the algorithm: leave out "
+                             "--scenario and --algo")
+        train_args = recipe_args(args.recipe, overrides=parse_overrides(args.set),
+                                 out=args.out, **call)
+    else:
+        defaults = TrainArgs()
+        call = {k: getattr(defaults, k) if v is None else v for k, v in call.items()
+                if k not in ("num_env_runners", "address") or v is not None}
+        train_args = TrainArgs(scenario=args.scenario or defaults.scenario,
+                               algo=args.algo or defaults.algo,
+                               out=args.out or f"runs/{args.algo or defaults.algo}-flocking",
+                               overrides=parse_overrides(args.set), **call)
+    out = train_args.out
     make_config(train_args.scenario, train_args.overrides)
     check_folder(out, "--out")
     names = [POLICY_FILE, "run.json", "progress.csv", "curve.png", "checkpoint"]
@@ -377,14 +391,24 @@ def build_parser() -> argparse.ArgumentParser:
                                      "--algo rllib-ppo needs the rllib extra)",
                        description="A run folder that already holds a run is refused unless "
                                    "--resume continues it or --force starts it afresh.")
-    p.add_argument("--scenario", default="flocking")
-    p.add_argument("--algo", default="ppo", choices=["ppo", "rllib-ppo"],
+    p.add_argument("--recipe", default=None, metavar="NAME|FILE",
+                   help="train as a recipe says (a JSON file, or the name of one that comes "
+                        "with flockenv, e.g. flocking-v1); the options given besides replace "
+                        "its values, --set adds to its overrides")
+    p.add_argument("--scenario", default=None, help="(default flocking)")
+    p.add_argument("--algo", default=None, choices=["ppo", "rllib-ppo"],
                    help="ppo: stable-baselines3; rllib-ppo: RLlib, env runners on Ray (default ppo)")
-    p.add_argument("--timesteps", type=int, default=2_000_000, help="agent-steps to train for")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--arch", default=None, choices=["mlp", "deepsets", "attention"],
+                   help="ppo: the network; mlp on the flat observation, deepsets or attention "
+                        "over the neighbour slots as a set, for any flock size (default mlp)")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="agent-steps to train for (default 2000000)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="the first root seed of the run's flocks (default 0; below 10000)")
     p.add_argument("--out", default=None,
-                   help="run folder, created if missing (default runs/ALGO-flocking)")
-    p.add_argument("--num-envs", type=int, default=16, help="flocks stepped together")
+                   help="run folder, created if missing (default runs/ALGO-flocking, or "
+                        "runs/RECIPE)")
+    p.add_argument("--num-envs", type=int, default=None, help="flocks stepped together (default 16)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its newest snapshot (policy.npz or "

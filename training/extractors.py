@@ -1,0 +1,276 @@
+"""Features extractors made for flocks: the neighbours are a set, not a fixed vector.
+
+A copter's observation is its own fields (velocity, target, wall, obstacle, the commanded
+r0 and v_flock, a scenario's own fields) and K neighbour slots, nearest first, each with
+a relative position, a relative velocity, the age of the message and a mask
+(:mod:`flockenv.task.fields`).  The extractors here read the slots as a set:
+
+- each heard neighbour j is encoded by one small network ``phi`` from its slot (relative
+  position and velocity, message age) and what is derived from it (distance, unit
+  vector, distance / r0), with the commanded r0 and v_flock as context;
+- ``deepsets``: the masked mean and the masked max of ``phi`` over the heard neighbours,
+  and whether anyone is heard at all;
+- ``attention``: multi-head attention with the copter's own state as the query over the
+  heard neighbours and a learned null token, which is always there to attend to, so a
+  copter that hears nobody gets a well-defined (learned) summary;
+- the own fields are encoded by a network of their own; the features are the own
+  encoding and the neighbours' summary side by side (SB3's policy and value heads
+  follow).
+
+Masked slots are never read (their content is replaced before any arithmetic), the
+summary does not depend on the order of the slots, and no weight depends on K: K is
+read from the observation's width on every call, ``(width - own width) / (2 D + 2)``,
+so one network flies a flock of any size.  :class:`SetLayout` is what is recorded of the
+observation layout (in ``run.json``) to find the fields again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from flockenv.task.fields import NEIGHBOR_FIELDS
+
+__all__ = ["SET_ARCHS", "SetLayout", "SetExtractor", "DeepSetsExtractor",
+           "AttentionExtractor", "extractor_class"]
+
+#: The set architectures of ``flock train --arch`` (besides ``mlp``, SB3's MlpPolicy).
+SET_ARCHS = ("deepsets", "attention")
+_ACTIVATIONS = ("ReLU", "Tanh", "ELU", "SiLU", "GELU")
+
+
+@dataclass(frozen=True)
+class SetLayout:
+    """Where the fields are in a flat observation, without K.
+
+    ``own``: the non-neighbour fields in layout order, ``(name, size)``; ``neighbors_at``:
+    how many of them come before the neighbour block (a scenario's own fields follow it);
+    ``dim``: D.  The neighbour block is :data:`~flockenv.task.fields.NEIGHBOR_FIELDS`,
+    field-major: K·D relative positions, K·D relative velocities, K ages, K masks.
+    """
+
+    own: tuple
+    neighbors_at: int
+    dim: int
+
+    @classmethod
+    def of(cls, layout: dict, dim: int) -> "SetLayout":
+        """The set layout of an observation layout (``{field: slice}``, :func:`flockenv.
+        observation.obs_layout`)."""
+        names = list(layout)
+        missing = [n for n in NEIGHBOR_FIELDS if n not in layout]
+        if missing:
+            raise ValueError(f"a set architecture needs the neighbour fields; the observation "
+                             f"lacks {missing}")
+        first = names.index(NEIGHBOR_FIELDS[0])
+        if names[first:first + len(NEIGHBOR_FIELDS)] != list(NEIGHBOR_FIELDS):
+            raise ValueError(f"the neighbour fields must follow each other in the layout, in "
+                             f"the order {list(NEIGHBOR_FIELDS)} (got {names})")
+        own = tuple((n, layout[n].stop - layout[n].start) for n in names
+                    if n not in NEIGHBOR_FIELDS)
+        return cls(own=own, neighbors_at=first, dim=int(dim))
+
+    @classmethod
+    def from_json(cls, d, source="run.json") -> "SetLayout":
+        try:
+            own = tuple((str(n), int(s)) for n, s in d["own"])
+            lay = cls(own=own, neighbors_at=int(d["neighbors_at"]), dim=int(d["dim"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{source}: invalid set layout ({type(e).__name__}: {e}): it needs "
+                             f"own [[name, size], ...], neighbors_at and dim") from None
+        if not 0 <= lay.neighbors_at <= len(own) or lay.dim < 1 or any(s < 1 for _, s in own):
+            raise ValueError(f"{source}: invalid set layout {d!r}")
+        return lay
+
+    def to_json(self) -> dict:
+        return {"own": [list(f) for f in self.own], "neighbors_at": self.neighbors_at,
+                "dim": self.dim}
+
+    @property
+    def own_width(self) -> int:
+        return sum(s for _, s in self.own)
+
+    @property
+    def before(self) -> int:
+        """Width of the own fields before the neighbour block."""
+        return sum(s for _, s in self.own[:self.neighbors_at])
+
+    @property
+    def slot_width(self) -> int:
+        return 2 * self.dim + 2
+
+    def k_of(self, width: int) -> int:
+        """K of an observation ``width`` wide (ValueError if no K fits)."""
+        k, rest = divmod(width - self.own_width, self.slot_width)
+        if width < self.own_width or rest:
+            raise ValueError(f"an observation {width} wide does not fit this network: its own "
+                             f"fields take {self.own_width} and each neighbour slot "
+                             f"{self.slot_width}")
+        return k
+
+    def layout(self, k: int) -> dict:
+        """The ``{field: slice}`` layout of this set layout with ``k`` neighbour slots."""
+        sizes = dict(zip(NEIGHBOR_FIELDS, (k * self.dim, k * self.dim, k, k)))
+        order = [*self.own[:self.neighbors_at], *sizes.items(), *self.own[self.neighbors_at:]]
+        out, start = {}, 0
+        for name, size in order:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    def own_index(self, name: str) -> int | None:
+        """Offset of own field ``name`` in the concatenated own fields (None: absent)."""
+        start = 0
+        for n, s in self.own:
+            if n == name:
+                return start
+            start += s
+        return None
+
+
+def _mlp(sizes, act) -> nn.Sequential:
+    layers = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [nn.Linear(a, b), act()]
+    return nn.Sequential(*layers)
+
+
+class SetExtractor(BaseFeaturesExtractor):
+    """What both set extractors share: reading the fields, encoding the own fields and
+    each heard neighbour.  ``layout``: the :class:`SetLayout` (or its JSON form);
+    ``hidden``: the width of every encoding; ``activation``: a ``torch.nn`` name."""
+
+    kind = ""
+
+    def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
+                 summary_dim: int = 0):
+        lay = layout if isinstance(layout, SetLayout) else SetLayout.from_json(layout)
+        if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
+            raise ValueError(f"hidden must be an integer >= 1 (got {hidden!r})")
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {list(_ACTIVATIONS)} (got {activation!r})")
+        lay.k_of(int(np.prod(observation_space.shape)))   # the space must fit the layout
+        super().__init__(observation_space, features_dim=hidden + summary_dim)
+        self.layout, self.hidden, self.activation = lay, hidden, activation
+        act = getattr(nn, activation)
+        D = lay.dim
+        self._r0 = lay.own_index("r0")
+        self._v_flock = lay.own_index("v_flock")
+        context = sum(i is not None for i in (self._r0, self._v_flock))
+        # per neighbour: rel pos, unit vector, rel vel (3 D), age, distance, distance / r0
+        self.slot_inputs = 3 * D + 2 + (self._r0 is not None) + context
+        self.own_net = _mlp([lay.own_width, hidden, hidden], act)
+        self.phi = _mlp([self.slot_inputs, hidden, hidden], act)
+
+    def split(self, obs: torch.Tensor):
+        """(own (B, own width), neighbour inputs (B, K, slot inputs), mask (B, K) bool)."""
+        lay, D = self.layout, self.layout.dim
+        B, W = obs.shape
+        K = lay.k_of(W)
+        b0 = lay.before
+        own = torch.cat([obs[:, :b0], obs[:, b0 + K * lay.slot_width:]], dim=1)
+        rel = obs[:, b0:b0 + K * D].reshape(B, K, D)
+        vel = obs[:, b0 + K * D:b0 + 2 * K * D].reshape(B, K, D)
+        age = obs[:, b0 + 2 * K * D:b0 + 2 * K * D + K].reshape(B, K, 1)
+        mask = obs[:, b0 + 2 * K * D + K:b0 + 2 * K * D + 2 * K] > 0.5
+        keep = mask[..., None]
+        # a masked slot is never read: its content is replaced before any arithmetic
+        rel, vel, age = (torch.where(keep, x, torch.zeros_like(x)) for x in (rel, vel, age))
+        dist = torch.sqrt((rel * rel).sum(-1, keepdim=True) + 1e-12)
+        parts = [rel, rel / torch.clamp(dist, min=1e-6), vel, age, dist]
+        ctx = []
+        if self._r0 is not None:
+            r0 = own[:, self._r0:self._r0 + 1]
+            parts.append(dist / torch.clamp(r0, min=1e-3)[:, None, :])
+            ctx.append(r0)
+        if self._v_flock is not None:
+            ctx.append(own[:, self._v_flock:self._v_flock + 1])
+        if ctx:
+            parts.append(torch.cat(ctx, 1)[:, None, :].expand(B, K, len(ctx)))
+        return own, torch.cat(parts, -1), mask
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        own, slots, mask = self.split(obs)
+        own_h = self.own_net(own)
+        return torch.cat([own_h, self.summarise(own_h, self.phi(slots), mask)], dim=1)
+
+    def summarise(self, own_h, phi, mask) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def config(self) -> dict:
+        """The keyword arguments that rebuild this extractor (``run.json``)."""
+        return {"layout": self.layout.to_json(), "hidden": self.hidden,
+                "activation": self.activation}
+
+
+class DeepSetsExtractor(SetExtractor):
+    """DeepSets: the masked mean and masked max of ``phi`` over the heard neighbours, and
+    1 when anyone is heard (both are 0 when nobody is)."""
+
+    kind = "deepsets"
+
+    def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU"):
+        super().__init__(observation_space, layout, hidden, activation, summary_dim=2 * hidden + 1)
+
+    def summarise(self, own_h, phi, mask):
+        keep = mask[..., None]
+        count = keep.sum(1).to(phi.dtype)                              # (B, 1)
+        zeros = torch.zeros_like(phi)
+        mean = torch.where(keep, phi, zeros).sum(1) / torch.clamp(count, min=1.0)
+        big = torch.where(keep, phi, torch.full_like(phi, -torch.inf)).amax(1) \
+            if phi.shape[1] else torch.zeros_like(own_h)
+        heard = count > 0
+        top = torch.where(heard, big, torch.zeros_like(big))
+        return torch.cat([mean, top, heard.to(phi.dtype)], dim=1)
+
+
+class AttentionExtractor(SetExtractor):
+    """Multi-head attention, the own encoding as the query, over the heard neighbours and
+    a learned null token (always attended to, so that hearing nobody is handled)."""
+
+    kind = "attention"
+
+    def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
+                 heads: int = 4):
+        if isinstance(heads, bool) or not isinstance(heads, int) or heads < 1 or hidden % heads:
+            raise ValueError(f"heads must be an integer >= 1 that divides hidden={hidden} "
+                             f"(got {heads!r})")
+        super().__init__(observation_space, layout, hidden, activation, summary_dim=hidden)
+        self.heads = heads
+        self.query = nn.Linear(hidden, hidden)
+        self.key = nn.Linear(hidden, hidden)
+        self.value = nn.Linear(hidden, hidden)
+        self.null = nn.Parameter(torch.zeros(hidden))
+        self.out = nn.Sequential(nn.Linear(hidden, hidden), getattr(nn, activation)())
+
+    def summarise(self, own_h, phi, mask):
+        B, K, h = phi.shape
+        H, dh = self.heads, h // self.heads
+        tokens = torch.cat([self.null.expand(B, 1, h), phi], dim=1)              # (B, 1+K, h)
+        present = torch.cat([torch.ones(B, 1, dtype=torch.bool, device=mask.device), mask], 1)
+        q = self.query(own_h).reshape(B, H, 1, dh)
+        k = self.key(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)           # (B, H, 1+K, dh)
+        v = self.value(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)
+        scores = (q @ k.transpose(-1, -2)) / dh ** 0.5                          # (B, H, 1, 1+K)
+        scores = scores.masked_fill(~present[:, None, None, :], -torch.inf)
+        att = torch.softmax(scores, dim=-1)
+        v = torch.where(present[:, None, :, None], v, torch.zeros_like(v))
+        return self.out((att @ v).reshape(B, h))
+
+    def config(self) -> dict:
+        return {**super().config(), "heads": self.heads}
+
+
+_CLASSES = {"deepsets": DeepSetsExtractor, "attention": AttentionExtractor}
+
+
+def extractor_class(arch: str):
+    """The extractor class of a set architecture name."""
+    if arch not in _CLASSES:
+        raise ValueError(f"arch must be one of {list(_CLASSES)} for a features extractor "
+                         f"(got {arch!r})")
+    return _CLASSES[arch]

@@ -1,0 +1,79 @@
+"""Recipes: a training run written down as a file, so that anyone can run it again.
+
+A recipe is a JSON object::
+
+    {"name": "flocking-v1",
+     "description": "what it trains and why (one paragraph)",
+     "args": {"arch": "attention", "timesteps": 12000000, "overrides": {...},
+              "mixture": [{"name": "...", "flocks": 2, "set": {...}}, ...], ...}}
+
+whose ``args`` are :class:`~flockenv.training.common.TrainArgs` fields.  ``flock train
+--recipe NAME`` reads ``training/recipes/NAME.json`` (installed with the package), ``flock
+train --recipe FILE.json`` any file; what the command line gives besides (``--timesteps``,
+``--seed``, ``--out``, ``--set``) replaces the recipe's value (``--set`` adds to its
+overrides).  ``run.json`` records the arguments the run was made with and the recipe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+__all__ = ["RECIPES", "recipe_names", "load_recipe", "recipe_args"]
+
+#: The folder of the recipes that come with the package.
+RECIPES = Path(__file__).resolve().parent / "recipes"
+#: Arguments a recipe does not set: they belong to a call (where, resume or not, a bar).
+_PER_CALL = ("out", "resume", "force", "trust", "progress", "recipe", "address")
+
+
+def recipe_names() -> list:
+    return sorted(p.stem for p in RECIPES.glob("*.json"))
+
+
+def _path(spec: str) -> Path:
+    p = Path(spec)
+    if p.suffix == ".json" or p.exists():
+        if not p.is_file():
+            raise ValueError(f"--recipe {spec}: no such file")
+        return p
+    if spec in recipe_names():
+        return RECIPES / f"{spec}.json"
+    raise ValueError(f"--recipe must be a recipe file (.json) or one of {recipe_names()} "
+                     f"(got {spec!r})")
+
+
+def load_recipe(spec: str) -> dict:
+    """The recipe ``spec`` (a name of :data:`RECIPES` or a file), checked: a ValueError
+    names the file and what is wrong."""
+    from flockenv.training.common import TrainArgs
+
+    path = _path(spec)
+    try:
+        recipe = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"recipe {path} is not readable JSON: {e}") from None
+    if not isinstance(recipe, dict) or not isinstance(recipe.get("args"), dict):
+        raise ValueError(f"recipe {path} must be an object with an 'args' object")
+    known = {f.name for f in dataclasses.fields(TrainArgs)} - set(_PER_CALL)
+    unknown = sorted(set(recipe["args"]) - known)
+    if unknown:
+        raise ValueError(f"recipe {path}: unknown argument(s) {unknown} (a recipe sets "
+                         f"{sorted(known)})")
+    return {"name": str(recipe.get("name", path.stem)), "path": str(path),
+            "description": str(recipe.get("description", "")), "args": recipe["args"]}
+
+
+def recipe_args(spec: str, overrides: dict | None = None, **given):
+    """:class:`~flockenv.training.common.TrainArgs` of recipe ``spec``, with ``given``
+    (those not None) in place of its values and ``overrides`` on top of its overrides."""
+    from flockenv.training.common import TrainArgs, _tuples
+
+    recipe = load_recipe(spec)
+    args = {k: _tuples(v) for k, v in recipe["args"].items()}
+    args["overrides"] = {**args.get("overrides", {}), **(overrides or {})}
+    args.update({k: v for k, v in given.items() if v is not None})
+    args.setdefault("out", f"runs/{recipe['name']}")
+    bundled = Path(recipe["path"]).resolve().parent == RECIPES
+    return TrainArgs(**args, recipe=recipe["name"] if bundled else recipe["path"])
