@@ -4,7 +4,8 @@ A config holds one value of each parameter for a whole batch of flocks, so rando
 over what the benchmark varies (radio delay, GPS error, wind, packet loss, flock size,
 start spacing, arena) is a mixture: :class:`flockenv.vector.MixtureVecEnv` steps the
 flocks of several configs side by side, each member ``{"flocks": n, "set": {...}}`` being
-``n`` flocks of ``make_config(scenario, **overrides, **set)``.  What varies within a
+``n`` flocks of ``make_config(scenario, **overrides, **set)`` (the member's own
+``scenario`` if it names one: the run's overrides apply to it too).  What varies within a
 config is drawn per episode by the config itself (``r0_range``, ``v_flock_range``, the
 start headings).
 
@@ -20,12 +21,13 @@ __all__ = ["check_mixture", "member_configs", "training_env", "root_seed", "EVAL
 
 #: Training and tuning seeds are below this (the benchmark's evaluation seeds start here).
 EVAL_SEED_BASE = 10_000
-_MEMBER_KEYS = {"flocks", "set", "name"}
+_MEMBER_KEYS = {"flocks", "set", "name", "scenario"}
 
 
 def check_mixture(mixture) -> tuple:
     """``mixture`` as a tuple of members ``{"flocks": int >= 1, "set": {key: value}}`` (and
-    an optional ``name``); a ValueError names what is wrong."""
+    optionally a ``name`` and a ``scenario`` of its own instead of the run's); a ValueError
+    names what is wrong."""
     if mixture is None:
         return ()
     if isinstance(mixture, (str, bytes, dict)) or not isinstance(mixture, (tuple, list)):
@@ -35,7 +37,7 @@ def check_mixture(mixture) -> tuple:
     for i, m in enumerate(mixture):
         if not isinstance(m, dict) or "flocks" not in m or set(m) - _MEMBER_KEYS:
             raise ValueError(f"mixture[{i}] must be {{'flocks': n, 'set': {{...}}}} with an "
-                             f"optional 'name' (got {m!r})"[:300])
+                             f"optional 'name' and 'scenario' (got {m!r})"[:300])
         n = m["flocks"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"mixture[{i}] flocks must be an integer >= 1 (got {n!r})")
@@ -43,7 +45,10 @@ def check_mixture(mixture) -> tuple:
         if not isinstance(sets, dict) or not all(isinstance(k, str) for k in sets):
             raise ValueError(f"mixture[{i}] set must be an object of config overrides "
                              f"(got {sets!r})"[:300])
-        out.append({"flocks": n, "set": dict(sets), **({"name": str(m["name"])} if "name" in m else {})})
+        if "scenario" in m and not isinstance(m["scenario"], str):
+            raise ValueError(f"mixture[{i}] scenario must be a scenario name (got {m['scenario']!r})")
+        out.append({"flocks": n, "set": dict(sets),
+                    **{k: str(m[k]) for k in ("name", "scenario") if k in m}})
     return tuple(out)
 
 
@@ -57,7 +62,8 @@ def member_configs(args) -> list:
     out = []
     for i, m in enumerate(args.mixture):
         try:
-            out.append((m["flocks"], make_config(args.scenario, **{**args.overrides, **m["set"]})))
+            out.append((m["flocks"], make_config(m.get("scenario", args.scenario),
+                                                 **{**args.overrides, **m["set"]})))
         except ValueError as e:
             raise ValueError(f"mixture[{i}]{' (' + m['name'] + ')' if 'name' in m else ''}: "
                              f"{e}") from None

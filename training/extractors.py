@@ -196,7 +196,19 @@ class SetExtractor(BaseFeaturesExtractor):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         own, slots, mask = self.split(obs)
         own_h = self.own_net(own)
-        return torch.cat([own_h, self.summarise(own_h, self.phi(slots), mask)], dim=1)
+        return torch.cat([own_h, self.summarise(own_h, self.heard(self.phi, slots, mask), mask)],
+                         dim=1)
+
+    @staticmethod
+    def heard(net, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """``net`` applied to the heard slots of ``x`` (B, K, F) only, 0 in the others: the
+        work grows with the neighbours heard, not with the slots (a mixture pads small
+        flocks to the largest one's K)."""
+        where = mask.nonzero(as_tuple=True)
+        y = net(x[where])
+        out = y.new_zeros(x.shape[:2] + y.shape[1:])
+        out[where] = y
+        return out
 
     def summarise(self, own_h, phi, mask) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -251,10 +263,11 @@ class AttentionExtractor(SetExtractor):
         B, K, h = phi.shape
         H, dh = self.heads, h // self.heads
         tokens = torch.cat([self.null.expand(B, 1, h), phi], dim=1)              # (B, 1+K, h)
+        # (keys and values of the heard slots and the null token only: B, H, 1+K, dh)
         present = torch.cat([torch.ones(B, 1, dtype=torch.bool, device=mask.device), mask], 1)
         q = self.query(own_h).reshape(B, H, 1, dh)
-        k = self.key(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)           # (B, H, 1+K, dh)
-        v = self.value(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)
+        k = self.heard(self.key, tokens, present).reshape(B, 1 + K, H, dh).transpose(1, 2)
+        v = self.heard(self.value, tokens, present).reshape(B, 1 + K, H, dh).transpose(1, 2)
         scores = (q @ k.transpose(-1, -2)) / dh ** 0.5                          # (B, H, 1, 1+K)
         scores = scores.masked_fill(~present[:, None, None, :], -torch.inf)
         att = torch.softmax(scores, dim=-1)

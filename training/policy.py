@@ -12,10 +12,14 @@ nothing is unpickled.  A folder with only stable-baselines3's ``model.zip`` (and
 when loaded: it is loaded only with ``trust=True`` (``--trust-pickles``), with a
 warning; ``flock convert`` turns it into the safe format once.
 
-A trained model can fly a flock of another size: its observation has K neighbour
-slots (nearest first), and :class:`TrainedPolicy` maps the evaluated flock's
-observation onto them, keeping the K nearest neighbours when more are heard and
-leaving slots empty (mask 0) when fewer are.  Every other field must exist in
+A trained model can fly a flock of another size.  A flat (``mlp``) model's observation
+has K neighbour slots (nearest first), and :class:`TrainedPolicy` maps the evaluated
+flock's observation onto them, keeping the K nearest neighbours when more are heard and
+leaving slots empty (mask 0) when fewer are.  A set architecture (``deepsets``,
+``attention``: :mod:`flockenv.training.extractors`) has no K of its own: it is rebuilt for
+the evaluated flock's slots and reads every one of them, its own fields found by the
+layout recorded in ``run.json``.  A model trained in its heading frame
+(:mod:`flockenv.training.heading`) is flown in it.  Every other field must exist in
 both scenarios with the same size.  A field the evaluated flock has and the model was
 never trained with (a model trained before the observation contract has no masks, r0 or
 v_flock) is refused by default; ``unseen="drop"`` leaves such fields out of the model's
