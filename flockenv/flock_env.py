@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
+import math
+import warnings
 from collections.abc import Mapping
 
 import gymnasium
@@ -9,8 +12,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from flockenv.config import FlockConfig
-from flockenv.engine import BatchedFlock, episode_seed
+from flockenv import docs
+from flockenv.config import LENGTH_MAX, FlockConfig
+from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
 
 __all__ = ["FlockEnv", "parallel_env", "env"]
@@ -34,37 +38,17 @@ class FlockEnv(ParallelEnv):
 
     ## Observation Space
     ``Box(-inf, inf, (obs_dim,), float32)`` per agent; ``env.obs_layout`` maps each
-    field to its slice.  With ``D = dim`` and ``K = n_neighbors`` slots:
+    field to its slice.  With ``D = dim`` and ``K = n_neighbors`` slots (default
+    ``n_agents - 1``: no heard neighbour is dropped), the fields the config enables, in
+    this order (only messages younger than ``comm_timeout`` are shown; neighbour fields are
+    field-major: ``obs[env.obs_layout["neighbor_rel_pos"]].reshape(K, D)``):
 
-    | field               | size | content / scale |
-    |---------------------|------|-----------------|
-    | `own_velocity`      | D    | own measured velocity / `v_max` |
-    | `target`            | D    | target (arena centre if none) minus own measured position / `obs_pos_scale` |
-    | `target_velocity`   | D    | target velocity / `v_max` |
-    | `target_mask`       | 1    | leader targets only: 1 once a leader message has arrived |
-    | `wall`              | D    | (arena) vector to the nearest wall / `obs_pos_scale` |
-    | `wall_distance`     | 1    | (arena) signed distance to it, positive inside / `obs_pos_scale` |
-    | `obstacle`          | D    | (obstacles) vector to the nearest obstacle / `obs_pos_scale` |
-    | `obstacle_distance` | 1    | (obstacles) signed distance, positive outside / `obs_pos_scale` |
-    | `r0`                | 1    | (r0_schedule) the current preferred distance / `obs_pos_scale` |
-    | `neighbor_rel_pos`  | K*D  | per slot, nearest first: neighbour's message position minus own / `obs_pos_scale` |
-    | `neighbor_rel_vel`  | K*D  | per slot: message velocity minus own / `v_max` |
-    | `neighbor_age`      | K    | per slot: age of the message / `obs_age_scale` |
-    | `neighbor_mask`     | K    | per slot: 1 if it holds a neighbour (else the slot is 0) |
-
-    Neighbour fields are field-major: ``obs[env.obs_layout["neighbor_rel_pos"]]
-    .reshape(K, D)``.  Only messages younger than ``comm_timeout`` are shown.
-    ``K`` defaults to ``n_agents - 1``: no heard neighbour is dropped.
+    <observation table>
 
     ## Rewards
-    Per agent, the sum of (weights ``w_*``; see :mod:`flockenv.rewards`):
-    ``phi`` = ``w_phi`` x local velocity correlation Phi_i (mean cosine with the
-    agents within ``phi_radius``); ``collision`` = -``w_collision`` x copters it was
-    within ``r_collision`` of during the step; ``wall`` = -``w_wall`` x distance
-    outside the flight area / ``obs_pos_scale``; ``speed`` = -``w_speed`` x
-    ||v| - v_flock| / ``v_max``; ``target`` = -``w_target`` x distance beyond
-    ``target_radius`` from the target / ``obs_pos_scale``.  Every term of the step
-    is in ``infos[agent]["reward_terms"]``.
+    Per agent, the sum of these terms (each in ``infos[agent]["reward_terms"]``):
+
+    <reward table>
 
     ## Infos
     ``infos[agent]`` holds the flock metrics of the step (true states): ``time``,
@@ -89,7 +73,8 @@ class FlockEnv(ParallelEnv):
     ``env.agents`` with ``infos[agent]["lost"] = True`` and its teammates fly on.
 
     ## Arguments
-    ``parallel_env(scenario="flocking", render_mode=None, config=None, **overrides)``:
+    ``parallel_env(scenario="flocking", render_mode=None, config=None, max_cycles=None,
+    **overrides)``:
     ``scenario`` is one of :func:`flockenv.list_scenarios`; ``config`` a
     :class:`FlockConfig` to use instead of the scenario's; ``overrides`` are flat
     config keys (all listed by :func:`flockenv.config.flat_keys`), e.g.
@@ -102,8 +87,13 @@ class FlockEnv(ParallelEnv):
     ``w_phi``, ``w_collision``, ...  Invalid values raise ``ValueError`` naming the
     parameter and its allowed range.
 
+    ``max_cycles`` (PettingZoo's name, as in its ``max_cycles_test``) is the episode's
+    length in decisions: it sets ``max_seconds = max_cycles * dt_decision`` (with the
+    ``dt_decision`` of the config).  Giving ``max_seconds`` too is allowed only when the two
+    agree; otherwise it is a ``ValueError``.
+
     ``state()`` returns the true positions then the true velocities of all agents,
-    agent-major, flattened (``2 * n_agents * dim`` floats).
+    agent-major, flattened (``2 * n_agents * dim`` float32, like the observations).
 
     ## Rendering
     ``render_mode="rgb_array"``: ``render()`` returns a 480 x 480 x 3 uint8 top-down
@@ -121,13 +111,15 @@ class FlockEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, scenario: str = "flocking", render_mode: str | None = None,
-                 config: FlockConfig | None = None, **overrides):
+                 config: FlockConfig | None = None, max_cycles: int | None = None, **overrides):
         if config is None:
             config = make_config(scenario, **overrides)
         elif not isinstance(config, FlockConfig):
             raise ValueError(f"config must be a FlockConfig (got {type(config).__name__})")
         elif overrides:
             config = config.replace(**overrides)
+        if max_cycles is not None:
+            config = _with_max_cycles(config, max_cycles, overrides.get("max_seconds"))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']} "
                              f"(got {render_mode!r})")
@@ -153,7 +145,7 @@ class FlockEnv(ParallelEnv):
             a: spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32) for a in self.possible_agents}
         self.action_spaces = {
             a: spaces.Box(-1.0, 1.0, (d,), np.float32) for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (2 * n * d,), np.float64)
+        self.state_space = spaces.Box(-np.inf, np.inf, (2 * n * d,), np.float32)
         self._root: np.random.SeedSequence | None = None
         self._episode = 0
         self._obs: np.ndarray | None = None
@@ -172,19 +164,22 @@ class FlockEnv(ParallelEnv):
         return self.action_spaces[self._check_agent(agent)]
 
     # -------------------------------------------------------------------- api
+    #: the keys ``reset(options=...)`` accepts
+    RESET_OPTIONS = ("positions", "velocities")
+
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode.  ``options`` may hold ``positions`` and ``velocities``
-        ((n_agents, dim) arrays, m and m/s) to replace the random start; other keys
-        are ignored."""
+        ((n_agents, dim) arrays, m and m/s) to replace the random start; any other key
+        is an error."""
         options = {} if options is None else options
         if not isinstance(options, Mapping):
             raise ValueError(f"options must be a dict or None (got {type(options).__name__})")
-        start = [self._start_option(options, k) for k in ("positions", "velocities")]
+        self._check_options(options)
+        start = [self._start_option(options, k) for k in self.RESET_OPTIONS]
         root, episode = self._root, self._episode
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be a non-negative integer or None (got {seed!r})")
-            root, episode = np.random.SeedSequence(int(seed)), 0
+            seed = check_seed(seed)
+            root, episode = np.random.SeedSequence(seed), 0
         elif root is None:
             root, episode = np.random.SeedSequence(), 0
         obs = self.core.reset([episode_seed(root, episode)], *start)  # validates the options
@@ -213,7 +208,7 @@ class FlockEnv(ParallelEnv):
         truncated = bool(tr.truncated[0])
         agents, ix = self.agents, self._index
         lost = {a: bool(tr.terminated[0, ix[a]]) for a in agents}
-        last = truncated or all(lost.values())
+        last = bool(tr.over[0])
         summary = self.core.stats.summary(0) if last else None
         infos = {}
         for a in agents:
@@ -249,43 +244,39 @@ class FlockEnv(ParallelEnv):
         if missing:
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
         d = self.config.physics.dim
-        try:  # the common case in one go; anything odd gets the per-agent checks below
-            x = np.asarray([actions[a] for a in self.agents], dtype=np.float64)
-        except (TypeError, ValueError):
-            x = None
-        if x is None or x.shape != (len(self.agents), d) or not np.isfinite(x).all():
-            x = np.stack([self._action(a, actions[a], d) for a in self.agents])
+        given = [actions[a] for a in self.agents]
+        try:  # the common case, real arrays, in one go; anything else is checked per agent
+            if not all(isinstance(x, np.ndarray) and x.dtype.kind in "iuf" for x in given):
+                raise ValueError
+            x = as_actions(given, (len(self.agents), d))
+        except ValueError:
+            x = np.stack([as_actions(actions[a], (d,), f"action for {a}") for a in self.agents])
         out = np.zeros((len(self.possible_agents), d))
         out[[self._index[a] for a in self.agents]] = x
         return out
 
-    @staticmethod
-    def _action(agent: str, action, d: int) -> np.ndarray:
-        """One agent's action as a (d,) array, or the error that names what is wrong."""
-        try:
-            x = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action for {agent} must be a numeric array of shape ({d},) "
-                             f"(got {action!r})") from None
-        if x.shape != (d,):
-            raise ValueError(f"action for {agent} must have shape ({d},) (got shape {x.shape})")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"action for {agent} must be finite (got {x.tolist()})")
-        return x
+    def _check_options(self, options: Mapping) -> None:
+        """A key close to an option's name is a misspelling (an error); any other key is
+        not ours (tools and wrappers pass their own; PettingZoo's API test does) and is
+        ignored with a warning."""
+        for k in options:
+            if k in self.RESET_OPTIONS:
+                continue
+            close = difflib.get_close_matches(str(k), self.RESET_OPTIONS, n=1, cutoff=0.8)
+            if close:
+                raise ValueError(f"unknown reset option {k!r}; did you mean {close[0]!r}? "
+                                 f"(options are {list(self.RESET_OPTIONS)})")
+            warnings.warn(f"reset option {k!r} is not one of {list(self.RESET_OPTIONS)}; it is "
+                          "ignored", stacklevel=3)
 
     def _start_option(self, options: Mapping, key: str):
         """``options[key]`` as a (1, N, D) array, or None; raises naming the key."""
         if options.get(key) is None:
             return None
         shape = (self.config.n_agents, self.config.physics.dim)
-        try:
-            a = np.asarray(options[key], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"options[{key!r}] must be a numeric array of shape {shape}") from None
-        if a.shape != shape:
-            raise ValueError(f"options[{key!r}] must have shape {shape} (got {a.shape})")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"options[{key!r}] must be finite")
+        a = as_actions(options[key], shape, f"options[{key!r}]")
+        if np.abs(a).max(initial=0.0) > LENGTH_MAX:
+            raise ValueError(f"options[{key!r}] must lie in [-{LENGTH_MAX:g}, {LENGTH_MAX:g}]")
         return a[None]
 
     def _dict(self, obs: np.ndarray) -> dict:
@@ -298,7 +289,7 @@ class FlockEnv(ParallelEnv):
         if self._obs is None:
             raise RuntimeError("state() called before reset(); call reset() first")
         st, n = self.core.state, self.config.n_agents
-        return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()])
+        return np.concatenate([st.pos[0, :n].ravel(), st.vel[0, :n].ravel()]).astype(np.float32)
 
     def render(self):
         """The frame of the true state (``rgb_array``), or show it (``human``; returns None)."""
@@ -319,15 +310,41 @@ class FlockEnv(ParallelEnv):
             self._window.close()
 
 
+def _with_max_cycles(config: FlockConfig, max_cycles, max_seconds) -> FlockConfig:
+    """``config`` with episodes of ``max_cycles`` decisions; ``max_seconds``, if the caller
+    gave it as well, must say the same."""
+    if isinstance(max_cycles, (bool, np.bool_)) or not isinstance(max_cycles, (int, np.integer)) \
+            or max_cycles < 1:
+        raise ValueError(f"max_cycles must be an integer >= 1 (got {max_cycles!r})")
+    dt = config.physics.dt_decision
+    seconds = int(max_cycles) * dt
+    if max_seconds is not None and not math.isclose(float(max_seconds), seconds, rel_tol=1e-9):
+        raise ValueError(f"max_cycles={max_cycles} and max_seconds={max_seconds:g} disagree: "
+                         f"max_cycles sets max_seconds = max_cycles * dt_decision = {seconds:g} "
+                         f"(dt_decision={dt:g}); give one of them")
+    return config.replace(max_seconds=seconds)
+
+
+def _indented(table: str) -> str:
+    return table.replace("\n", "\n    ")
+
+
+FlockEnv.__doc__ = FlockEnv.__doc__.replace("<observation table>", _indented(docs.observation_table())) \
+    .replace("<reward table>", _indented(docs.reward_table()))
+
+
 def parallel_env(scenario: str = "flocking", render_mode: str | None = None,
-                 config: FlockConfig | None = None, **overrides) -> FlockEnv:
-    """The PettingZoo parallel env of ``scenario`` (see :class:`FlockEnv`)."""
-    return FlockEnv(scenario=scenario, render_mode=render_mode, config=config, **overrides)
+                 config: FlockConfig | None = None, max_cycles: int | None = None,
+                 **overrides) -> FlockEnv:
+    """The PettingZoo parallel env of ``scenario`` (see :class:`FlockEnv`; ``max_cycles``
+    is the episode's length in decisions)."""
+    return FlockEnv(scenario=scenario, render_mode=render_mode, config=config,
+                    max_cycles=max_cycles, **overrides)
 
 
 def env(scenario: str = "flocking", render_mode: str | None = None,
-        config: FlockConfig | None = None, **overrides):
+        config: FlockConfig | None = None, max_cycles: int | None = None, **overrides):
     """The AEC form of :func:`parallel_env`, for PettingZoo tools that need it."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(parallel_env(scenario, render_mode, config, **overrides))
+    return parallel_to_aec(parallel_env(scenario, render_mode, config, max_cycles, **overrides))

@@ -65,10 +65,12 @@ def action_sequence(env, n, seed):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.filterwarnings("ignore:reset option 'options'")  # the test's own option
 def test_parallel_api(scenario):
     parallel_api_test(make(scenario), num_cycles=50)  # > 20 steps: crosses an episode end
 
 
+@pytest.mark.filterwarnings("ignore:reset option 'options'")
 def test_aec_api():
     api_test(flockenv.env("flocking", max_seconds=SHORT), num_cycles=30)
 
@@ -216,10 +218,11 @@ def test_state_is_true_positions_then_velocities(scenario):
     for step in range(4):
         s = env.state()
         assert s.shape == env.state_space.shape
+        assert s.dtype == env.state_space.dtype == np.float32  # as the observations
         assert env.state_space.contains(s)
         st = env.core.state
-        np.testing.assert_array_equal(s[: n * d], st.pos[0, :n].ravel())
-        np.testing.assert_array_equal(s[n * d:], st.vel[0, :n].ravel())
+        np.testing.assert_array_equal(s[: n * d], st.pos[0, :n].ravel().astype(np.float32))
+        np.testing.assert_array_equal(s[n * d:], st.vel[0, :n].ravel().astype(np.float32))
         env.step(random_actions(env, rng))
 
 
@@ -540,3 +543,32 @@ def test_float32_and_list_actions_are_accepted():
     c, d = twins()
     same(c.step({ag: [0.5, 0.5] for ag in c.agents}),
          d.step({ag: (0.5, 0.5) for ag in d.agents}))
+
+
+def test_every_interface_shapes_actions_the_same_way():
+    """The env, the VecEnv and a rollout fly the same episode under the same over-long
+    actions: their actions are shaped in one place (the engine)."""
+    from flockenv.rollout import rollout
+
+    cfg = flockenv.make_config("flocking", max_seconds=4.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.6, 1.6, (cfg.n_steps, cfg.n_agents, 2))
+
+    class Replay:
+        k = 0
+
+        def act_batch(self, obs):
+            self.k += 1
+            return actions[self.k - 1]
+
+    res = rollout(cfg, Replay(), [3], record=True)
+    env = flockenv.parallel_env(config=cfg)
+    env.reset(seed=3)
+    vec = flockenv.make_vec_env(config=cfg, num_envs=1)
+    vec.seed(3)
+    vec.reset()
+    for k in range(cfg.n_steps - 1):  # (the VecEnv resets its flock at the last step)
+        env.step({a: actions[k, i] for i, a in enumerate(env.agents)})
+        vec.step(actions[k])
+        np.testing.assert_array_equal(env.core.state.pos, res.positions[k + 1])
+        np.testing.assert_array_equal(vec.core.state.pos, res.positions[k + 1])

@@ -7,8 +7,9 @@ pairs in Python.  One decision step advances every flock of the batch by
 1. **Velocity controller** (paper §II.D): ``a = (v_desired - v_measured) / tau_ctrl``,
    capped at ``a_max`` in norm; ``v += a dt + sqrt(2 noise_sigma dt) xi``; ``x += v dt``.
    ``v_measured`` is the true velocity plus the current GPS velocity error, so the
-   controller regulates what it measures.  The desired velocity is held for the
-   whole decision and is at most ``v_max`` in norm.
+   controller regulates what it measures.  A desired velocity (at most ``v_max`` in
+   norm) comes into force ``ctrl_latency`` after it is commanded, rounded to physics
+   steps (the copter's reaction time), and is held until the next one does.
 2. **GPS**: every ``1/gps_rate`` s the error processes (Ornstein-Uhlenbeck, exact
    discretisation, stationary std ``gps_sigma`` / ``gps_vel_sigma``, correlation
    times ``gps_tau`` / ``gps_vel_tau``) advance and a new fix ``true + error`` is
@@ -50,8 +51,8 @@ import numpy as np
 
 from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim import kernels
-from flockenv.sim.kernels import (GPS, Clock, Flight, Held, Messages, PairResults, Pairs, Physics,
-                                  Radio, Ring, RingLists, Sent, packed)
+from flockenv.sim.kernels import (GPS, Clock, Commands, Flight, Held, Messages, PairResults,
+                                  Pairs, Physics, Radio, Ring, RingLists, Sent, packed)
 from flockenv.sim.state import SimState
 
 __all__ = ["Simulator", "StepData", "PAIR_METRICS"]
@@ -105,6 +106,10 @@ class Simulator:
         self.D = cfg.physics.dim
         self.dt_physics = cfg.physics.dt_physics
         self.ticks_per_decision = cfg.ticks_per_decision
+        # the base unit's reaction time: a command of decision k is in force from physics
+        # step `late_switch` of decision k + late_decisions on (the one before it until then)
+        lag_ticks = int(round(cfg.physics.ctrl_latency / cfg.physics.dt_physics))
+        self.late_decisions, self.late_switch = divmod(lag_ticks, self.ticks_per_decision)
         self.gps_ticks = cfg.gps_ticks
         self.comm_ticks = cfg.comm_ticks
         self.arena = cfg.make_arena()
@@ -139,7 +144,8 @@ class Simulator:
                                  comm_ticks=self.comm_ticks, tolerance=1e-6 * dt)
         self._physics = Physics.pack(inv_tau=1.0 / cfg.physics.tau_ctrl,
                                      a_max=float(cfg.physics.a_max),
-                                     noise=math.sqrt(2.0 * cfg.physics.noise_sigma * dt))
+                                     noise=math.sqrt(2.0 * cfg.physics.noise_sigma * dt),
+                                     switch=self.late_switch)
         self._gps = GPS.pack(pos_decay=pos_decay,
                              pos_kick=gps.gps_sigma * math.sqrt(1 - pos_decay ** 2),
                              vel_decay=vel_decay,
@@ -230,7 +236,8 @@ class Simulator:
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),
-            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)))
+            fault_end=np.zeros((B, 0)), fault_jump=np.zeros((B, 0, D)),
+            commands=zeros(self.late_decisions + 1, B, M, D), command_head=np.zeros(1, np.int64))
         if self.pairwise:  # column c of receiver i: sender c + (c >= i)
             column = np.arange(capacity)
             st.msg_from[:] = column + (column >= np.arange(M)[:, None])
@@ -269,6 +276,7 @@ class Simulator:
             st.pos[idx, :self.N] = pos
         if vel is not None:
             st.vel[idx, :self.N] = vel
+        st.commands[:, idx] = st.vel[idx]  # as if the start velocity had been commanded
         for b, rng in zip(idx, rngs):  # GPS errors start stationary
             st.gps_err_pos[b] = rng.standard_normal((M, D)) * cfg.gps.gps_sigma
             st.gps_err_vel[b] = rng.standard_normal((M, D)) * cfg.gps.gps_vel_sigma
@@ -294,6 +302,8 @@ class Simulator:
         st.msg_vel[idx] = 0.0
         st.outage_until[idx] = -np.inf
         faults = self._fault_masks(st, self.time(st))
+        if faults["jump"] is not None:  # a GPS jump in force from the start is in the first fix
+            st.fix_pos[idx] += faults["jump"][idx]
         silent = faults["radio_off"] | faults["lost"]
         # every copter broadcasts its first fix at t = 0
         self._sent_count[:] = 0
@@ -418,6 +428,7 @@ class Simulator:
         v_cmd = np.ascontiguousarray(v_des, dtype=np.float64)
         if M > self.N:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
+        commands = self._in_force(st, v_cmd)
         pos0 = st.pos.copy()
         steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
         if steady:
@@ -430,7 +441,7 @@ class Simulator:
             silent = faults["radio_off"] | ~flying
             jump = faults["jump"] if faults["jump"] is not None else self._no_jump
             held = Held.pack(flying=flying, frozen=faults["gps_freeze"], jump=jump)
-        self.loops.substeps(v_cmd, held, st.flight, st.ring, self._sent, self._clock,
+        self.loops.substeps(commands, held, st.flight, st.ring, self._sent, self._clock,
                             self._physics, self._gps)
         self._listen(st, silent, self._all_flocks)
         if self._outage_p > 0:
@@ -450,6 +461,21 @@ class Simulator:
         return StepData(touched=results.touched, events=results.events, pair_time=results.fraction,
                         phi_agent=results.phi_agent, flock=results.flock, flying=flying,
                         newly_lost=newly_lost)
+
+    def _in_force(self, st: SimState, issued: np.ndarray) -> tuple:
+        """The :class:`~flockenv.sim.kernels.records.Commands` in force during this decision:
+        with a reaction time of ``late_decisions`` decisions and ``late_switch`` physics
+        steps, the command issued ``late_decisions`` decisions ago from step ``late_switch``
+        on (``now``), the one issued before it until then (``before``)."""
+        if self.late_decisions == 0 and self.late_switch == 0:
+            return Commands.pack(before=issued, now=issued)
+        P = st.commands.shape[0]
+        head = int(st.command_head[0])
+        before = st.commands[head].copy()                        # issued late_decisions + 1 ago
+        now = issued if P == 1 else st.commands[(head + 1) % P].copy()
+        st.commands[head] = issued
+        st.command_head[0] = (head + 1) % P
+        return Commands.pack(before=before, now=now)
 
     def _pair_pass(self, x0, x, v, counted_fly, counted_alive, agents,
                    colliding: np.ndarray | None = None) -> PairResults:

@@ -55,6 +55,10 @@ class SimState:
     fault_start: np.ndarray   # (B, F) s
     fault_end: np.ndarray     # (B, F) s
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
+    commands: np.ndarray      # (P, B, M, D) the last P desired velocities commanded, not all in
+    #                           force yet (the copter's reaction time), in a circle from
+    #                           command_head (the oldest)
+    command_head: np.ndarray  # (1,) int64
 
     def __post_init__(self):
         for name, (record, index) in HELD.items():  # (plain attributes: read at every step)

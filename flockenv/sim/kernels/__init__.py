@@ -35,8 +35,9 @@ from flockenv.sim.kernels.dynamics import send
 from flockenv.sim.kernels.pairs import PAIR_METRICS
 from flockenv.sim.kernels.radio import n_merges
 from flockenv.sim.kernels.radio_pairs import PAIRS_MAX
-from flockenv.sim.kernels.records import (GPS, Clock, Flight, Held, Messages, PairResults, Pairs,
-                                          Physics, Radio, Ring, RingLists, Sent, Slots, packed)
+from flockenv.sim.kernels.records import (GPS, Clock, Commands, Flight, Held, Messages,
+                                          PairResults, Pairs, Physics, Radio, Ring, RingLists,
+                                          Sent, Slots, packed)
 from flockenv.sim.kernels.shaping import clip_norm, within_unit
 from flockenv.sim.kernels.slots import leader_messages
 
@@ -53,5 +54,5 @@ __all__ = ["draw", "substeps", "send", "hear", "hear_parts", "merge", "merge_par
            "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "for_batch", "Dispatch",
            "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
            "PAIRS_MAX", "SPLIT_MIN", "SPLIT_PARTS", "PARALLEL_BATCH", "PAIR_METRICS", "Clock",
-           "Physics", "GPS", "Radio", "Flight", "Held", "Ring", "RingLists", "Sent", "Messages",
-           "Pairs", "PairResults", "Slots"]
+           "Physics", "GPS", "Radio", "Flight", "Commands", "Held", "Ring", "RingLists", "Sent",
+           "Messages", "Pairs", "PairResults", "Slots"]

@@ -8,7 +8,9 @@ Per physics step ``dt`` (the model of :mod:`flockenv.sim.core`)::
     a = (v_desired - v - gps_err_vel) / tau_ctrl, capped at a_max in norm
     v += a dt + sqrt(2 noise_sigma dt) xi;   x += v dt
 
-and every ``Clock.gps_ticks`` steps the errors advance (``err = decay err + kick xi``) and a
+where ``v_desired`` is the command in force (the copter's reaction time: ``Commands.before``
+up to physics step ``Physics.switch`` of the decision, ``Commands.now`` from it on), and
+every ``Clock.gps_ticks`` steps the errors advance (``err = decay err + kick xi``) and a
 new fix ``true + err`` is taken, unless frozen.  The normals ``xi`` are drawn in this
 order from the flock's stream.
 """
@@ -22,7 +24,7 @@ import numpy as np
 
 from flockenv.jit import jit
 from flockenv.sim.kernels.parts import items, part_rows
-from flockenv.sim.kernels.records import GPS, Clock, Flight, Held, Physics, Ring, Sent
+from flockenv.sim.kernels.records import GPS, Clock, Commands, Flight, Held, Physics, Ring, Sent
 from flockenv.sim.kernels.streams import standard_normal
 
 __all__ = ["substeps", "send"]
@@ -71,9 +73,10 @@ def send(flocks, t, flight, ring, sent):
 
 
 @jit
-def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
+def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
     """:func:`substeps` for flocks ``b0 .. b1 - 1``."""
-    held, flight, ring, sent = Held(*held), Flight(*flight), Ring(*ring), Sent(*sent)
+    commands, held = Commands(*commands), Held(*held)
+    flight, ring, sent = Flight(*flight), Ring(*ring), Sent(*sent)
     clock, physics, gps = Clock(*clock), Physics(*physics), GPS(*gps)
     pos, vel, tick = flight.pos, flight.vel, flight.tick
     gps_err_pos, gps_err_vel = flight.gps_err_pos, flight.gps_err_vel
@@ -81,6 +84,7 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
     flying, frozen, jump = held.flying, held.frozen, held.jump
     dt, gps_ticks, comm_ticks = clock.dt, clock.gps_ticks, clock.comm_ticks
     inv_tau, a_max, noise = physics.inv_tau, physics.a_max, physics.noise
+    before, now, switch = commands.before, commands.now, physics.switch
     pos_decay, pos_kick = gps.pos_decay, gps.pos_kick
     vel_decay, vel_kick = gps.vel_decay, gps.vel_kick
     M, D = pos.shape[1], pos.shape[2]
@@ -96,7 +100,8 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
                     continue
                 a2 = 0.0
                 for k in range(D):
-                    acc[k] = (v_cmd[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                    desired = before[b, m, k] if s < switch else now[b, m, k]
+                    acc[k] = (desired - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
                 # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
                 scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
@@ -126,16 +131,17 @@ def _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps):
         flight.rng_counter[b] = word
 
 
-def substeps(v_cmd, held, flight, ring, sent, clock, physics, gps):
+def substeps(commands, held, flight, ring, sent, clock, physics, gps):
     """One decision (``clock.ticks`` physics steps) of every flock, in place, under the
-    desired velocities ``v_cmd`` (B, M, D) and the faults ``held``: the velocity
+    desired velocities ``commands`` (``before`` up to physics step ``physics.switch``,
+    ``now`` from it on) and the faults ``held``: the velocity
     controller, the GPS fixes and, at the radio's ticks, the broadcasts (:func:`_send`;
     :func:`~flockenv.sim.kernels.listen_pairs` and :func:`~flockenv.sim.kernels.hear`
     work out who heard them).  The diffusion noise and the GPS error innovations are
     drawn in order from each flock's stream, from word ``flight.rng_counter[b]`` on, each
     broadcast taking a block."""
-    B = v_cmd.shape[0]
+    B = Commands(*commands).now.shape[0]
     n_items = items(B)
     for item in numba.prange(n_items):
         b0, b1 = part_rows(item, n_items, B)
-        _fly(b0, b1, v_cmd, held, flight, ring, sent, clock, physics, gps)
+        _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps)

@@ -22,8 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["packed", "Clock", "Physics", "GPS", "Radio", "Flight", "Held", "Ring", "RingLists",
-           "Sent", "Messages", "Pairs", "PairResults", "Slots"]
+__all__ = ["packed", "Clock", "Physics", "GPS", "Radio", "Flight", "Commands", "Held", "Ring",
+           "RingLists", "Sent", "Messages", "Pairs", "PairResults", "Slots"]
 
 
 def packed(record: tuple) -> tuple:
@@ -44,11 +44,12 @@ class Clock(NamedTuple):
 
 
 class Physics(NamedTuple):
-    """The velocity controller and its noise."""
+    """The velocity controller, its reaction time and its noise."""
 
     inv_tau: float  # 1 / tau_ctrl
     a_max: float    # acceleration cap (norm)
     noise: float    # sqrt(2 noise_sigma dt): a physics step's velocity kick per unit normal
+    switch: int     # the physics step of a decision from which Commands.now is in force
 
 
 class GPS(NamedTuple):
@@ -111,6 +112,13 @@ class Flight(NamedTuple):
     fix_time: np.ndarray     # (B,) time of the latest fix
     rng_key: np.ndarray      # (B,) uint64 each flock's stream
     rng_counter: np.ndarray  # (B,) uint64 words of it used
+
+
+class Commands(NamedTuple):
+    """The desired velocities in force through a decision (the copter's reaction time)."""
+
+    before: np.ndarray  # (B, M, D) in force up to physics step Physics.switch
+    now: np.ndarray     # (B, M, D) in force from it on
 
 
 class Held(NamedTuple):
@@ -188,6 +196,6 @@ def _packer(cls) -> staticmethod:
     return staticmethod(pack)
 
 
-for _cls in (Clock, Physics, GPS, Radio, Pairs, Slots, Flight, Held, Ring, RingLists, Sent,
-             Messages, PairResults):
+for _cls in (Clock, Physics, GPS, Radio, Pairs, Slots, Flight, Commands, Held, Ring, RingLists,
+             Sent, Messages, PairResults):
     _cls.pack = _packer(_cls)
