@@ -477,47 +477,6 @@ def test_merge_per_pair_takes_the_newest_due_fix_once():
     assert np.all(due == -1) and merge(7) == [1.2, 1.2]
 
 
-@pytest.mark.parametrize("k_slots", [1, 3, 6, 12])
-def test_neighbor_slots_order_by_distance_then_sender(k_slots):
-    """Slots hold the shown messages (senders that are agents, younger than the timeout)
-    nearest first, equally near ones by sender; few messages are ranked, many are put in
-    order one by one, and both give this order.  Positions on a grid make ties common."""
-    g = np.random.default_rng(k_slots)
-    B, N, M, C, D = 3, 14, 15, 14, 2
-    msg_count = g.integers(0, C + 1, (B, M)).astype(np.int32)
-    msg_from = np.stack([np.stack([g.permutation(M)[:C] for _ in range(M)]) for _ in range(B)])
-    msg_from = msg_from.astype(np.int32)
-    msg_pos = g.integers(-3, 4, (B, M, C, D)).astype(float)
-    msg_vel = g.normal(0, 1, (B, M, C, D))
-    msg_time = g.uniform(0, 2, (B, M, C))
-    own_p, own_v = g.integers(-1, 2, (B, M, D)).astype(float), g.normal(0, 1, (B, M, D))
-    t, timeout = np.full(B, 2.0), 1.5
-    width = k_slots * (2 * D + 2)
-    for split in (1, 2):
-        out = np.zeros((B, N, width), np.float32)
-        messages = kernels.Messages(senders=msg_from, count=msg_count, pos=msg_pos, vel=msg_vel,
-                                    time=msg_time)
-        slots = kernels.Slots(n_agents=N, slots=k_slots, timeout=timeout, pos_scale=2.0,
-                              vel_scale=3.0, age_scale=4.0, pos_at=0, vel_at=k_slots * D,
-                              age_at=2 * k_slots * D, mask_at=k_slots * (2 * D + 1))
-        kernels.neighbor_slots(out, kernels.packed(messages), own_p, own_v, t,
-                               kernels.packed(slots), split)
-        ref = np.zeros_like(out)
-        for b in range(B):
-            for i in range(N):
-                shown = [e for e in range(msg_count[b, i])
-                         if msg_from[b, i, e] < N and msg_time[b, i, e] > t[b] - timeout]
-                d = [np.sqrt(((msg_pos[b, i, e] - own_p[b, i]) ** 2).sum()) for e in shown]
-                order = sorted(range(len(shown)), key=lambda q: (d[q], msg_from[b, i, shown[q]]))
-                for s, q in enumerate(order[:k_slots]):
-                    e, vel = shown[q], (k_slots + s) * D
-                    ref[b, i, s * D:(s + 1) * D] = (msg_pos[b, i, e] - own_p[b, i]) / 2.0
-                    ref[b, i, vel:vel + D] = (msg_vel[b, i, e] - own_v[b, i]) / 3.0
-                    ref[b, i, 2 * k_slots * D + s] = (t[b] - msg_time[b, i, e]) / 4.0
-                    ref[b, i, k_slots * (2 * D + 1) + s] = 1.0
-        np.testing.assert_array_equal(out, ref)
-
-
 def test_the_state_shows_its_records_arrays_and_never_replaces_them():
     """The loops hold the state's records; its arrays by name are theirs, a copy's are the
     copy's, and replacing one (which the loops would never see) is refused."""

@@ -3,7 +3,9 @@
 Agent i's slots hold, nearest first by measured distance (equally near: the lower
 sender first), the senders j < N whose latest message is younger than the timeout:
 message position and velocity relative to i's own fix, the message age, and mask 1;
-unused slots are set to 0.  :func:`neighbor_slots`'s work items
+unused slots are set to 0.  The order is total whatever the fixes hold: a distance that
+is not a number counts as infinite (last), and messages equal in distance and sender go
+in table order, so every slot shows a message of its own.  :func:`neighbor_slots`'s work items
 (:mod:`~flockenv.sim.kernels.parts`) are ranges of (flock, part of its agents).
 """
 
@@ -19,7 +21,7 @@ from flockenv.jit import jit
 from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import Messages, Slots
 
-__all__ = ["neighbor_slots", "leader_messages"]
+__all__ = ["neighbor_slots", "nearest_first", "leader_messages"]
 
 
 class _Own(NamedTuple):
@@ -28,6 +30,38 @@ class _Own(NamedTuple):
     pos: np.ndarray  # (B, >= N, D) each agent's own fix
     vel: np.ndarray
     t: np.ndarray    # (B,) the flocks' times
+
+
+@jit(inline="always")
+def nearest_first(dist, tie, n, k, order, near):
+    """The ``min(n, k)`` nearest of ``n`` messages, nearest first, as indices into
+    ``dist[:n]`` written to ``order[:min(n, k)]``; equally near, the lower ``tie`` first
+    (``tie[:n]`` must differ from one another).  A distance that is not a number counts
+    as infinite (``dist`` is rewritten so), which makes the order total: each index in
+    ``order[:min(n, k)]`` is a valid one, and none comes twice.  ``near``: scratch."""
+    for f in range(n):
+        if not dist[f] <= math.inf:
+            dist[f] = math.inf
+    if n <= 2 * k:  # few: each one's rank, counted with no branches to mispredict
+        for f in range(n):
+            d, j = dist[f], tie[f]
+            rank = 0
+            for r in range(n):
+                rank += (dist[r] < d) | ((dist[r] == d) & (tie[r] < j))
+            if rank < k:
+                order[rank] = f
+    else:  # many: insertion into the sorted first k
+        for f in range(n):
+            d, j = dist[f], tie[f]
+            p = min(f, k)
+            while p > 0 and (near[p - 1] > d or (near[p - 1] == d and tie[order[p - 1]] > j)):
+                if p < k:
+                    near[p] = near[p - 1]
+                    order[p] = order[p - 1]
+                p -= 1
+            if p < k:
+                near[p] = d
+                order[p] = f
 
 
 @jit(inline="always")
@@ -40,7 +74,8 @@ def _slot_rows(b, i0, i1, out, messages, own, layout, dists, orders):
     pos_at, vel_at, age_at, mask_at = layout.pos_at, layout.vel_at, layout.age_at, layout.mask_at
     pos_scale, vel_scale, age_scale = layout.pos_scale, layout.vel_scale, layout.age_scale
     dist, near = dists[0], dists[1]
-    order, shown, sender = orders[0], orders[1], orders[2]
+    order, shown, tie = orders[0], orders[1], orders[2]
+    capacity = msg_from.shape[2]
     oldest = t[b] - layout.timeout  # messages this old or older are not shown
     for i in range(i0, i1):
         n = 0
@@ -53,33 +88,11 @@ def _slot_rows(b, i0, i1, out, messages, own, layout, dists, orders):
                 d2 += diff * diff
             dist[n] = math.sqrt(d2)
             shown[n] = e
-            sender[n] = msg_from[b, i, e]
+            tie[n] = msg_from[b, i, e] * capacity + n  # sender, then table order: no two equal
             n += 1
-        # nearest first (equally near: the lower sender first)
-        if n <= 2 * K:  # few: each one's rank, counted with no branches to mispredict
-            for f in range(n):
-                d, j = dist[f], sender[f]
-                rank = 0
-                for r in range(n):
-                    rank += (dist[r] < d) | ((dist[r] == d) & (sender[r] < j))
-                if rank < K:
-                    order[rank] = shown[f]
-        else:  # many: insertion into the sorted first K
-            for f in range(n):
-                d, e = dist[f], shown[f]
-                j = msg_from[b, i, e]
-                p = min(f, K)
-                while p > 0 and (near[p - 1] > d or (
-                        near[p - 1] == d and msg_from[b, i, order[p - 1]] > j)):
-                    if p < K:
-                        near[p] = near[p - 1]
-                        order[p] = order[p - 1]
-                    p -= 1
-                if p < K:
-                    near[p] = d
-                    order[p] = e
+        nearest_first(dist, tie, n, K, order, near)
         for s in range(min(n, K)):
-            e = order[s]
+            e = shown[order[s]]
             for k in range(D):
                 out[b, i, pos_at + s * D + k] = (msg_pos[b, i, e, k] - own_p[b, i, k]) / pos_scale
                 out[b, i, vel_at + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
