@@ -49,8 +49,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flockenv.config import FAULT_KINDS, FlockConfig
+from flockenv.config import FlockConfig
 from flockenv.sim import kernels
+from flockenv.sim.faults import draw_faults, fault_masks, no_faults, store_faults
 from flockenv.sim.kernels import (GPS, Clock, Commands, Flight, Held, Messages, PairResults,
                                   Pairs, Physics, Radio, Ring, RingLists, Sent, packed)
 from flockenv.sim.state import SimState
@@ -73,13 +74,6 @@ class StepData:
     flock: np.ndarray       # (B, len(PAIR_METRICS)) flock metrics of the true end state
     flying: np.ndarray      # (B, M) bool: copters that flew this step (not lost before it)
     newly_lost: np.ndarray  # (B, M) bool: copters lost during this step
-
-
-def _no_faults(B: int, M: int) -> dict:
-    """The fault masks of flocks without faults (read-only)."""
-    none = np.zeros((B, M), bool)
-    none.flags.writeable = False
-    return {**{k: none for k in FAULT_KINDS}, "jump": None}
 
 
 def _start_array(name: str, a, shape: tuple) -> np.ndarray:
@@ -167,7 +161,7 @@ class Simulator:
                     slot=np.zeros((sends, B), np.int64))
         self._sent, self._sent_count = packed(sent), sent.count
 
-        self._no_faults = _no_faults(B, M)
+        self._no_faults = no_faults(B, M)
         self._all_flocks = np.arange(B)
         # what a step without faults uses (read-only): all fly, none silent, who counts
         self._steady = {"flying": ~self._no_faults["lost"], "silent": self._no_faults["lost"],
@@ -280,7 +274,7 @@ class Simulator:
         for b, rng in zip(idx, rngs):  # GPS errors start stationary
             st.gps_err_pos[b] = rng.standard_normal((M, D)) * cfg.gps.gps_sigma
             st.gps_err_vel[b] = rng.standard_normal((M, D)) * cfg.gps.gps_vel_sigma
-            self._set_faults(st, b, self._draw_faults(rng))
+            store_faults(st, b, draw_faults(cfg, rng))
             st.rng_key[b] = rng.integers(0, 2 ** 64, dtype=np.uint64)  # the stream of the flight
         st.rng_counter[idx] = 0
         st.tick[idx] = 0
@@ -316,75 +310,9 @@ class Simulator:
         st.colliding[idx] = results.colliding
 
     # ----------------------------------------------------------------- faults
-    def _draw_faults(self, rng: np.random.Generator) -> list:
-        """This flock's faults: the scheduled ones, then the random ones (drawn only when
-        asked for, so flocks without random faults keep their random streams)."""
-        faults, N, D = self.cfg.faults, self.N, self.D
-        kind_of = {k: i for i, k in enumerate(FAULT_KINDS)}
-        out = [(agent, kind_of[kind], start, end) for agent, kind, start, end in faults.faults]
-        n_lost = int(round(faults.fault_lost_fraction * N))
-        if n_lost:
-            out += [(int(agent), kind_of["lost"], faults.fault_lost_at, math.inf)
-                    for agent in rng.permutation(N)[:n_lost]]
-        horizon = self.cfg.max_seconds
-        for name, rate in (("radio_off", faults.fault_rate_radio), ("gps", faults.fault_rate_gps),
-                           ("lost", faults.fault_rate_lost)):
-            if rate <= 0:
-                continue
-            counts = rng.poisson(rate * horizon, N)
-            agents = np.repeat(np.arange(N), counts)
-            starts = rng.uniform(0.0, horizon, agents.size)
-            ends = starts + rng.exponential(faults.fault_duration, agents.size)
-            if name == "lost":
-                first = {}
-                for agent, start in zip(agents, starts):
-                    first[agent] = min(first.get(agent, math.inf), start)
-                out += [(int(agent), kind_of["lost"], float(start), math.inf)
-                        for agent, start in first.items()]
-                continue
-            kinds = ([kind_of["radio_off"]] * agents.size if name == "radio_off" else
-                     np.where(rng.random(agents.size) < 0.5, kind_of["gps_jump"],
-                              kind_of["gps_freeze"]))
-            out += [(int(agent), int(kind), float(start), float(end))
-                    for agent, kind, start, end in zip(agents, kinds, starts, ends)]
-        jumping = any(kind == kind_of["gps_jump"] for _, kind, _, _ in out)
-        jumps = rng.standard_normal((len(out), D)) if jumping else np.zeros((len(out), D))
-        jumps *= faults.gps_jump_size / np.maximum(np.linalg.norm(jumps, axis=-1, keepdims=True),
-                                                   1e-12)
-        return [(agent, kind, start, end, jump)
-                for (agent, kind, start, end), jump in zip(out, jumps)]
-
-    def _set_faults(self, st: SimState, b: int, faults: list) -> None:
-        """Store flock ``b``'s faults, growing the padded fault arrays when needed."""
-        held = st.fault_start.shape[1]
-        if len(faults) > held:
-            grow = len(faults) - held
-            st.fault_agent = np.pad(st.fault_agent, ((0, 0), (0, grow)))
-            st.fault_kind = np.pad(st.fault_kind, ((0, 0), (0, grow)))
-            st.fault_start = np.pad(st.fault_start, ((0, 0), (0, grow)), constant_values=np.inf)
-            st.fault_end = np.pad(st.fault_end, ((0, 0), (0, grow)), constant_values=np.inf)
-            st.fault_jump = np.pad(st.fault_jump, ((0, 0), (0, grow), (0, 0)))
-        st.fault_start[b] = np.inf  # padding: never starts
-        st.fault_end[b] = np.inf
-        for i, (agent, kind, start, end, jump) in enumerate(faults):
-            st.fault_agent[b, i], st.fault_kind[b, i] = agent, kind
-            st.fault_start[b, i], st.fault_end[b, i], st.fault_jump[b, i] = start, end, jump
-
     def _fault_masks(self, st: SimState, t: np.ndarray) -> dict:
-        """Per kind, (B, M) bool of the copters with that fault active at times ``t`` (B,);
-        and ``"jump"``, the (B, M, D) GPS offset in force."""
-        B, M = st.pos.shape[:2]
-        if st.fault_start.shape[1] == 0:
-            return self._no_faults if B == self.B else _no_faults(B, M)
-        now = t[:, None] + 1e-9
-        active = (st.fault_start <= now) & (now < st.fault_end)                # (B, F)
-        onehot = st.fault_agent[..., None] == np.arange(M)                      # (B, F, M)
-        out = {k: (onehot & (active & (st.fault_kind == i))[..., None]).any(1)
-               for i, k in enumerate(FAULT_KINDS)}
-        jumping = onehot & (active & (st.fault_kind == FAULT_KINDS.index("gps_jump")))[..., None]
-        out["jump"] = np.einsum("bfm,bfd->bmd", jumping.astype(float), st.fault_jump) \
-            if jumping.any() else None
-        return out
+        """:func:`flockenv.sim.faults.fault_masks` at times ``t`` (B,)."""
+        return fault_masks(st, t, self._no_faults)
 
     def _counted(self, flying: np.ndarray) -> np.ndarray:
         """(B, M) bool: copters whose near passes count as collisions (both of a pair must)."""
