@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -112,15 +113,43 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.
     the :mod:`flockenv.metrics` definitions by the tests).
     """
     table = np.empty((sim.B, len(STEP_METRICS)))
-    _step_table(sim.time(st), st.alive, data.flock, _PAIR_COLUMNS, data.events, st.colliding,
-                data.pair_time, sim.cfg.physics.dt_decision, data.touched, outside, table)
+    pair = (data.events, data.pair_time, data.touched, data.flock)
+    _step_table(_AT, sim.time(st), st.alive, st.colliding, outside, sim.cfg.physics.dt_decision,
+                pair, table)
     return table
 
 
+class Columns(NamedTuple):
+    """Where :func:`_step_table` writes each metric: a field per metric it computes itself,
+    named as in :data:`STEP_METRICS` and holding its column; ``pairs``, the columns of
+    the simulator's pair metrics (``PAIR_METRICS``, in their order)."""
+
+    time: int
+    n_alive: int
+    collisions: int
+    in_collision: int
+    collision_time: int
+    agents_in_collision: int
+    n_outside: int
+    max_outside: int
+    pairs: np.ndarray
+
+
+def columns(names: tuple = STEP_METRICS) -> tuple:
+    """The :class:`Columns` of a step table whose columns are ``names`` (by name: any order
+    of the names gives the same metrics), as the plain tuple :func:`_step_table` takes."""
+    at = {k: i for i, k in enumerate(names)}
+    own = {k: at[k] for k in Columns._fields if k != "pairs"}
+    return tuple(Columns(**own, pairs=np.array([at[k] for k in PAIR_METRICS], np.int64)))
+
+
 @jit
-def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, dt, touched,
-                outside, table):
-    """The columns of :data:`STEP_METRICS`, per flock, into ``table``."""
+def _step_table(columns, time, alive, colliding, outside, dt, pair, table):
+    """The columns of :data:`STEP_METRICS`, per flock, into ``table``, each where
+    ``columns`` (:class:`Columns`) puts it; ``pair`` holds the pair pass's (events,
+    pair_time, touched, flock) of :class:`~flockenv.sim.core.StepData`."""
+    at = Columns(*columns)
+    events, pair_time, touched, flock = pair
     B, M = colliding.shape
     N = outside.shape[1]
     for b in range(B):
@@ -136,16 +165,16 @@ def _step_table(time, alive, flock, pair_columns, events, colliding, pair_time, 
         pairs = 0
         for m in range(M):
             pairs += colliding[b, m]
-        table[b, _TIME] = time[b]
-        table[b, _N_ALIVE] = n_alive
-        for k in range(len(pair_columns)):
-            table[b, pair_columns[k]] = flock[b, k]
-        table[b, _COLLISIONS] = events[b]
-        table[b, _IN_COLLISION] = pairs // 2
-        table[b, _COLLISION_TIME] = pair_time[b] * dt
-        table[b, _AGENTS_IN_COLLISION] = agents_touched
-        table[b, _N_OUTSIDE] = n_outside
-        table[b, _MAX_OUTSIDE] = max_outside
+        table[b, at.time] = time[b]
+        table[b, at.n_alive] = n_alive
+        for k in range(len(at.pairs)):
+            table[b, at.pairs[k]] = flock[b, k]
+        table[b, at.collisions] = events[b]
+        table[b, at.in_collision] = pairs // 2
+        table[b, at.collision_time] = pair_time[b] * dt
+        table[b, at.agents_in_collision] = agents_touched
+        table[b, at.n_outside] = n_outside
+        table[b, at.max_outside] = max_outside
 
 
 def metrics_dict(table: np.ndarray, names: tuple = STEP_METRICS) -> dict[str, np.ndarray]:
@@ -155,13 +184,9 @@ def metrics_dict(table: np.ndarray, names: tuple = STEP_METRICS) -> dict[str, np
             for i, k in enumerate(names)}
 
 
-_COLUMNS = {k: i for i, k in enumerate(STEP_METRICS)}
-_PAIR_COLUMNS = np.array([_COLUMNS[k] for k in PAIR_METRICS])
-# the columns _step_table writes itself (and _add_step reads n_alive from)
-_TIME, _N_ALIVE, _COLLISIONS, _IN_COLLISION = (_COLUMNS["time"], _COLUMNS["n_alive"],
-                                               _COLUMNS["collisions"], _COLUMNS["in_collision"])
-_COLLISION_TIME, _AGENTS_IN_COLLISION = _COLUMNS["collision_time"], _COLUMNS["agents_in_collision"]
-_N_OUTSIDE, _MAX_OUTSIDE = _COLUMNS["n_outside"], _COLUMNS["max_outside"]
+# every step metric is written, once: by _step_table itself or from the pair pass
+assert sorted((*Columns._fields[:-1], *PAIR_METRICS)) == sorted(STEP_METRICS)
+_AT = columns()
 
 
 class EpisodeStats:
@@ -191,8 +216,9 @@ class EpisodeStats:
 
     def add(self, table: np.ndarray, reward: np.ndarray) -> None:
         """Add one step: ``table`` (B, len(STEP_METRICS)), ``reward`` (B, N)."""
-        _add_step(table, reward.sum(-1), self._per_alive, self._col["max_outside"], self.steps,
-                  self.total, self.ratios, self.max_outside)
+        _add_step(table, reward.sum(-1), self._per_alive,
+                  (self._col["n_alive"], self._col["max_outside"]), self.steps, self.total,
+                  self.ratios, self.max_outside)
 
     @property
     def sums(self) -> dict[str, np.ndarray]:
@@ -220,14 +246,16 @@ class EpisodeStats:
 
 
 @jit
-def _add_step(table, reward_sum, per_alive, max_col, steps, total, ratios, max_outside):
-    """:meth:`EpisodeStats.add`: the running sums, per flock."""
+def _add_step(table, reward_sum, per_alive, at, steps, total, ratios, max_outside):
+    """:meth:`EpisodeStats.add`: the running sums, per flock (``at``: the columns of
+    n_alive and max_outside)."""
+    alive_col, max_col = at
     B, K = table.shape
     for b in range(B):
         steps[b] += 1
         for k in range(K):
             total[b, k] += table[b, k]
-        n = max(table[b, _N_ALIVE], 1.0)
+        n = max(table[b, alive_col], 1.0)
         for j in range(len(per_alive)):
             ratios[b, j] += table[b, per_alive[j]] / n
         ratios[b, len(per_alive)] += reward_sum[b] / n

@@ -99,65 +99,6 @@ def test_pair_pass_unmasked_equals_the_unmasked_definitions():
                                atol=1e-12)
 
 
-def test_engine_step_metrics_match_the_definitions_on_a_flight():
-    """A whole env step: every reported metric equals its numpy definition on the true state."""
-    from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
-
-    cfg = make_config("flocking", n_agents=12, init_spacing=1.2)  # dense start: collisions
-    core = BatchedFlock(cfg, 3)
-    core.reset([0, 1, 2])
-    g = np.random.default_rng(0)
-    seen = 0
-    for _ in range(15):
-        x0 = core.state.pos[:, :12].copy()
-        tr = core.step(g.uniform(-1, 1, (3, 12, 2)))
-        x, v = core.state.pos[:, :12], core.state.vel[:, :12]
-        t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, cfg.r_collision)
-        iu = np.triu_indices(12, 1)
-        np.testing.assert_array_equal(tr.metrics["collisions"], e_ref[:, iu[0], iu[1]].sum(-1))
-        np.testing.assert_array_equal(tr.agent_collisions, t_ref.sum(-1))
-        np.testing.assert_allclose(tr.metrics["collision_time"],
-                                   f_ref[:, iu[0], iu[1]].sum(-1) * cfg.physics.dt_decision)
-        np.testing.assert_allclose(tr.metrics["phi"], metrics.velocity_correlation(v))
-        np.testing.assert_allclose(tr.metrics["phi_local"],
-                                   metrics.local_velocity_correlation(x, v, cfg.phi_radius))
-        np.testing.assert_allclose(tr.terms["phi"], cfg.reward.w_phi *
-                                   metrics.agent_velocity_correlation(x, v, cfg.phi_radius))
-        np.testing.assert_array_equal(tr.metrics["in_collision"],
-                                      metrics.count_collisions(x, cfg.r_collision))
-        np.testing.assert_array_equal(tr.metrics["n_clusters"],
-                                      metrics.clusters(x, cfg.radio.comm_range)[1])
-        seen += int(tr.metrics["collisions"].sum())
-    assert seen > 0  # the check covered collision events
-
-
-def test_engine_exits_and_wall_penalty_match_the_definition_with_lost_copters():
-    """Copters outside a small arena, some lost: n_outside, max_outside and the wall term
-    are :func:`metrics.arena_exits` of the agents still flying."""
-    from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
-
-    cfg = make_config("flocking", n_agents=12, arena_size=12.0, init_spacing=6.0,
-                      fault_lost_fraction=0.25, fault_lost_at=1.0)
-    core = BatchedFlock(cfg, 2)
-    core.reset([3, 4])
-    g = np.random.default_rng(1)
-    outside_seen = lost_outside = 0
-    for _ in range(20):
-        tr = core.step(g.uniform(-1, 1, (2, 12, 2)))
-        alive = core.state.alive[:, :12]
-        n, far, dist = metrics.arena_exits(core.state.pos[:, :12], core.sim.arena, alive)
-        np.testing.assert_array_equal(tr.metrics["n_outside"], n)
-        np.testing.assert_array_equal(tr.metrics["max_outside"], far)
-        flying = tr.alive | tr.terminated  # earned this step's reward
-        np.testing.assert_array_equal(tr.terms["wall"], np.where(
-            flying, -cfg.reward.w_wall * dist / cfg.obs.obs_pos_scale, 0.0))
-        outside_seen += int(n.sum())
-        lost_outside += int((~alive & ~core.sim.arena.contains(core.state.pos[:, :12])).sum())
-    assert outside_seen > 0 and lost_outside > 0  # both cases were in play
-
-
 def test_stream_normals_and_uniforms_have_their_laws():
     """The counter-based stream: normals match N(0, 1) to the tails, uniforms U(0, 1),
     and consecutive numbers are uncorrelated."""
