@@ -350,7 +350,8 @@ class Simulator:
 
         ``st`` is updated in place (its arrays are owned by the state; use
         ``st.copy()`` to branch).  ``v_des`` is the command as given (the engine keeps it
-        within ``v_max``: :meth:`flockenv.engine.BatchedFlock.command`).
+        within ``v_max``: :meth:`flockenv.engine.BatchedFlock.command`); it comes into
+        force a reaction time later (:meth:`_in_force`).
         """
         B, M = self.B, self.M
         v_cmd = np.ascontiguousarray(v_des, dtype=np.float64)
