@@ -221,3 +221,34 @@ def test_a_state_that_overflows_is_a_clear_error_not_garbage():
         env.step({a: np.zeros(2) for a in env.agents})
     env.reset(seed=0)
     env.step({a: np.zeros(2) for a in env.agents})
+
+
+def test_a_config_too_large_for_memory_is_refused_before_allocating(monkeypatch):
+    # 4000 copters hearing all 4000 others through a 60 s delay: about 40 GiB of
+    # broadcasts in flight; with a 1 GiB limit the refusal names what drives it.
+    monkeypatch.setenv("FLOCKENV_MAX_MEMORY", "1")
+    with pytest.raises(ValueError, match=r"needs about 39\.\d GiB.*broadcasts.*comm_delay"):
+        flockenv.parallel_env("flocking", n_agents=4000, comm_capacity=4000, comm_delay=60.0)
+    with pytest.raises(ValueError, match="FLOCKENV_MAX_MEMORY must be a positive"):
+        monkeypatch.setenv("FLOCKENV_MAX_MEMORY", "lots")
+        flockenv.parallel_env("flocking")
+    monkeypatch.setenv("FLOCKENV_MAX_MEMORY", "0.5")
+    flockenv.parallel_env("flocking").reset(seed=0)  # the default fits in far less
+
+
+def test_the_memory_estimate_matches_what_the_state_holds():
+    import dataclasses
+
+    from flockenv.scenarios import make_config
+    from flockenv.sim import memory
+    from flockenv.sim.core import Simulator
+
+    for kw, batch in [({"n_agents": 300, "comm_delay": 5.0}, 4),
+                      ({"n_agents": 40, "comm_capacity": 40, "comm_delay": 10.0}, 8)]:
+        sim = Simulator(make_config("flocking", **kw), batch_size=batch)
+        st = sim.init_state(list(range(batch)))
+        arrays = [getattr(st, f.name) for f in dataclasses.fields(st)]
+        bases = {id(a.base): a.base for a in arrays if a.base is not None}
+        held = (sum(a.nbytes for a in arrays if a.base is None)
+                + sum(b.nbytes for b in bases.values()))
+        assert 0.9 * held <= memory.needed_bytes(sim) <= 1.5 * held

@@ -46,6 +46,7 @@ import numpy as np
 
 from flockenv.config import FAULT_KINDS, FlockConfig
 from flockenv.sim import kernels
+from flockenv.sim import memory
 from flockenv.sim.state import SimState
 
 __all__ = ["Simulator", "StepData", "PAIR_METRICS"]
@@ -133,6 +134,7 @@ class Simulator:
                        g.gps_vel_sigma * math.sqrt(1 - self._gps_a[1] ** 2))
         self._noise = math.sqrt(2.0 * c.physics.noise_sigma * self.h)
         self._outage_p = 1.0 - math.exp(-r.outage_rate * c.physics.dt_decision)
+        memory.check(self)  # before anything large is allocated
         self._no_jump = np.zeros((self.B, M, D))
         self._no_faults = _no_faults(self.B, M)
         self._all_flocks = np.arange(self.B)
