@@ -13,7 +13,13 @@ ratios:
    N = 100 (fig8 settings), as a real-time factor;
 4. large flocks, one env, N = 1,000 and 10,000, radio range-limited (and the growth
    of the time per step between them), once every slot of the radio ring has been used;
-5. the share of PPO training wall time spent stepping the environment.
+5. the share of PPO training wall time spent stepping the environment;
+6. equal cores and a busy machine: the VecEnv at B = 1024 on one thread (beside the
+   peers, which run on one thread), and the VecEnv and the 1,000-copter env beside a
+   process that keeps one core busy, on every core and on one thread.
+
+Our cases run on every core unless named "one thread" (``FLOCKENV_THREADS``, see
+``flockenv.threads``).
 
 Peers (VMAS, PettingZoo MPE2) run beside ours when they are importable; they are
 never dependencies.  To measure them, install them into a separate environment::
@@ -184,7 +190,14 @@ CASES = {
     "vecenv N=10 B=1024": (case_vecenv, dict(n_steps=30, flocks=1024)),
     "scripted N=10": (case_scripted, dict(n_steps=1000, scenario="flocking")),
     "scripted N=100 (fig8)": (case_scripted, dict(n_steps=200, scenario="fig8")),
+    "vecenv N=10 B=1024 one thread": (case_vecenv, dict(n_steps=30, flocks=1024, threads=1)),
+    "vecenv N=10 B=1024 loaded": (case_vecenv, dict(n_steps=30, flocks=1024, load=True)),
+    "vecenv N=10 B=1024 one thread loaded": (case_vecenv, dict(n_steps=30, flocks=1024, threads=1,
+                                                               load=True)),
     "one env N=1,000": (case_large, dict(n_steps=40, n_agents=1000)),
+    "one env N=1,000 loaded": (case_large, dict(n_steps=40, n_agents=1000, load=True)),
+    "one env N=1,000 one thread loaded": (case_large, dict(n_steps=40, n_agents=1000, threads=1,
+                                                           load=True)),
     "one env N=10,000": (case_large, dict(n_steps=10, n_agents=10_000)),
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
     "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
@@ -202,6 +215,14 @@ RATIOS = [
      "rate"),
     ("VecEnv B = 1024 / VMAS B = 1024, agent-steps/s", "vecenv N=10 B=1024",
      "peer: VMAS flocking B=1024", "rate"),
+    ("VecEnv B = 1024 / VMAS B = 1024 at equal cores (one thread each), agent-steps/s",
+     "vecenv N=10 B=1024 one thread", "peer: VMAS flocking B=1024", "rate"),
+    ("VecEnv B = 1024, all cores beside a busy process / one thread idle (>= 0.5)",
+     "vecenv N=10 B=1024 loaded", "vecenv N=10 B=1024 one thread", "rate"),
+    ("VecEnv B = 1024 beside a busy process, all cores / one thread (>= 1)",
+     "vecenv N=10 B=1024 loaded", "vecenv N=10 B=1024 one thread loaded", "rate"),
+    ("one env N = 1,000 beside a busy process, one thread / all cores, time per step (>= 1)",
+     "one env N=1,000 one thread loaded", "one env N=1,000 loaded", "ms_per_step"),
     ("PettingZoo env / MPE2, agent-steps/s", "pettingzoo N=10", "peer: MPE2 simple_spread N=10",
      "rate"),
 ]
@@ -220,13 +241,40 @@ def _worker(name: str, kwargs: dict, queue) -> None:
         queue.put({"skipped": f"{type(e).__name__}: {e}"})
 
 
+def _spin() -> None:
+    """A busy neighbour: one core's worth of pure computation, until terminated."""
+    x = 0
+    while True:
+        x = (x * 1103515245 + 12345) % 2147483648
+
+
 def run_case(name: str, kwargs: dict) -> dict:
+    """One run of case ``name`` in a fresh process: with ``threads`` (default: every
+    core, as a user's own process gets them) and, with ``load``, beside a busy process."""
+    import os
+
+    kwargs = dict(kwargs)
+    threads, load = kwargs.pop("threads", os.cpu_count()), kwargs.pop("load", False)
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_worker, args=(name, kwargs, queue))
-    proc.start()
+    busy = ctx.Process(target=_spin, daemon=True) if load else None
+    if busy is not None:
+        busy.start()
+        time.sleep(0.5)
+    before = os.environ.get("FLOCKENV_THREADS")
+    os.environ["FLOCKENV_THREADS"] = str(threads)  # a spawned child reads it at start
+    try:
+        proc = ctx.Process(target=_worker, args=(name, kwargs, queue))
+        proc.start()
+    finally:
+        os.environ.pop("FLOCKENV_THREADS")
+        if before is not None:
+            os.environ["FLOCKENV_THREADS"] = before
     out = queue.get()
     proc.join()
+    if busy is not None:
+        busy.terminate()
+        busy.join()
     return out
 
 

@@ -15,6 +15,10 @@ from __future__ import annotations
 
 import importlib
 
+from flockenv import threads as _threads
+
+_threads.apply()  # the thread policy, before anything starts an OpenMP runtime
+
 __version__ = "0.1.0"
 
 #: public name -> the module that defines it

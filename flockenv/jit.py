@@ -25,9 +25,13 @@ import tempfile
 import types
 import warnings
 
-import numba
-from numba.core import config as numba_config
-from numba.core.caching import FunctionCache
+from flockenv import threads
+
+threads.apply()  # before numba starts its threads (done already by import flockenv)
+
+import numba  # noqa: E402
+from numba.core import config as numba_config  # noqa: E402
+from numba.core.caching import FunctionCache  # noqa: E402
 
 __all__ = ["jit", "across_cores", "fallback_cache_dir"]
 

@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Lowest layer first; a module belongs to the first entry that is it or its package.
 LAYERS = (
+    ("flockenv.threads",),
     ("flockenv.jit", "flockenv.provenance", "flockenv.plots"),
     ("flockenv.geometry", "flockenv.metrics"),
     ("flockenv.config",),

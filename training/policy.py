@@ -90,9 +90,20 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
         raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
                          f"nor an existing model path")
     folder, _ = run_files(path)
+    one_torch_thread()
     if read_run(folder)["args"]["algo"] == "rllib-ppo":
         return RLlibPolicy(path, config, trust=trust, unseen=unseen)
     return LearnedPolicy(path, config, trust=trust, unseen=unseen)
+
+
+def one_torch_thread() -> None:
+    """A model loaded to fly runs on one torch thread: the simulator's loops use the cores,
+    and on a busy machine torch's own pool made each small forward pass 10-100 times
+    slower (``flock compare``, ``evaluate``, ``simulate`` and ``benchmark`` load through
+    :func:`load_policy`)."""
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def read_run(folder) -> dict:

@@ -128,15 +128,6 @@ def build(c: Contender, config: FlockConfig, trust: bool = False):
     policy = load_policy(c.spec, config, trust=trust, unseen="drop")
     notes = []
     if isinstance(policy, TrainedPolicy):
-        _one_torch_thread()
         if policy.unseen_fields:
             notes.append(f"trained without {', '.join(policy.unseen_fields)}: not given to it")
     return policy, notes
-
-
-def _one_torch_thread() -> None:
-    """Learned models run on one torch thread: the simulator's loops use the cores, and on
-    a busy machine torch's own pool makes each small forward pass 10-100 times slower."""
-    import torch
-
-    torch.set_num_threads(1)
