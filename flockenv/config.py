@@ -10,6 +10,9 @@ overrides::
 
 Every invalid value raises :class:`ValueError` naming the parameter and the
 allowed range.  Units are SI (m, s).
+
+Its length (over 500 lines) is the config's own: every field with its range, unit and
+meaning stands once, here, and the docs, the fuzzer and the CLI read them from it.
 """
 
 from __future__ import annotations

@@ -30,6 +30,9 @@ World to pixel
     when copters later leave it the view pans (without zooming) just enough to
     keep them all in sight, or centres on the flock if the flock is larger than
     the view.  :attr:`bounds` is the view of the latest frame.
+
+Over 500 lines because a frame, the window, the animation writers and the CSV trace
+share the one world-to-pixel mapping above.
 """
 
 from __future__ import annotations

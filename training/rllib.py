@@ -58,6 +58,9 @@ env runners or flocks per runner (another split of seeds and batches), another
 machine or torch build (floating-point), and a remote runner that is lost or
 exceeds RLlib's sample timeout (60 s), since its samples are then dropped or a
 restarted runner begins anew.
+
+Over 500 lines because it reads top to bottom as one training script (the environment,
+the filter, the metrics, the config, learning, saving, the safe policy file).
 """
 
 from __future__ import annotations

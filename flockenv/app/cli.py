@@ -13,6 +13,8 @@
 Every output path is checked before the work starts (:mod:`flockenv.app.outputs`);
 bad input of any kind ends in one line ``flock: error: ...`` and exit status 2.
 Modules are imported when a command needs them, so that ``flock --help`` is quick.
+Over 500 lines because every subcommand's parser and its one handler stand side by
+side here; the work itself is in the modules they call.
 """
 
 from __future__ import annotations

@@ -13,6 +13,8 @@ stops, whichever way), then moved into place under an ``OUT/INCOMPLETE`` marker
 that is removed once ``results.json`` and ``results.md`` are written.  So an
 interrupted reproduction leaves the folder as it was, or, if stopped while moving
 its files, marked.  The simulator and the plots are imported when first needed.
+Over 500 lines because each experiment's plan and analysis stand together, one after
+the other, in the paper's order.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from matplotlib.patches import Patch  # noqa: E402
 
 from flockenv.provenance import atomic_write  # noqa: E402
 
-__all__ = ["COLOURS", "scorecard_figure", "profile_figure"]
+__all__ = ["COLOURS", "SWEEPS", "scorecard_figure", "profile_figure", "sweep_figure"]
 
 #: Cell colours: outcomes against the law, the law's own column, and the controls.
 COLOURS = {"win": "#5aae61", "lose": "#d6604d", "tie": "#d9d9d9", "split": "#f4a582",
@@ -114,3 +114,53 @@ def profile_figure(doc: dict, path) -> None:
     ax.set_title(f"{doc['suite']['label']}: performance profile over {len(plain)} conditions "
                  f"x {n} seeds (95 % CI)", fontsize=9)
     _save(fig, path)
+
+
+#: The sweeps drawn one figure each: file -> (title, x label, panels), a panel being
+#: (x label, [(x, condition)]); the nominal condition is the sweep's default point.
+SWEEPS = {
+    "sweep_delay.png": ("radio delay", [("radio delay (s)", [
+        (0.0, "delay-0"), (0.4, "nominal"), (0.5, "delay-0.5"), (1.0, "delay-1"),
+        (1.5, "delay-1.5"), (2.0, "delay-2")])]),
+    "sweep_size.png": ("flock size", [("copters", [
+        (5, "size-5"), (10, "nominal"), (30, "size-30"), (100, "size-100")])]),
+    "sweep_noise.png": ("noise", [
+        ("GPS position error σ (m)", [(0.0, "gps-0"), (1.0, "nominal"), (2.0, "gps-2"),
+                                      (4.0, "gps-4")]),
+        ("velocity noise σ (m²/s³)", [(0.2, "nominal"), (0.8, "noise-0.8")])]),
+}
+
+
+def sweep_figure(doc: dict, name: str, path) -> bool:
+    """One sweep of :data:`SWEEPS`: Φ and collisions against the swept value, every policy
+    beside the law with 95 % CIs over seeds.  False (nothing drawn) when the run lacks a
+    condition of it."""
+    title, panels = SWEEPS[name]
+    have = set(doc["scores"])
+    if not all(c in have for _, pts in panels for _, c in pts):
+        return False
+    labels = [p["label"] for p in doc["policies"]]
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 5.4), squeeze=False,
+                             sharex="col")
+    for j, (xlabel, pts) in enumerate(panels):
+        xs = [x for x, _ in pts]
+        for label in labels:
+            for i, key in enumerate(("phi", "collisions")):
+                rows = [doc["scores"][c][label]["scores"][key] for _, c in pts]
+                mean = np.array([r["mean"] for r in rows])
+                err = np.array([[r["mean"] - r["lo"] for r in rows], [r["hi"] - r["mean"] for r in rows]])
+                axes[i, j].errorbar(xs, mean, yerr=err, marker="o", ms=4, capsize=3, lw=1.5,
+                                    label=label)
+        axes[0, j].set_ylabel("Φ (episode mean)")
+        axes[0, j].set_ylim(-0.05, 1.02)
+        axes[1, j].set_ylabel("collisions / copter-minute")
+        axes[1, j].set_xlabel(xlabel)
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+        if "copters" in xlabel:
+            axes[1, j].set_xscale("log")
+            axes[1, j].set_xticks(xs, [str(x) for x in xs])
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{doc['suite']['label']}: {title} (95 % CI over seeds)", fontsize=10)
+    _save(fig, path)
+    return True

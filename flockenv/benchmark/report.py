@@ -13,12 +13,14 @@ from flockenv.provenance import write_json, write_text
 __all__ = ["OUTPUTS", "scorecard", "write_outputs", "check_out"]
 
 OUTPUTS = ("results.json", "scorecard.md", "scorecard.png", "profile.png")
+#: drawn too when the run has every condition of the sweep (not the quick subset)
+SWEEP_OUTPUTS = ("sweep_delay.png", "sweep_size.png", "sweep_noise.png")
 _SECTIONS = ("The win rule", "Controls and the shortcut flag", "Fairness", "The suite")
 
 
 def check_out(out: Path, force: bool) -> None:
     """Refuse a folder that holds a previous run's files, unless ``force``."""
-    existing = [n for n in OUTPUTS if (Path(out) / n).exists()]
+    existing = [n for n in OUTPUTS + SWEEP_OUTPUTS if (Path(out) / n).exists()]
     if existing and not force:
         raise ValueError(f"--out {out} already holds {', '.join(existing)} (use --force to overwrite)")
 
@@ -126,7 +128,7 @@ def scorecard(doc: dict) -> str:
 
 def write_outputs(doc: dict, out, command: str | None = None) -> list[Path]:
     """Write the run's files into the folder ``out`` (checked beforehand); returns them."""
-    from flockenv.benchmark.figure import profile_figure, scorecard_figure
+    from flockenv.benchmark.figure import profile_figure, scorecard_figure, sweep_figure
 
     out = Path(out)
     record = {"command": command, **doc} if command else doc
@@ -134,4 +136,5 @@ def write_outputs(doc: dict, out, command: str | None = None) -> list[Path]:
     write_text(out / "scorecard.md", scorecard(doc))
     scorecard_figure(doc, out / "scorecard.png")
     profile_figure(doc, out / "profile.png")
-    return [out / n for n in OUTPUTS]
+    swept = [n for n in SWEEP_OUTPUTS if sweep_figure(doc, n, out / n)]
+    return [out / n for n in OUTPUTS + tuple(swept)]
