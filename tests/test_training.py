@@ -305,3 +305,31 @@ def test_a_mixture_member_with_a_bad_value_is_named(tmp_path):
     mixture = ({"flocks": 1}, {"name": "far", "flocks": 1, "set": {"comm_delay": -1}})
     with pytest.raises(ValueError, match=r"mixture\[1\] \(far\): comm_delay must be"):
         _set_run(tmp_path, mixture=mixture, num_envs=2)
+
+
+def test_a_recipe_gives_the_arguments_it_writes_down(tmp_path):
+    from flockenv.training.common import command_line, recipe_args
+    from flockenv.training.recipe import load_recipe, recipe_names
+
+    assert "flocking-v1" in recipe_names()
+    written = load_recipe("flocking-v1")["args"]
+    args = recipe_args("flocking-v1", overrides={"gps_sigma": 2.0}, seed=3, out=str(tmp_path))
+    assert args.recipe == "flocking-v1" and args.seed == 3 and args.arch == written["arch"]
+    assert args.timesteps == written["timesteps"] and len(args.mixture) == len(written["mixture"])
+    assert args.overrides == {**{k: tuple(v) if isinstance(v, list) else v
+                                 for k, v in written["overrides"].items()}, "gps_sigma": 2.0}
+    assert command_line(args) == (f"flock train --recipe flocking-v1 --timesteps "
+                                  f"{written['timesteps']} --seed 3 --out {tmp_path} "
+                                  "--set gps_sigma=2.0")
+    # a recipe of one's own: a file; an unknown argument in it is named
+    own = tmp_path / "mine.json"
+    own.write_text(json.dumps({"name": "mine", "args": {"arch": "deepsets", "timesteps": 10}}))
+    assert recipe_args(str(own)).recipe == str(own)
+    own.write_text(json.dumps({"args": {"arch": "deepsets", "timestep": 10}}))
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['timestep'\]"):
+        recipe_args(str(own))
+    with pytest.raises(ValueError, match="--recipe must be a recipe file"):
+        recipe_args("flocking-v9")
+    own.write_text("{not json")
+    with pytest.raises(ValueError, match="not readable JSON"):
+        recipe_args(str(own))
