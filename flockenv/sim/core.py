@@ -51,6 +51,7 @@ import numpy as np
 
 from flockenv.config import FlockConfig
 from flockenv.sim import kernels
+from flockenv.sim import memory
 from flockenv.sim.faults import draw_faults, fault_masks, no_faults, store_faults
 from flockenv.sim.kernels import (GPS, Clock, Commands, Flight, Held, Messages, PairResults,
                                   Pairs, Physics, Radio, Ring, RingLists, Sent, packed)
@@ -130,6 +131,7 @@ class Simulator:
         self._grid_from = kernels.GRID_MIN
         self.dispatch = kernels.for_batch(B, M)  # (sets loops, split and par)
         self._outage_p = 1.0 - math.exp(-radio.outage_rate * cfg.physics.dt_decision)
+        memory.check(self)  # before anything large is allocated
 
         # the loops' parameters
         gps, period = cfg.gps, self.gps_ticks * dt
