@@ -333,3 +333,15 @@ def test_a_recipe_gives_the_arguments_it_writes_down(tmp_path):
     own.write_text("{not json")
     with pytest.raises(ValueError, match="not readable JSON"):
         recipe_args(str(own))
+
+
+def test_a_policy_trained_under_the_contract_is_flown_with_it(tmp_path, capsys):
+    out = _set_run(tmp_path, "deepsets")
+    with pytest.raises(ValueError, match="flies with obs_contract=True"):
+        load_policy(str(out), flockenv.make_config("flocking"))
+    assert main(["evaluate", str(out), "--episodes", "1", "--set", "max_seconds=2"]) == 0
+    err = capsys.readouterr().err
+    assert "flying with obs_contract=True" in err
+    # said otherwise on the command line, it is refused with the reason
+    assert main(["evaluate", str(out), "--episodes", "1", "--set", "obs_contract=False"]) == 2
+    assert "flies with obs_contract=True" in capsys.readouterr().err

@@ -45,6 +45,7 @@ from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, Obs
                                          read_snapshot, untrusted, warn_pickle)
 
 __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
+           "flight_overrides", "one_torch_thread",
            "policy_label", "read_run", "run_files"]
 
 PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
@@ -124,6 +125,34 @@ def read_run(folder) -> dict:
     return run
 
 
+def _hint(eval_cfg: FlockConfig) -> str:
+    return ("" if eval_cfg.obs.obs_contract else
+            " (a model trained under the observation contract flies with obs_contract=True)")
+
+
+def flight_overrides(specs, overrides: dict) -> dict:
+    """What a flight of the policies ``specs`` must set besides ``overrides``: a run folder
+    trained under the observation contract (every field present whatever the config) is
+    flown with ``obs_contract=True``, unless ``overrides`` says otherwise.  Every policy of
+    a comparison flies that same config: the contract changes the observation's layout,
+    not the flight."""
+    from flockenv.baselines import POLICIES
+
+    if "obs_contract" in overrides:
+        return {}
+    for spec in specs:
+        path = PRETRAINED if spec == "pretrained" else Path(spec)
+        if spec in POLICIES or not path.exists():
+            continue
+        try:
+            run = read_run(run_files(path)[0])
+        except ValueError:
+            continue  # loading it names the defect
+        if run["model_config"].obs.obs_contract:
+            return {"obs_contract": True}
+    return {}
+
+
 def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig, unseen: str = "error") -> np.ndarray:
     """Index into the evaluated observation for each model input (-1: fill with 0).
 
@@ -141,7 +170,7 @@ def _remap(model_cfg: FlockConfig, eval_cfg: FlockConfig, unseen: str = "error")
     for name, dst in dst_layout.items():
         if name not in src_layout:
             raise ValueError(f"the model was trained with observation field {name!r}, which "
-                             f"scenario {eval_cfg.scenario!r} does not have")
+                             f"scenario {eval_cfg.scenario!r} does not have{_hint(eval_cfg)}")
         src = src_layout[name]
         if name in _NEIGHBOR_FIELDS:
             width = (dst.stop - dst.start) // max(k_dst, 1)
@@ -173,7 +202,7 @@ def _set_remap(layout, eval_cfg: FlockConfig, unseen: str = "error") -> np.ndarr
     for name, d in dst.items():
         if name not in src:
             raise ValueError(f"the model was trained with observation field {name!r}, which "
-                             f"scenario {eval_cfg.scenario!r} does not have")
+                             f"scenario {eval_cfg.scenario!r} does not have{_hint(eval_cfg)}")
         if src[name].stop - src[name].start != d.stop - d.start:
             raise ValueError(f"observation field {name!r} differs in size between the model "
                              f"and scenario {eval_cfg.scenario!r}")

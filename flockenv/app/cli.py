@@ -98,6 +98,19 @@ def _compile_notice() -> None:
     compile_notice()
 
 
+def _for_policies(policies, overrides: dict) -> dict:
+    """``overrides`` and what the learned ones among ``policies`` need to fly (the
+    observation contract they were trained under), said in one line."""
+    from flockenv.training.policy import flight_overrides
+
+    needed = flight_overrides(policies, overrides)
+    if needed:
+        print("flying with " + ", ".join(f"{k}={v}" for k, v in needed.items())
+              + ": a policy was trained under the observation contract (--set obs_contract=False "
+                "refuses it)", file=sys.stderr)
+    return {**overrides, **needed}
+
+
 def _policy_command(args) -> int:
     import numpy as np
 
@@ -109,8 +122,10 @@ def _policy_command(args) -> int:
     check_file(args.json, "--json", args.force)
     check_file(plot, "--plot", args.force)
     overrides = parse_overrides(args.set)
+    policies = [args.policy] if args.command == "evaluate" else (
+        args.policies or ["pretrained", "vasarhelyi", "random"])
+    overrides = _for_policies(policies, overrides)
     if args.command == "sweep":
-        policies = args.policies or ["pretrained", "vasarhelyi", "random"]
         grid = parse_grid(args.param)
         for point in _grid_points(grid):
             make_config(args.scenario, {**overrides, **point})
@@ -135,8 +150,6 @@ def _policy_command(args) -> int:
                               title=f"{args.scenario}: {args.episodes} episodes per point")
         return 0
     cfg = make_config(args.scenario, overrides)
-    policies = [args.policy] if args.command == "evaluate" else (
-        args.policies or ["pretrained", "vasarhelyi", "random"])
     _compile_notice()
     doc = compare(policies, cfg, args.episodes, args.seed, trust=args.trust_pickles)
     print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
@@ -197,7 +210,7 @@ def _simulate(args) -> int:
     overrides = parse_overrides(args.set)
     if args.seconds is not None:
         overrides["max_seconds"] = args.seconds
-    cfg = make_config(args.scenario, overrides)
+    cfg = make_config(args.scenario, _for_policies([args.policy], overrides))
     policy = load_policy(args.policy, cfg, seed=args.seed, trust=args.trust_pickles)
     _compile_notice()
     env = flockenv.parallel_env(config=cfg)
