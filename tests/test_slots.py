@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from flockenv.sim import kernels
-from flockenv.sim.kernels.slots import nearest_first
 
 
 def _messages(g, B, M, C, D):
@@ -66,24 +65,42 @@ def test_neighbor_slots_order_by_distance_then_sender(k_slots):
 
 
 @pytest.mark.parametrize("k_slots", [1, 2, 3, 5, 8])
-@pytest.mark.parametrize("n", [0, 1, 2, 5, 9, 16])
-def test_nearest_first_is_a_total_order_with_distances_not_numbers(n, k_slots):
-    """Fed distances that are NaN or infinite (and ties), the ranking still writes
-    ``min(n, k)`` distinct valid indices, finite distances first in order, the rest by
-    tie: both ways (ranks for few, insertion for many) on the same draws."""
-    g = np.random.default_rng(100 * n + k_slots)
-    for _ in range(20):
-        dist = g.integers(0, 4, n).astype(float)
-        dist[g.random(n) < 0.4] = np.nan
-        dist[g.random(n) < 0.1] = np.inf
-        tie = g.permutation(3 * n)[:n].astype(np.int64)
-        want = sorted(range(n), key=lambda f: (dist[f] if dist[f] <= math.inf else math.inf,
-                                               tie[f]))[:k_slots]
-        order = np.full(max(n, 1), -1, np.int64)             # (never left to chance)
-        nearest_first(dist.copy(), tie, n, k_slots, order, np.empty(max(n, 1)))
-        got = order[:min(n, k_slots)]
-        assert ((got >= 0) & (got < n)).all() and len(set(got.tolist())) == len(got)
-        assert got.tolist() == want
+def test_distances_not_numbers_leave_no_slot_without_a_message_of_its_own(k_slots):
+    """Fed distances that are NaN or infinite (positions that are), with ties: every slot
+    in use shows a distinct valid entry of the table (read back from the velocities, which
+    hold each entry's index), finite distances first in order, then the rest by sender;
+    few messages (ranks) and many (insertion) alike."""
+    g = np.random.default_rng(k_slots)
+    B, N, C, D = 4, 17, 16, 2
+    for _ in range(10):
+        count = g.integers(0, C + 1, (B, N)).astype(np.int32)
+        senders = np.stack([np.stack([np.delete(g.permutation(N), i)[:C] for i in range(N)])
+                            for _ in range(B)]).astype(np.int32)
+        pos = g.integers(-2, 3, (B, N, C, D)).astype(float)
+        pos[g.random((B, N, C)) < 0.4] = np.nan
+        pos[g.random((B, N, C)) < 0.1] = np.inf
+        vel = np.broadcast_to(np.arange(C, dtype=float)[:, None], (B, N, C, D)).copy()
+        messages = kernels.Messages(senders=senders, count=count, pos=pos, vel=vel,
+                                    time=np.full((B, N, C), 1.0))
+        own_p, own_v = np.zeros((B, N, D)), np.zeros((B, N, D))
+        layout = kernels.Slots(n_agents=N, slots=k_slots, timeout=5.0, pos_scale=1.0,
+                               vel_scale=1.0, age_scale=1.0, pos_at=0, vel_at=k_slots * D,
+                               age_at=2 * k_slots * D, mask_at=k_slots * (2 * D + 1))
+        out = np.full((B, N, k_slots * (2 * D + 2)), -7.0, np.float32)
+        kernels.neighbor_slots(out, kernels.packed(messages), own_p, own_v, np.full(B, 1.0),
+                               kernels.packed(layout), 1)
+        for b in range(B):
+            for i in range(N):
+                n = count[b, i]
+                used = out[b, i, layout.mask_at:layout.mask_at + k_slots]
+                assert used.tolist() == [1.0] * min(n, k_slots) + [0.0] * max(k_slots - n, 0)
+                shown = out[b, i, layout.vel_at:layout.vel_at + k_slots * D:D][:min(n, k_slots)]
+                entries = shown.astype(np.int64).tolist()
+                assert all(0 <= e < n for e in entries) and len(set(entries)) == len(entries)
+                d = np.sqrt((pos[b, i, :n] ** 2).sum(-1))
+                d = np.where(d <= np.inf, d, np.inf)
+                want = sorted(range(n), key=lambda e: (d[e], senders[b, i, e]))[:k_slots]
+                assert entries == want
 
 
 @pytest.mark.parametrize("k_slots", [2, 6])

@@ -5,8 +5,9 @@ sender first), the senders j < N whose latest message is younger than the timeou
 message position and velocity relative to i's own fix, the message age, and mask 1;
 unused slots are set to 0.  The order is total whatever the fixes hold: a distance that
 is not a number counts as infinite (last), and messages equal in distance and sender go
-in table order, so every slot shows a message of its own.  :func:`neighbor_slots`'s work items
-(:mod:`~flockenv.sim.kernels.parts`) are ranges of (flock, part of its agents).
+in table order, so each slot shows a message of its own and every slot index is a valid
+one.  :func:`neighbor_slots`'s work items (:mod:`~flockenv.sim.kernels.parts`) are ranges
+of (flock, part of its agents).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from flockenv.jit import jit
 from flockenv.sim.kernels.parts import items, part_rows
 from flockenv.sim.kernels.records import Messages, Slots
 
-__all__ = ["neighbor_slots", "nearest_first", "leader_messages"]
+__all__ = ["neighbor_slots", "leader_messages"]
 
 
 class _Own(NamedTuple):
@@ -30,38 +31,6 @@ class _Own(NamedTuple):
     pos: np.ndarray  # (B, >= N, D) each agent's own fix
     vel: np.ndarray
     t: np.ndarray    # (B,) the flocks' times
-
-
-@jit(inline="always")
-def nearest_first(dist, tie, n, k, order, near):
-    """The ``min(n, k)`` nearest of ``n`` messages, nearest first, as indices into
-    ``dist[:n]`` written to ``order[:min(n, k)]``; equally near, the lower ``tie`` first
-    (``tie[:n]`` must differ from one another).  A distance that is not a number counts
-    as infinite (``dist`` is rewritten so), which makes the order total: each index in
-    ``order[:min(n, k)]`` is a valid one, and none comes twice.  ``near``: scratch."""
-    for f in range(n):
-        if not dist[f] <= math.inf:
-            dist[f] = math.inf
-    if n <= 2 * k:  # few: each one's rank, counted with no branches to mispredict
-        for f in range(n):
-            d, j = dist[f], tie[f]
-            rank = 0
-            for r in range(n):
-                rank += (dist[r] < d) | ((dist[r] == d) & (tie[r] < j))
-            if rank < k:
-                order[rank] = f
-    else:  # many: insertion into the sorted first k
-        for f in range(n):
-            d, j = dist[f], tie[f]
-            p = min(f, k)
-            while p > 0 and (near[p - 1] > d or (near[p - 1] == d and tie[order[p - 1]] > j)):
-                if p < k:
-                    near[p] = near[p - 1]
-                    order[p] = order[p - 1]
-                p -= 1
-            if p < k:
-                near[p] = d
-                order[p] = f
 
 
 @jit(inline="always")
@@ -86,11 +55,34 @@ def _slot_rows(b, i0, i1, out, messages, own, layout, dists, orders):
             for k in range(D):
                 diff = msg_pos[b, i, e, k] - own_p[b, i, k]
                 d2 += diff * diff
-            dist[n] = math.sqrt(d2)
+            d = math.sqrt(d2)
+            dist[n] = d if d <= math.inf else math.inf  # not a number: last
             shown[n] = e
-            tie[n] = msg_from[b, i, e] * capacity + n  # sender, then table order: no two equal
+            tie[n] = msg_from[b, i, e] * capacity + n  # the sender, then table order: all differ
             n += 1
-        nearest_first(dist, tie, n, K, order, near)
+        # nearest first (equally near: the lower tie), as indices f into the shown ones: the
+        # order is total, so ranks 0 .. n - 1 each come once and slots 0 .. min(n, K) - 1
+        # each get one
+        if n <= 2 * K:  # few: each one's rank, counted with no branches to mispredict
+            for f in range(n):
+                d, j = dist[f], tie[f]
+                rank = 0
+                for r in range(n):
+                    rank += (dist[r] < d) | ((dist[r] == d) & (tie[r] < j))
+                if rank < K:
+                    order[rank] = f
+        else:  # many: insertion into the sorted first K
+            for f in range(n):
+                d, j = dist[f], tie[f]
+                p = min(f, K)
+                while p > 0 and (near[p - 1] > d or (near[p - 1] == d and tie[order[p - 1]] > j)):
+                    if p < K:
+                        near[p] = near[p - 1]
+                        order[p] = order[p - 1]
+                    p -= 1
+                if p < K:
+                    near[p] = d
+                    order[p] = f
         for s in range(min(n, K)):
             e = shown[order[s]]
             for k in range(D):
