@@ -389,7 +389,8 @@ def analyse_gap(runs: dict, out: Path) -> Result:
                                band=(6.0, 10.0), logy=True,
                                title="Smallest safe r0: ±2 m GPS, 1.5 s lag", path_out=fig)
     ok = all(GAP_BAND[0] <= s <= GAP_BAND[1] for s in safe.values())
-    text = "; ".join(f"{v:g} m/s: {s:g} m" for v, s in safe.items())
+    text = "; ".join(f"{v:g} m/s: {s:g} m" if math.isfinite(s)
+                     else f"{v:g} m/s: none up to {r0.max():g} m" for v, s in safe.items())
     return Result("gap", "6-10 m is the smallest safe r0 at 0-4 m/s (±2 m GPS, 1.5 s lag; in band: "
                   f"{GAP_BAND[0]:g}-{GAP_BAND[1]:g} m at every speed)",
                   f"smallest r0 with no collision: {text}", ok, values, fig.name)
