@@ -6,7 +6,8 @@ Each trial draws a config from every field's allowed range (log-uniform near the
 the defaults, the choices; faults, obstacles and ranges sometimes), builds it (a
 ``ValueError`` naming a parameter is an accepted answer: the range rules and the memory
 estimate refuse some combinations), flies it through the PettingZoo env or the VecEnv
-under random actions (unit, huge, tiny, zero) and checks that every observation and
+under random actions (unit, huge, tiny, zero; a VecEnv of B flocks counts B env steps a
+step) and checks that every observation and
 reward is finite, every info is well formed, and nothing but a ``ValueError`` or a
 documented ``RuntimeError`` is ever raised.  With ``NUMBA_BOUNDSCHECK=1`` every compiled
 loop also checks every index it reads or writes.  A failure prints the config and seed
@@ -116,8 +117,9 @@ def _finite(x, what, where):
         raise AssertionError(f"non-finite {what} ({where})")
 
 
-def trial(seed: int, max_steps: int) -> tuple[int, str]:
-    """One config flown for up to ``max_steps`` env steps: (steps, outcome)."""
+def trial(seed: int, decisions: int, budget: int, max_flocks: int = 63) -> tuple[int, int, str]:
+    """One config flown for up to ``decisions`` decisions and ``budget`` env steps (a VecEnv
+    step of B flocks is B env steps): (env steps, agent-steps, outcome)."""
     import flockenv
 
     rng = np.random.default_rng(seed)
@@ -125,11 +127,13 @@ def trial(seed: int, max_steps: int) -> tuple[int, str]:
     try:
         cfg = flockenv.make_config(scenario, **ov)
         vec = rng.random() < 0.3
-        env = flockenv.make_vec_env(config=cfg, num_envs=int(rng.integers(1, 4))) if vec \
+        flocks = int(np.exp(rng.uniform(0.0, np.log(max_flocks + 1.0))))  # log-uniform
+        env = flockenv.make_vec_env(config=cfg, num_envs=flocks) if vec \
             else flockenv.parallel_env(config=cfg)
     except ValueError:
-        return 0, "refused"
-    steps = 0
+        return 0, 0, "refused"
+    steps = agent_steps = 0
+    max_steps = min(budget, decisions * (flocks if vec else 1))
     if vec:
         env.seed(int(rng.integers(0, 10_000)))
         obs = env.reset()
@@ -138,8 +142,9 @@ def trial(seed: int, max_steps: int) -> tuple[int, str]:
             obs, rew, done, infos = env.step(_actions(rng, (env.num_envs, cfg.physics.dim)))
             _finite(obs, "observation", f"step {steps}")
             _finite(rew, "reward", f"step {steps}")
-            steps += 1
-        return steps, "flown"
+            steps += flocks
+            agent_steps += env.num_envs
+        return steps, agent_steps, "flown"
     while steps < max_steps:
         obs, _ = env.reset(seed=int(rng.integers(0, 10_000)))
         for o in obs.values():
@@ -152,36 +157,53 @@ def trial(seed: int, max_steps: int) -> tuple[int, str]:
                 _finite(rew[a], "reward", f"step {steps}")
                 assert isinstance(infos[a], dict)
             steps += 1
-    return steps, "flown"
+            agent_steps += len(acts)
+    return steps, agent_steps, "flown"
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=20_000, help="env steps in all (default 20,000)")
-    p.add_argument("--per-trial", type=int, default=400, help="steps per config at most")
+    p.add_argument("--per-trial", type=int, default=400, help="decisions per config at most")
+    p.add_argument("--max-flocks", type=int, default=63, help="flocks of a VecEnv at most")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    t0, done, trials, counts, failures = time.perf_counter(), 0, 0, {}, []
+    t0, done, agents, trials, counts, failures = time.perf_counter(), 0, 0, 0, {}, []
+    shown = t0
+
+    def record(final: bool) -> dict:
+        doc = {"steps": done, "agent_steps": agents, "trials": trials, "outcomes": counts,
+               "failures": failures, "seconds": round(time.perf_counter() - t0, 1),
+               "seed": args.seed, "complete": final,
+               "boundscheck": os.environ.get("NUMBA_BOUNDSCHECK", "0")}
+        if args.json:  # written as it goes: an interrupted fuzz keeps what it found
+            from flockenv.provenance import versions, write_json
+            write_json(args.json, {**doc, "versions": versions()})
+        return doc
+
     while done < args.steps:
         seed = args.seed * 1_000_003 + trials
         trials += 1
         try:
-            n, outcome = trial(seed, min(args.per_trial, args.steps - done))
+            n, k, outcome = trial(seed, args.per_trial, args.steps - done, args.max_flocks)
         except Exception as e:  # anything but a clear refusal is a finding
-            n, outcome = 0, "FAILED"
+            n, k, outcome = 0, 0, "FAILED"
             failures.append({"seed": seed, "error": f"{type(e).__name__}: {e}",
                              "trace": traceback.format_exc()[-2000:]})
             print(f"FAILED trial seed {seed}: {type(e).__name__}: {e}", file=sys.stderr)
         done += max(n, 1)
+        agents += k
         counts[outcome] = counts.get(outcome, 0) + 1
-    doc = {"steps": done, "trials": trials, "outcomes": counts, "failures": failures,
-           "seconds": round(time.perf_counter() - t0, 1),
-           "boundscheck": os.environ.get("NUMBA_BOUNDSCHECK", "0")}
+        now = time.perf_counter()
+        if now - shown > 30.0:  # progress, with the time left at the rate so far
+            shown = now
+            left = (now - t0) / done * (args.steps - done)
+            print(f"fuzz: {done:,}/{args.steps:,} env steps, {trials} configs, "
+                  f"{len(failures)} failures, about {left / 60:.0f} min left", file=sys.stderr)
+            record(False)
+    doc = record(True)
     print(json.dumps({k: v for k, v in doc.items() if k != "failures"}))
-    if args.json:
-        from flockenv.provenance import write_json
-        write_json(args.json, doc)
     return 1 if failures else 0
 
 

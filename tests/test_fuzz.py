@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_a_short_fuzz_with_bounds_checking_finds_nothing(tmp_path):
     env = {**os.environ, "NUMBA_BOUNDSCHECK": "1"}
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz.py"), "--steps", "2500",
-                        "--per-trial", "120", "--seed", "7", "--json", str(tmp_path / "f.json")],
+                        "--per-trial", "120", "--max-flocks", "3", "--seed", "7", "--json", str(tmp_path / "f.json")],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     doc = json.loads((tmp_path / "f.json").read_text())
