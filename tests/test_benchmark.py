@@ -24,9 +24,11 @@ from flockenv.benchmark.run import run_benchmark, versus_law  # noqa: E402
 from flockenv.benchmark.suite import (CONTROL_RADIO, CONTROL_ROUTE, EVAL_SEED_BASE, V1,  # noqa: E402
                                       get_suite)
 from flockenv.rollout import rollout  # noqa: E402
-from flockenv.training.policy import load_policy  # noqa: E402
+from flockenv.training.policy import PRETRAINED, load_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the first shipped policy, trained without the observation contract
+SHORTCUT = str(PRETRAINED.parent / "shortcut-ppo-flocking")
 
 
 class CirclePolicy:
@@ -215,19 +217,19 @@ def test_a_shortcut_policy_is_flagged_and_loses_where_the_frame_is_its_own():
 def test_a_model_trained_without_the_contract_flies_it_without_the_fields_it_never_saw():
     cfg = flockenv.make_config("flocking", obs_contract=True, obs_frame="agent")
     with pytest.raises(ValueError, match="never saw"):
-        load_policy("pretrained", cfg)
+        load_policy(SHORTCUT, cfg)
     with pytest.raises(ValueError, match="unseen must be one of"):
-        load_policy("pretrained", cfg, unseen="ignore")
-    pol = load_policy("pretrained", cfg, unseen="drop")
+        load_policy(SHORTCUT, cfg, unseen="ignore")
+    pol = load_policy(SHORTCUT, cfg, unseen="drop")
     assert set(pol.unseen_fields) == {"target_mask", "wall_mask", "obstacle", "obstacle_distance",
                                       "obstacle_mask", "r0", "v_flock"}
     obs = np.zeros((4, pol.obs_dim), np.float32)
     obs[:, 0] = 0.5
     x = pol.model_input(obs)
     assert x.shape == (4, 63) and np.all(x[:, 0] == 0.5)
-    _, notes = build(contender("pretrained"), cfg)
+    _, notes = build(contender(SHORTCUT), cfg)
     assert notes and "r0, v_flock: not given to it" in notes[0]
-    assert load_policy("pretrained", flockenv.make_config("flocking")).unseen_fields == ()
+    assert load_policy(SHORTCUT, flockenv.make_config("flocking")).unseen_fields == ()
 
 
 def test_policies_are_named_and_bad_ones_refused_before_the_work():

@@ -103,6 +103,6 @@ def test_a_ray_worker_takes_the_cpus_its_task_asked_for():
 def test_a_model_loaded_to_fly_runs_on_one_torch_thread():
     out = _run("import torch; torch.set_num_threads(2); import flockenv; "
                "from flockenv.training.policy import load_policy; "
-               "load_policy('pretrained', flockenv.make_config('flocking')); "
+               "load_policy('pretrained', flockenv.make_config('flocking', obs_contract=True)); "
                "print(torch.get_num_threads())")
     assert out.splitlines()[-1] == "1"

@@ -121,9 +121,14 @@ def test_same_seed_trains_the_same_model(tmp_path):
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
 
 
+#: the first shipped policy (an MLP without the observation contract), kept as the example
+#: of a shortcut
+SHORTCUT = PRETRAINED.parent / "shortcut-ppo-flocking"
+
+
 def test_trained_policy_flies_other_flock_sizes():
     for n in (4, 25):
-        cfg = flockenv.make_config("flocking", n_agents=n)
+        cfg = flockenv.make_config("flocking", n_agents=n, obs_contract=True)
         pol = load_policy("pretrained", cfg)
         obs, _ = flockenv.parallel_env(config=cfg).reset(seed=1)
         assert pol.act_batch(np.stack(list(obs.values()))).shape == (n, 2)
@@ -131,7 +136,7 @@ def test_trained_policy_flies_other_flock_sizes():
 
 def test_trained_policy_refuses_a_scenario_it_cannot_read():
     with pytest.raises(ValueError, match="observation field 'wall'"):
-        load_policy("pretrained", flockenv.make_config("tracking"))
+        load_policy(str(SHORTCUT), flockenv.make_config("tracking"))
 
 
 def test_corrupted_or_mismatched_model_files_get_clear_errors(tmp_path):
@@ -140,11 +145,11 @@ def test_corrupted_or_mismatched_model_files_get_clear_errors(tmp_path):
     (run / "policy.npz").write_bytes(b"not an archive")
     with pytest.raises(ValueError, match="run.json is missing"):
         LearnedPolicy(run, flockenv.make_config("flocking"))
-    (run / "run.json").write_text((PRETRAINED / "run.json").read_text())
+    (run / "run.json").write_text((SHORTCUT / "run.json").read_text())
     with pytest.raises(ValueError, match="policy.npz is not a readable policy.npz"):
         LearnedPolicy(run, flockenv.make_config("flocking"))
-    (run / "policy.npz").write_bytes((PRETRAINED / "policy.npz").read_bytes())
-    record = json.loads((PRETRAINED / "run.json").read_text())
+    (run / "policy.npz").write_bytes((SHORTCUT / "policy.npz").read_bytes())
+    record = json.loads((SHORTCUT / "run.json").read_text())
     record["config"]["n_agents"] = 5
     (run / "run.json").write_text(json.dumps(record))
     with pytest.raises(ValueError, match="do not belong together"):
@@ -164,12 +169,26 @@ def test_compare_flies_identical_seeds_and_reports_intervals():
     assert table.count("\n") == 4 and "| random |" in table
 
 
-def test_pretrained_policy_beats_random():
-    cfg = flockenv.make_config("flocking")
-    doc = compare(["pretrained", "random"], cfg, episodes=4, seed=100)
+def test_the_shipped_policy_flocks_and_is_no_shortcut():
+    cfg = flockenv.make_config("flocking", obs_contract=True, obs_frame="agent", max_seconds=40.0)
+    doc = compare(["pretrained", "random"], cfg, episodes=4, seed=9000)
     ppo, rnd = (r["metrics"] for r in doc["results"])
-    assert ppo["phi_mean"]["mean"] > rnd["phi_mean"]["mean"] + 0.5
+    assert ppo["phi_mean"]["mean"] > 0.85 > rnd["phi_mean"]["mean"] + 0.5
     assert ppo["collision_events"]["mean"] < rnd["collision_events"]["mean"]
+    # with the radio off it hears no one, and its order collapses
+    deaf = compare(["pretrained"], cfg.replace(comm_range=0.001), episodes=4, seed=9000)
+    assert deaf["results"][0]["metrics"]["phi_mean"]["mean"] < 0.3
+
+
+def test_the_shipped_policy_comes_from_its_recipe():
+    from flockenv.training.recipe import load_recipe
+
+    run = json.loads((PRETRAINED / "run.json").read_text())
+    recipe = load_recipe(run["args"]["recipe"])
+    assert run["command"].startswith(f"flock train --recipe {recipe['name']} ")
+    for key, value in recipe["args"].items():
+        assert json.loads(json.dumps(run["args"][key])) == value, key
+    assert run["status"] == "complete" and run["timesteps"] >= recipe["args"]["timesteps"]
 
 
 def test_cli_compare_and_sweep_write_tables_json_and_plots(tmp_path, capsys):
