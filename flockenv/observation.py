@@ -69,13 +69,20 @@ class Observer:
         self._offsets = (start["own_velocity"], -1 if leader else start["target"],
                          -1 if leader else start["target_velocity"],
                          start.get("wall", -1), start.get("wall_distance", -1))
+        if self.K > 0:  # what neighbor_slots writes where
+            self._slots = kernels.Slots.pack(
+                n_agents=self.N, slots=self.K, timeout=cfg.radio.timeout,
+                pos_scale=cfg.obs.obs_pos_scale, vel_scale=cfg.physics.v_max,
+                age_scale=cfg.obs.obs_age_scale, pos_at=start["neighbor_rel_pos"],
+                vel_at=start["neighbor_rel_vel"], age_at=start["neighbor_age"],
+                mask_at=start["neighbor_mask"])
 
     def __call__(self, st, episode: Episode, out: np.ndarray | None = None) -> np.ndarray:
         """The observations of state ``st`` in ``episode`` (into ``out``, if given: each of
         its entries is written)."""
         c, layout, N, K = self.cfg, self.layout, self.N, self.K
         B = st.pos.shape[0]
-        ps, vs, ags = c.obs.obs_pos_scale, c.physics.v_max, c.obs.obs_age_scale
+        ps, vs = c.obs.obs_pos_scale, c.physics.v_max
         t = st.tick * c.physics.dt_physics
         own_p, own_v = st.fix_pos[:, :N], st.fix_vel[:, :N]
         if out is None:
@@ -83,8 +90,7 @@ class Observer:
 
         leader = self.target.kind == "leader"
         if leader:  # the target is known only from the leader's messages
-            tp, tv, tt = kernels.leader_messages(st.msg_from, st.msg_count, st.msg_pos, st.msg_vel,
-                                                 st.msg_time, N, N)
+            tp, tv, tt = kernels.leader_messages(st.messages, N, N)
             known = tt > -np.inf                                              # (B, N)
             out[..., layout["target"]] = np.where(known[..., None], (tp - own_p) / ps, 0.0)
             out[..., layout["target_velocity"]] = np.where(known[..., None], tv / vs, 0.0)
@@ -120,11 +126,7 @@ class Observer:
         if "v_flock" in layout:
             out[..., layout["v_flock"]] = episode.v_flock[:, None, None] / vs
         if K > 0:
-            self.loops["neighbor_slots"](
-                out, st.msg_from, st.msg_count, st.msg_pos, st.msg_vel, st.msg_time, own_p,
-                own_v, t, c.radio.timeout, N, K, ps, vs, ags, layout["neighbor_rel_pos"].start,
-                layout["neighbor_rel_vel"].start, layout["neighbor_age"].start,
-                layout["neighbor_mask"].start, self.split)
+            self.loops.neighbor_slots(out, st.messages, own_p, own_v, t, self._slots, self.split)
         if self.custom:
             view = SensorView(cfg=c, time=t, fix_pos=own_p, fix_vel=own_v,
                               alive=st.alive[:, :N], task=episode.task)

@@ -47,15 +47,15 @@ class Bar(tqdm):
 
 def simulator_compiled() -> bool:
     """Whether numba's cache holds the simulator's compiled loops: False when none of
-    the loops of ``flockenv.sim.kernels`` has a valid cache index (a first run, or a
-    new version of the source), True otherwise (or when numba's cache cannot be read)."""
+    the serial builds of the loops of ``flockenv.sim.kernels`` has a valid cache index (a
+    first run, or a new version of the source), True otherwise (or when numba's cache
+    cannot be read)."""
     try:
         from numba.core.registry import CPUDispatcher
 
         from flockenv.sim import kernels
 
-        loops = [f for f in vars(kernels).values()
-                 if isinstance(f, CPUDispatcher) and f.__module__ == kernels.__name__]
+        loops = [f for f in kernels.BUILDS[0] if isinstance(f, CPUDispatcher)]
         return not loops or any(f._cache._cache_file._load_index() for f in loops)
     except Exception:   # numba's cache internals: never let them stop the work
         return True

@@ -247,7 +247,10 @@ def test_the_memory_estimate_matches_what_the_state_holds():
                       ({"n_agents": 40, "comm_capacity": 40, "comm_delay": 10.0}, 8)]:
         sim = Simulator(make_config("flocking", **kw), batch_size=batch)
         st = sim.init_state(list(range(batch)))
-        arrays = [getattr(st, f.name) for f in dataclasses.fields(st)]
+        arrays = []
+        for f in dataclasses.fields(st):  # (a record: its arrays)
+            value = getattr(st, f.name)
+            arrays += list(value) if isinstance(value, tuple) else [value]
         bases = {id(a.base): a.base for a in arrays if a.base is not None}
         held = (sum(a.nbytes for a in arrays if a.base is None)
                 + sum(b.nbytes for b in bases.values()))

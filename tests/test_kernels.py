@@ -18,12 +18,19 @@ from flockenv.sim.core import PAIR_METRICS
 def _pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius, grid_from=10**9,
           split=1):
     B, M, _ = x.shape
-    touched, colliding = np.empty((B, M), np.int64), np.empty((B, M), np.int64)
-    events, frac = np.empty(B, np.int64), np.empty(B)
-    phi_agent, out = np.empty((B, n_agents)), np.empty((B, len(PAIR_METRICS)))
-    kernels.pair_pass(x0, x, v, n_agents, r, fly, alive, agents, phi_radius, link_radius,
-                      grid_from, split, touched, events, frac, colliding, phi_agent, out)
-    return touched, events, frac, colliding, phi_agent, dict(zip(PAIR_METRICS, out.T))
+    res = kernels.PairResults(touched=np.empty((B, M), np.int64), events=np.empty(B, np.int64),
+                              fraction=np.empty(B), colliding=np.empty((B, M), np.int64),
+                              phi_agent=np.empty((B, n_agents)),
+                              flock=np.empty((B, len(PAIR_METRICS))))
+    pairs = kernels.Pairs(n_agents=n_agents, r_collision=r, phi_radius=phi_radius,
+                          link_radius=link_radius, grid_from=grid_from)
+    args = (x0, x, v, fly, alive, agents, kernels.packed(pairs), kernels.packed(res))
+    if split > 1:
+        kernels.pair_pass_parts(*args, split)
+    else:
+        kernels.pair_pass(*args)
+    return (res.touched, res.events, res.fraction, res.colliding, res.phi_agent,
+            dict(zip(PAIR_METRICS, res.flock.T)))
 
 
 def _case(seed):
@@ -92,65 +99,6 @@ def test_pair_pass_unmasked_equals_the_unmasked_definitions():
                                atol=1e-12)
 
 
-def test_engine_step_metrics_match_the_definitions_on_a_flight():
-    """A whole env step: every reported metric equals its numpy definition on the true state."""
-    from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
-
-    cfg = make_config("flocking", n_agents=12, init_spacing=1.2)  # dense start: collisions
-    core = BatchedFlock(cfg, 3)
-    core.reset([0, 1, 2])
-    g = np.random.default_rng(0)
-    seen = 0
-    for _ in range(15):
-        x0 = core.state.pos[:, :12].copy()
-        tr = core.step(g.uniform(-1, 1, (3, 12, 2)))
-        x, v = core.state.pos[:, :12], core.state.vel[:, :12]
-        t_ref, f_ref, e_ref = metrics.segment_collisions(x0, x, cfg.r_collision)
-        iu = np.triu_indices(12, 1)
-        np.testing.assert_array_equal(tr.metrics["collisions"], e_ref[:, iu[0], iu[1]].sum(-1))
-        np.testing.assert_array_equal(tr.agent_collisions, t_ref.sum(-1))
-        np.testing.assert_allclose(tr.metrics["collision_time"],
-                                   f_ref[:, iu[0], iu[1]].sum(-1) * cfg.physics.dt_decision)
-        np.testing.assert_allclose(tr.metrics["phi"], metrics.velocity_correlation(v))
-        np.testing.assert_allclose(tr.metrics["phi_local"],
-                                   metrics.local_velocity_correlation(x, v, cfg.phi_radius))
-        np.testing.assert_allclose(tr.terms["phi"], cfg.reward.w_phi *
-                                   metrics.agent_velocity_correlation(x, v, cfg.phi_radius))
-        np.testing.assert_array_equal(tr.metrics["in_collision"],
-                                      metrics.count_collisions(x, cfg.r_collision))
-        np.testing.assert_array_equal(tr.metrics["n_clusters"],
-                                      metrics.clusters(x, cfg.radio.comm_range)[1])
-        seen += int(tr.metrics["collisions"].sum())
-    assert seen > 0  # the check covered collision events
-
-
-def test_engine_exits_and_wall_penalty_match_the_definition_with_lost_copters():
-    """Copters outside a small arena, some lost: n_outside, max_outside and the wall term
-    are :func:`metrics.arena_exits` of the agents still flying."""
-    from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
-
-    cfg = make_config("flocking", n_agents=12, arena_size=12.0, init_spacing=6.0,
-                      fault_lost_fraction=0.25, fault_lost_at=1.0)
-    core = BatchedFlock(cfg, 2)
-    core.reset([3, 4])
-    g = np.random.default_rng(1)
-    outside_seen = lost_outside = 0
-    for _ in range(20):
-        tr = core.step(g.uniform(-1, 1, (2, 12, 2)))
-        alive = core.state.alive[:, :12]
-        n, far, dist = metrics.arena_exits(core.state.pos[:, :12], core.sim.arena, alive)
-        np.testing.assert_array_equal(tr.metrics["n_outside"], n)
-        np.testing.assert_array_equal(tr.metrics["max_outside"], far)
-        flying = tr.alive | tr.terminated  # earned this step's reward
-        np.testing.assert_array_equal(tr.terms["wall"], np.where(
-            flying, -cfg.reward.w_wall * dist / cfg.obs.obs_pos_scale, 0.0))
-        outside_seen += int(n.sum())
-        lost_outside += int((~alive & ~core.sim.arena.contains(core.state.pos[:, :12])).sum())
-    assert outside_seen > 0 and lost_outside > 0  # both cases were in play
-
-
 def test_stream_normals_and_uniforms_have_their_laws():
     """The counter-based stream: normals match N(0, 1) to the tails, uniforms U(0, 1),
     and consecutive numbers are uncorrelated."""
@@ -182,7 +130,7 @@ def test_stream_depends_on_key_and_counter_only():
     np.testing.assert_array_equal(a_n[1], b_n[0])  # same numbers alone or in a batch
     np.testing.assert_array_equal(a_u[1], b_u[0])
     assert counter[1] == one[0] and not np.array_equal(a_n[0], a_n[1])
-    par = kernels._LOOPS["draw"][1]  # the multi-core build draws the same numbers
+    par = kernels.BUILDS[1].draw  # the multi-core build draws the same numbers
     c_n, c_u, c = np.empty((3, 50)), np.empty((3, 30)), np.zeros(3, np.uint64)
     par(keys, c, c_n, c_u)
     par(keys, c, c_n, c_u)
@@ -224,7 +172,7 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
                       n_neighbors=6, arena_size=1000.0, init_spacing=8.0)
     parts, whole = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
     assert parts.sim.split == kernels.SPLIT_PARTS > 1
-    whole.sim.loops, whole.sim.split, whole.sim.par = {k: v[0] for k, v in kernels._LOOPS.items()}, 1, 0
+    whole.sim.dispatch = kernels.Dispatch(loops=kernels.BUILDS[0], split=1, par=0)
     parts.reset([5])
     whole.reset([5])
     g = np.random.default_rng(2)
@@ -248,8 +196,11 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear(monkeypatch):
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)  # the radio kept in lists, as large flocks keep it
     cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
                       packet_loss_exponent=2.0, comm_jitter=0.1, n_neighbors=8)
-    grid, pairs = BatchedFlock(cfg, 2), BatchedFlock(cfg, 2)
-    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9  # this flock both ways
+    monkeypatch.setattr(kernels, "GRID_MIN", 1)  # this flock both ways
+    grid = BatchedFlock(cfg, 2)
+    monkeypatch.setattr(kernels, "GRID_MIN", 10**9)
+    pairs = BatchedFlock(cfg, 2)
+    assert (grid.sim.grid_from, pairs.sim.grid_from) == (1, 10**9)
     grid.reset([3, 4])
     pairs.reset([3, 4])
     g = np.random.default_rng(0)
@@ -288,7 +239,7 @@ def test_radio_capacity_keeps_the_nearest_senders():
     for _ in range(5):
         tr = core.step(np.zeros((1, 30, 2)))  # hover: nobody moves
     st, sim = core.state, core.sim
-    assert sim.C == 5 and st.msg_count.max() == 5
+    assert sim.capacity == 5 and st.msg_count.max() == 5
     x = st.pos[0]
     for i in range(30):
         d = np.linalg.norm(x - x[i], axis=-1)
@@ -310,8 +261,10 @@ def test_grid_search_copes_with_any_radius(comm_range, monkeypatch):
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
     cfg = make_config("flocking", n_agents=20, comm_range=comm_range, arena_shape="none",
                       init_center=(1e6, -1e6), init_spacing=1e-3 if comm_range < 1 else 10.0)
-    grid, pairs = BatchedFlock(cfg, 1), BatchedFlock(cfg, 1)
-    grid.sim.grid_from, pairs.sim.grid_from = 1, 10**9
+    monkeypatch.setattr(kernels, "GRID_MIN", 1)
+    grid = BatchedFlock(cfg, 1)
+    monkeypatch.setattr(kernels, "GRID_MIN", 10**9)
+    pairs = BatchedFlock(cfg, 1)
     grid.reset([0])
     pairs.reset([0])
     for _ in range(5):
@@ -327,7 +280,7 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     (t = 0.5).  Broadcast 0 (fixes of t = 0.8) brings sender 3 by decision 10 and sender 1
     by decision 15; broadcast 1 (fixes of t = 0.2) brings sender 2 again by decision 10.
     Both were sent after decision 8 (their lists count from the merge of decision 9)."""
-    L, B, M, C, D, G = 2, 1, 4, 2, 2, 8
+    L, B, M, C, D, G = 2, 1, 4, 2, 2, 8  # ring slots, flocks, copters, capacity, dim, merge spread
     ring_from, ring_count = np.zeros((L, B, M, C), np.int32), np.zeros((L, B, M), np.int32)
     ring_done, ring_upto = np.zeros((L, B, M), np.int32), np.zeros((L, B, M, G), np.int32)
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
@@ -343,10 +296,18 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     msg_pos, msg_vel, msg_time = np.zeros((B, M, C, D)), np.zeros((B, M, C, D)), np.full((B, M, C), -np.inf)
     msg_from[0, 0], msg_time[0, 0], msg_count[0, 0] = (1, 2), (1.0, 0.5), 2
 
-    def merge(k):  # the merge of decision k (one physics step a decision)
-        kernels.merge(np.array([0]), np.array([k]), 1, 1, ring_from, ring_done, ring_upto,
-                      ring_pos, ring_vel, ring_time, np.array([[0], [1]]), ring_k0, ring_first,
-                      ring_last, msg_from, msg_count, msg_pos, msg_vel, msg_time)
+    lists = kernels.RingLists(senders=ring_from, count=ring_count, done=ring_done, upto=ring_upto,
+                              k0=ring_k0, first=ring_first, last=ring_last)
+    ring = kernels.Ring(pos=ring_pos, vel=ring_vel, time=ring_time, src=np.array([[0], [1]]),
+                        head=np.zeros(B, np.int64))
+    messages = kernels.Messages(senders=msg_from, count=msg_count, pos=msg_pos, vel=msg_vel,
+                                time=msg_time)
+    # one physics step a decision
+    clock = kernels.Clock(dt=1.0, ticks=1, gps_ticks=1, comm_ticks=1, tolerance=0.0)
+
+    def merge(k):  # the merge of decision k
+        kernels.merge(np.array([0]), np.array([k]), kernels.packed(lists), kernels.packed(ring),
+                      kernels.packed(messages), kernels.packed(clock))
         return {int(j): float(tm) for j, tm in zip(msg_from[0, 0], msg_time[0, 0])}
 
     assert merge(9) == {1: 1.0, 2: 0.5}  # nothing has arrived yet
@@ -380,7 +341,7 @@ RADIO_CASES = {
 
 @pytest.mark.parametrize("case", list(RADIO_CASES))
 def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
-    """Small flocks keep their radio per receiver-sender pair (:func:`kernels.hear_pairs`),
+    """Small flocks keep their radio per receiver-sender pair (:func:`kernels.listen_pairs`),
     large ones in lists per broadcast (:func:`kernels.hear`): the same flock flies, hears
     and observes exactly the same either way, message for message."""
     from flockenv.engine import BatchedFlock
@@ -413,11 +374,12 @@ def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
     assert held > 0
 
 
-def test_merge_pairs_takes_the_newest_due_fix_once():
+def test_merge_per_pair_takes_the_newest_due_fix_once():
     """Receiver 0 of 3 holds sender 1's fix of t = 1.0 (column 0) and nothing of sender 2
     (column 1).  For the merge of decision 5 the ring's slot 0 (fixes of t = 0.8) is due from
-    sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1."""
-    L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4
+    sender 1, slot 1 (t = 1.2) from sender 2; for decision 6, slot 1 from sender 1.  Nothing
+    is sent in these decisions: :func:`kernels.listen_pairs` only merges."""
+    L, B, M, C, D, Q = 2, 1, 3, 2, 2, 4  # ring slots, flocks, copters, capacity, dim, due slots
     ring_pos = np.arange(L * B * M * D, dtype=float).reshape(L, B, M, D)
     ring_vel, ring_time = -ring_pos, np.array([[0.8], [1.2]])
     msg_pos, msg_vel = np.zeros((B, M, C, D)), np.zeros((B, M, C, D))
@@ -426,9 +388,25 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     due = np.full((B, Q, M, C), -1, np.int32)
     due[0, 5 % Q, 0, 0], due[0, 5 % Q, 0, 1], due[0, 6 % Q, 0, 0] = 0, 1, 1
 
-    def merge(k):  # the merge of decision k (one physics step a decision)
-        kernels.merge_pairs(np.array([0]), np.array([k]), 1, ring_pos, ring_vel, ring_time,
-                            np.array([[0], [1]]), msg_pos, msg_vel, msg_time, due)
+    ring = kernels.Ring(pos=ring_pos, vel=ring_vel, time=ring_time, src=np.array([[0], [1]]),
+                        head=np.zeros(B, np.int64))
+    messages = kernels.Messages(senders=np.zeros((B, M, C), np.int32),
+                                count=np.full((B, M), C, np.int32), pos=msg_pos, vel=msg_vel,
+                                time=msg_time)
+    # one physics step a decision
+    clock = kernels.Clock(dt=1.0, ticks=1, gps_ticks=1, comm_ticks=1, tolerance=0.0)
+    nothing_sent = kernels.Sent(count=np.zeros(B, np.int64), stream=np.zeros(B, np.uint64),
+                                positions=np.zeros((1, B, M, D)), time=np.zeros((1, B)),
+                                first_word=np.zeros((1, B), np.uint64),
+                                slot=np.zeros((1, B), np.int64))
+    radio = kernels.Radio(range=np.inf, delay=0.0, jitter=0.0, loss=0.0, loss_distance=1.0,
+                          loss_exponent=0.0, grid_from=10**9)
+    quiet = np.zeros((B, M), bool)
+
+    def merge(k):  # the merge of decision k
+        kernels.listen_pairs(np.array([0]), np.array([k]), kernels.packed(nothing_sent),
+                             kernels.packed(ring), kernels.packed(messages), due, quiet,
+                             np.full((B, M), -np.inf), kernels.packed(clock), kernels.packed(radio))
         return msg_time[0, 0].tolist()
 
     assert merge(5) == [1.0, 1.2]  # sender 1's older fix is not taken; sender 2's is
@@ -440,38 +418,44 @@ def test_merge_pairs_takes_the_newest_due_fix_once():
     assert np.all(due == -1) and merge(7) == [1.2, 1.2]
 
 
-@pytest.mark.parametrize("k_slots", [1, 3, 6, 12])
-def test_neighbor_slots_order_by_distance_then_sender(k_slots):
-    """Slots hold the shown messages (senders that are agents, younger than the timeout)
-    nearest first, equally near ones by sender; few messages are ranked, many are put in
-    order one by one, and both give this order.  Positions on a grid make ties common."""
-    g = np.random.default_rng(k_slots)
-    B, N, M, C, D = 3, 14, 15, 14, 2
-    msg_count = g.integers(0, C + 1, (B, M)).astype(np.int32)
-    msg_from = np.stack([np.stack([g.permutation(M)[:C] for _ in range(M)]) for _ in range(B)])
-    msg_from = msg_from.astype(np.int32)
-    msg_pos = g.integers(-3, 4, (B, M, C, D)).astype(float)
-    msg_vel = g.normal(0, 1, (B, M, C, D))
-    msg_time = g.uniform(0, 2, (B, M, C))
-    own_p, own_v = g.integers(-1, 2, (B, M, D)).astype(float), g.normal(0, 1, (B, M, D))
-    t, timeout = np.full(B, 2.0), 1.5
-    width = k_slots * (2 * D + 2)
-    for split in (1, 2):
-        out = np.zeros((B, N, width), np.float32)
-        kernels.neighbor_slots(out, msg_from, msg_count, msg_pos, msg_vel, msg_time, own_p, own_v,
-                               t, timeout, N, k_slots, 2.0, 3.0, 4.0, 0, k_slots * D,
-                               2 * k_slots * D, k_slots * (2 * D + 1), split)
-        ref = np.zeros_like(out)
-        for b in range(B):
-            for i in range(N):
-                shown = [e for e in range(msg_count[b, i])
-                         if msg_from[b, i, e] < N and msg_time[b, i, e] > t[b] - timeout]
-                d = [np.sqrt(((msg_pos[b, i, e] - own_p[b, i]) ** 2).sum()) for e in shown]
-                order = sorted(range(len(shown)), key=lambda q: (d[q], msg_from[b, i, shown[q]]))
-                for s, q in enumerate(order[:k_slots]):
-                    e, vel = shown[q], (k_slots + s) * D
-                    ref[b, i, s * D:(s + 1) * D] = (msg_pos[b, i, e] - own_p[b, i]) / 2.0
-                    ref[b, i, vel:vel + D] = (msg_vel[b, i, e] - own_v[b, i]) / 3.0
-                    ref[b, i, 2 * k_slots * D + s] = (t[b] - msg_time[b, i, e]) / 4.0
-                    ref[b, i, k_slots * (2 * D + 1) + s] = 1.0
-        np.testing.assert_array_equal(out, ref)
+def test_the_state_shows_its_records_arrays_and_never_replaces_them():
+    """The loops hold the state's records; its arrays by name are theirs, a copy's are the
+    copy's, and replacing one (which the loops would never see) is refused."""
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+    from flockenv.sim.state import HELD
+
+    core = BatchedFlock(make_config("flocking"), 2)
+    core.reset([0, 1])
+    for st in (core.state, core.state.copy()):
+        for name, (record, index) in HELD.items():
+            assert getattr(st, name) is getattr(st, record)[index], name
+    copy = core.state.copy()
+    assert copy.pos is not core.state.pos and np.array_equal(copy.pos, core.state.pos)
+    for name in ("pos", "msg_time", "ring_from", "flight"):
+        with pytest.raises(AttributeError, match=name):
+            setattr(core.state, name, getattr(core.state, name).copy() if name != "flight" else ())
+    core.state.colliding = core.state.colliding  # (not held: the state's own)
+
+
+def test_every_compiled_function_of_the_package_is_cached_under_the_package_stamp():
+    """An edit to one kernel module recompiles the loops of the others that compile it in."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    from flockenv.sim.kernels import cache
+
+    seen = 0
+    for info in pkgutil.iter_modules(kernels.__path__):
+        module = importlib.import_module(f"flockenv.sim.kernels.{info.name}")
+        for f in vars(module).values():
+            if isinstance(f, CPUDispatcher) and f.__module__ == module.__name__:
+                assert f._cache._impl.locator.get_source_stamp() == cache.package_stamp(), f
+                seen += 1
+    for build in kernels.BUILDS:
+        for f in build:
+            assert f._cache._impl.locator.get_source_stamp() == cache.package_stamp(), f
+            seen += 1
+    assert seen > 40

@@ -90,9 +90,9 @@ class Flight:
                                  end=s.fault_end, jump=s.fault_jump, n_copters=sim.M)
         self.tick = 0
         self.start_v, self.issued = s.vel.copy(), []  # the commands, for the reaction time
-        self.lag_ticks = int(round(self.cfg.physics.ctrl_latency / sim.h))
+        self.lag_ticks = int(round(self.cfg.physics.ctrl_latency / sim.dt_physics))
         self.stream = Stream(s.rng_key, np.zeros_like(s.rng_counter))
-        g, p = self.cfg.gps, sim.gps_ticks * sim.h
+        g, p = self.cfg.gps, sim.gps_ticks * sim.dt_physics
         self.gps_pos = R.gps_coefficients(period=p, tau=g.gps_tau, sigma=g.gps_sigma)
         self.gps_vel = R.gps_coefficients(period=p, tau=g.gps_vel_tau, sigma=g.gps_vel_sigma)
         self.sent = {"merged_at": [], "fix_time": [], "fix_pos": [], "fix_vel": []}
@@ -107,7 +107,7 @@ class Flight:
     def broadcast(self, silent):
         """Every copter sends its latest fix: who gets it, and by which decision's merge."""
         sim, r = self.sim, self.cfg.radio
-        M, t = sim.M, self.tick * sim.h
+        M, t = sim.M, self.tick * sim.dt_physics
         base = self.stream.counter.copy()
         self.stream.counter += np.uint64(2 * M * M)
         u = self.stream.uniforms(2 * M * M, at=base).reshape(sim.B, M, M, 2)
@@ -122,7 +122,7 @@ class Flight:
         got = kept
         arrive = R.arrival_time(t, self.fix_time[:, None, None], u[..., 1], delay=r.comm_delay,
                                 jitter=r.comm_jitter)
-        merged_at = R.merge_decision(arrive, h=sim.h, n_sub=sim.n_sub)
+        merged_at = R.merge_decision(arrive, h=sim.dt_physics, n_sub=sim.ticks_per_decision)
         self.sent["merged_at"].append(np.where(got, merged_at, np.inf))
         self.sent["fix_time"].append(self.fix_time.copy())
         self.sent["fix_pos"].append(self.fix_pos.copy())
@@ -131,14 +131,14 @@ class Flight:
     def decide(self, v_des):
         """One decision under desired velocities ``v_des`` (B, M, D)."""
         sim, c = self.sim, self.cfg
-        ph, h = c.physics, sim.h
+        ph, h = c.physics, sim.dt_physics
         f = self.faults(self.tick * h)
         flying = ~f["lost"]
         silent = f["radio_off"] | f["lost"]
         self.issued.append(v_des)
-        for _ in range(sim.n_sub):
+        for _ in range(sim.ticks_per_decision):
             v_des = R.command_in_force(self.issued, self.start_v, self.tick,
-                                       lag_ticks=self.lag_ticks, n_sub=sim.n_sub)
+                                       lag_ticks=self.lag_ticks, n_sub=sim.ticks_per_decision)
             xi = self.stream.noise(flying, sim.D)
             raw = np.linalg.norm(R.acceleration(v_des, self.v, self.ev, tau_ctrl=ph.tau_ctrl,
                                                 a_max=np.inf), axis=-1)
@@ -168,7 +168,7 @@ class Flight:
 
     def held(self):
         """(pos, vel, time) each receiver holds from each sender (B, M, M, ...)."""
-        k = self.tick // self.sim.n_sub
+        k = self.tick // self.sim.ticks_per_decision
         s = {key: np.stack(a, axis=1) for key, a in self.sent.items()}
         return R.held_messages(s["merged_at"], s["fix_time"], s["fix_pos"], s["fix_vel"],
                                decision=k, capacity=self.cfg.radio.comm_capacity)
@@ -200,7 +200,7 @@ def assert_same_observed(sim, st, layout, time, alive):
     timeout (:func:`reference.shown`), with their ages; a lost agent sees nothing."""
     c, N = sim.cfg, sim.N
     obs = observe(sim, st, layout)
-    t = st.tick * sim.h
+    t = st.tick * sim.dt_physics
     fresh = R.shown(time[:, :N, :N], t[:, None, None], c.radio.timeout) & alive[:, :N, None]
     mask = obs[..., layout["neighbor_mask"]]
     np.testing.assert_array_equal(mask.sum(-1), fresh.sum(-1))
@@ -238,7 +238,7 @@ def fly(cfg, seeds, n_decisions, check_every=1, speed=5.0):
             np.testing.assert_array_equal(a, b, err_msg=f"{name} after decision {k}")
         if k % check_every == 0 or k == n_decisions:
             time = assert_same_messages(sim, st, flight)
-            alive = ~flight.faults(st.tick[0] * sim.h)["lost"]
+            alive = ~flight.faults(st.tick[0] * sim.dt_physics)["lost"]
             n_shown, n_old = assert_same_observed(sim, st, layout, time, alive)
             seen["shown"] += n_shown
             seen["timed out"] += n_old
@@ -330,7 +330,7 @@ def test_large_flocks_fly_the_reference_models(n_agents):
                       packet_loss=0.3, packet_loss_exponent=2.0, init_spacing=6.0,
                       arena_size=400.0, outage_rate=0.3, faults=((7, "radio_off", 0.2),))
     flight, sim, st, seen = fly(cfg, [3], 6, check_every=3)
-    assert sim.pairwise == (n_agents <= 127) and sim.C == sim.M - 1
+    assert sim.pairwise == (n_agents <= 127) and sim.capacity == sim.M - 1
     assert seen["held"] > 0 and seen["not held"] > 0
 
 
@@ -372,10 +372,11 @@ def test_a_fix_is_held_from_the_decision_after_fix_time_plus_delay(delay, kept):
     assert sim.pairwise == (kept == "per pair")
     for k in range(1, 12):
         sim.step(st, np.zeros((1, 3, 2)))
-        t = st.tick[0] * sim.h
-        fixes = (np.arange(k + 1) * sim.n_sub) * sim.h  # the fix times so far (decisions')
+        t = st.tick[0] * sim.dt_physics
+        # the fix times so far (decisions')
+        fixes = (np.arange(k + 1) * sim.ticks_per_decision) * sim.dt_physics
         arrive = R.arrival_time(fixes, fixes, 0.5, delay=delay, jitter=0.0)
-        due = fixes[R.merge_decision(arrive, h=sim.h, n_sub=sim.n_sub) <= k]
+        due = fixes[R.merge_decision(arrive, h=sim.dt_physics, n_sub=sim.ticks_per_decision) <= k]
         got = sim.message(st, 0, 0, 1)
         if due.size == 0:
             assert got is None
@@ -393,7 +394,7 @@ def test_observations_forget_messages_older_than_the_timeout():
     seen = []
     for _ in range(15):
         sim.step(st, np.zeros((1, 3, 2)))
-        t = st.tick[0] * sim.h
+        t = st.tick[0] * sim.dt_physics
         mask = observe(sim, st, layout)[0, 0, layout["neighbor_mask"]]
         if t < 0.4 - 1e-9:  # nothing has arrived yet (comm_delay)
             assert sim.message(st, 0, 0, 1) is None and mask.sum() == 0

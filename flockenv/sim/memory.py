@@ -25,16 +25,17 @@ def parts(sim) -> list:
     """``(bytes, what, drivers)`` of each large allocation of ``sim``, largest first.
 
     ``sim`` is a :class:`~flockenv.sim.core.Simulator` whose sizes are set (``B``, ``M``,
-    ``D``, ``C``, ``L``, ``G``, ``Q``, ``pairwise``, ``late_decisions``)."""
-    B, M, D, C, L = sim.B, sim.M, sim.D, sim.C, sim.L
+    ``D``, ``capacity``, ``ring_slots``, ``merge_spread``, ``due_slots``, ``pairwise``,
+    ``late_decisions``)."""
+    B, M, D, C, L = sim.B, sim.M, sim.D, sim.capacity, sim.ring_slots
     listed = 0 if sim.pairwise else M
-    ring = L * B * (listed * (C + sim.G + 2) * 4 + M * 2 * D * 8 + 5 * 8)
+    ring = L * B * (listed * (C + sim.merge_spread + 2) * 4 + M * 2 * D * 8 + 5 * 8)
     radio = "comm_delay, comm_jitter, comm_rate, n_agents, comm_capacity, batch size"
     out = [
         (ring, "broadcasts waiting to arrive", radio),
         (B * M * C * (2 * D + 1) * 8 + B * M * C * 4, "message tables",
          "n_agents, comm_capacity, batch size"),
-        (B * sim.Q * (M if sim.pairwise else 0) * C * 4, "per-pair arrivals",
+        (B * sim.due_slots * (M if sim.pairwise else 0) * C * 4, "per-pair arrivals",
          "comm_delay, comm_jitter, n_agents, batch size"),
         ((sim.late_decisions + 1) * B * M * D * 8, "commands not yet in force",
          "ctrl_latency, n_agents, batch size"),

@@ -7,44 +7,46 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flockenv.sim.kernels.records import Flight, Messages, Ring, RingLists
+
+__all__ = ["SimState", "RECORDS", "HELD"]
+
+
+#: The state's records (the fields holding them, and their classes), and the names under
+#: which the state shows their arrays: ``st.pos`` is ``Flight.pos``, ``st.ring_from``
+#: ``RingLists.senders``, ...
+RECORDS = {"flight": Flight, "ring": Ring, "lists": RingLists, "messages": Messages}
+_PREFIX = {"flight": "", "ring": "ring_", "lists": "ring_", "messages": "msg_"}
+_RENAMED = {("lists", "senders"): "ring_from", ("messages", "senders"): "msg_from"}
+#: flat name -> (record field, index in the record)
+HELD = {_RENAMED.get((record, field), _PREFIX[record] + field): (record, i)
+        for record, cls in RECORDS.items() for i, field in enumerate(cls._fields)}
+
 
 @dataclass
 class SimState:
     """Everything that evolves, for a batch of ``B`` independent flocks of ``M`` copters.
 
     ``M = n_agents + n_leaders``: a leader copter, when the target is one, is the last
-    index.  ``C`` is the radio capacity (``min(comm_capacity, M - 1)``): message tables
-    are indexed ``[batch, receiver, entry]`` with the sender of each entry in
-    ``msg_from``.  Times are in seconds since each flock's own reset (``tick * dt_physics``).
+    index.  The arrays the compiled loops take are grouped in records, each held packed
+    (:func:`~flockenv.sim.kernels.records.packed`, field order and shapes in
+    :mod:`flockenv.sim.kernels.records`) and shown by name here (:data:`HELD`: ``st.pos``
+    is ``Flight.pos``, ``st.ring_pos`` ``Ring.pos``, ``st.ring_from``
+    ``RingLists.senders``, ``st.msg_from`` ``Messages.senders``, ...); they are written in
+    place, never replaced (replacing one raises an AttributeError).  ``capacity`` is
+    the radio's (``min(comm_capacity, M - 1)``): message tables are indexed ``[batch,
+    receiver, entry]`` with the sender of each entry in ``msg_from``.  Times are in seconds
+    since each flock's own reset (``tick * dt_physics``).
     """
 
-    tick: np.ndarray          # (B,) int64: physics steps since reset
-    pos: np.ndarray           # (B, M, D) true positions
-    vel: np.ndarray           # (B, M, D) true velocities
-    gps_err_pos: np.ndarray   # (B, M, D) current GPS position error
-    gps_err_vel: np.ndarray   # (B, M, D) current GPS velocity error
-    fix_pos: np.ndarray       # (B, M, D) latest GPS fix (measured position), held
-    fix_vel: np.ndarray       # (B, M, D) latest GPS fix (measured velocity), held
-    fix_time: np.ndarray      # (B,) time of the latest fix
-    ring_from: np.ndarray     # (L, B, M, C) int32: senders each receiver hears in each broadcast,
-    #                           grouped by the merge that takes each in
-    ring_count: np.ndarray    # (L, B, M) int32: how many
-    ring_done: np.ndarray     # (L, B, M) int32: how many of them are merged into the tables
-    ring_upto: np.ndarray     # (L, B, M, G) int32: how many of them merge ring_k0 + g has taken in
-    ring_pos: np.ndarray      # (L, B, M, D) content of each broadcast: the senders' fixes
-    ring_vel: np.ndarray      # (L, B, M, D)
-    ring_time: np.ndarray     # (L, B) fix time carried by each broadcast; -inf = empty slot
-    ring_src: np.ndarray      # (L, B) int64: the slot whose ring_pos / ring_vel hold that fix (the
-    #                           first broadcast of it: a fix broadcast again is not copied)
-    ring_k0: np.ndarray       # (L, B) int64: the decision whose merge is each broadcast's g = 0
-    ring_first: np.ndarray    # (L, B) int64: first decision whose merge takes any of it in
-    ring_last: np.ndarray     # (L, B) int64: last such decision; -1 once done
-    ring_head: np.ndarray     # (B,) int64: next slot to write
-    msg_from: np.ndarray      # (B, M, C) int32: senders whose latest message each receiver holds
-    msg_count: np.ndarray     # (B, M) int32: how many
-    msg_pos: np.ndarray       # (B, M, C, D) those messages
-    msg_vel: np.ndarray       # (B, M, C, D)
-    msg_time: np.ndarray      # (B, M, C) their fix times
+    flight: tuple             # Flight: tick, true and measured states, the random stream
+    ring: tuple               # Ring: the broadcasts' contents
+    lists: tuple              # RingLists: who heard each broadcast (flocks kept in lists)
+    messages: tuple           # Messages: each receiver's table
+    pair_due: np.ndarray      # (B, due_slots, M, capacity) int32, flocks kept per pair (the lists
+    #                           are then empty): at [b, k % due_slots, i, c], the ring slot of the
+    #                           newest broadcast the merge of decision k takes in from sender
+    #                           c + (c >= i) of receiver i (-1: none)
     outage_until: np.ndarray  # (B, M) radio silent while time < outage_until
     colliding: np.ndarray     # (B, M) int: copters each is closer than r_collision to, at the last check
     alive: np.ndarray         # (B, M) bool: not lost (faults)
@@ -53,15 +55,20 @@ class SimState:
     fault_start: np.ndarray   # (B, F) s
     fault_end: np.ndarray     # (B, F) s
     fault_jump: np.ndarray    # (B, F, D) m: offset of a gps_jump
-    rng_key: np.ndarray       # (B,) uint64: each flock's random stream (drawn from its seed)
-    rng_counter: np.ndarray   # (B,) uint64: words of that stream used so far
     commands: np.ndarray      # (P, B, M, D) the last P desired velocities commanded, not all in
-    #                           force yet (the base unit's reaction time), in a circle from
+    #                           force yet (the copter's reaction time), in a circle from
     #                           command_head (the oldest)
     command_head: np.ndarray  # (1,) int64
-    pair_due: np.ndarray      # (B, Q, M, C) int32, flocks kept per pair (the ring_* lists are then
-    #                           empty): at [b, k % Q, i, c], the ring slot of the newest broadcast
-    #                           the merge of decision k takes in from sender c of receiver i (-1: none)
+
+    def __post_init__(self):
+        for name, (record, index) in HELD.items():  # (plain attributes: read at every step)
+            object.__setattr__(self, name, getattr(self, record)[index])
+
+    def __setattr__(self, name, value):
+        if (name in HELD or name in RECORDS) and name in self.__dict__:
+            raise AttributeError(f"SimState.{name} is held in a record the compiled loops take: "
+                                 "write into it in place")
+        object.__setattr__(self, name, value)
 
     @property
     def batch_size(self) -> int:

@@ -1,0 +1,84 @@
+"""Which build of the simulator's loops a batch runs: serially, or across cores.
+
+Every loop over flocks is compiled twice from one source (:func:`flockenv.jit.across_cores`):
+serially for small batches (no thread start-up per call) and across cores for batches of
+:data:`PARALLEL_BATCH` flocks or more, or for flocks of :data:`SPLIT_MIN` copters or more,
+whose copters are shared out among the cores in :data:`SPLIT_PARTS` parts.
+
+Every loop takes its work items from one place, :mod:`~flockenv.sim.kernels.parts`
+(ranges of flocks, or parts of a large flock's copters).  What is not written once is
+the few lines around them: the three loops that share a large flock out come as two
+(``hear`` and ``hear_parts``, ``merge`` and ``merge_parts``, ``pair_pass`` and
+``pair_pass_parts``: "flocks across cores, each whole" and "one at a time, its rows in
+parts across cores"), each calling the loop's own functions, so that small flocks
+never compile the parts'.  numba (0.68) cannot express one generic driver for them that
+keeps the disk cache and the loops across cores: a function passed as an argument, or
+held in a closure, disables the cache (every run would compile again); a copy of the
+driver with the loop's functions as its globals (as ``across_cores`` makes its copies)
+must take the loop's arguments as ``*args``, and a ``prange`` body cannot read those
+(numba's parfor lowering passes a body only arrays, scalars and one level of tuples of
+them: "scalar type Tuple(...) given for non scalar argument").
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import numba
+
+from flockenv.jit import across_cores
+from flockenv.sim.kernels import dynamics, pairs, radio_lists, radio_pairs, slots, streams
+
+__all__ = ["Loops", "Dispatch", "BUILDS", "for_batch", "PARALLEL_BATCH", "SPLIT_MIN",
+           "SPLIT_PARTS"]
+
+#: Batch size from which the loops run across cores.
+PARALLEL_BATCH = 256
+#: Flock size from which a flock's copters are shared out among the cores, in this many
+#: parts (fixed, not the core count: the parts' float sums add up the same on every machine).
+SPLIT_MIN, SPLIT_PARTS = 512, 16
+
+
+class Loops(NamedTuple):
+    """One build of each loop over flocks."""
+
+    draw: Callable
+    substeps: Callable
+    listen_pairs: Callable
+    hear: Callable
+    hear_parts: Callable
+    merge: Callable
+    merge_parts: Callable
+    pair_pass: Callable
+    pair_pass_parts: Callable
+    neighbor_slots: Callable
+
+
+class Dispatch(NamedTuple):
+    """How a batch runs."""
+
+    loops: Loops  # the build of each loop
+    split: int    # parts each flock's copters are shared out in (1: none)
+    par: int      # 1: across cores (also the build of the other loops: flockenv.jit.across_cores)
+
+
+_BUILT = Loops(draw=across_cores(streams.draw), substeps=across_cores(dynamics.substeps),
+               listen_pairs=across_cores(radio_pairs.listen_pairs),
+               hear=across_cores(radio_lists.hear), hear_parts=across_cores(radio_lists.hear_parts),
+               merge=across_cores(radio_lists.merge),
+               merge_parts=across_cores(radio_lists.merge_parts),
+               pair_pass=across_cores(pairs.pair_pass),
+               pair_pass_parts=across_cores(pairs.pair_pass_parts),
+               neighbor_slots=across_cores(slots.neighbor_slots))
+#: The serial build of every loop ([0]) and the one across cores ([1]).
+BUILDS = tuple(Loops._make(builds[par] for builds in _BUILT) for par in (0, 1))
+
+
+def for_batch(batch_size: int, flock_size: int) -> Dispatch:
+    """How ``batch_size`` flocks of ``flock_size`` copters run: flocks of at least
+    :data:`SPLIT_MIN` have their copters shared out in :data:`SPLIT_PARTS` parts, across
+    cores; smaller flocks run across cores from :data:`PARALLEL_BATCH` flocks on."""
+    threads = numba.config.NUMBA_NUM_THREADS
+    split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
+    par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
+    return Dispatch(loops=BUILDS[par], split=split, par=par)

@@ -1,0 +1,136 @@
+"""The radio of small flocks, kept per receiver-sender pair.
+
+When every receiver keeps every sender (``comm_capacity >= M - 1``) and the flock has at
+most :data:`PAIRS_MAX` copters, each pair notes, for each merge to come, the newest
+broadcast due: the same messages as the lists of :mod:`~flockenv.sim.kernels.radio_lists`
+(the tests hold both ways to the same messages), with no lists to sort.  A decision's
+radio is one pass per flock, hearing and merging (:func:`listen_pairs`): at these flock
+sizes the cost of a call into compiled code is a good part of a step's.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from flockenv.jit import jit
+from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margins
+from flockenv.sim.kernels.parts import items, part_rows
+from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
+from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
+
+__all__ = ["PAIRS_MAX", "listen_pairs"]
+
+#: Largest flock whose radio is kept per pair (:func:`listen_pairs`), when no table is
+#: limited (``comm_capacity >= M - 1``); larger flocks keep lists.
+PAIRS_MAX = GRID_MIN - 1
+
+
+class _Silence(NamedTuple):
+    silent: np.ndarray        # (B, M) bool: copters that neither send nor receive
+    outage_until: np.ndarray  # (B, M) a sender's radio is out while t < outage_until
+
+
+@jit(inline="always")
+def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
+    """Who heard flock ``b``'s broadcasts of the decision, in the order sent, noted per
+    pair and merge in ``due`` (``bounds``: scratch)."""
+    silent, outage_until = silence.silent, silence.outage_until
+    M = sent.positions.shape[2]
+    mask = due.shape[1] - 1  # due_slots - 1 (a power of 2)
+    stream = sent.stream[b]
+    range_margins = squared_margins(radio.range)
+    for e in range(sent.count[b]):
+        slot, t, first_word = sent.slot[e, b], sent.time[e, b], sent.first_word[e, b]
+        x = sent.positions[e, b]
+        fix_time = ring_time[slot, b]
+        k0 = merge_index(t, clock)
+        n_bounds = merge_count(k0, t, fix_time, clock, radio)
+        if n_bounds > mask + 1:  # (never: the simulator sizes the table for the arrival spread)
+            raise ValueError("listen_pairs: pair_due too small for the arrival spread")
+        merge_bounds(k0, n_bounds, clock, bounds)
+        for i in range(M):
+            if silent[b, i]:
+                continue
+            for j in range(M):
+                if j == i or silent[b, j] or outage_until[b, j] > t:
+                    continue
+                a = arrival(squared_distance(x, i, j), stream, pair_word(first_word, i, j, M), t,
+                            fix_time, radio, range_margins)
+                if a == -math.inf:
+                    continue
+                k = k0
+                for f in range(n_bounds):  # the merge that takes it in (no branches)
+                    k += a > bounds[f]
+                due[b, k & mask, i, j - (j > i)] = slot  # no older than what it replaces
+
+
+@jit(inline="always")
+def _merge_flock(b, tick, ring, messages, due, clock):
+    """Each receiver of flock ``b`` takes in what its merge of this decision has due."""
+    _, due_slots, M, capacity = due.shape
+    ring_pos, ring_vel, ring_time, ring_src = ring.pos, ring.vel, ring.time, ring.src
+    msg_pos, msg_vel, msg_time = messages.pos, messages.vel, messages.time
+    D = ring_pos.shape[3]
+    g = (tick[b] // clock.ticks) & (due_slots - 1)
+    for i in range(M):
+        for c in range(capacity):
+            s = due[b, g, i, c]
+            if s < 0:
+                continue
+            due[b, g, i, c] = -1
+            fix_time = ring_time[s, b]
+            if fix_time > msg_time[b, i, c]:
+                j, src = c + (c >= i), ring_src[s, b]
+                msg_time[b, i, c] = fix_time
+                for k in range(D):
+                    msg_pos[b, i, c, k] = ring_pos[src, b, j, k]
+                    msg_vel[b, i, c, k] = ring_vel[src, b, j, k]
+
+
+class _Merging(NamedTuple):
+    flocks: np.ndarray  # the flocks that listen
+    tick: np.ndarray    # (B,) the flocks' clocks
+    due: np.ndarray     # (B, due_slots, M, capacity) int32: what each pair's merges have due
+
+
+@jit
+def _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio):
+    """:func:`listen_pairs` of flocks ``merging.flocks[q0:q1]``."""
+    sent, ring, messages = Sent(*sent), Ring(*ring), Messages(*messages)
+    merging = _Merging(*merging)
+    silence, clock, radio = _Silence(*silence), Clock(*clock), Radio(*radio)
+    bounds = np.empty(merging.due.shape[1])
+    for q in range(q0, q1):
+        b = merging.flocks[q]
+        _hear_flock(b, sent, ring.time, merging.due, silence, clock, radio, bounds)
+        _merge_flock(b, merging.tick, ring, messages, merging.due, clock)
+
+
+def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, clock, radio):
+    """The radio of a decision, for flocks kept per pair: each of the ``flocks`` hears its
+    broadcasts noted in ``sent`` (the others must have sent none), then merges.
+
+    Who hears what, and when, is decided as :func:`~flockenv.sim.kernels.hear` decides it
+    (from the same words of stream), but each receiver-sender pair notes only, for each
+    merge to come, the newest broadcast that merge takes in:
+    ``due[b, k % due_slots, i, c]``, its ring slot (-1: none) for the merge of decision k.
+    Column ``c`` of receiver i is sender ``c + (c >= i)``.  Broadcasts are heard in the
+    order sent, so a later one replaces what an earlier one left for the same merge.
+    ``due_slots`` (a power of 2) exceeds the merges an arrival can wait for.  Copters
+    ``silent`` (B, M) neither send nor receive; a sender in an outage (``outage_until`` >
+    t) does not send.  Then at decision k = ``tick[b] // clock.ticks`` each pair takes
+    into ``messages`` the broadcast ``due[b, k % due_slots, i, c]`` if its fix is newer
+    than the one held, and clears the entry: merges run at every decision, so each entry
+    is read once.
+    """
+    merging = _Merging(flocks=flocks, tick=tick, due=due)
+    silence = _Silence(silent=silent, outage_until=outage_until)
+    n_flocks = len(flocks)
+    n_items = items(n_flocks)
+    for item in numba.prange(n_items):
+        q0, q1 = part_rows(item, n_items, n_flocks)
+        _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio)
