@@ -19,6 +19,9 @@ import flockenv  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
 from flockenv.training import callbacks  # noqa: E402
 from flockenv.training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
+
+#: an MLP run folder of the safe format (the first shipped policy) as the template here
+MLP_RUN = PRETRAINED.parent / "shortcut-ppo-flocking"
 from flockenv.training.train import TrainArgs, train  # noqa: E402
 
 CFG = flockenv.make_config("flocking")
@@ -61,7 +64,7 @@ def _npz_with_pickle(path, marker) -> None:
 
 def _folder(tmp_path, name="run"):
     out = tmp_path / name
-    shutil.copytree(PRETRAINED, out)
+    shutil.copytree(MLP_RUN, out)
     return out
 
 
@@ -173,11 +176,11 @@ def test_corrupt_truncated_or_mismatched_files_get_clear_errors(tmp_path):
                           (b'{"scenario": "flocking"}', "not a valid run record")):
         (run / "run.json").write_bytes(record)
         fails(match)
-    record = json.loads((PRETRAINED / "run.json").read_text())
+    record = json.loads((MLP_RUN / "run.json").read_text())
     record["config"]["faults"] = 5
     (run / "run.json").write_text(json.dumps(record))
     fails("not a valid run record")
-    record = json.loads((PRETRAINED / "run.json").read_text())
+    record = json.loads((MLP_RUN / "run.json").read_text())
     record["policy"]["net_arch"] = [64]
     (run / "run.json").write_text(json.dumps(record))
     fails("do not fit the architecture")
