@@ -51,7 +51,7 @@ def as_actions(actions, shape: tuple, name: str = "actions", rows: str = "rows")
     if raw.shape != shape:
         raise ValueError(f"{name} must have shape {shape} (got shape {raw.shape})")
     x = raw.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x.sum()) and not np.isfinite(x).all():  # (the sum: one pass if finite)
         bad = np.flatnonzero(~np.isfinite(x).reshape(len(x), -1).all(1)) if x.ndim else []
         where = f" ({rows} {list(map(int, bad[:10]))} are not)" if x.ndim else ""
         raise ValueError(f"{name} must be finite{where}")

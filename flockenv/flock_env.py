@@ -232,6 +232,25 @@ class FlockEnv(ParallelEnv):
         """Validate the action dict completely before anything changes; (N, D) array."""
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: action}} (got {type(actions).__name__})")
+        live = self.agents
+        if len(actions) != len(live) or not all(a in actions for a in live):
+            self._check_agents(actions)
+        d = self.config.physics.dim
+        given = [actions[a] for a in live]
+        try:  # the common case, real arrays, in one go; anything else is checked per agent
+            if not all(isinstance(x, np.ndarray) and x.dtype.kind in "iuf" for x in given):
+                raise ValueError
+            x = as_actions(given, (len(live), d))
+        except ValueError:
+            x = np.stack([as_actions(actions[a], (d,), f"action for {a}") for a in live])
+        if len(live) == len(self.possible_agents):  # every copter flies, in index order
+            return x
+        out = np.zeros((len(self.possible_agents), d))
+        out[[self._index[a] for a in live]] = x
+        return out
+
+    def _check_agents(self, actions: Mapping) -> None:
+        """The ValueError of an action dict whose agents are not exactly ``self.agents``."""
         unknown = [a for a in actions if a not in self._index]
         if unknown:
             raise ValueError(f"unknown agent(s) {unknown!r} in actions; live agents are "
@@ -243,17 +262,6 @@ class FlockEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agent(s) {missing!r}: every live agent must act")
-        d = self.config.physics.dim
-        given = [actions[a] for a in self.agents]
-        try:  # the common case, real arrays, in one go; anything else is checked per agent
-            if not all(isinstance(x, np.ndarray) and x.dtype.kind in "iuf" for x in given):
-                raise ValueError
-            x = as_actions(given, (len(self.agents), d))
-        except ValueError:
-            x = np.stack([as_actions(actions[a], (d,), f"action for {a}") for a in self.agents])
-        out = np.zeros((len(self.possible_agents), d))
-        out[[self._index[a] for a in self.agents]] = x
-        return out
 
     def _check_options(self, options: Mapping) -> None:
         """A key close to an option's name is a misspelling (an error); any other key is
