@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 
 from flockenv import docs
 from flockenv.config import LENGTH_MAX, FlockConfig
-from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
+from flockenv.engine import INT_METRICS, BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
 
 __all__ = ["FlockEnv", "parallel_env", "env"]
@@ -201,7 +201,9 @@ class FlockEnv(ParallelEnv):
         tr = self.core.step(act[None])
         obs = tr.obs[0]
         self._obs = obs
-        flock = {k: v[0].item() for k, v in tr.metrics.items()}
+        # the flock's metrics of this step, as Python numbers (counts as int)
+        flock = {k: int(v) if k in INT_METRICS else v
+                 for k, v in zip(tr.metric_names, tr.table[0].tolist())}
         terms = np.stack([v[0] for v in tr.terms.values()], -1).tolist()  # [agent][term]
         collisions = tr.agent_collisions[0].tolist()
         reward = tr.reward[0].tolist()
