@@ -299,6 +299,9 @@ class BatchedFlock:
         # (B, N) agents not yet reported lost: a copter lost at t = 0 is reported at the
         # first step (an agent terminates in a step, never at a reset)
         self._unreported = np.ones((self.B, self.N), bool)
+        # what a step of a batch without faults reports (read-only, shared)
+        self._all_alive, self._none_lost = self._unreported.copy(), ~self._unreported
+        self._all_alive.flags.writeable = self._none_lost.flags.writeable = False
         self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision, self.task.metrics)
 
     def reset(self, seeds, pos=None, vel=None) -> np.ndarray:
@@ -381,7 +384,7 @@ class BatchedFlock:
         """Advance every flock one decision under actions (B, N, D) (see :meth:`command`)."""
         st = self.state
         data = self.sim.step(st, self.command(actions))
-        if not (np.isfinite(st.pos.sum()) and np.isfinite(st.vel.sum())):
+        if not np.isfinite(st.pos.sum() + st.vel.sum()):
             self._not_finite()
         N = self.N
         view = None
@@ -398,16 +401,20 @@ class BatchedFlock:
             table = np.concatenate([table, np.stack([extra[k] for k in self.task.metrics], 1)], 1)
         self.steps += 1
         self.stats.add(table, reward)
-        alive = st.alive[:, :N].copy()
-        if self._unreported.all() and alive.all():  # (no faults: nothing to report)
-            terminated = data.newly_lost[:, :N].copy()
-        else:
-            terminated = self._unreported & ~alive
-            self._unreported &= alive
         truncated = self.steps >= self.cfg.n_steps
+        if st.fault_start.shape[1] == 0:  # no faults in the batch: every copter flies on
+            alive, terminated, over = self._all_alive, self._none_lost, truncated
+        else:
+            alive = st.alive[:, :N].copy()
+            if self._unreported.all() and alive.all():  # (no one lost: nothing to report)
+                terminated = data.newly_lost[:, :N].copy()
+            else:
+                terminated = self._unreported & ~alive
+                self._unreported &= alive
+            over = truncated | ~alive.any(1)
         return Transition(obs=self.observe(), reward=reward, terms=terms, table=table,
                           agent_collisions=data.touched[:, :N], truncated=truncated,
-                          terminated=terminated, alive=alive, over=truncated | ~alive.any(1),
+                          terminated=terminated, alive=alive, over=over,
                           metric_names=self.metric_names)
 
 
