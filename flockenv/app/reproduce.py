@@ -383,7 +383,7 @@ def analyse_gap(runs: dict, out: Path) -> Result:
         first = next((i for i in range(len(r0)) if zero[i:].all()), None)
         safe[v] = float(r0[first]) if first is not None else math.inf
         values[f"{v:g}"] = {"r0": r0.tolist(), "collisions_per_minute": m.tolist(),
-                            "smallest_safe_r0": safe[v]}
+                            "smallest_safe_r0": safe[v] if math.isfinite(safe[v]) else None}
     fig = out / "gap.png"
     plots.sweep_with_errorbars(r0, series, xlabel="r0 (m)", ylabel="collision events per minute",
                                band=(6.0, 10.0), logy=True,
