@@ -143,11 +143,14 @@ class FlockVecEnv(VecEnv):
         obs = tr.obs.reshape(self.num_envs, -1)
         rewards = tr.reward.reshape(-1)
         self._returns += rewards
-        dead = ~tr.alive.reshape(-1)
-        dones = np.repeat(tr.truncated, N) | dead
         infos = [NO_INFO] * self.num_envs
         elapsed = round(time.time() - self._t0, 6)
-        if dead.any():
+        if tr.alive is self.core.all_alive:  # no faults in the batch: nobody was lost
+            dead, dones = None, np.repeat(tr.truncated, N)
+        else:
+            dead = ~tr.alive.reshape(-1)
+            dones = np.repeat(tr.truncated, N) | dead
+        if dead is not None and dead.any():
             lost_now = tr.terminated.reshape(-1)
             steps = np.repeat(self.core.steps, N)
             for i in np.flatnonzero(dead):
@@ -163,7 +166,8 @@ class FlockVecEnv(VecEnv):
             for b in ended:
                 summary = self.core.stats.summary(b)
                 for i in range(b * N, (b + 1) * N):
-                    if dead[i]:  # (a flock whose last copters were lost now: they carry it)
+                    if dead is not None and dead[i]:  # (a flock whose last copters
+                        # were lost now: they carry it)
                         if "episode" in infos[i]:
                             infos[i]["flock"] = summary
                         continue

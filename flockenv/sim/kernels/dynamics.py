@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from flockenv.jit import jit
-from flockenv.sim.kernels.parts import items, part_rows
+from flockenv.sim.kernels.parts import flock_items, part_rows
 from flockenv.sim.kernels.records import GPS, Clock, Commands, Flight, Held, Physics, Ring, Sent
 from flockenv.sim.kernels.streams import standard_normal
 
@@ -140,8 +140,8 @@ def substeps(commands, held, flight, ring, sent, clock, physics, gps):
     work out who heard them).  The diffusion noise and the GPS error innovations are
     drawn in order from each flock's stream, from word ``flight.rng_counter[b]`` on, each
     broadcast taking a block."""
-    B = Commands(*commands).now.shape[0]
-    n_items = items(B)
+    B, M = Commands(*commands).now.shape[:2]
+    n_items = flock_items(B, M)
     for item in numba.prange(n_items):
         b0, b1 = part_rows(item, n_items, B)
         _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps)

@@ -19,7 +19,7 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import (CELLS, RUNS, Grid, cell_list, cell_runs, closer, no_cells,
                                         squared_margins)
-from flockenv.sim.kernels.parts import items, part_rows
+from flockenv.sim.kernels.parts import flock_items, part_rows
 from flockenv.sim.kernels.records import PairResults, Pairs
 
 __all__ = ["PAIR_METRICS", "pair_pass", "pair_pass_parts"]
@@ -431,7 +431,7 @@ def pair_pass(x0, x, v, counted_fly, counted_alive, agents, pairs, results):
     per_flock = _per_flock(x, pairs)
     sums = np.zeros((B, 1, 4))
     no_grid = no_cells(x.shape[2])[:]
-    n_items = items(B)
+    n_items = flock_items(B, x.shape[1])
     for item in numba.prange(n_items):
         b0, b1 = part_rows(item, n_items, B)
         _pair_flocks(b0, b1, inputs, pairs, results, per_flock, sums, no_grid)

@@ -18,16 +18,27 @@ from __future__ import annotations
 
 from flockenv.jit import jit
 
-__all__ = ["ITEMS", "items", "part_rows"]
+__all__ = ["ITEMS", "ITEM_COPTERS", "items", "flock_items", "part_rows"]
 
 #: Work items a loop shares a batch's flocks out in, at most (more than cores, for balance).
 ITEMS = 64
+#: Copters an item takes at least: a call with a loop's records costs about what a
+#: flock of ten copters' work does, so small flocks go several to a call.
+ITEM_COPTERS = 80
 
 
 @jit(inline="always")
 def items(n):
-    """Work items for ``n`` flocks (or broadcasts)."""
+    """Work items for ``n`` flocks (or broadcasts, or a flock's parts)."""
     return min(n, ITEMS)
+
+
+@jit(inline="always")
+def flock_items(n, m):
+    """Work items for ``n`` flocks of ``m`` copters, each whole: at least
+    :data:`ITEM_COPTERS` copters an item (one flock when flocks are large), at most
+    :data:`ITEMS` items."""
+    return max(min(n * m // ITEM_COPTERS, n, ITEMS), 1)
 
 
 @jit(inline="always")

@@ -18,7 +18,7 @@ import numpy as np
 
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margins
-from flockenv.sim.kernels.parts import items, part_rows
+from flockenv.sim.kernels.parts import flock_items, part_rows
 from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
 
@@ -130,7 +130,7 @@ def listen_pairs(flocks, tick, sent, ring, messages, due, silent, outage_until, 
     merging = _Merging(flocks=flocks, tick=tick, due=due)
     silence = _Silence(silent=silent, outage_until=outage_until)
     n_flocks = len(flocks)
-    n_items = items(n_flocks)
+    n_items = flock_items(n_flocks, silent.shape[1])
     for item in numba.prange(n_items):
         q0, q1 = part_rows(item, n_items, n_flocks)
         _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio)
