@@ -299,10 +299,9 @@ class BatchedFlock:
         # (B, N) agents not yet reported lost: a copter lost at t = 0 is reported at the
         # first step (an agent terminates in a step, never at a reset)
         self._unreported = np.ones((self.B, self.N), bool)
-        #: what a step of a batch without faults reports as ``alive`` (read-only, shared:
-        #: ``transition.alive is flock.all_alive`` says nobody can have been lost)
-        self.all_alive, self._none_lost = self._unreported.copy(), ~self._unreported
-        self.all_alive.flags.writeable = self._none_lost.flags.writeable = False
+        # what a step of a batch without faults reports (read-only, shared)
+        self._all_alive, self._none_lost = self._unreported.copy(), ~self._unreported
+        self._all_alive.flags.writeable = self._none_lost.flags.writeable = False
         self.stats = EpisodeStats(self.B, self.N, config.physics.dt_decision, self.task.metrics)
 
     def reset(self, seeds, pos=None, vel=None) -> np.ndarray:
@@ -403,8 +402,8 @@ class BatchedFlock:
         self.steps += 1
         self.stats.add(table, reward)
         truncated = self.steps >= self.cfg.n_steps
-        if st.fault_start.shape[1] == 0:  # no faults in the batch: every copter flies on
-            alive, terminated, over = self.all_alive, self._none_lost, truncated
+        if st.faultless:  # every copter flies on
+            alive, terminated, over = self._all_alive, self._none_lost, truncated
         else:
             alive = st.alive[:, :N].copy()
             if self._unreported.all() and alive.all():  # (no one lost: nothing to report)

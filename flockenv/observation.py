@@ -135,8 +135,8 @@ class Observer:
         if episode.frames is not None:
             for sl in self.vectors:
                 out[..., sl] = to_frame(out[..., sl], episode.frames)
-        if st.fault_start.shape[1] and not st.alive.all():  # a lost copter (faults) observes
-            # nothing: its rows are zero
+        if not st.faultless and not st.alive.all():  # a lost copter observes nothing:
+            # its rows are zero
             out *= st.alive[:, :N, None]
         return out
 

@@ -145,7 +145,7 @@ class FlockVecEnv(VecEnv):
         self._returns += rewards
         infos = [NO_INFO] * self.num_envs
         elapsed = round(time.time() - self._t0, 6)
-        if tr.alive is self.core.all_alive:  # no faults in the batch: nobody was lost
+        if self.core.state.faultless:  # nobody can have been lost
             dead, dones = None, np.repeat(tr.truncated, N)
         else:
             dead = ~tr.alive.reshape(-1)

@@ -86,7 +86,7 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
 
     if spec in POLICIES:
         return make_policy(spec, config, **({"seed": seed} if spec == "random" else {}))
-    path = PRETRAINED if spec == "pretrained" else Path(spec)
+    path = _spec_path(spec)
     if not path.exists():
         raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
                          f"nor an existing model path")
@@ -105,6 +105,11 @@ def one_torch_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+def _spec_path(spec: str) -> Path:
+    """Where the trained policy ``spec`` (``pretrained`` or a path) lives."""
+    return PRETRAINED if spec == "pretrained" else Path(spec)
 
 
 def read_run(folder) -> dict:
@@ -141,7 +146,7 @@ def flight_overrides(specs, overrides: dict) -> dict:
     if "obs_contract" in overrides:
         return {}
     for spec in specs:
-        path = PRETRAINED if spec == "pretrained" else Path(spec)
+        path = _spec_path(spec)
         if spec in POLICIES or not path.exists():
             continue
         try:

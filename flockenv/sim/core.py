@@ -361,7 +361,7 @@ class Simulator:
             v_cmd = np.concatenate([v_cmd, self.leader_command(st)], axis=1)
         commands = self._in_force(st, v_cmd)
         pos0 = st.pos.copy()
-        steady = st.fault_start.shape[1] == 0  # no faults in the batch: all fly, all talk
+        steady = st.faultless  # all fly, all talk
         if steady:
             flying, silent, held = self._steady["flying"], self._steady["silent"], self._steady_held
         else:

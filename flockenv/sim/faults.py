@@ -86,7 +86,7 @@ def fault_masks(st: SimState, t: np.ndarray, none: dict) -> dict:
     and ``"jump"``, the (B, M, D) GPS offset in force (None: no jump).  ``none`` is
     :func:`no_faults` of the batch, returned when no flock has faults."""
     B, M = st.pos.shape[:2]
-    if st.fault_start.shape[1] == 0:
+    if st.faultless:
         return none if none["lost"].shape == (B, M) else no_faults(B, M)
     now = t[:, None] + 1e-9
     active = (st.fault_start <= now) & (now < st.fault_end)                # (B, F)

@@ -74,6 +74,12 @@ class SimState:
     def batch_size(self) -> int:
         return self.pos.shape[0]
 
+    @property
+    def faultless(self) -> bool:
+        """No flock of the batch has a fault stored: every copter flies and talks, and none
+        can be lost (the fault arrays are grown only when a flock gets faults)."""
+        return self.fault_start.shape[1] == 0
+
     def copy(self) -> "SimState":
         """An independent deep copy, to branch a rollout (the copy draws the same numbers)."""
         return copy.deepcopy(self)
