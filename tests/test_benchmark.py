@@ -19,7 +19,7 @@ from flockenv.app.cli import main  # noqa: E402
 from flockenv.benchmark import rule, stats  # noqa: E402
 from flockenv.benchmark.fly import SCORES, fly, resultant  # noqa: E402
 from flockenv.benchmark.policies import LAW, build, contender, contenders  # noqa: E402
-from flockenv.benchmark.report import write_outputs  # noqa: E402
+from flockenv.benchmark.report import scorecard, write_outputs  # noqa: E402
 from flockenv.benchmark.run import run_benchmark, versus_law  # noqa: E402
 from flockenv.benchmark.suite import (CONTROL_RADIO, CONTROL_ROUTE, EVAL_SEED_BASE, V1,  # noqa: E402
                                       get_suite)
@@ -331,6 +331,28 @@ def test_the_scorecard_holds_the_rule_the_flags_and_fairness(tmp_path):
     assert benchmark.section("The win rule").split(".")[1].strip() in md
     assert "| random | 0 | " in md and "| vasarhelyi (reference) |" in md
     assert "``" not in md and ":class:" not in md
+
+
+def test_collisions_overall_are_the_mean_over_the_scored_conditions_and_paired_with_the_law():
+    doc = run_benchmark(["random"], conditions="nominal,dense-start", seeds=3, seconds=6.0,
+                        progress=False)
+    plain = [c for c in doc["conditions"] if not c["control"]]
+    assert [c["name"] for c in plain] == ["nominal", "dense-start"]
+
+    def rates(label):
+        return np.array([c["results"][label]["per_seed"]["collisions"] for c in plain])
+
+    assert rates("random").sum() > 0  # random flight from a 3 m lattice collides
+    for label in (LAW, "random"):
+        o = doc["overall"][label]["collisions"]
+        assert o["mean"] == pytest.approx(rates(label).mean())
+        assert o["lo"] <= o["mean"] <= o["hi"]
+    d = doc["overall"]["random"]["delta_collisions"]
+    assert d["mean"] == pytest.approx((rates("random") - rates(LAW)).mean())
+    assert "delta_collisions" not in doc["overall"][LAW]
+    md = scorecard(doc)
+    row = next(line for line in md.splitlines() if line.startswith("| random |"))
+    assert f"{doc['overall']['random']['collisions']['mean']:.3f} [" in row
 
 
 def test_the_ray_backend_gives_the_local_table():

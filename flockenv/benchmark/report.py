@@ -78,8 +78,9 @@ def scorecard(doc: dict) -> str:
              f"(`{law}`). Outcomes against the law on identical seeds (the win rule below); "
              f"95 % stratified-bootstrap CIs ({st['reps']} replications, rliable).", "",
              "## Overall", "",
-             "| policy | won | lost | tied | split | IQM Φ [95 % CI] | radio-off Φ | "
-             "shared-route R | flag |", "|---|---|---|---|---|---|---|---|---|"]
+             "| policy | won | lost | tied | split | IQM Φ [95 % CI] | collisions /copter-min "
+             "[95 % CI] | − the law's [95 % CI] | radio-off Φ | shared-route R | flag |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label in labels:
         o = doc["overall"][label]
         counts = ["–"] * 4 if label == law else [str(o[k]) for k in ("win", "lose", "tie", "split")]
@@ -87,10 +88,14 @@ def scorecard(doc: dict) -> str:
         radio = "–" if o["radio_off_phi"] is None else f"{o['radio_off_phi']:.2f}"
         route = "–" if o["route_resultant"] is None else f"{o['route_resultant']:.2f}"
         name = f"{label} (reference)" if label == law else label
-        lines.append(f"| {name} | " + " | ".join(counts) + f" | {_ci(o['iqm_phi'])} | {radio} | "
-                     f"{route} | {flag} |")
+        crash = _ci(o["collisions"], 3) if "collisions" in o else "–"
+        versus = _ci(o["delta_collisions"], 3) if "delta_collisions" in o else "–"
+        lines.append(f"| {name} | " + " | ".join(counts) + f" | {_ci(o['iqm_phi'])} | {crash} | "
+                     f"{versus} | {radio} | {route} | {flag} |")
     lines.append("")
-    lines.append(f"IQM over {st['iqm_seeds']} seeds of every scored condition. Shortcut flag: "
+    lines.append(f"IQM over {st['iqm_seeds']} seeds of every scored condition; collisions: the "
+                 f"mean over the same (seed, condition) runs, and its paired difference from the "
+                 f"law's on the same seeds. Shortcut flag: "
                  f"radio-off Φ above {st['radio_phi_max']}, or shared-route resultant above "
                  f"{st['route_resultant_max']}.")
     notes = [(p["label"], n) for p in doc["policies"] for n in p["notes"]]

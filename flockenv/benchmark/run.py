@@ -136,7 +136,8 @@ def score(doc: dict) -> dict:
     """The scores of a results document: per condition and policy the mean and CI of each
     score and the heading resultant, against the law the paired differences and the
     outcome (:func:`flockenv.benchmark.rule.outcome`), and per policy the overall row:
-    outcomes counted over the scored conditions, the IQM of Φ over them, the controls'
+    outcomes counted over the scored conditions, the IQM of Φ over them, the mean collision
+    rate over them (and, for a policy, its paired difference from the law's), the controls'
     readings and the shortcut flags."""
     law = doc["law"]
     labels = [p["label"] for p in doc["policies"]]
@@ -157,9 +158,15 @@ def score(doc: dict) -> dict:
         scored[c["name"]] = rows
     plain = [c for c in doc["conditions"] if not c["control"]]
     n = min(len(c["seeds"]) for c in plain)
-    phi = {label: np.array([c["results"][label]["per_seed"]["phi"][:n] for c in plain]).T
-           for label in labels}
-    iqm = stats.iqm_interval(phi)
+    def table(label, key):  # (n seeds, scored conditions)
+        return np.array([c["results"][label]["per_seed"][key][:n] for c in plain]).T
+
+    iqm = stats.iqm_interval({label: table(label, "phi") for label in labels})
+    # collisions overall: each policy's mean over the scored conditions, and its paired
+    # difference from the law's (the same seeds), with stratified-bootstrap CIs
+    collisions = {label: table(label, "collisions") for label in labels}
+    crash = stats.mean_interval({**collisions, **{
+        ("delta", label): collisions[label] - collisions[law] for label in labels if label != law}})
     controls = {c["control"]: c["name"] for c in doc["conditions"] if c["control"]}
     for label in labels:
         counts = {o: 0 for o in rule.OUTCOMES}
@@ -173,6 +180,10 @@ def score(doc: dict) -> dict:
         flags = rule.shortcut_flags(radio_phi, route_r)
         overall[label] = {**({o: counts[o] for o in rule.OUTCOMES} if label != law else {}),
                           "iqm_phi": dict(zip(("mean", "lo", "hi"), iqm[label])),
+                          "collisions": dict(zip(("mean", "lo", "hi"), crash[label])),
+                          **({"delta_collisions": dict(zip(("mean", "lo", "hi"),
+                                                           crash["delta", label]))}
+                             if label != law else {}),
                           "radio_off_phi": radio_phi, "route_resultant": route_r,
                           "flags": flags, "shortcut": bool(flags)}
     return {"scores": scored, "overall": overall,

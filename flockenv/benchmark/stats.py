@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 
 __all__ = ["REPS", "CONFIDENCE", "BOOTSTRAP_SEED", "mean_intervals", "iqm_interval",
-           "performance_profile", "rliable_modules"]
+           "mean_interval", "performance_profile", "rliable_modules"]
 
 REPS = 2000
 CONFIDENCE = 0.95
@@ -65,6 +65,15 @@ def iqm_interval(scores: dict, reps: int = REPS) -> dict:
     interquartile mean over every (seed, condition) and its stratified-bootstrap CI."""
     _, metrics = rliable_modules()
     point, ci = _estimates(scores, lambda s: np.array([metrics.aggregate_iqm(s)]), reps)
+    return {k: (float(point[k][0]), float(ci[k][0][0]), float(ci[k][1][0])) for k in scores}
+
+
+def mean_interval(scores: dict, reps: int = REPS) -> dict:
+    """``{key: (mean, lo, hi)}`` for ``scores`` ``{key: (n seeds, conditions)}``: the mean
+    over every (seed, condition) (with as many seeds in each, the mean of the conditions'
+    means) and its stratified-bootstrap CI (rliable's ``aggregate_mean``)."""
+    _, metrics = rliable_modules()
+    point, ci = _estimates(scores, lambda s: np.array([metrics.aggregate_mean(s)]), reps)
     return {k: (float(point[k][0]), float(ci[k][0][0]), float(ci[k][1][0])) for k in scores}
 
 
