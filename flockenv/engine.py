@@ -23,7 +23,7 @@ from flockenv.task.frame import draw_frames, to_world
 from flockenv.task.spec import Episode, FlockView
 from flockenv.task.target import Target
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
-from flockenv.sim.kernels import clip_norm, within_unit
+from flockenv.sim.kernels import all_finite, command
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed",
            "check_seed", "as_actions"]
@@ -372,19 +372,19 @@ class BatchedFlock:
 
     def command(self, actions: np.ndarray) -> np.ndarray:
         """(B, N, D) desired velocities (m/s) of actions (B, N, D): each action longer than
-        1 scaled to norm 1, times ``v_max``, and that clipped to ``v_max`` again (so rounding
-        can never leave a command an ulp beyond it); in the episode's frame, if the config
-        has one (:mod:`flockenv.task.frame`)."""
+        1 scaled to norm 1, times ``v_max``, and that clipped to ``v_max`` again (the
+        product's rounding is not left on it), in one pass (:func:`~flockenv.sim.kernels.command`);
+        in the episode's frame, if the config has one (:mod:`flockenv.task.frame`)."""
         par, v_max = self.par, self.cfg.physics.v_max
         if self.episode.frames is not None:  # actions are given in the episode's frame
             actions = to_world(np.asarray(actions, dtype=np.float64), self.episode.frames)
-        return clip_norm(within_unit(actions, par) * v_max, v_max, par)
+        return command(actions, v_max, par)
 
     def step(self, actions: np.ndarray) -> Transition:
         """Advance every flock one decision under actions (B, N, D) (see :meth:`command`)."""
         st = self.state
         data = self.sim.step(st, self.command(actions))
-        if not np.isfinite(st.pos.sum() + st.vel.sum()):
+        if not all_finite(st.pos, st.vel):
             self._not_finite()
         N = self.N
         view = None

@@ -459,3 +459,27 @@ def test_every_compiled_function_of_the_package_is_cached_under_the_package_stam
             assert f._cache._impl.locator.get_source_stamp() == cache.package_stamp(), f
             seen += 1
     assert seen > 40
+
+
+def test_a_command_is_the_action_within_the_unit_ball_times_v_max_to_the_bit():
+    rng = np.random.default_rng(4)
+    a = np.concatenate([rng.normal(size=(3000, 2)) * s for s in (0.3, 1.0, 5.0, 1e-300)])
+    a[:4] = [[1.0, 0.0], [0.6, 0.8], [0.0, 0.0], [np.nextafter(1.0, 2.0), 0.0]]
+    for v_max in (6.0, 2.5, 0.1):
+        want = kernels.clip_norm(kernels.within_unit(a) * v_max, v_max)
+        for par in (0, 1):
+            got = kernels.command(a.reshape(-1, 10, 2), v_max, par).reshape(-1, 2)
+            assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        norm = np.sqrt(want[:, 0] * want[:, 0] + want[:, 1] * want[:, 1])
+        assert (norm <= v_max * (1 + 2 * np.finfo(float).eps)).all()  # (one rounding)
+
+
+def test_the_state_is_finite_only_when_every_element_is():
+    x, v = np.zeros((2, 3, 2)), np.full((2, 3, 2), 1e308)
+    assert kernels.all_finite(x, v)  # large, and a sum of them would overflow: still finite
+    for bad in (np.nan, np.inf, -np.inf):
+        for arr in (x, v):
+            saved = arr[1, 2, 1]
+            arr[1, 2, 1] = bad
+            assert not kernels.all_finite(x, v)
+            arr[1, 2, 1] = saved

@@ -14,7 +14,7 @@ module             what it holds
 ``pairs``          the pair pass: collisions, Φ, nearest neighbours, clusters
                    (:func:`pair_pass`, :func:`pair_pass_parts`)
 ``slots``          the observations' neighbour slots, the leader's messages
-``shaping``        norm clipping (:func:`clip_norm`, :func:`within_unit`)
+``shaping``        norm clipping (:func:`clip_norm`, :func:`within_unit`, :func:`command`)
 ``parts``          the work items of a loop across cores (ranges of flocks, parts of one)
 ``dispatch``       which build a batch runs: serial or across cores (:func:`for_batch`)
 ``cache``          the disk cache, stamped with the whole package's source
@@ -38,7 +38,7 @@ from flockenv.sim.kernels.radio_pairs import PAIRS_MAX
 from flockenv.sim.kernels.records import (GPS, Clock, Commands, Flight, Held, Messages,
                                           PairResults, Pairs, Physics, Radio, Ring, RingLists,
                                           Sent, Slots, packed)
-from flockenv.sim.kernels.shaping import clip_norm, within_unit
+from flockenv.sim.kernels.shaping import all_finite, clip_norm, command, within_unit
 from flockenv.sim.kernels.slots import leader_messages
 
 _SERIAL = BUILDS[0]
@@ -51,7 +51,7 @@ pair_pass, pair_pass_parts, neighbor_slots = (_SERIAL.pair_pass, _SERIAL.pair_pa
 
 __all__ = ["draw", "substeps", "send", "hear", "hear_parts", "merge", "merge_parts",
            "listen_pairs", "pair_pass", "pair_pass_parts",
-           "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "for_batch", "Dispatch",
+           "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "command", "all_finite", "for_batch", "Dispatch",
            "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
            "PAIRS_MAX", "SPLIT_MIN", "SPLIT_PARTS", "PARALLEL_BATCH", "PAIR_METRICS", "Clock",
            "Physics", "GPS", "Radio", "Flight", "Commands", "Held", "Ring", "RingLists", "Sent",
