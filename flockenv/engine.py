@@ -9,6 +9,7 @@ of one; the vectorised env for stable-baselines3 is a batch of many.
 from __future__ import annotations
 
 import functools
+import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -23,7 +24,7 @@ from flockenv.task.frame import draw_frames, to_world
 from flockenv.task.spec import Episode, FlockView
 from flockenv.task.target import Target
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
-from flockenv.sim.kernels import all_finite, command
+from flockenv.sim.kernels import BUILDS, BuildChoice, Dispatch, all_finite, command
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed",
            "check_seed", "as_actions"]
@@ -285,6 +286,7 @@ class BatchedFlock:
         self.observer = Observer(config, self.task, self.arena, self.target, self.sim.loops,
                                  self.par, self.sim.split)
         self.rewarder = Rewarder(config, self.task, self.target, self.par)
+        self._choice = BuildChoice(self.par)
         self.layout = self.observer.layout
         self.obs_dim = self.observer.size
         self.metric_names = STEP_METRICS + tuple(self.task.metrics)
@@ -381,7 +383,24 @@ class BatchedFlock:
         return command(actions, v_max, par)
 
     def step(self, actions: np.ndarray) -> Transition:
-        """Advance every flock one decision under actions (B, N, D) (see :meth:`command`)."""
+        """Advance every flock one decision under actions (B, N, D) (see :meth:`command`),
+        with the build of the compiled loops that is the faster now (:class:`BuildChoice`)."""
+        par = self._choice.step()
+        if par != self.par:
+            self._use_build(par)
+        t0 = time.perf_counter()
+        out = self._step(actions)
+        self._choice.took(par, time.perf_counter() - t0)
+        return out
+
+    def _use_build(self, par: int) -> None:
+        """Run the serial (0) or the multi-core (1) build of every loop from now on (the
+        same bits: :func:`flockenv.sim.kernels.for_batch`)."""
+        self.sim.dispatch = Dispatch(loops=BUILDS[par], split=self.sim.split, par=par)
+        self.par = self.observer.par = self.rewarder.par = par
+        self.observer.loops = self.sim.loops
+
+    def _step(self, actions: np.ndarray) -> Transition:
         st = self.state
         data = self.sim.step(st, self.command(actions))
         if not all_finite(st.pos, st.vel):

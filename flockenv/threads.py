@@ -12,9 +12,13 @@ took 11 times as long as on one thread.  So, before numba starts its threads:
   schedulers set it to a job's cores); **one thread in a child process** of
   ``multiprocessing`` (a ``SubprocVecEnv`` or ``Pool`` worker: its siblings take the other
   cores); else every core.
-- The pool's threads **sleep when idle** (``OMP_WAIT_POLICY=PASSIVE``) unless
-  ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set: a busy neighbour then costs the
-  parallel loops its share of the cores, not a collapse.
+- The pool's threads **spin only briefly** (``GOMP_SPINCOUNT``: :data:`SPIN` iterations,
+  the gaps between the loops of one step) and then sleep, unless ``OMP_WAIT_POLICY`` or
+  ``GOMP_SPINCOUNT`` is set.  Spinning longer is what made a busy neighbour a collapse;
+  sleeping at once (``OMP_WAIT_POLICY=PASSIVE``) cost an idle machine a sixth of its speed,
+  as every loop of a step woke the threads again.  Beside a busy process, a batch that
+  could run across cores also times both builds of its loops and runs the faster one
+  (:class:`flockenv.sim.kernels.BuildChoice`): there, that is often one thread.
 
   If an OpenMP runtime was started before ``import flockenv`` (torch, imported first,
   starts one) without either variable, its threads spin, so ``auto`` takes one thread.
@@ -35,6 +39,9 @@ __all__ = ["VAR", "requested", "apply", "count", "describe"]
 
 #: the environment variable that sets the thread count
 VAR = "FLOCKENV_THREADS"
+#: how long (``GOMP_SPINCOUNT``, busy-wait iterations) a pool thread spins for the next
+#: parallel loop before it sleeps: the gaps between the loops of one step, not longer
+SPIN = "10000"
 
 
 def _positive(name: str, value: str) -> int:
@@ -101,7 +108,8 @@ def apply() -> None:
             # another library (torch, imported first) started OpenMP with spinning threads
             n, why = 1, ("OpenMP was started before flockenv with spinning threads: import "
                          "flockenv first, or set OMP_WAIT_POLICY=PASSIVE, for every core")
-        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # read when the runtime starts
+        os.environ["GOMP_SPINCOUNT"] = SPIN  # read when the runtime starts
+        os.environ.setdefault("KMP_BLOCKTIME", "0")  # (LLVM's and Intel's runtimes: sleep)
     _CHOSEN = (n, why)
     if n is None or _started():
         return

@@ -483,3 +483,61 @@ def test_the_state_is_finite_only_when_every_element_is():
             arr[1, 2, 1] = bad
             assert not kernels.all_finite(x, v)
             arr[1, 2, 1] = saved
+
+
+def test_a_batch_runs_the_build_that_is_faster_now():
+    choice = kernels.BuildChoice(1)
+    P, E = choice.PROBES, choice.EVERY
+    order = []
+
+    def fly(steps, serial, parallel):  # seconds a step takes with each build
+        for _ in range(steps):
+            par = choice.step()
+            order.append(par)
+            choice.took(par, parallel if par else serial)
+
+    fly(2 * P, serial=1.0, parallel=0.5)  # an idle machine: across cores is faster
+    assert order == [0, 1] * P and choice.par == 1
+    fly(E, serial=1.0, parallel=0.5)
+    assert set(order[2 * P:]) == {1}
+    fly(2 * P, serial=1.0, parallel=3.0)  # a busy neighbour now: one thread is faster
+    assert order[-2 * P:] == [0, 1] * P and choice.par == 0
+    fly(E, serial=1.0, parallel=3.0)
+    assert set(order[-E:]) == {0}
+    fly(2 * P, serial=1.0, parallel=0.9)  # the neighbour has gone
+    assert choice.par == 1
+    serial = kernels.BuildChoice(0)  # a batch that runs serially never probes
+    for _ in range(3 * (E + 2 * P)):
+        assert serial.step() == 0
+        serial.took(0, 1.0)
+
+
+def test_switching_builds_mid_episode_changes_no_bit(monkeypatch):
+    from flockenv.engine import BatchedFlock
+    from flockenv.scenarios import make_config
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread: every batch runs serially")
+    monkeypatch.setattr(kernels.BuildChoice, "EVERY", 3)  # probe all the time
+    B = kernels.PARALLEL_BATCH
+    cfg = make_config("flocking", packet_loss=0.2)
+    switching, serial = BatchedFlock(cfg, B), BatchedFlock(cfg, B)
+    serial._choice = kernels.BuildChoice(0)
+    serial._use_build(0)
+    switching.reset(range(B))
+    serial.reset(range(B))
+    g = np.random.default_rng(3)
+    seen = set()
+    for _ in range(20):
+        a = g.uniform(-1.2, 1.2, (B, cfg.n_agents, 2))
+        par = switching._choice.step()
+        ts, tr = switching.step(a), serial.step(a)
+        seen.add(par)
+        assert switching.sim.loops is kernels.BUILDS[par] is switching.observer.loops
+        assert switching.par == switching.sim.par == switching.observer.par == \
+            switching.rewarder.par == par
+        np.testing.assert_array_equal(ts.obs, tr.obs)
+        np.testing.assert_array_equal(ts.reward, tr.reward)
+        np.testing.assert_array_equal(ts.table, tr.table)
+    assert seen == {0, 1}
+    np.testing.assert_array_equal(switching.state.pos, serial.state.pos)

@@ -1,4 +1,5 @@
-"""The thread policy (flockenv.threads): one knob, one thread in workers, sleeping pools."""
+"""The thread policy (flockenv.threads): one knob, one thread in workers, pools that spin
+only briefly."""
 
 from __future__ import annotations
 
@@ -47,27 +48,29 @@ def test_a_child_process_takes_one_thread():
 def _run(code: str, **env) -> str:
     environ = {k: v for k, v in os.environ.items()
                if k not in ("FLOCKENV_THREADS", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS",
-                            "OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+                            "OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME")}
     return subprocess.run([sys.executable, "-c", code], env={**environ, **env}, check=True,
                           capture_output=True, text=True).stdout.strip()
 
 
 SHOW = ("import os, flockenv.jit; from flockenv import threads; "
-        "print(threads.count(), os.environ.get('OMP_WAIT_POLICY'), threads.describe())")
+        "print(threads.count(), os.environ.get('OMP_WAIT_POLICY'), "
+        "os.environ.get('GOMP_SPINCOUNT'), threads.describe())")
 
 
-def test_pools_sleep_when_idle_and_the_user_chooses_otherwise():
+def test_pools_spin_briefly_then_sleep_and_the_user_chooses_otherwise():
     cores = len(os.sched_getaffinity(0))
     out = _run("import flockenv; import torch; " + SHOW)
-    assert out.startswith(f"{cores} PASSIVE")
-    assert _run(SHOW, OMP_WAIT_POLICY="ACTIVE").startswith(f"{cores} ACTIVE")
-    assert _run(SHOW, FLOCKENV_THREADS="1").startswith("1 PASSIVE")
+    assert out.startswith(f"{cores} None {threads.SPIN} ")
+    assert _run(SHOW, OMP_WAIT_POLICY="ACTIVE").startswith(f"{cores} ACTIVE None")
+    assert _run(SHOW, GOMP_SPINCOUNT="0").startswith(f"{cores} None 0")
+    assert _run(SHOW, FLOCKENV_THREADS="1").startswith(f"1 None {threads.SPIN}")
 
 
 def test_openmp_started_before_flockenv_means_one_thread():
     # torch imported first starts an OpenMP runtime whose threads spin between loops
     out = _run("import torch; torch.ones(2) + 1; " + SHOW)
-    assert out.startswith("1 PASSIVE") and "import flockenv first" in out
+    assert out.startswith("1 None") and "import flockenv first" in out
     # told to wait passively, the same order keeps every core
     cores = len(os.sched_getaffinity(0))
     assert _run("import torch; " + SHOW, OMP_WAIT_POLICY="PASSIVE").startswith(f"{cores} ")

@@ -22,6 +22,7 @@ them: "scalar type Tuple(...) given for non scalar argument").
 
 from __future__ import annotations
 
+import statistics
 from typing import Callable, NamedTuple
 
 import numba
@@ -30,7 +31,7 @@ from flockenv.jit import across_cores
 from flockenv.sim.kernels import dynamics, pairs, radio_lists, radio_pairs, slots, streams
 
 __all__ = ["Loops", "Dispatch", "BUILDS", "for_batch", "PARALLEL_BATCH", "SPLIT_MIN",
-           "SPLIT_PARTS"]
+           "SPLIT_PARTS", "BuildChoice"]
 
 #: Batch size from which the loops run across cores.
 PARALLEL_BATCH = 256
@@ -82,3 +83,46 @@ def for_batch(batch_size: int, flock_size: int) -> Dispatch:
     split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
     par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
     return Dispatch(loops=BUILDS[par], split=split, par=par)
+
+
+class BuildChoice:
+    """Which build a batch that may run across cores does run, chosen by timing both.
+
+    Both builds give the same bits (the tests hold them to it), so the choice is one of
+    speed alone.  On a machine of its own a batch is fastest across cores; beside a busy
+    process, the cores it would wait for are not its own, and one thread is faster.  So a
+    batch times its steps: every :attr:`EVERY` steps it runs :attr:`PROBES` steps of each
+    build in turn (serial first), and flies on with the build whose median step was the
+    shorter, until the next probe.  A batch whose dispatch is serial (one thread, or a
+    small batch) never probes.  ``step()`` says the build of the next step, ``took()``
+    is given its time.
+    """
+
+    #: steps of each build a probe times
+    PROBES = 3
+    #: steps between the ends of two probes
+    EVERY = 200
+
+    def __init__(self, par: int):
+        self.enabled = par == 1
+        self.par = par
+        self._k = 0
+        self._times: tuple = ([], [])
+
+    def step(self) -> int:
+        """The build the next step runs (0: serial, 1: across cores)."""
+        k = self._k % (self.EVERY + 2 * self.PROBES)
+        return k % 2 if self.enabled and k < 2 * self.PROBES else self.par
+
+    def took(self, par: int, seconds: float) -> None:
+        """The step just run (build ``par``) took ``seconds``."""
+        if not self.enabled:
+            return
+        k = self._k % (self.EVERY + 2 * self.PROBES)
+        self._k += 1
+        if k < 2 * self.PROBES:
+            self._times[par].append(seconds)
+            if k == 2 * self.PROBES - 1:
+                serial, parallel = (statistics.median(t) for t in self._times)
+                self.par = int(parallel < serial)
+                self._times = ([], [])
