@@ -79,7 +79,7 @@ def scorecard(doc: dict) -> str:
              f"95 % stratified-bootstrap CIs ({st['reps']} replications, rliable).", "",
              "## Overall", "",
              "| policy | won | lost | tied | split | IQM Φ [95 % CI] | collisions /copter-min "
-             "[95 % CI] | − the law's [95 % CI] | radio-off Φ | shared-route R | flag |",
+             "[95 % CI] | collisions − the law's [95 % CI] | radio-off Φ | shared-route R | flag |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label in labels:
         o = doc["overall"][label]
