@@ -385,6 +385,8 @@ class BatchedFlock:
     def step(self, actions: np.ndarray) -> Transition:
         """Advance every flock one decision under actions (B, N, D) (see :meth:`command`),
         with the build of the compiled loops that is the faster now (:class:`BuildChoice`)."""
+        if not self._choice.enabled:  # a batch that runs serially: nothing to time
+            return self._step(actions)
         par = self._choice.step()
         if par != self.par:
             self._use_build(par)
