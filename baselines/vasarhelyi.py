@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flockenv.baselines.base import Policy
+from flockenv.baselines.law_kernels import Columns, Constants, flocking_law, pair_row
 from flockenv.config import FlockConfig
 from flockenv.jit import jit
 
@@ -191,24 +192,15 @@ def _pair_sums(rel, rv, mask, pos_scale, vel_scale, r0, r1, r2):
     ``sum_k min(r1, r0 - r_k) e_k`` over neighbours closer than r0 (``e_k`` the unit
     vector to neighbour k), and the eq. 2 sum ``sum_k v_k / max(r_k - (r0 - r2), r1)^2``.
     ``rel`` and ``rv`` are the observation's scaled fields (any float type), taken back
-    to metres and m/s here in double precision."""
+    to metres and m/s here in double precision (:func:`~flockenv.baselines.law_kernels.pair_row`)."""
     M, K, D = rel.shape
     push, slip = np.zeros((M, D)), np.zeros((M, D))
     x = np.empty(D)
     for m in range(M):
         for k in range(K):
-            if not mask[m, k]:
-                continue
-            d2 = 0.0
-            for c in range(D):
-                x[c] = np.float64(rel[m, k, c]) * pos_scale
-                d2 += x[c] * x[c]
-            d = math.sqrt(d2)
-            spring = min(r1[m], r0[m] - d) / max(d, 1e-9) if d < r0[m] else 0.0
-            gain = 1.0 / max(d - (r0[m] - r2[m]), r1[m]) ** 2
-            for c in range(D):
-                push[m, c] += spring * x[c]
-                slip[m, c] += gain * (np.float64(rv[m, k, c]) * vel_scale)
+            if mask[m, k]:
+                pair_row(x, rel[m, k], rv[m, k], pos_scale, vel_scale, r0[m], r1[m], r2[m],
+                         push[m], slip[m])
     return push, slip
 
 
@@ -259,6 +251,7 @@ class VasarhelyiPolicy(Policy):
                         p.tau, math.radians(p.phase_margin))
         #: the stability rule's smallest r1 (m); see VasarhelyiParams
         self.r1_stable = math.sqrt(2.0 * p.C_frict * p.dt_pred / g) if g > 0 else 0.0
+        self._compiled = None if self.tracking else self._law_records()
 
     # ------------------------------------------------------------------ api
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -268,9 +261,35 @@ class VasarhelyiPolicy(Policy):
             raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
         if obs.dtype.kind != "f":
             obs = obs.astype(np.float64)
+        if self._compiled is not None:  # (the same bits: tests/test_baselines.py)
+            return flocking_law(obs, *self._compiled) / self.v_max
         return self.desired_velocity(obs) / self.v_max
 
     # ------------------------------------------------------------------ law
+    def _law_records(self) -> tuple:
+        """The columns and constants of :func:`~flockenv.baselines.law_kernels.flocking_law`,
+        the compiled twin of :meth:`desired_velocity` without tracking."""
+        p, nan = self.params, math.nan
+        first = lambda name: self.layout[name].start if name in self.layout else -1  # noqa: E731
+        cols = Columns(vel=first("own_velocity"), rel=first("neighbor_rel_pos"),
+                       rel_vel=first("neighbor_rel_vel"), mask=first("neighbor_mask"),
+                       r0=first("r0"), v_flock=first("v_flock"), wall=first("wall"),
+                       wall_distance=first("wall_distance"), wall_mask=first("wall_mask"),
+                       obstacle=first("obstacle"), obstacle_distance=first("obstacle_distance"),
+                       obstacle_mask=first("obstacle_mask"))
+        keep_v_flock = self.p_v_shill is None and self.v_flock
+        k = Constants(neighbors=self.K, dim=self.D, pos_scale=float(self.pos_scale),
+                      vel_scale=float(self.v_max), r0=float(self.r0),
+                      r1_frac=nan if p.r1_frac is None else float(p.r1_frac),
+                      r2_frac=nan if p.r2_frac is None else float(p.r2_frac),
+                      r1_min_frac=float(p.r1_min_frac), r1_stable=float(self.r1_stable),
+                      spring=float(p.D), friction=float(p.C_frict), v_flock=float(self.v_flock),
+                      v_shill=nan if keep_v_flock else float(self.v_shill),
+                      wall_margin=float(p.wall_margin), obstacle_margin=float(p.obstacle_margin),
+                      d_wall=float(p.d_wall), C_shill=float(p.C_shill), dt_pred=float(p.dt_pred),
+                      relax=float(p.dt_pred / p.tau), v_limit=float(self.v_limit))
+        return tuple(cols), tuple(k)
+
     def _field(self, obs, name, shape=None, raw=False):
         """Field ``name`` of the observations, in double precision unless ``raw``."""
         x = obs[:, self.layout[name]]

@@ -339,3 +339,39 @@ def test_the_fixed_r1_of_0_3_r0_did_oscillate_in_fig8():
 
     across = _pair_response("fig8", {**LAW["fig8"], "r1_frac": 0.3, "r2_frac": 0.3})
     assert _oscillates(across, 0.3)
+
+
+@pytest.mark.parametrize("scenario, overrides, params", [
+    ("flocking", {}, {}),
+    ("fig8", {}, {}),
+    ("ring-arena", {}, dict(v_shill=1.5, r1_frac=0.4)),
+    ("predator", {}, {}),
+    ("flocking", dict(obstacle_circles=(((10.0, 0.0), 5.0),), obs_contract=True), {}),
+    ("flocking", dict(dim=3), dict(r2_frac=0.5)),
+    ("flocking", dict(v_flock_range=(1.0, 3.0), r0_range=(8.0, 12.0)), {}),
+])
+def test_the_compiled_law_gives_the_bits_of_its_numpy_source(scenario, overrides, params):
+    # Without tracking the law runs as one compiled pass (law_kernels.flocking_law); it
+    # must give what desired_velocity gives, bit for bit, on flown observations and on
+    # observations pushed off them (walls crossed, neighbours inside r1, zero speeds).
+    cfg = flockenv.make_config(scenario, **overrides)
+    from flockenv.engine import BatchedFlock
+    from flockenv.baselines.law_kernels import flocking_law
+
+    core = BatchedFlock(cfg, 2)
+    obs = core.reset([0, 1])
+    policy = VasarhelyiPolicy(cfg, **params)
+    assert policy._compiled is not None
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        flat = obs.reshape(-1, obs.shape[-1])
+        pushed = flat + rng.normal(0.0, 0.3, flat.shape).astype(flat.dtype)
+        pushed[::3, policy.layout["own_velocity"]] = 0.0
+        for o in (flat, pushed, pushed.astype(np.float64)):
+            assert np.array_equal(flocking_law(o, *policy._compiled), policy.desired_velocity(o))
+        assert np.array_equal(policy.act_batch(flat), policy.desired_velocity(flat) / cfg.physics.v_max)
+        obs = core.step(policy.act_batch(flat).reshape(2, cfg.n_agents, -1)).obs
+
+
+def test_the_law_with_tracking_stays_in_numpy():
+    assert VasarhelyiPolicy(flockenv.make_config("fig5"))._compiled is None
