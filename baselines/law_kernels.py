@@ -104,13 +104,16 @@ def _transfer(x, d):
 
 
 @jit(inline="always")
-def _shill(obs, m, col, dist_col, mask_col, margin, v_shill, v, k, scratch, unit, a_wall):
-    """Eqs. 4-5 of one wall (or the obstacles) for agent ``m``, added into ``a_wall``."""
+def _shill(obs, m, field, margin, v_shill, v, k, unit, a_wall):
+    """Eqs. 4-5 of the walls (or the obstacles) for agent ``m``, added into ``a_wall``:
+    ``field`` holds the first columns of the vector, the distance and the mask (-1: none);
+    ``unit``: scratch of length D."""
+    col, dist_col, mask_col = field
     D = v.shape[0]
     sd = np.float64(obs[m, dist_col]) * k.pos_scale
     for c in range(D):
-        scratch[c] = np.float64(obs[m, col + c]) * k.pos_scale
-    _unit(scratch, unit)
+        unit[c] = np.float64(obs[m, col + c]) * k.pos_scale
+    _unit(unit, unit)
     sign = 1.0 if sd > 0 else (-1.0 if sd < 0 else (0.0 if sd == 0 else sd))  # np.sign
     f = _transfer(margin - sd, k.d_wall)
     if mask_col >= 0:
@@ -127,7 +130,7 @@ def flocking_law(obs, cols, k):
     M, D = obs.shape[0], k.dim
     out = np.empty((M, D))
     v, vu, push, slip = np.empty(D), np.empty(D), np.empty(D), np.empty(D)
-    a_wall, x, scratch, unit = np.empty(D), np.empty(D), np.empty(D), np.empty(D)
+    a_wall, x, unit = np.empty(D), np.empty(D), np.empty(D)
     for m in range(M):
         for c in range(D):
             v[c] = np.float64(obs[m, cols.vel + c]) * k.vel_scale
@@ -146,11 +149,11 @@ def flocking_law(obs, cols, k):
                    else k.v_flock)
         v_shill = v_flock if math.isnan(k.v_shill) else k.v_shill
         if cols.wall >= 0:
-            _shill(obs, m, cols.wall, cols.wall_distance, cols.wall_mask, k.wall_margin, v_shill,
-                   v, k, scratch, unit, a_wall)
+            _shill(obs, m, (cols.wall, cols.wall_distance, cols.wall_mask), k.wall_margin,
+                   v_shill, v, k, unit, a_wall)
         if cols.obstacle >= 0:
-            _shill(obs, m, cols.obstacle, cols.obstacle_distance, cols.obstacle_mask,
-                   k.obstacle_margin, v_shill, v, k, scratch, unit, a_wall)
+            _shill(obs, m, (cols.obstacle, cols.obstacle_distance, cols.obstacle_mask),
+                   k.obstacle_margin, v_shill, v, k, unit, a_wall)
         _unit(v, vu)
         for c in range(D):
             a_pot = -k.spring * push[c]

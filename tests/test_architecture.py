@@ -184,3 +184,28 @@ def test_every_package_is_installed():
                  ["packages"])
     packages = {m for m, path in MODULES.items() if path.name == "__init__.py"}
     assert packages <= listed, f"add to [tool.setuptools] packages: {sorted(packages - listed)}"
+
+
+#: Most parameters a function of the package takes (``self`` and ``cls`` not counted):
+#: beyond it, a call is a long positional list where a swapped pair is a wrong result.
+MAX_PARAMETERS = 10
+
+
+def _long_signatures(source: str, name: str) -> list[str]:
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            a = node.args
+            n = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs)
+            n -= bool(a.args) and a.args[0].arg in ("self", "cls")
+            if n > MAX_PARAMETERS:
+                out.append(f"{name}.{node.name} ({n})")
+    return out
+
+
+def test_no_function_takes_more_than_ten_parameters():
+    long = [s for name, path in MODULES.items() for s in _long_signatures(path.read_text(), name)]
+    assert not long, f"functions with more than {MAX_PARAMETERS} parameters: {long}"
+    # the check counts what it should: eleven parameters, of which one is self
+    assert _long_signatures("def f(a, b, c, d, e, f, g, h, i, j, k): pass", "m") == ["m.f (11)"]
+    assert not _long_signatures("class C:\n def f(self, a, b, c, d, e, f, g, h, i, j): pass", "m")

@@ -95,13 +95,28 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
         sent.count[b] = 0
         to_gps, to_comm = gps_ticks - tick[b] % gps_ticks, comm_ticks - tick[b] % comm_ticks
         for s in range(clock.ticks):
+            desired = before if s < switch else now
             for m in range(M):
                 if not flying[b, m]:  # a lost copter has landed
                     continue
+                if D == 2:  # the loop below in scalars (the same operations: a fifth faster)
+                    v0, v1 = vel[b, m, 0], vel[b, m, 1]
+                    a0 = (desired[b, m, 0] - v0 - gps_err_vel[b, m, 0]) * inv_tau
+                    a1 = (desired[b, m, 1] - v1 - gps_err_vel[b, m, 1]) * inv_tau
+                    a2 = 0.0 + a0 * a0
+                    a2 += a1 * a1
+                    scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                    z, word = standard_normal(stream, word)
+                    v0 += a0 * scale * dt + noise * z
+                    z, word = standard_normal(stream, word)
+                    v1 += a1 * scale * dt + noise * z
+                    vel[b, m, 0], vel[b, m, 1] = v0, v1
+                    pos[b, m, 0] += v0 * dt
+                    pos[b, m, 1] += v1 * dt
+                    continue
                 a2 = 0.0
                 for k in range(D):
-                    desired = before[b, m, k] if s < switch else now[b, m, k]
-                    acc[k] = (desired - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
+                    acc[k] = (desired[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
                 # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
                 scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
