@@ -99,7 +99,7 @@ def _unit(x, out):
 @jit(inline="always")
 def _transfer(x, d):
     """Eq. 5 with R = 0: ``(sin(pi s - pi/2) + 1) / 2``, ``s = clip(x / d, 0, 1)``."""
-    s = min(max((x - 0.0) / d, 0.0), 1.0)
+    s = min(max(x / d, 0.0), 1.0)  # (x - R with R = 0 is x, bit for bit)
     return (math.sin(np.pi * s - np.pi / 2) + 1.0) / 2.0
 
 

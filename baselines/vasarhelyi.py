@@ -243,7 +243,8 @@ class VasarhelyiPolicy(Policy):
         self.v0 = t.v0 if p.v0 is None else p.v0
         self.v_rot = t.v_rot if p.v_rot is None else p.v_rot
         self.v_shill = p.v_shill if p.v_shill is not None else (self.v_flock or self.v0)
-        self.p_v_shill = p.v_shill
+        #: the walls push towards each row's v_flock (no v_shill given, and a v_flock to keep)
+        self._shill_at_v_flock = p.v_shill is None and bool(self.v_flock)
         self.v_limit = self.v_max if p.v_limit is None else min(p.v_limit, self.v_max)
         self.tracking = cfg.target.target_kind != "none"
         self.formation = t.formation
@@ -261,7 +262,7 @@ class VasarhelyiPolicy(Policy):
             raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
         if obs.dtype.kind != "f":
             obs = obs.astype(np.float64)
-        if self._compiled is not None:  # (the same bits: tests/test_baselines.py)
+        if self._compiled is not None:  # (the same bits: tests/test_baseline.py)
             return flocking_law(obs, *self._compiled) / self.v_max
         return self.desired_velocity(obs) / self.v_max
 
@@ -277,14 +278,13 @@ class VasarhelyiPolicy(Policy):
                        wall_distance=first("wall_distance"), wall_mask=first("wall_mask"),
                        obstacle=first("obstacle"), obstacle_distance=first("obstacle_distance"),
                        obstacle_mask=first("obstacle_mask"))
-        keep_v_flock = self.p_v_shill is None and self.v_flock
         k = Constants(neighbors=self.K, dim=self.D, pos_scale=float(self.pos_scale),
                       vel_scale=float(self.v_max), r0=float(self.r0),
                       r1_frac=nan if p.r1_frac is None else float(p.r1_frac),
                       r2_frac=nan if p.r2_frac is None else float(p.r2_frac),
                       r1_min_frac=float(p.r1_min_frac), r1_stable=float(self.r1_stable),
                       spring=float(p.D), friction=float(p.C_frict), v_flock=float(self.v_flock),
-                      v_shill=nan if keep_v_flock else float(self.v_shill),
+                      v_shill=nan if self._shill_at_v_flock else float(self.v_shill),
                       wall_margin=float(p.wall_margin), obstacle_margin=float(p.obstacle_margin),
                       d_wall=float(p.d_wall), C_shill=float(p.C_shill), dt_pred=float(p.dt_pred),
                       relax=float(p.dt_pred / p.tau), v_limit=float(self.v_limit))
@@ -316,7 +316,7 @@ class VasarhelyiPolicy(Policy):
         v_flock = (self._field(obs, "v_flock") * vs if "v_flock" in self.layout
                    else np.full((len(obs), 1), self.v_flock))
         v_spp = v_flock * _unit(v)
-        v_shill = v_flock if self.p_v_shill is None and self.v_flock else self.v_shill
+        v_shill = v_flock if self._shill_at_v_flock else self.v_shill
         # eqs. 4-5: walls (and obstacles) as shill agents, where they exist (their masks)
         a_wall = np.zeros_like(v)
         for name, margin in (("wall", p.wall_margin), ("obstacle", p.obstacle_margin)):
