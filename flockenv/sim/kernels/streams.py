@@ -66,10 +66,12 @@ def _rectangle(w):
     """Word ``w`` as a ziggurat draw: (layer, value, negative, inside the layer's rectangle)."""
     layer = int(w & np.uint64(0xFF))
     w >>= np.uint64(8)
-    negative = (w & np.uint64(1)) != np.uint64(0)
+    sign = w & np.uint64(1)
     magnitude = (w >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
     x = magnitude * _ZIG_WI[layer]
-    return layer, -x if negative else x, negative, magnitude < _ZIG_KI[layer]
+    # The sign by a product (x times exactly 1 or -1, so the same bits as -x or x), not a
+    # branch: a random sign mispredicts half the time, and that took two thirds of a draw.
+    return layer, x * (1.0 - 2.0 * np.float64(sign)), sign != np.uint64(0), magnitude < _ZIG_KI[layer]
 
 
 @jit
