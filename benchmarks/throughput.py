@@ -16,7 +16,10 @@ ratios:
 5. the share of PPO training wall time spent stepping the environment;
 6. equal cores and a busy machine: the VecEnv at B = 1024 on one thread (beside the
    peers, which run on one thread), and the VecEnv and the 1,000-copter env beside a
-   process that keeps one core busy, on every core and on one thread.
+   process that keeps one core busy, on every core and on one thread;
+7. side by side: the VecEnv and VMAS at B = 1024, one thread each, in alternating blocks
+   in one process (the median of the per-block ratios: on a shared machine whose load
+   drifts, the one ratio that holds from run to run).
 
 Our cases run on every core unless named "one thread" (``FLOCKENV_THREADS``, see
 ``flockenv.threads``).
@@ -174,6 +177,46 @@ def case_vmas(n_steps: int, envs: int) -> dict:
             "wall": wall}
 
 
+def case_side_by_side(blocks: int, flocks: int) -> dict:
+    """Ours (the VecEnv) and VMAS flocking at ``flocks`` flocks of 10 in one process, one
+    thread each, in alternating blocks of about equal time (16 of our steps, one of
+    VMAS's; ours first, the order kept): a busy neighbour's load falls on both alike, so
+    the median of the per-block ratios holds on a shared machine, where runs in turn drift
+    with the load between them."""
+    import torch
+    import vmas
+
+    import flockenv
+
+    torch.set_num_threads(1)
+    venv = flockenv.make_vec_env("flocking", num_envs=flocks, max_seconds=1e6)
+    venv.seed(0)
+    venv.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (8, venv.num_envs, 2))
+    env = vmas.make_env("flocking", num_envs=flocks, device="cpu", continuous_actions=True,
+                        n_agents=10)
+    env.reset()
+    acts = [torch.rand(flocks, 2) * 2 - 1 for _ in range(10)]
+    for k in range(STEADY):
+        venv.step(actions[k % 8])
+        env.step(acts)
+    ours, peer = [], []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for k in range(16):
+            venv.step(actions[k % 8])
+        ours.append(16 * venv.num_envs / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        env.step(acts)
+        peer.append(10 * flocks / (time.perf_counter() - t0))
+    ratios = [a / b for a, b in zip(ours, peer)]
+    agent_steps = 16 * blocks * venv.num_envs
+    return {"agent_steps": agent_steps, "sim_agent_seconds": agent_steps * 0.2,
+            "wall": agent_steps / statistics.median(ours),
+            "peer_rate": statistics.median(peer), "ratio": statistics.median(ratios),
+            "ratio_quartiles": [float(np.quantile(ratios, 0.25)), float(np.quantile(ratios, 0.75))]}
+
+
 def case_mpe2(n_steps: int) -> dict:
     from mpe2 import simple_spread_v3
 
@@ -204,6 +247,8 @@ CASES = {
     "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
     "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=30, envs=1024)),
     "peer: MPE2 simple_spread N=10": (case_mpe2, dict(n_steps=2000)),
+    "side by side: VecEnv and VMAS B=1024 one thread": (case_side_by_side,
+                                                        dict(blocks=40, flocks=1024, threads=1)),
 }
 
 #: The ratios printed: (label, case, case it is divided by, field of the runs).
@@ -291,7 +336,7 @@ def main() -> int:
         if args.only and not any(s in name for s in args.only):
             continue
         if args.quick:
-            kwargs = {k: max(1, v // 4) if k in ("n_steps", "timesteps") and isinstance(v, int) else v
+            kwargs = {k: max(1, v // 4) if k in ("n_steps", "timesteps", "blocks") and isinstance(v, int) else v
                       for k, v in kwargs.items()}
         todo[name] = kwargs
     runs = {name: [] for name in todo}
@@ -313,7 +358,7 @@ def main() -> int:
                           "sim_agent_s_per_s": statistics.median(r["sim_agent_seconds"] / r["wall"]
                                                                  for r in rs),
                           "peak_mib": med("peak_mib")}
-            for extra in ("real_time_factor", "ms_per_step", "env_share"):
+            for extra in ("real_time_factor", "ms_per_step", "env_share", "peer_rate", "ratio"):
                 if extra in rs[0]:
                     rows[name][extra] = med(extra)
         print(f"  {name}: {rows[name]}", file=sys.stderr)
@@ -330,6 +375,8 @@ def main() -> int:
             other.append(f"{r['ms_per_step']:.0f} ms / step")
         if "env_share" in r:
             other.append(f"env {100 * r['env_share']:.0f} % of training time")
+        if "ratio" in r:
+            other.append(f"VMAS {r['peer_rate']:,.0f} agent-steps/s; {r['ratio']:.1f}x VMAS")
         print(f"| {name} | {r['agent_steps_per_s']:,.0f} | {r['sim_agent_s_per_s']:,.0f} | "
               f"{', '.join(other)} | {r['peak_mib']:.0f} |")
     ratios = {}
@@ -339,6 +386,14 @@ def main() -> int:
         if pairs:
             ratios[label] = statistics.median(a / b for a, b in pairs)
             print(f"\n{label}: {ratios[label]:.1f}x (median of {len(pairs)} per-round ratios)", end="")
+    for name, rs in runs.items():
+        if rs and "ratio" in rs[0]:
+            label = f"{name}, ours / VMAS (median of per-block ratios in one process)"
+            ratios[label] = statistics.median(r["ratio"] for r in rs)
+            quartiles = ", ".join(f"[{r['ratio_quartiles'][0]:.1f}, {r['ratio_quartiles'][1]:.1f}]"
+                                  for r in rs)
+            print(f"\n{label}: {ratios[label]:.1f}x (median of {len(rs)} run(s); each run's "
+                  f"quartiles {quartiles})", end="")
     print(f"\n\n(medians of {repeats} run(s) per case, each in a fresh process)")
     if args.json:
         from flockenv.provenance import versions

@@ -117,6 +117,21 @@ def test_stream_normals_and_uniforms_have_their_laws():
     assert abs(np.corrcoef(x[:-1], x[1:])[0, 1]) < 0.005
 
 
+def test_stream_numbers_are_pinned():
+    """Every recorded result rests on the stream's exact numbers: 100,000 normals and 1,000
+    uniforms of two keys, hashed bit for bit, and the words they took (the ziggurat's
+    wedges and tail take more than one), as the stream has drawn them since it was made."""
+    import hashlib
+
+    key = np.array([12345, 2**63 + 5], np.uint64)
+    normal, uniform = np.empty((2, 100_000)), np.empty((2, 1000))
+    counter = np.array([0, 77], np.uint64)
+    kernels.draw(key, counter, normal, uniform)
+    digest = hashlib.sha256(normal.tobytes() + uniform.tobytes()).hexdigest()
+    assert digest == "4fe0571cc36ca536e86338fbf1df16eced98041f546a43960e1b97dcdde31d7f"
+    assert counter.tolist() == [103166, 103352]
+
+
 def test_stream_depends_on_key_and_counter_only():
     keys = np.array([7, 8, 9], np.uint64)
     a_n, a_u = np.empty((3, 50)), np.empty((3, 30))

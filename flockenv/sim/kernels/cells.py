@@ -126,7 +126,7 @@ def cell_runs(i, grid, run_lo, run_hi):
 @jit(inline="always")
 def squared_distance(x, i, j):
     """|x[j] - x[i]|**2 of the rows of ``x``."""
-    if x.shape[1] == 2:  # the loop below in scalars (the same sums: the radio's hearing a thirtieth faster)
+    if x.shape[1] == 2:  # the loop below in scalars (the same sums; the hearing a thirtieth faster)
         d0, d1 = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1]
         d2 = 0.0 + d0 * d0
         return d2 + d1 * d1

@@ -92,8 +92,9 @@ def _slot_rows(b, i0, i1, out, messages, own, layout, dists, orders):
                 out[b, i, vel_at + 2 * s + 1] = (msg_vel[b, i, e, 1] - own_v[b, i, 1]) / vel_scale
             else:
                 for k in range(D):
-                    out[b, i, pos_at + s * D + k] = (msg_pos[b, i, e, k] - own_p[b, i, k]) / pos_scale
-                    out[b, i, vel_at + s * D + k] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
+                    at = s * D + k
+                    out[b, i, pos_at + at] = (msg_pos[b, i, e, k] - own_p[b, i, k]) / pos_scale
+                    out[b, i, vel_at + at] = (msg_vel[b, i, e, k] - own_v[b, i, k]) / vel_scale
             out[b, i, age_at + s] = (t[b] - msg_time[b, i, e]) / age_scale
             out[b, i, mask_at + s] = 1.0
         for s in range(min(n, K), K):

@@ -71,7 +71,8 @@ def _rectangle(w):
     x = magnitude * _ZIG_WI[layer]
     # The sign by a product (x times exactly 1 or -1, so the same bits as -x or x), not a
     # branch: a random sign mispredicts half the time, and that took two thirds of a draw.
-    return layer, x * (1.0 - 2.0 * np.float64(sign)), sign != np.uint64(0), magnitude < _ZIG_KI[layer]
+    signed = x * (1.0 - 2.0 * np.float64(sign))
+    return layer, signed, sign != np.uint64(0), magnitude < _ZIG_KI[layer]
 
 
 @jit
