@@ -80,7 +80,8 @@ def case_pettingzoo(n_steps: int) -> dict:
     return {"agent_steps": 10 * n_steps, "sim_agent_seconds": 10 * n_steps * 0.2, "wall": wall}
 
 
-def case_vecenv(n_steps: int, flocks: int) -> dict:
+def _vecenv_step(flocks: int):
+    """The SB3 VecEnv of ``flocks`` flocks of 10 under random actions: (one step, agents)."""
     import flockenv
 
     venv = flockenv.make_vec_env("flocking", num_envs=flocks, max_seconds=1e6)
@@ -88,8 +89,26 @@ def case_vecenv(n_steps: int, flocks: int) -> dict:
     venv.reset()
     actions = np.random.default_rng(0).uniform(-1, 1, (8, venv.num_envs, 2))
     k = iter(range(10**9))
-    wall = _timed(lambda: venv.step(actions[next(k) % 8]), n_steps, warmup=STEADY)
-    return {"agent_steps": venv.num_envs * n_steps, "sim_agent_seconds": venv.num_envs * n_steps * 0.2,
+    return (lambda: venv.step(actions[next(k) % 8])), venv.num_envs
+
+
+def _vmas_step(envs: int):
+    """VMAS flocking, ``envs`` envs of 10 agents on one torch thread: (one step, agents)."""
+    import torch
+    import vmas
+
+    torch.set_num_threads(1)
+    env = vmas.make_env("flocking", num_envs=envs, device="cpu", continuous_actions=True,
+                        n_agents=10)
+    env.reset()
+    acts = [torch.rand(envs, 2) * 2 - 1 for _ in range(10)]
+    return (lambda: env.step(acts)), 10 * envs
+
+
+def case_vecenv(n_steps: int, flocks: int) -> dict:
+    step, agents = _vecenv_step(flocks)
+    wall = _timed(step, n_steps, warmup=STEADY)
+    return {"agent_steps": agents * n_steps, "sim_agent_seconds": agents * n_steps * 0.2,
             "wall": wall}
 
 
@@ -165,15 +184,9 @@ def case_ppo_share(timesteps: int) -> dict:
 
 
 def case_vmas(n_steps: int, envs: int) -> dict:
-    import torch
-    import vmas
-
-    torch.set_num_threads(1)
-    env = vmas.make_env("flocking", num_envs=envs, device="cpu", continuous_actions=True, n_agents=10)
-    env.reset()
-    acts = [torch.rand(envs, 2) * 2 - 1 for _ in range(10)]
-    wall = _timed(lambda: env.step(acts), n_steps, warmup=STEADY)
-    return {"agent_steps": 10 * envs * n_steps, "sim_agent_seconds": 10 * envs * n_steps * 0.1,
+    step, agents = _vmas_step(envs)
+    wall = _timed(step, n_steps, warmup=STEADY)
+    return {"agent_steps": agents * n_steps, "sim_agent_seconds": agents * n_steps * 0.1,
             "wall": wall}
 
 
@@ -183,34 +196,22 @@ def case_side_by_side(blocks: int, flocks: int) -> dict:
     VMAS's; ours first, the order kept): a busy neighbour's load falls on both alike, so
     the median of the per-block ratios holds on a shared machine, where runs in turn drift
     with the load between them."""
-    import torch
-    import vmas
-
-    import flockenv
-
-    torch.set_num_threads(1)
-    venv = flockenv.make_vec_env("flocking", num_envs=flocks, max_seconds=1e6)
-    venv.seed(0)
-    venv.reset()
-    actions = np.random.default_rng(0).uniform(-1, 1, (8, venv.num_envs, 2))
-    env = vmas.make_env("flocking", num_envs=flocks, device="cpu", continuous_actions=True,
-                        n_agents=10)
-    env.reset()
-    acts = [torch.rand(flocks, 2) * 2 - 1 for _ in range(10)]
-    for k in range(STEADY):
-        venv.step(actions[k % 8])
-        env.step(acts)
+    step, agents = _vecenv_step(flocks)
+    peer_step, peer_agents = _vmas_step(flocks)
+    for _ in range(STEADY):
+        step()
+        peer_step()
     ours, peer = [], []
     for _ in range(blocks):
         t0 = time.perf_counter()
-        for k in range(16):
-            venv.step(actions[k % 8])
-        ours.append(16 * venv.num_envs / (time.perf_counter() - t0))
+        for _ in range(16):
+            step()
+        ours.append(16 * agents / (time.perf_counter() - t0))
         t0 = time.perf_counter()
-        env.step(acts)
-        peer.append(10 * flocks / (time.perf_counter() - t0))
+        peer_step()
+        peer.append(peer_agents / (time.perf_counter() - t0))
     ratios = [a / b for a, b in zip(ours, peer)]
-    agent_steps = 16 * blocks * venv.num_envs
+    agent_steps = 16 * blocks * agents
     return {"agent_steps": agent_steps, "sim_agent_seconds": agent_steps * 0.2,
             "wall": agent_steps / statistics.median(ours),
             "peer_rate": statistics.median(peer), "ratio": statistics.median(ratios),
@@ -336,7 +337,8 @@ def main() -> int:
         if args.only and not any(s in name for s in args.only):
             continue
         if args.quick:
-            kwargs = {k: max(1, v // 4) if k in ("n_steps", "timesteps", "blocks") and isinstance(v, int) else v
+            counts = ("n_steps", "timesteps", "blocks")
+            kwargs = {k: max(1, v // 4) if k in counts and isinstance(v, int) else v
                       for k, v in kwargs.items()}
         todo[name] = kwargs
     runs = {name: [] for name in todo}
@@ -387,9 +389,9 @@ def main() -> int:
             ratios[label] = statistics.median(a / b for a, b in pairs)
             print(f"\n{label}: {ratios[label]:.1f}x (median of {len(pairs)} per-round ratios)", end="")
     for name, rs in runs.items():
-        if rs and "ratio" in rs[0]:
+        if "ratio" in rows[name]:
             label = f"{name}, ours / VMAS (median of per-block ratios in one process)"
-            ratios[label] = statistics.median(r["ratio"] for r in rs)
+            ratios[label] = rows[name]["ratio"]
             quartiles = ", ".join(f"[{r['ratio_quartiles'][0]:.1f}, {r['ratio_quartiles'][1]:.1f}]"
                                   for r in rs)
             print(f"\n{label}: {ratios[label]:.1f}x (median of {len(rs)} run(s); each run's "
