@@ -52,20 +52,26 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
         if n_bounds > mask + 1:  # (never: the simulator sizes the table for the arrival spread)
             raise ValueError("listen_pairs: pair_due too small for the arrival spread")
         merge_bounds(k0, n_bounds, clock, bounds)
+        # up to four merges (nearly always) as four scalars, the rest past the last (+inf)
+        for f in range(n_bounds, 4):
+            bounds[f] = math.inf
+        b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
         for i in range(M):
             if silent[b, i]:
                 continue
-            for j in range(M):
-                if j == i or silent[b, j] or outage_until[b, j] > t:
+            for c in range(M - 1):  # the other senders, as the columns of the table
+                j = c + (c >= i)
+                if silent[b, j] or outage_until[b, j] > t:
                     continue
                 a = arrival(squared_distance(x, i, j), stream, pair_word(first_word, i, j, M), t,
                             fix_time, radio, range_margins)
                 if a == -math.inf:
                     continue
-                k = k0
-                for f in range(n_bounds):  # the merge that takes it in (no branches)
+                # the merge that takes it in (no branches)
+                k = k0 + (a > b0) + (a > b1) + (a > b2) + (a > b3)
+                for f in range(4, n_bounds):
                     k += a > bounds[f]
-                due[b, k & mask, i, j - (j > i)] = slot  # no older than what it replaces
+                due[b, k & mask, i, c] = slot  # no older than what it replaces
 
 
 @jit(inline="always")
@@ -103,7 +109,7 @@ def _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio):
     sent, ring, messages = Sent(*sent), Ring(*ring), Messages(*messages)
     merging = _Merging(*merging)
     silence, clock, radio = _Silence(*silence), Clock(*clock), Radio(*radio)
-    bounds = np.empty(merging.due.shape[1])
+    bounds = np.empty(max(merging.due.shape[1], 4))
     for q in range(q0, q1):
         b = merging.flocks[q]
         _hear_flock(b, sent, ring.time, merging.due, silence, clock, radio, bounds)
