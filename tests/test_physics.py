@@ -87,6 +87,26 @@ def test_acceleration_never_exceeds_a_max():
     assert acc.max() > 1.99  # the cap is actually reached with these commands
 
 
+def test_the_cap_holds_from_just_above_a_max_and_not_below():
+    """Each copter's acceleration is capped at a_max from just above it on, and left as it
+    is just below it (the cap's root and division are skipped only where they give 1)."""
+    factors = np.array([0.5, 1 - 1e-6, 1 + 1e-6, 1.001, 1.01, 1.04, 1.2, 3.0])
+    n, a_max, tau = len(factors), 2.0, 0.5
+    cfg = flockenv.make_config("flocking", n_agents=n, tau_ctrl=tau, a_max=a_max,
+                               ctrl_latency=0.0, dt_decision=0.01, max_seconds=10, **QUIET)
+    core = BatchedFlock(cfg)
+    pos = np.zeros((1, n, 2))
+    pos[0, :, 1] = 50.0 * np.arange(n)
+    core.reset([0], pos=pos, vel=np.zeros((1, n, 2)))
+    command = np.zeros((1, n, 2))
+    command[0, :, 0] = factors * a_max * tau / cfg.physics.v_max  # |a| = factor * a_max
+    core.step(command)
+    dt = cfg.physics.dt_physics
+    np.testing.assert_allclose(core.state.vel[0, :, 0], np.minimum(factors, 1.0) * a_max * dt,
+                               rtol=1e-12)
+    assert (core.state.vel[0, :, 1] == 0.0).all()
+
+
 def test_desired_speed_is_capped_at_v_max():
     _, _, vs = run_env(100, [[5.0, 5.0]], n_agents=1, v_max=3.0, **QUIET)
     assert np.linalg.norm(vs[-1, 0]) == pytest.approx(3.0, abs=1e-3)

@@ -72,6 +72,17 @@ def send(flocks, t, flight, ring, sent):
         counter[b] = _send(b, t, counter[b], flight, ring, sent)
 
 
+@jit(inline="always")
+def _cap(a2, a_max, cap2):
+    """The factor that caps an acceleration of squared norm ``a2`` at ``a_max``:
+    ``min(1, a_max / |a|)``.  Below ``cap2`` (a little under ``a_max**2``) the quotient is
+    above 1 whatever its rounding, so the factor is 1 with no root or division: a copter
+    stays below or at the cap for many physics steps, so the branch is mostly predicted."""
+    if a2 <= cap2:
+        return 1.0
+    return min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+
+
 @jit
 def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
     """:func:`substeps` for flocks ``b0 .. b1 - 1``."""
@@ -89,6 +100,7 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
     vel_decay, vel_kick = gps.vel_decay, gps.vel_kick
     M, D = pos.shape[1], pos.shape[2]
     acc = np.empty(D)
+    cap2 = (a_max * (1.0 - 1e-12)) ** 2  # at most this, a2 has a_max / |a| > 1: _cap
     for b in range(b0, b1):
         stream = flight.rng_key[b]
         word = flight.rng_counter[b]  # the next word of its stream
@@ -105,7 +117,7 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
                     a1 = (desired[b, m, 1] - v1 - gps_err_vel[b, m, 1]) * inv_tau
                     a2 = 0.0 + a0 * a0
                     a2 += a1 * a1
-                    scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                    scale = _cap(a2, a_max, cap2)
                     z, word = standard_normal(stream, word)
                     v0 += a0 * scale * dt + noise * z
                     z, word = standard_normal(stream, word)
@@ -118,8 +130,7 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
                 for k in range(D):
                     acc[k] = (desired[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
-                # (1 exactly below the cap, with no branch: a2 < a_max**2 gives a_max / |a| >= 1)
-                scale = min(1.0, a_max / max(math.sqrt(a2), 1e-300))
+                scale = _cap(a2, a_max, cap2)
                 for k in range(D):
                     z, word = standard_normal(stream, word)
                     vel[b, m, k] += acc[k] * scale * dt + noise * z
