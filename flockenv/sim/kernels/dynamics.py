@@ -73,12 +73,12 @@ def send(flocks, t, flight, ring, sent):
 
 
 @jit(inline="always")
-def _cap(a2, a_max, cap2):
+def _cap(a2, a_max):
     """The factor that caps an acceleration of squared norm ``a2`` at ``a_max``:
-    ``min(1, a_max / |a|)``.  Below ``cap2`` (a little under ``a_max**2``) the quotient is
-    above 1 whatever its rounding, so the factor is 1 with no root or division: a copter
-    stays below or at the cap for many physics steps, so the branch is mostly predicted."""
-    if a2 <= cap2:
+    ``min(1, a_max / |a|)``.  A little under ``a_max**2`` the quotient is above 1 whatever
+    its rounding, so the factor is 1 with no root or division: a copter stays below or at
+    the cap for many physics steps, so the branch is mostly predicted."""
+    if a2 <= (a_max * (1.0 - 1e-12)) ** 2:
         return 1.0
     return min(1.0, a_max / max(math.sqrt(a2), 1e-300))
 
@@ -100,7 +100,6 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
     vel_decay, vel_kick = gps.vel_decay, gps.vel_kick
     M, D = pos.shape[1], pos.shape[2]
     acc = np.empty(D)
-    cap2 = (a_max * (1.0 - 1e-12)) ** 2  # at most this, a2 has a_max / |a| > 1: _cap
     for b in range(b0, b1):
         stream = flight.rng_key[b]
         word = flight.rng_counter[b]  # the next word of its stream
@@ -117,7 +116,7 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
                     a1 = (desired[b, m, 1] - v1 - gps_err_vel[b, m, 1]) * inv_tau
                     a2 = 0.0 + a0 * a0
                     a2 += a1 * a1
-                    scale = _cap(a2, a_max, cap2)
+                    scale = _cap(a2, a_max)
                     z, word = standard_normal(stream, word)
                     v0 += a0 * scale * dt + noise * z
                     z, word = standard_normal(stream, word)
@@ -130,7 +129,7 @@ def _fly(b0, b1, commands, held, flight, ring, sent, clock, physics, gps):
                 for k in range(D):
                     acc[k] = (desired[b, m, k] - vel[b, m, k] - gps_err_vel[b, m, k]) * inv_tau
                     a2 += acc[k] * acc[k]
-                scale = _cap(a2, a_max, cap2)
+                scale = _cap(a2, a_max)
                 for k in range(D):
                     z, word = standard_normal(stream, word)
                     vel[b, m, k] += acc[k] * scale * dt + noise * z
