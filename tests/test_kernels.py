@@ -351,6 +351,9 @@ RADIO_CASES = {
         fault_rate_radio=0.05, fault_rate_gps=0.05, fault_rate_lost=0.005, outage_rate=0.2,
         packet_loss=0.1, max_seconds=30.0)),
     "leader": ("fig5", dict(packet_loss=0.2)),
+    # 136 ring slots: the per-pair table's entries are int16, not int8
+    "a ring of more than 127 slots": ("flocking", dict(comm_delay=6.0, comm_jitter=0.5,
+                                                       comm_rate=20.0, gps_rate=10.0)),
 }
 
 
@@ -370,6 +373,10 @@ def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
     assert pairs.sim.pairwise and not lists.sim.pairwise
     pairs.reset([7, 8, 9])
     lists.reset([7, 8, 9])
+    # the table's entries are ring slots (-1: none), in the smallest signed type holding them
+    dtype = pairs.state.pair_due.dtype
+    assert np.iinfo(dtype).max >= pairs.sim.ring_slots - 1
+    assert dtype == (np.int8 if pairs.sim.ring_slots <= 128 else np.int16)
     g = np.random.default_rng(3)
     held = 0
     for step in range(120):

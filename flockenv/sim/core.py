@@ -127,6 +127,10 @@ class Simulator:
         latest = radio.comm_delay + radio.comm_jitter  # an arrival after its fix, at most
         spread = int(math.ceil(latest / cfg.physics.dt_decision)) + 2
         self.due_slots = 1 << spread.bit_length()
+        # its entries are ring slots (-1: none), in the smallest signed type that holds them
+        # (int8 unless the ring is long: a quarter of the memory of int32, and the radio's
+        # merges read fewer cache lines)
+        self.due_dtype = np.min_scalar_type(-self.ring_slots)
         self.max_broadcasts = -(-self.ticks_per_decision // self.comm_ticks)  # in a decision
         self._grid_from = kernels.GRID_MIN
         self.dispatch = kernels.for_batch(B, M)  # (sets loops, split and par)
@@ -228,7 +232,7 @@ class Simulator:
         st = SimState(
             flight=packed(flight), ring=packed(ring), lists=packed(lists),
             messages=packed(messages),
-            pair_due=np.full((B, self.due_slots, pair_rows, capacity), -1, np.int32),
+            pair_due=np.full((B, self.due_slots, pair_rows, capacity), -1, self.due_dtype),
             outage_until=np.full((B, M), -np.inf), colliding=np.zeros((B, M), np.int64),
             alive=np.ones((B, M), bool), fault_agent=np.zeros((B, 0), np.int64),
             fault_kind=np.zeros((B, 0), np.int64), fault_start=np.zeros((B, 0)),

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 __all__ = ["parts", "needed_bytes", "limit_bytes", "check"]
 
 GIB = 1024 ** 3
@@ -25,8 +27,8 @@ def parts(sim) -> list:
     """``(bytes, what, drivers)`` of each large allocation of ``sim``, largest first.
 
     ``sim`` is a :class:`~flockenv.sim.core.Simulator` whose sizes are set (``B``, ``M``,
-    ``D``, ``capacity``, ``ring_slots``, ``merge_spread``, ``due_slots``, ``pairwise``,
-    ``late_decisions``)."""
+    ``D``, ``capacity``, ``ring_slots``, ``merge_spread``, ``due_slots``, ``due_dtype``,
+    ``pairwise``, ``late_decisions``)."""
     B, M, D, C, L = sim.B, sim.M, sim.D, sim.capacity, sim.ring_slots
     listed = 0 if sim.pairwise else M
     ring = L * B * (listed * (C + sim.merge_spread + 2) * 4 + M * 2 * D * 8 + 5 * 8)
@@ -35,7 +37,8 @@ def parts(sim) -> list:
         (ring, "broadcasts waiting to arrive", radio),
         (B * M * C * (2 * D + 1) * 8 + B * M * C * 4, "message tables",
          "n_agents, comm_capacity, batch size"),
-        (B * sim.due_slots * (M if sim.pairwise else 0) * C * 4, "per-pair arrivals",
+        (B * sim.due_slots * (M if sim.pairwise else 0) * C * np.dtype(sim.due_dtype).itemsize,
+         "per-pair arrivals",
          "comm_delay, comm_jitter, n_agents, batch size"),
         ((sim.late_decisions + 1) * B * M * D * 8, "commands not yet in force",
          "ctrl_latency, n_agents, batch size"),

@@ -100,7 +100,7 @@ def _merge_flock(b, tick, ring, messages, due, clock):
 class _Merging(NamedTuple):
     flocks: np.ndarray  # the flocks that listen
     tick: np.ndarray    # (B,) the flocks' clocks
-    due: np.ndarray     # (B, due_slots, M, capacity) int32: what each pair's merges have due
+    due: np.ndarray     # (B, due_slots, M, capacity) signed ints: what each pair's merges have due
 
 
 @jit
