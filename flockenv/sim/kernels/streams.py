@@ -12,6 +12,8 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from flockenv.jit import jit
 
@@ -61,6 +63,17 @@ _ZIG_R = 3.6541528853610088
 _ZIG_KI, _ZIG_WI, _ZIG_FI = _ziggurat_tables()
 
 
+@intrinsic
+def _signed(typingctx, x, sign):
+    """Double ``x`` (not negative) with its sign bit set to ``sign`` (a uint64, 0 or 1):
+    ``x`` or ``-x``, as a bit."""
+    def codegen(context, builder, signature, args):
+        bits = builder.bitcast(args[0], context.get_value_type(types.uint64))
+        top = builder.shl(args[1], context.get_constant(types.uint64, 63))
+        return builder.bitcast(builder.xor(bits, top), context.get_value_type(types.float64))
+    return types.float64(types.float64, types.uint64), codegen
+
+
 @jit(inline="always")
 def _rectangle(w):
     """Word ``w`` as a ziggurat draw: (layer, value, negative, inside the layer's rectangle)."""
@@ -69,10 +82,9 @@ def _rectangle(w):
     sign = w & np.uint64(1)
     magnitude = (w >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
     x = magnitude * _ZIG_WI[layer]
-    # The sign by a product (x times exactly 1 or -1, so the same bits as -x or x), not a
+    # The sign as a bit (the same bits as -x or x, and as x times exactly 1 or -1), not a
     # branch: a random sign mispredicts half the time, and that took two thirds of a draw.
-    signed = x * (1.0 - 2.0 * np.float64(sign))
-    return layer, signed, sign != np.uint64(0), magnitude < _ZIG_KI[layer]
+    return layer, _signed(x, sign), sign != np.uint64(0), magnitude < _ZIG_KI[layer]
 
 
 @jit
