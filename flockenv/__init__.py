@@ -19,7 +19,7 @@ from flockenv import threads as _threads
 
 _threads.apply()  # the thread policy, before anything starts an OpenMP runtime
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"  # the one place it is written (pyproject.toml reads it)
 
 #: public name -> the module that defines it
 _EXPORTS = {

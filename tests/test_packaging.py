@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+import flockenv
+
 pytestmark = pytest.mark.packaging
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,6 +50,9 @@ def wheel(tmp_path_factory) -> Path:
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", ".", "-w", str(dist)],
                        cwd=src, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+    # nothing setuptools warns of (deprecated settings, folders it would leave out)
+    for warning in ("SetuptoolsDeprecationWarning", "BuildBackendWarning"):
+        assert warning not in r.stdout + r.stderr, r.stdout + r.stderr
     (path,) = dist.glob("flockenv-*.whl")
     return path
 
@@ -76,6 +81,7 @@ def test_the_wheel_holds_the_license_and_declares_its_dependencies(wheel):
         meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     assert "License-Expression: MIT" in meta and "License-File: LICENSE" in meta
+    assert f"\nVersion: {flockenv.__version__}\n" in meta  # the package's own, one place
     assert "Requires-Dist: pillow" in meta          # flockenv.render imports PIL
     for data in ("flockenv/pretrained/ppo-flocking/policy.npz",
                  "flockenv/pretrained/ppo-flocking/run.json", "flockenv/scenarios/__init__.py",
