@@ -338,8 +338,14 @@ def test_merge_takes_each_arrival_once_and_a_full_table_forgets_the_oldest():
     assert msg_count[0, 0] == 2
 
 
-RADIO_CASES = {
+RADIO_CASES = {  # a lossless radio whose arrivals go to at most four merges takes every pair
+    # at once (the first four cases), the others pair by pair
     "default": ("flocking", {}),
+    "range-limited, silent copters and outages": ("flocking", dict(
+        comm_range=30.0, arena_size=120.0, fault_rate_radio=0.05, fault_rate_lost=0.005,
+        outage_rate=0.2, max_seconds=30.0)),
+    "no jitter (fig8's radio)": ("flocking", dict(comm_delay=1.0, comm_jitter=0.0)),
+    "long delay, short jitter": ("flocking", dict(comm_delay=2.3, comm_jitter=0.25)),
     "lossy, range-limited, long jitter": ("flocking", dict(
         packet_loss=0.3, packet_loss_exponent=2.0, comm_jitter=0.3, comm_range=30.0,
         arena_size=120.0)),

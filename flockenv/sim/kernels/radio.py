@@ -18,23 +18,52 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.streams import unit_float, word
 
-__all__ = ["arrival", "pair_word", "merge_index", "merge_count", "merge_bounds", "n_merges"]
+__all__ = ["arrival", "out_of_range", "jitter_uniform", "delivery", "pair_word", "block_word", "merge_index",
+           "merge_count", "merge_bounds", "n_merges"]
+
+
+@jit(inline="always")
+def block_word(first_word, p):
+    """The first of the two words of pair ``p = i M + j`` (receiver i, sender j) in a
+    broadcast's block."""
+    return first_word + np.uint64(2 * p)
 
 
 @jit(inline="always")
 def pair_word(first_word, i, j, M):
     """The first of the two words of pair (receiver i, sender j) in a broadcast's block."""
-    return first_word + np.uint64(2 * (i * M + j))
+    return block_word(first_word, i * M + j)
+
+
+@jit(inline="always")
+def out_of_range(d2, radio, range_margins):
+    """Is a receiver at squared distance ``d2`` from the sender out of range?
+    ``range_margins``: :func:`~flockenv.sim.kernels.cells.squared_margins` of the range,
+    inside which the distance itself is compared."""
+    return d2 > range_margins[1] or (d2 > range_margins[0] and math.sqrt(d2) > radio.range)
+
+
+@jit(inline="always")
+def jitter_uniform(stream, w, radio):
+    """The uniform of the pair's jitter, from its word ``w + 1`` of stream ``stream``."""
+    return unit_float(word(stream, w + np.uint64(1))) if radio.jitter > 0.0 else 0.5
+
+
+@jit(inline="always")
+def delivery(u, t, fix_time, radio):
+    """When a broadcast sent at ``t`` carrying a fix of time ``fix_time`` arrives, if it
+    is heard, for the jitter uniform ``u``: rising with u (each operation rounds
+    monotonically), so ``u = 0`` gives the earliest."""
+    return max(fix_time + radio.delay + (2.0 * u - 1.0) * radio.jitter, t)
 
 
 @jit(inline="always")
 def arrival(d2, stream, w, t, fix_time, radio, range_margins):
     """When a receiver at squared distance ``d2`` from the sender hears a broadcast sent at
-    ``t`` carrying a fix of time ``fix_time`` (-inf: never, out of range or lost), from
-    the pair's words ``w`` (loss) and ``w + 1`` (jitter) of stream ``stream``.
-    ``range_margins``: :func:`~flockenv.sim.kernels.cells.squared_margins` of the range,
-    inside which the distance itself is compared."""
-    if d2 > range_margins[1] or (d2 > range_margins[0] and math.sqrt(d2) > radio.range):
+    ``t`` carrying a fix of time ``fix_time`` (-inf: never, :func:`out_of_range` or lost),
+    from the pair's words ``w`` (loss) and ``w + 1`` (jitter: :func:`jitter_uniform`,
+    :func:`delivery`) of stream ``stream``."""
+    if out_of_range(d2, radio, range_margins):
         return -math.inf
     if radio.loss > 0.0:
         p = radio.loss
@@ -42,8 +71,7 @@ def arrival(d2, stream, w, t, fix_time, radio, range_margins):
             p *= (math.sqrt(d2) / max(radio.loss_distance, 1e-9)) ** radio.loss_exponent
         if unit_float(word(stream, w)) < p:
             return -math.inf
-    u = unit_float(word(stream, w + np.uint64(1))) if radio.jitter > 0.0 else 0.5
-    return max(fix_time + radio.delay + (2.0 * u - 1.0) * radio.jitter, t)
+    return delivery(jitter_uniform(stream, w, radio), t, fix_time, radio)
 
 
 @jit(inline="always")

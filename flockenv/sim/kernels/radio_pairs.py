@@ -5,7 +5,10 @@ most :data:`PAIRS_MAX` copters, each pair notes, for each merge to come, the new
 broadcast due: the same messages as the lists of :mod:`~flockenv.sim.kernels.radio_lists`
 (the tests hold both ways to the same messages), with no lists to sort.  A decision's
 radio is one pass per flock, hearing and merging (:func:`listen_pairs`): at these flock
-sizes the cost of a call into compiled code is a good part of a step's.
+sizes the cost of a call into compiled code is a good part of a step's.  With a lossless
+radio (nearly always) a broadcast is heard in two loops: the merge of every pair, in range
+or not, in one flat loop with no branch that the compiler vectorizes (:func:`_pair_merges`),
+then the pairs that heard it noted; a lossy one, pair by pair.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.cells import GRID_MIN, squared_distance, squared_margins
 from flockenv.sim.kernels.parts import flock_items, part_rows
-from flockenv.sim.kernels.radio import arrival, merge_bounds, merge_count, merge_index, pair_word
+from flockenv.sim.kernels.radio import (arrival, block_word, delivery, jitter_uniform, merge_bounds,
+                                        merge_count, merge_index, out_of_range, pair_word)
 from flockenv.sim.kernels.records import Clock, Messages, Radio, Ring, Sent
 
 __all__ = ["PAIRS_MAX", "listen_pairs"]
@@ -35,9 +39,32 @@ class _Silence(NamedTuple):
 
 
 @jit(inline="always")
-def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
+def _pair_merges(x, stream, first_word, t, fix_time, k0, bounds, radio, range_margins, d2, merges):
+    """``merges[i M + j]``: the merge that takes in what receiver i hears of sender j's
+    broadcast (positions ``x``, sent at ``t`` with fixes of time ``fix_time``), -1 if it is
+    out of range, for every pair, the receiver itself and silent copters too, with a
+    lossless radio whose arrivals can go to at most four merges, ``k0`` and on (``bounds``,
+    the rest +inf: the arrival is compared with each).  First the squared distances into
+    ``d2``, then one flat loop with no branch that the compiler takes four pairs at a time:
+    the words of pair p are 2p and 2p + 1 of the block, whether or not it is heard.
+    ``d2``, ``merges``: scratch of M * M."""
+    M = x.shape[0]
+    b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
+    for i in range(M):
+        for j in range(M):
+            d2[i * M + j] = squared_distance(x, i, j)
+    for p in range(M * M):
+        a = delivery(jitter_uniform(stream, block_word(first_word, p), radio), t, fix_time, radio)
+        k = k0 + (a > b0) + (a > b1) + (a > b2) + (a > b3)
+        merges[p] = -1 if out_of_range(d2[p], radio, range_margins) else k
+
+
+@jit(inline="always")
+def _hear_flock(b, sent, ring_time, due, silence, clock, radio, scratch):
     """Who heard flock ``b``'s broadcasts of the decision, in the order sent, noted per
-    pair and merge in ``due`` (``bounds``: scratch)."""
+    pair and merge in ``due`` (``scratch``: the merges' bounds, and :func:`_pair_merges`'s
+    distances and merges)."""
+    bounds, d2, merges = scratch
     silent, outage_until = silence.silent, silence.outage_until
     M = sent.positions.shape[2]
     mask = due.shape[1] - 1  # due_slots - 1 (a power of 2)
@@ -51,8 +78,28 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, bounds):
         n_bounds = merge_count(k0, t, fix_time, clock, radio)
         if n_bounds > mask + 1:  # (never: the simulator sizes the table for the arrival spread)
             raise ValueError("listen_pairs: pair_due too small for the arrival spread")
+        # the merges an arrival can go to: from the earliest's (jitter uniform 0) to the latest's
+        k_lo = merge_index(delivery(0.0, t, fix_time, radio), clock)
+        n_window = k0 + n_bounds - k_lo
+        if radio.loss == 0.0 and n_window <= 4:  # (nearly always) every pair's merge at once
+            merge_bounds(k_lo, n_window, clock, bounds)
+            for f in range(n_window, 4):  # (the rest past the last)
+                bounds[f] = math.inf
+            _pair_merges(x, stream, first_word, t, fix_time, k_lo, bounds, radio, range_margins,
+                         d2, merges)
+            for i in range(M):
+                if silent[b, i]:
+                    continue
+                for c in range(M - 1):  # the other senders, as the columns of the table
+                    j = c + (c >= i)
+                    k = merges[i * M + j]
+                    if k < 0 or silent[b, j] or outage_until[b, j] > t:
+                        continue
+                    due[b, k & mask, i, c] = slot  # no older than what it replaces
+            continue
+        # a lossy radio, or arrivals spread over more merges: pair by pair, up to four merges
+        # as four scalars, the rest past the last (+inf), a fifth and more in a loop
         merge_bounds(k0, n_bounds, clock, bounds)
-        # up to four merges (nearly always) as four scalars, the rest past the last (+inf)
         for f in range(n_bounds, 4):
             bounds[f] = math.inf
         b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
@@ -109,10 +156,11 @@ def _listen(q0, q1, sent, ring, messages, merging, silence, clock, radio):
     sent, ring, messages = Sent(*sent), Ring(*ring), Messages(*messages)
     merging = _Merging(*merging)
     silence, clock, radio = _Silence(*silence), Clock(*clock), Radio(*radio)
-    bounds = np.empty(max(merging.due.shape[1], 4))
+    M = sent.positions.shape[2]
+    scratch = (np.empty(max(merging.due.shape[1], 4)), np.empty(M * M), np.empty(M * M, np.int64))
     for q in range(q0, q1):
         b = merging.flocks[q]
-        _hear_flock(b, sent, ring.time, merging.due, silence, clock, radio, bounds)
+        _hear_flock(b, sent, ring.time, merging.due, silence, clock, radio, scratch)
         _merge_flock(b, merging.tick, ring, messages, merging.due, clock)
 
 
