@@ -39,7 +39,7 @@ class _Silence(NamedTuple):
 
 
 @jit(inline="always")
-def _pair_merges(x, stream, first_word, t, fix_time, k0, bounds, radio, range_margins, d2, merges):
+def _pair_merges(x, stream, first_word, t, fix_time, k0, radio, range_margins, scratch):
     """``merges[i M + j]``: the merge that takes in what receiver i hears of sender j's
     broadcast (positions ``x``, sent at ``t`` with fixes of time ``fix_time``), -1 if it is
     out of range, for every pair, the receiver itself and silent copters too, with a
@@ -47,7 +47,8 @@ def _pair_merges(x, stream, first_word, t, fix_time, k0, bounds, radio, range_ma
     the rest +inf: the arrival is compared with each).  First the squared distances into
     ``d2``, then one flat loop with no branch that the compiler takes four pairs at a time:
     the words of pair p are 2p and 2p + 1 of the block, whether or not it is heard.
-    ``d2``, ``merges``: scratch of M * M."""
+    ``scratch``: ``(bounds, d2, merges)``, the last two of M * M."""
+    bounds, d2, merges = scratch
     M = x.shape[0]
     b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
     for i in range(M):
@@ -64,7 +65,7 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, scratch):
     """Who heard flock ``b``'s broadcasts of the decision, in the order sent, noted per
     pair and merge in ``due`` (``scratch``: the merges' bounds, and :func:`_pair_merges`'s
     distances and merges)."""
-    bounds, d2, merges = scratch
+    bounds, merges = scratch[0], scratch[2]
     silent, outage_until = silence.silent, silence.outage_until
     M = sent.positions.shape[2]
     mask = due.shape[1] - 1  # due_slots - 1 (a power of 2)
@@ -85,8 +86,7 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, scratch):
             merge_bounds(k_lo, n_window, clock, bounds)
             for f in range(n_window, 4):  # (the rest past the last)
                 bounds[f] = math.inf
-            _pair_merges(x, stream, first_word, t, fix_time, k_lo, bounds, radio, range_margins,
-                         d2, merges)
+            _pair_merges(x, stream, first_word, t, fix_time, k_lo, radio, range_margins, scratch)
             for i in range(M):
                 if silent[b, i]:
                     continue
