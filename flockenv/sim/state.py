@@ -43,8 +43,9 @@ class SimState:
     ring: tuple               # Ring: the broadcasts' contents
     lists: tuple              # RingLists: who heard each broadcast (flocks kept in lists)
     messages: tuple           # Messages: each receiver's table
-    pair_due: np.ndarray      # (B, due_slots, M, capacity) int8 (wider for a long ring), flocks kept per pair (the lists
-    #                           are then empty): at [b, k % due_slots, i, c], the ring slot of the
+    pair_due: np.ndarray      # (B, due_slots, M, capacity) int8 (wider for a long ring), flocks
+    #                           kept per pair (the lists are then empty): at
+    #                           [b, k % due_slots, i, c], the ring slot of the
     #                           newest broadcast the merge of decision k takes in from sender
     #                           c + (c >= i) of receiver i (-1: none)
     outage_until: np.ndarray  # (B, M) radio silent while time < outage_until

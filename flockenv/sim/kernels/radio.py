@@ -18,8 +18,8 @@ import numpy as np
 from flockenv.jit import jit
 from flockenv.sim.kernels.streams import unit_float, word
 
-__all__ = ["arrival", "out_of_range", "jitter_uniform", "delivery", "pair_word", "block_word", "merge_index",
-           "merge_count", "merge_bounds", "n_merges"]
+__all__ = ["arrival", "out_of_range", "jitter_uniform", "delivery", "pair_word", "block_word",
+           "merge_index", "merge_count", "merge_bounds", "n_merges"]
 
 
 @jit(inline="always")

@@ -39,18 +39,28 @@ class _Silence(NamedTuple):
 
 
 @jit(inline="always")
-def _pair_merges(x, stream, first_word, t, fix_time, k0, radio, range_margins, scratch):
+def _four_bounds(k0, n, clock, bounds):
+    """:func:`merge_bounds` of merges ``k0 .. k0 + n - 1``, padded to four past the last
+    (+inf), so that an arrival is compared with four scalars; returns them."""
+    merge_bounds(k0, n, clock, bounds)
+    for f in range(n, 4):
+        bounds[f] = math.inf
+    return bounds[0], bounds[1], bounds[2], bounds[3]
+
+
+@jit(inline="always")
+def _pair_merges(x, stream, first_word, t, fix_time, k0, four, radio, range_margins, scratch):
     """``merges[i M + j]``: the merge that takes in what receiver i hears of sender j's
     broadcast (positions ``x``, sent at ``t`` with fixes of time ``fix_time``), -1 if it is
     out of range, for every pair, the receiver itself and silent copters too, with a
-    lossless radio whose arrivals can go to at most four merges, ``k0`` and on (``bounds``,
-    the rest +inf: the arrival is compared with each).  First the squared distances into
-    ``d2``, then one flat loop with no branch that the compiler takes four pairs at a time:
-    the words of pair p are 2p and 2p + 1 of the block, whether or not it is heard.
-    ``scratch``: ``(bounds, d2, merges)``, the last two of M * M."""
-    bounds, d2, merges = scratch
+    lossless radio whose arrivals can go to at most four merges, ``k0`` and on (``four``,
+    their bounds, the rest +inf: the arrival is compared with each).  First the squared
+    distances into ``d2``, then one flat loop with no branch that the compiler takes four
+    pairs at a time: the words of pair p are 2p and 2p + 1 of the block, whether or not it is
+    heard.  ``scratch``: ``(bounds, d2, merges)``, the last two of M * M."""
+    _, d2, merges = scratch
     M = x.shape[0]
-    b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
+    b0, b1, b2, b3 = four
     for i in range(M):
         for j in range(M):
             d2[i * M + j] = squared_distance(x, i, j)
@@ -83,10 +93,9 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, scratch):
         k_lo = merge_index(delivery(0.0, t, fix_time, radio), clock)
         n_window = k0 + n_bounds - k_lo
         if radio.loss == 0.0 and n_window <= 4:  # (nearly always) every pair's merge at once
-            merge_bounds(k_lo, n_window, clock, bounds)
-            for f in range(n_window, 4):  # (the rest past the last)
-                bounds[f] = math.inf
-            _pair_merges(x, stream, first_word, t, fix_time, k_lo, radio, range_margins, scratch)
+            four = _four_bounds(k_lo, n_window, clock, bounds)
+            _pair_merges(x, stream, first_word, t, fix_time, k_lo, four, radio, range_margins,
+                         scratch)
             for i in range(M):
                 if silent[b, i]:
                     continue
@@ -97,12 +106,9 @@ def _hear_flock(b, sent, ring_time, due, silence, clock, radio, scratch):
                         continue
                     due[b, k & mask, i, c] = slot  # no older than what it replaces
             continue
-        # a lossy radio, or arrivals spread over more merges: pair by pair, up to four merges
-        # as four scalars, the rest past the last (+inf), a fifth and more in a loop
-        merge_bounds(k0, n_bounds, clock, bounds)
-        for f in range(n_bounds, 4):
-            bounds[f] = math.inf
-        b0, b1, b2, b3 = bounds[0], bounds[1], bounds[2], bounds[3]
+        # a lossy radio, or arrivals spread over more merges: pair by pair, a fifth merge and
+        # more in a loop
+        b0, b1, b2, b3 = _four_bounds(k0, n_bounds, clock, bounds)
         for i in range(M):
             if silent[b, i]:
                 continue
