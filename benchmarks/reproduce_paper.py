@@ -1,6 +1,6 @@
 """Reproduce the paper's Figs. 5-8 and its 6-10 m claim: ``python benchmarks/reproduce_paper.py [--quick]``.
 
-The same as ``flock reproduce``; arguments are passed through (``--out DIR``,
+The same as ``flockenv reproduce``; arguments are passed through (``--out DIR``,
 ``--seeds K``, experiment ids).
 """
 

@@ -1,11 +1,11 @@
 """RLlib PPO (Ray's new API stack) on flockenv: train, load the policy, compare it with the law.
 
 Needs ``pip install "flockenv[rllib]"`` (ray[rllib] pins its own gymnasium).  The same as
-``flock train --algo rllib-ppo``: every copter is an agent of
+``flockenv train --algo rllib-ppo``: every copter is an agent of
 ``flockenv.training.rllib.FlockRLlibEnv`` (RLlib's ``ParallelPettingZooEnv`` over
 ``flockenv.parallel_env``, with distinct seeds per flock and env runner) and all map to
 one shared RLModule.  The run folder holds RLlib's ``checkpoint/`` and ``policy.npz``
-(plain arrays, loaded without pickle), which ``load_policy`` and ``flock compare`` read.
+(plain arrays, loaded without pickle), which ``load_policy`` and ``flockenv compare`` read.
 ``flockenv.training.rllib.build_config(args, config)`` is the ``PPOConfig`` it trains, to
 start from for your own RLlib experiments.
 

@@ -7,7 +7,7 @@ autonomous aerial robots".  The quickest way in::
     env = flockenv.parallel_env("flocking", comm_delay=1.0)
     obs, infos = env.reset(seed=0)
 
-The names below are imported when first used, so ``import flockenv`` (and the ``flock``
+The names below are imported when first used, so ``import flockenv`` (and the ``flockenv``
 command's help) does not load the simulator, gymnasium or PettingZoo until they are needed.
 """
 

@@ -1,4 +1,4 @@
-"""Paper-style figures (matplotlib), shared by ``flock reproduce`` and the other tools.
+"""Paper-style figures (matplotlib), shared by ``flockenv reproduce`` and the other tools.
 
 Every function draws into a new figure, saves it as PNG when ``path`` is given,
 and returns the figure.  Inputs are plain arrays.

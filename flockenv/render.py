@@ -4,7 +4,7 @@
 true state, batch index ``b``) as an ``(H, W, 3)`` uint8 RGB array with Pillow's
 ``ImageDraw``, top-down (the first two coordinates; a 1-D flock is drawn on
 ``y = 0``).  Every interface draws through it: ``render_mode="rgb_array"`` and
-``"human"`` of the PettingZoo env and ``flock simulate``.
+``"human"`` of the PettingZoo env and ``flockenv simulate``.
 
 What a frame shows
     the flight area (white) and what lies outside it (grey), walls (dark outline),
@@ -93,7 +93,7 @@ def _font(size: int):
 
 
 class Renderer:
-    """Draws flock ``b`` of ``flock`` (a :class:`~flockenv.engine.BatchedFlock`).
+    """Draws flock ``b`` of ``flockenv`` (a :class:`~flockenv.engine.BatchedFlock`).
 
     ``size`` is the frame's width and height in pixels (an int for a square frame,
     or ``(width, height)``); ``links`` draws the communication links;
@@ -345,7 +345,7 @@ class HumanWindow:
     """
 
     def __init__(self, title: str = "flockenv", fps: float = 5.0):
-        hint = "use render_mode='rgb_array' (or flock simulate --gif) to get the frames instead"
+        hint = "use render_mode='rgb_array' (or flockenv simulate --gif) to get the frames instead"
         if not display_available():
             raise ValueError(f"render_mode='human' needs a display, and none was found "
                              f"(DISPLAY and WAYLAND_DISPLAY are unset); {hint}")

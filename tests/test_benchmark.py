@@ -299,7 +299,7 @@ def test_flock_benchmark_runs_an_outside_policy_from_its_own_module(tmp_path):
         "flocking", obs_contract=True, obs_frame="agent", max_seconds=4.0).to_dict()))
     per_seed = nominal["results"]["pkg.mod:make"]["per_seed"]
     assert len(per_seed["phi"]) == 2 and "numpy" in doc["versions"] and "rliable" in doc["versions"]
-    assert doc["command"].startswith("flock benchmark pkg.mod:make")
+    assert doc["command"].startswith("flockenv benchmark pkg.mod:make")
     for name in ("scorecard.md", "scorecard.png", "profile.png"):
         assert (out / name).stat().st_size > 0
     assert "not the full suite" in (out / "scorecard.md").read_text()

@@ -32,7 +32,7 @@ def no_work(monkeypatch):
 def _fails(argv, capsys, match):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("flock: error: "), err
+    assert err.count("\n") == 1 and err.startswith("flockenv: error: "), err
     assert re.search(match, err), err
 
 
@@ -168,7 +168,7 @@ def test_help_and_readme_agree_and_help_needs_no_simulator():
                  ._actions if "--quick" in a.option_strings).help
     figure = re.search(r"about (\d+ s)", quick).group(1)
     readme = README.read_text()
-    assert re.search(rf"flock reproduce all --quick\s+# about {figure}", readme)
+    assert re.search(rf"flockenv reproduce all --quick\s+# about {figure}", readme)
     code = ("import sys; from flockenv.app.cli import build_parser; build_parser(); "
             "print(sorted(m for m in sys.modules if m.startswith(('numba', 'matplotlib', "
             "'torch', 'flockenv.sim'))))")

@@ -1,5 +1,5 @@
 """The package as a user installs it: a wheel built from the tracked files, installed into a
-fresh environment, runs ``flock compare`` from a folder outside the repository.
+fresh environment, runs ``flockenv compare`` from a folder outside the repository.
 
 The fresh environment holds nothing but the wheel; a ``.pth`` file puts this environment's
 site-packages (numpy, numba, gymnasium, ...) after it on the path, so nothing is
@@ -90,7 +90,7 @@ def test_the_wheel_holds_the_license_and_declares_its_dependencies(wheel):
         assert data in names, f"{data} is missing from the wheel"
 
 
-def test_flock_compare_runs_from_the_installed_wheel(venv, tmp_path):
+def test_flockenv_compare_runs_from_the_installed_wheel(venv, tmp_path):
     where = tmp_path / "elsewhere"      # not the repository: nothing found by accident
     where.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
@@ -101,9 +101,14 @@ def test_flock_compare_runs_from_the_installed_wheel(venv, tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert all(Path(f).is_relative_to(venv) for f in r.stdout.split()), r.stdout
-    r = subprocess.run([str(venv / "bin" / "flock"), "compare", "--episodes", "2"], cwd=where,
+    r = subprocess.run([str(venv / "bin" / "flockenv"), "compare", "--episodes", "2"], cwd=where,
                        env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     for policy in ("pretrained", "vasarhelyi", "random"):
         assert f"| {policy} |" in r.stdout, r.stdout
-    assert not list(where.iterdir()), "flock compare without --json wrote files"
+    assert not list(where.iterdir()), "flockenv compare without --json wrote files"
+    # util-linux's flock(1) is a core tool: the package installs nothing of that name
+    assert not (venv / "bin" / "flock").exists()
+    r = subprocess.run([str(venv / "bin" / "python"), "-m", "flockenv", "--version"], cwd=where,
+                       env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == f"flockenv {flockenv.__version__}", r

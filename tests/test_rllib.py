@@ -1,4 +1,4 @@
-"""RLlib training (flock train --algo rllib-ppo) and its evaluation beside the other policies."""
+"""RLlib training (flockenv train --algo rllib-ppo) and its evaluation beside the other policies."""
 
 import csv
 import json
@@ -68,7 +68,7 @@ def test_run_folder_holds_checkpoint_record_and_progress(run):
     assert record["timesteps"] == STEPS and record["seed"] == 0 and record["wall_seconds"] > 0
     assert record["config"]["n_agents"] == N and record["config"]["max_seconds"] == SECONDS
     assert record["versions"]["ray"] == ray.__version__ and "gymnasium" in record["versions"]
-    assert record["command"].startswith("flock train --scenario flocking --algo rllib-ppo "
+    assert record["command"].startswith("flockenv train --scenario flocking --algo rllib-ppo "
                                         f"--timesteps {STEPS}")
     assert "--num-env-runners 1" in record["command"]
     assert module_path(run / "checkpoint").is_dir() and (run / "curve.png").exists()

@@ -209,7 +209,7 @@ def test_trusted_pickles_load_with_a_warning_and_fail_cleanly(tmp_path, capsys):
     assert main(["convert", str(run)]) == 2
     assert "--trust-pickles" in capsys.readouterr().err
     assert main(["convert", str(run), "--trust-pickles"]) == 0
-    assert "flock: warning: unpickling" in capsys.readouterr().err
+    assert "flockenv: warning: unpickling" in capsys.readouterr().err
     x = np.random.default_rng(0).normal(size=(50, 63))
     assert np.array_equal(LearnedPolicy(run, CFG).act_batch(x), pol.act_batch(x))
     assert main(["convert", str(run), "--trust-pickles"]) == 2        # policy.npz exists now
@@ -324,7 +324,7 @@ def test_a_run_folder_is_refused_restarted_or_resumed_never_silently_mixed(tmp_p
     only_zip.mkdir()
     shutil.copy(out / "run.json", only_zip / "run.json")
     (only_zip / "model.zip").write_bytes(b"x")
-    with pytest.raises(ValueError, match="flock convert"):
+    with pytest.raises(ValueError, match="flockenv convert"):
         train(_tiny(only_zip, resume=True))
     assert main(["train", "--out", str(out / "run.json")]) == 2
     assert "is a file" in capsys.readouterr().err

@@ -185,7 +185,7 @@ def test_the_shipped_policy_comes_from_its_recipe():
 
     run = json.loads((PRETRAINED / "run.json").read_text())
     recipe = load_recipe(run["args"]["recipe"])
-    assert run["command"].startswith(f"flock train --recipe {recipe['name']} ")
+    assert run["command"].startswith(f"flockenv train --recipe {recipe['name']} ")
     for key, value in recipe["args"].items():
         assert json.loads(json.dumps(run["args"][key])) == value, key
     assert run["status"] == "complete" and run["timesteps"] >= recipe["args"]["timesteps"]
@@ -199,7 +199,7 @@ def test_cli_compare_and_sweep_write_tables_json_and_plots(tmp_path, capsys):
     assert "| vasarhelyi |" in out and png.exists()
     saved = json.loads(js.read_text())
     assert saved["config"]["max_seconds"] == 6.0 and saved["seed"] == 0
-    assert saved["command"].startswith("flock compare vasarhelyi random") and "numpy" in saved["versions"]
+    assert saved["command"].startswith("flockenv compare vasarhelyi random") and "numpy" in saved["versions"]
     js, png = tmp_path / "s.json", tmp_path / "s.png"
     assert main(["sweep", "vasarhelyi", "zero", "--param", "comm_delay=0,1", "--episodes", "2",
                  "--set", "max_seconds=6", "--json", str(js), "--plot", str(png)]) == 0
@@ -337,7 +337,7 @@ def test_a_recipe_gives_the_arguments_it_writes_down(tmp_path):
     assert args.timesteps == written["timesteps"] and len(args.mixture) == len(written["mixture"])
     assert args.overrides == {**{k: tuple(v) if isinstance(v, list) else v
                                  for k, v in written["overrides"].items()}, "gps_sigma": 2.0}
-    assert command_line(args) == (f"flock train --recipe flocking-v1 --timesteps "
+    assert command_line(args) == (f"flockenv train --recipe flocking-v1 --timesteps "
                                   f"{written['timesteps']} --seed 3 --out {tmp_path} "
                                   "--set gps_sigma=2.0")
     # a recipe of one's own: a file; an unknown argument in it is named

@@ -163,7 +163,7 @@ def _read_record(out: Path) -> dict:
         if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
             raise ValueError("it has no 'args' object")
     except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ValueError(f"{path} is not a run record of flock train: {e}") from None
+        raise ValueError(f"{path} is not a run record of flockenv train: {e}") from None
     return record
 
 
@@ -197,7 +197,7 @@ def resumed_args(args: TrainArgs, record: dict) -> TrainArgs:
 
 
 def command_line(args: TrainArgs) -> str:
-    """The ``flock train`` command of ``args`` (a recipe's run: the recipe and what the
+    """The ``flockenv train`` command of ``args`` (a recipe's run: the recipe and what the
     call changed of it)."""
     if args.recipe is not None:
         try:
@@ -206,7 +206,7 @@ def command_line(args: TrainArgs) -> str:
             theirs = {}
         sets = "".join(f" --set {k}={v}" for k, v in args.overrides.items()
                        if k not in theirs or theirs[k] != v)
-        return (f"flock train --recipe {args.recipe} --timesteps {args.timesteps} "
+        return (f"flockenv train --recipe {args.recipe} --timesteps {args.timesteps} "
                 f"--seed {args.seed} --out {args.out}{sets}")
     sets = " ".join(f"--set {k}={v}" for k, v in args.overrides.items())
     extra = "".join([
@@ -215,7 +215,7 @@ def command_line(args: TrainArgs) -> str:
         else "",
         f" --num-env-runners {args.num_env_runners}" if args.num_env_runners is not None else "",
         f" --address {args.address}" if args.address is not None else ""])
-    return (f"flock train --scenario {args.scenario} --algo {args.algo} --timesteps {args.timesteps} "
+    return (f"flockenv train --scenario {args.scenario} --algo {args.algo} --timesteps {args.timesteps} "
             f"--seed {args.seed} --out {args.out}{extra} {sets}").strip()
 
 

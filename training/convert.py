@@ -1,4 +1,4 @@
-"""``flock convert``: a run folder of stable-baselines3 pickles (``model.zip``,
+"""``flockenv convert``: a run folder of stable-baselines3 pickles (``model.zip``,
 ``vecnormalize.pkl``) into the safe format (``policy.npz``, the architecture in
 ``run.json``), once, by someone who trusts those pickles."""
 

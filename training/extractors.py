@@ -38,7 +38,7 @@ from flockenv.task.fields import NEIGHBOR_FIELDS
 __all__ = ["SET_ARCHS", "SetLayout", "SetExtractor", "DeepSetsExtractor",
            "AttentionExtractor", "extractor_class"]
 
-#: The set architectures of ``flock train --arch`` (besides ``mlp``, SB3's MlpPolicy).
+#: The set architectures of ``flockenv train --arch`` (besides ``mlp``, SB3's MlpPolicy).
 SET_ARCHS = ("deepsets", "attention")
 _ACTIVATIONS = ("ReLU", "Tanh", "ELU", "SiLU", "GELU")
 

@@ -2,7 +2,7 @@
 
 ``load_policy(spec, config)`` accepts ``vasarhelyi``, ``random``, ``zero``,
 ``pretrained`` (the PPO policy shipped with the package) or the path of a run
-folder written by ``flock train`` (or of a ``policy.npz`` in it or in its
+folder written by ``flockenv train`` (or of a ``policy.npz`` in it or in its
 ``checkpoints/``): its ``run.json`` says which algorithm made it,
 stable-baselines3 (:class:`LearnedPolicy`) or RLlib (``--algo rllib-ppo``,
 :class:`RLlibPolicy`).  Both rebuild the network from the architecture in
@@ -10,7 +10,7 @@ stable-baselines3 (:class:`LearnedPolicy`) or RLlib (``--algo rllib-ppo``,
 nothing is unpickled.  A folder with only stable-baselines3's ``model.zip`` (and
 ``vecnormalize.pkl``) or an RLlib checkpoint holds pickles, which can run any code
 when loaded: it is loaded only with ``trust=True`` (``--trust-pickles``), with a
-warning; ``flock convert`` turns it into the safe format once.
+warning; ``flockenv convert`` turns it into the safe format once.
 
 A trained model can fly a flock of another size.  A flat (``mlp``) model's observation
 has K neighbour slots (nearest first), and :class:`TrainedPolicy` maps the evaluated
@@ -23,7 +23,7 @@ layout recorded in ``run.json``.  A model trained in its heading frame
 both scenarios with the same size.  A field the evaluated flock has and the model was
 never trained with (a model trained before the observation contract has no masks, r0 or
 v_flock) is refused by default; ``unseen="drop"`` leaves such fields out of the model's
-input instead (:attr:`TrainedPolicy.unseen_fields` names them), which ``flock benchmark``
+input instead (:attr:`TrainedPolicy.unseen_fields` names them), which ``flockenv benchmark``
 uses so that older models fly every condition, and says so on its scorecard.
 """
 
@@ -100,7 +100,7 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
 def one_torch_thread() -> None:
     """A model loaded to fly runs on one torch thread: the simulator's loops use the cores,
     and on a busy machine torch's own pool made each small forward pass 10-100 times
-    slower (``flock compare``, ``evaluate``, ``simulate`` and ``benchmark`` load through
+    slower (``flockenv compare``, ``evaluate``, ``simulate`` and ``benchmark`` load through
     :func:`load_policy`)."""
     import torch
 
@@ -290,7 +290,7 @@ def _snapshot_of(folder: Path, asked: Path | None):
 
 
 class LearnedPolicy(TrainedPolicy):
-    """A model trained by ``flock train`` (stable-baselines3), with its observation
+    """A model trained by ``flockenv train`` (stable-baselines3), with its observation
     normalisation: the ``ActorCriticPolicy`` rebuilt from ``run.json`` and filled from
     ``policy.npz``; or, with ``trust``, stable-baselines3's own ``model.zip`` and
     ``vecnormalize.pkl``."""
@@ -346,7 +346,7 @@ class LearnedPolicy(TrainedPolicy):
 
         if not model_zip.exists():
             raise ValueError(f"no model in {folder}: no {POLICY_FILE} (nor model.zip); expected "
-                             f"a run folder of flock train")
+                             f"a run folder of flockenv train")
         norm_path = folder / "vecnormalize.pkl"
         pickles = [model_zip] + ([norm_path] if norm_path.exists() else [])
         if not trust:
@@ -384,7 +384,7 @@ class LearnedPolicy(TrainedPolicy):
 
 
 class RLlibPolicy(TrainedPolicy):
-    """A policy trained by ``flock train --algo rllib-ppo``: the shared RLModule rebuilt
+    """A policy trained by ``flockenv train --algo rllib-ppo``: the shared RLModule rebuilt
     from ``run.json`` and filled from ``policy.npz`` (or, with ``trust``, read from the
     pickled checkpoint), loaded without starting Ray, behind the observation
     normalisation it was trained with, acting with the mean of its action
@@ -417,7 +417,7 @@ class RLlibPolicy(TrainedPolicy):
             if not module_path(checkpoint).is_dir():
                 raise ValueError(f"no model in {folder}: no {POLICY_FILE} and no RLlib checkpoint "
                                  f"with a module at {module_path(checkpoint)} (expected a run "
-                                 f"folder of flock train --algo rllib-ppo)")
+                                 f"folder of flockenv train --algo rllib-ppo)")
             if not trust:
                 raise untrusted([folder / CHECKPOINT], "an RLlib checkpoint")
             warn_pickle([folder / CHECKPOINT], "an RLlib checkpoint")

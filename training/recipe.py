@@ -7,7 +7,7 @@ A recipe is a JSON object::
      "args": {"arch": "attention", "timesteps": 12000000, "overrides": {...},
               "mixture": [{"name": "...", "flocks": 2, "set": {...}}, ...], ...}}
 
-whose ``args`` are :class:`~flockenv.training.common.TrainArgs` fields.  ``flock train
+whose ``args`` are :class:`~flockenv.training.common.TrainArgs` fields.  ``flockenv train
 --recipe NAME`` reads ``training/recipes/NAME.json`` (installed with the package), ``flock
 train --recipe FILE.json`` any file; what the command line gives besides (``--timesteps``,
 ``--seed``, ``--out``, ``--set``) replaces the recipe's value (``--set`` adds to its

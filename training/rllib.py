@@ -1,13 +1,13 @@
 """Train one policy shared by every copter with PPO on RLlib (Ray's new API stack).
 
-    flock train --algo rllib-ppo --timesteps 2000000 --seed 0 --out runs/rllib-ppo-flocking
+    flockenv train --algo rllib-ppo --timesteps 2000000 --seed 0 --out runs/rllib-ppo-flocking
 
 Reads top to bottom like :mod:`training.train`: the environment, the observation
 filter, the flock metrics, the PPO config, learning, saving.  The run folder then
 holds ``checkpoint/`` (the RLlib algorithm checkpoint: the shared RLModule, its
 optimiser, the observation filter, the counters), ``run.json`` (the same keys as
 the stable-baselines3 path), ``progress.csv`` (one row per iteration, with the
-flock's Φ and collisions) and ``curve.png``.  ``flock evaluate`` / ``flock
+flock's Φ and collisions) and ``curve.png``.  ``flockenv evaluate`` / ``flock
 compare`` load it with :class:`training.policy.RLlibPolicy`; ``--resume``
 continues from the checkpoint.
 

@@ -1,4 +1,4 @@
-"""The run folder as data: what ``flock train`` writes, and how it is read back safely.
+"""The run folder as data: what ``flockenv train`` writes, and how it is read back safely.
 
 A run folder holds
 
@@ -118,7 +118,7 @@ def read_snapshot(path) -> Snapshot:
                          f"{type(e).__name__}: {e}") from None
     version, steps = flat.pop("format", None), flat.pop("timesteps", None)
     if version is None or version.shape != () or version.dtype.kind not in "iu":
-        raise ValueError(f"{path} is not a {POLICY_FILE} of flock train: it has no format number")
+        raise ValueError(f"{path} is not a {POLICY_FILE} of flockenv train: it has no format number")
     if int(version) != FORMAT:
         raise ValueError(f"{path} has format {int(version)}; this flockenv reads format {FORMAT}")
     if steps is None or steps.shape != () or steps.dtype.kind not in "iu" or int(steps) < 0:
@@ -216,7 +216,7 @@ def truncate_progress(path, steps: int) -> int:
     header, body = rows[0], rows[1:]
     if STEP_COLUMN not in header:
         raise ValueError(f"{path} has no {STEP_COLUMN} column: it is not a progress log of "
-                         f"flock train")
+                         f"flockenv train")
     col = header.index(STEP_COLUMN)
 
     def step(row):

@@ -170,7 +170,7 @@ def _resume_point(out: Path):
     if (out / "model.zip").exists():
         raise ValueError(f"{out} holds a stable-baselines3 model.zip and no {POLICY_FILE}: "
                          f"--resume continues from {POLICY_FILE} only. Convert it once, if you "
-                         f"trust it: flock convert {out} --trust-pickles")
+                         f"trust it: flockenv convert {out} --trust-pickles")
     raise ValueError(f"nothing to resume in {out}: no {POLICY_FILE} and no "
                      f"{CHECKPOINTS}/policy_*_steps.npz")
 

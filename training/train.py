@@ -1,6 +1,6 @@
 """Train one policy shared by every copter: :func:`train` runs ``TrainArgs.algo``.
 
-    flock train --scenario flocking --timesteps 2000000 --seed 0 --out runs/ppo-flocking
+    flockenv train --scenario flocking --timesteps 2000000 --seed 0 --out runs/ppo-flocking
 
 ``ppo`` is stable-baselines3 (:mod:`flockenv.training.sb3`); ``rllib-ppo`` trains the
 same kind of policy on RLlib (:mod:`flockenv.training.rllib`).  The run folder holds

@@ -1,6 +1,6 @@
-"""A policy written outside flockenv, flown by ``flock benchmark`` as ``my_policy:make``.
+"""A policy written outside flockenv, flown by ``flockenv benchmark`` as ``my_policy:make``.
 
-    PYTHONPATH=examples/outside_policy flock benchmark my_policy:make --quick
+    PYTHONPATH=examples/outside_policy flockenv benchmark my_policy:make --quick
 
 ``make(config, layout)`` gets the condition's ``FlockConfig`` and the observation layout
 (``{field name: slice}`` of each agent's flat observation vector) and returns an object
@@ -62,5 +62,5 @@ class NeighbourRule:
 
 
 def make(config, layout):
-    """The factory ``flock benchmark my_policy:make`` calls for every condition."""
+    """The factory ``flockenv benchmark my_policy:make`` calls for every condition."""
     return NeighbourRule(config, layout)

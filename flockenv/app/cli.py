@@ -1,18 +1,18 @@
-"""The ``flock`` command line.
+"""The ``flockenv`` command line.
 
-    flock compare [POLICY ...]            learned vs analytic vs random on identical seeds
-    flock evaluate POLICY                 episode metrics of one policy
-    flock sweep --param comm_delay=0,1,2  policies across a parameter grid
-    flock train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
-    flock convert RUN --trust-pickles     a stable-baselines3 run folder into the safe format
-    flock reproduce all --quick           the paper's figures with the analytic law
-    flock benchmark pretrained --quick    policies against the law on the benchmark suite
-    flock simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
-    flock scenarios | flock config S      list scenarios, print a validated config
+    flockenv compare [POLICY ...]            learned vs analytic vs random on identical seeds
+    flockenv evaluate POLICY                 episode metrics of one policy
+    flockenv sweep --param comm_delay=0,1,2  policies across a parameter grid
+    flockenv train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
+    flockenv convert RUN --trust-pickles     a stable-baselines3 run folder into the safe format
+    flockenv reproduce all --quick           the paper's figures with the analytic law
+    flockenv benchmark pretrained --quick    policies against the law on the benchmark suite
+    flockenv simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
+    flockenv scenarios | flockenv config S  list scenarios, print a validated config
 
 Every output path is checked before the work starts (:mod:`flockenv.app.outputs`);
-bad input of any kind ends in one line ``flock: error: ...`` and exit status 2.
-Modules are imported when a command needs them, so that ``flock --help`` is quick.
+bad input of any kind ends in one line ``flockenv: error: ...`` and exit status 2.
+Modules are imported when a command needs them, so that ``flockenv --help`` is quick.
 Over 500 lines because every subcommand's parser and its one handler stand side by
 side here; the work itself is in the modules they call.
 """
@@ -28,10 +28,10 @@ from pathlib import Path
 
 from flockenv.app.outputs import check_distinct, check_file, check_folder, staged
 
-#: ``flock reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
+#: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
 EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap")
-POLICY_HELP = "vasarhelyi, random, zero, pretrained, or a run folder of flock train"
+POLICY_HELP = "vasarhelyi, random, zero, pretrained, or a run folder of flockenv train"
 TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
               "RLlib checkpoints), which can run any code: only for files you trust")
 
@@ -188,7 +188,7 @@ def _sweep_table(doc: dict) -> str:
 
 
 def _simulate(args) -> int:
-    """``flock simulate``: fly one episode of a policy; write an animation and / or a trace."""
+    """``flockenv simulate``: fly one episode of a policy; write an animation and / or a trace."""
     import contextlib
 
     import flockenv
@@ -335,7 +335,7 @@ def _reproduce(args) -> int:
 
 
 def _benchmark(args) -> int:
-    """``flock benchmark``: every policy and the law on the suite's conditions."""
+    """``flockenv benchmark``: every policy and the law on the suite's conditions."""
     from flockenv.benchmark.report import check_out
 
     if args.seeds is not None and args.seeds < 1:
@@ -366,7 +366,10 @@ def _scenarios() -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flock", description="Delayed, noisy quadcopter flocks.")
+    from flockenv import __version__
+
+    parser = argparse.ArgumentParser(prog="flockenv", description="Delayed, noisy quadcopter flocks.")
+    parser.add_argument("--version", action="version", version=f"flockenv {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def force(p):
@@ -384,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace",
                        description="Output files go into existing folders; an existing file is "
                                    "replaced only with --force.")
-    p.add_argument("--scenario", default="flocking", help="a scenario (flock scenarios lists them)")
+    p.add_argument("--scenario", default="flocking", help="a scenario (flockenv scenarios lists them)")
     p.add_argument("--policy", default="vasarhelyi", help=POLICY_HELP)
     p.add_argument("--seconds", type=float, default=None,
                    help="seconds of flight (default: the scenario's max_seconds)")
@@ -529,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
-    print(f"flock: warning: {message}", file=file or sys.stderr)
+    print(f"flockenv: warning: {message}", file=file or sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -543,13 +546,13 @@ def main(argv: list[str] | None = None) -> int:
             _one_line_warnings(m, c, *a, **k) if issubclass(c, PickleWarning) else shown(m, c, *a, **k))
         return _dispatch(args)
     except ValueError as e:
-        print(f"flock: error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"flockenv: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"flock: error: {e}", file=sys.stderr)
+        print(f"flockenv: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("flock: interrupted", file=sys.stderr)
+        print("flockenv: interrupted", file=sys.stderr)
         return 130
     finally:
         warnings.showwarning = shown

@@ -1,6 +1,6 @@
 """The command line's output paths: checked before the work, written whole after it.
 
-Rules (the same for every ``flock`` command):
+Rules (the same for every ``flockenv`` command):
 
 - a file output (``--json``, ``--plot``, ``--gif``, ``--mp4``, ``--trace``) goes into
   a folder that must exist already (a missing folder is a typo more often than a

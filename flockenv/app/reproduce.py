@@ -478,7 +478,7 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
         wall = time.perf_counter() - t0
         doc = {"experiments": results, "quick": quick, "seeds": k, "wall_seconds": wall,
                "backend": backend, "versions": versions(),
-               "command": "flock reproduce " + " ".join(ids) + (" --quick" if quick else "")
+               "command": "flockenv reproduce " + " ".join(ids) + (" --quick" if quick else "")
                           + (f" --seeds {seeds}" if seeds is not None else "")}
         _publish(stage, out, doc)
     finally:

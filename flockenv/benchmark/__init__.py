@@ -1,6 +1,6 @@
 """The benchmark: learned policies against the paper's law, on a suite a shortcut cannot pass.
 
-``flock benchmark POLICY ...`` flies the law (``vasarhelyi``) and every policy on every
+``flockenv benchmark POLICY ...`` flies the law (``vasarhelyi``) and every policy on every
 condition of a versioned suite (:mod:`flockenv.benchmark.suite`), on identical seeds, and
 writes ``results.json`` (every condition's config and seeds, every per-seed number, the
 package versions), ``scorecard.md``, ``scorecard.png`` (conditions x policies, coloured by
@@ -65,7 +65,7 @@ Fairness
 The law flies its default parameter set (:class:`flockenv.baselines.VasarhelyiParams`: Table
 II of the paper, with r1 and r2 chosen on the paper's own experiments) in every condition,
 the paper's formations included; a preset's own values are used only in the paper's
-reproductions (``flock reproduce``).  Nothing of the law was tuned on the suite's seeds.  A
+reproductions (``flockenv reproduce``).  Nothing of the law was tuned on the suite's seeds.  A
 learned policy is trained on seeds below 10,000, never on the suite's.  Both see the same
 observation (the contract) through the same interface and act at the same rate; a trained
 model that never saw some fields of the contract flies without them, and its row on the

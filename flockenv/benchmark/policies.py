@@ -3,7 +3,7 @@
 A contender is given as
 
 - a built-in name (``vasarhelyi``, ``random``, ``zero``, ``pretrained``) or the path of a run
-  folder of ``flock train`` (stable-baselines3 or RLlib), loaded by
+  folder of ``flockenv train`` (stable-baselines3 or RLlib), loaded by
   :func:`flockenv.training.policy.load_policy`; a trained model that never saw some fields of
   the contract's observation (a model trained before it has no masks, r0 or v_flock) flies
   without them (``unseen="drop"``), and the scorecard says which it was not given;

@@ -28,7 +28,7 @@ def rliable_modules():
     try:
         from rliable import library, metrics
     except ImportError as e:
-        raise ValueError(f"flock benchmark needs rliable: {BENCH_HINT} ({e})") from None
+        raise ValueError(f"flockenv benchmark needs rliable: {BENCH_HINT} ({e})") from None
     return library, metrics
 
 
