@@ -8,6 +8,15 @@ the flat config keys in ``config`` (``n_agents``, ``max_seconds``, ``comm_delay`
 The copters form one group, ``drone``; MAPPO's critic sees ``state()`` (true positions and
 velocities, float32), IPPO's sees each copter's own observation.
 
+Threads: flockenv does not drive torch on this route, and torch's default is a thread per
+core, spinning between operations.  Beside a busy process an iteration of this example
+took 89 s on them and 17 s on one thread, so :func:`main` first calls
+``flockenv.threads.limit_torch()`` (``FLOCKENV_THREADS`` when set, else one thread).  In a
+script of your own, call it too, or start with ``OMP_NUM_THREADS=1`` (torch reads it at
+import; the simulator's loops then take one thread too).  Importing torch (BenchMARL,
+TorchRL) before flockenv, as here, also puts the simulator's loops on one thread
+(:mod:`flockenv.threads`).
+
     python examples/benchmarl_mappo_ippo.py            # 60k frames each, a few minutes
 """
 
@@ -109,6 +118,7 @@ def experiment_config(frames: int, frames_per_batch: int, folder: Path) -> Exper
 def main(frames: int = 60_000, frames_per_batch: int = 6_000, n_agents: int = 6,
          max_seconds: float = 30.0, folder: str = "runs/benchmarl") -> dict:
     """One MAPPO and one IPPO experiment; returns {algorithm: Experiment}."""
+    flockenv.threads.limit_torch()   # torch's threads: FLOCKENV_THREADS, else one
     task = FlockTask.FLOCKING.get_task(config={"n_agents": n_agents, "max_seconds": max_seconds})
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,11 @@
 faults take copters out (``VecMonitor`` would count every step of a lost copter's slot as
 an episode).  ``PPO(seed=s)`` seeds flock b with ``s + b``, so a run is reproducible.
 
+Threads: this script trains with stable-baselines3 itself, so flockenv does not set torch's
+threads (``flockenv train`` does); :func:`main` calls ``flockenv.threads.limit_torch()``
+(``FLOCKENV_THREADS`` when set, else one thread: torch's default, a thread per core spinning
+between operations, is what slows training beside a busy process).
+
     python examples/sb3_ppo.py             # 200k agent-steps, a few minutes on a laptop
 """
 
@@ -23,6 +28,7 @@ from flockenv.vector import FlockMonitor
 
 def main(timesteps: int = 200_000, n_flocks: int = 8, n_agents: int = 10,
          max_seconds: float = 60.0, n_steps: int = 256, eval_episodes: int = 20) -> PPO:
+    flockenv.threads.limit_torch()   # torch's threads: FLOCKENV_THREADS, else one
     # 1. The environment: B flocks x N copters; faults take 20 % of each flock out at 20 s.
     venv = flockenv.make_vec_env("flocking", num_envs=n_flocks, n_agents=n_agents,
                                  max_seconds=max_seconds, fault_lost_fraction=0.2,

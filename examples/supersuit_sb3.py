@@ -18,6 +18,12 @@ needed).  ``flockenv.make_vec_env`` has none of these problems: ``seed(s)`` seed
 with ``s + b``, time limits carry ``TimeLimit.truncated``, lost copters end their
 episodes as true terminations.
 
+Threads: stable-baselines3 here is this script's, not ``flockenv train``'s, so flockenv does
+not set torch's threads, whose default is a thread per core, spinning between operations;
+:func:`main` calls ``flockenv.threads.limit_torch()`` (``FLOCKENV_THREADS`` when set, else
+one thread).  In a script of your own, call it too, or start with ``OMP_NUM_THREADS=1``
+(torch reads it at import; the simulator's loops then take one thread too).
+
     python examples/supersuit_sb3.py
 """
 
@@ -72,6 +78,7 @@ def time_limit_infos(env, decisions: int) -> list:
 
 
 def main(n_flocks: int = 2, n_agents: int = 6, max_seconds: float = 4.0, n_steps: int = 16) -> dict:
+    flockenv.threads.limit_torch()   # torch's threads: FLOCKENV_THREADS, else one
     config = dict(n_agents=n_agents, max_seconds=max_seconds)
     decisions = flockenv.make_config("flocking", **config).n_steps
     routes = {

@@ -13,6 +13,13 @@ the first loss).  It also sends an action for every copter, lost ones too, which
 refuses (``ValueError: ... no longer flying``); :class:`LiveActionsOnly` passes on only
 the actions of the copters still flying.
 
+Threads: flockenv does not drive torch on this route, and torch's default is a thread per
+core, spinning between operations (beside a busy process, five times slower than one thread
+for BenchMARL's MAPPO: ``examples/benchmarl_mappo_ippo.py``).  Before training with TorchRL,
+call ``flockenv.threads.limit_torch()`` (``FLOCKENV_THREADS`` when set, else one thread), or
+start with ``OMP_NUM_THREADS=1`` (torch reads it at import; the simulator's loops then take
+one thread too).
+
     python examples/torchrl_pettingzoo.py
 """
 

@@ -43,6 +43,7 @@ import importlib.util
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -334,45 +335,57 @@ _NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template",
 _INTERACTIVE = ("QtAgg", "TkAgg", "GTK4Agg", "GTK3Agg", "WXAgg", "MacOSX")
 
 
+def _toolkit() -> tuple:
+    """``(toolkit, why)``: ``"pygame"`` or ``"matplotlib"`` (switched to an interactive
+    backend), or ``None`` and why no window can open."""
+    if not display_available():
+        return None, "no display was found (DISPLAY and WAYLAND_DISPLAY are unset)"
+    if importlib.util.find_spec("pygame") is not None:
+        return "pygame", ""
+    import matplotlib
+
+    if matplotlib.get_backend().lower() in _NON_INTERACTIVE:
+        import matplotlib.pyplot as plt
+
+        for candidate in _INTERACTIVE:
+            try:
+                plt.switch_backend(candidate)
+                break
+            except ImportError:
+                continue
+        else:
+            return None, ("neither pygame nor an interactive matplotlib backend (Qt, Tk, GTK, "
+                          "wx, macOS) could be loaded (pip install pygame for a window)")
+    return "matplotlib", ""
+
+
 class HumanWindow:
     """A window that shows frames at most ``fps`` per second (``render_mode="human"``).
 
     It uses pygame if it is installed, else matplotlib: its current backend if that
     is interactive, else the first of Qt, Tk, GTK, wx or macOS that loads (pyplot is
-    switched to it, which closes open pyplot figures).  Construction raises ``ValueError`` naming
-    ``render_mode='human'`` where there is no display or no toolkit; the window
-    opens at the first :meth:`show` and, once the user closes it, frames are dropped.
+    switched to it, which closes open pyplot figures).  The window opens at the first
+    :meth:`show` and, once the user closes it, frames are dropped.
+
+    Where no window can open (no display: on Linux, ``DISPLAY`` and ``WAYLAND_DISPLAY``
+    unset; or no toolkit), construction warns once with a ``UserWarning`` that says how
+    to get the frames (``render_mode="rgb_array"``, or ``flockenv simulate --gif``), and
+    :meth:`show` drops them without waiting: :attr:`toolkit` is ``None``.  So human mode
+    runs on a headless machine (a server, CI) as it does at a desktop.
     """
 
     def __init__(self, title: str = "flockenv", fps: float = 5.0):
-        hint = "use render_mode='rgb_array' (or flockenv simulate --gif) to get the frames instead"
-        if not display_available():
-            raise ValueError(f"render_mode='human' needs a display, and none was found "
-                             f"(DISPLAY and WAYLAND_DISPLAY are unset); {hint}")
         self.title, self.period = title, 1.0 / fps
         self._last = None
         self._closed = False
         self._window = None
-        if importlib.util.find_spec("pygame") is not None:
-            self.toolkit = "pygame"
-            return
-        import matplotlib
-
-        backend = matplotlib.get_backend()
-        if backend.lower() in _NON_INTERACTIVE:
-            import matplotlib.pyplot as plt
-
-            for candidate in _INTERACTIVE:
-                try:
-                    plt.switch_backend(candidate)
-                    break
-                except ImportError:
-                    continue
-            else:
-                raise ValueError("render_mode='human' needs pygame or an interactive matplotlib "
-                                 f"backend (Qt, Tk, GTK, wx, macOS); none could be loaded. "
-                                 f"pip install pygame, or {hint}")
-        self.toolkit = "matplotlib"
+        self.toolkit, why = _toolkit()
+        if self.toolkit is None:
+            warnings.warn(f"render_mode='human' cannot open a window: {why}; the frames are "
+                          f"drawn but not shown. To get them, make the env with "
+                          f"render_mode='rgb_array', or write them to a file with flockenv "
+                          f"simulate --gif", UserWarning, stacklevel=3)
+            self._closed = True   # show() drops every frame
 
     def show(self, frame: np.ndarray) -> None:
         """Show ``frame`` ((H, W, 3) uint8), waiting so frames are ``1 / fps`` apart."""

@@ -27,6 +27,17 @@ A value that is not a positive whole number or ``auto`` is a ``ValueError`` nami
 variable.  This module imports nothing of the package; ``import flockenv`` applies it
 first thing.  If numba's threads were started before (another library used them), the
 pool is left as it is.
+
+**torch** (:func:`limit_torch`): where flockenv drives torch (``flockenv train``, a
+learned policy flying in ``evaluate``, ``compare``, ``simulate`` and ``benchmark``), its
+threads are the count the caller chose (``TrainArgs.threads``), else the count the rules
+above chose, else (``auto``: every core) one.  torch's own default is a thread per core,
+spinning between operations: beside a busy process, BenchMARL's MAPPO example took 89 s an
+iteration with it and 17 s on one thread, and the shipped policy acting for 10 copters
+took 39 ms on two threads and 8.4 ms on one (medians of 5 rounds on a shared 2-core
+machine).  Routes that flockenv does not drive (BenchMARL, TorchRL, SuperSuit, your own
+stable-baselines3 script) call :func:`limit_torch` themselves, or start with
+``OMP_NUM_THREADS=1``, which torch reads at import.  Importing flockenv never imports torch.
 """
 
 from __future__ import annotations
@@ -35,7 +46,7 @@ import multiprocessing
 import os
 import sys
 
-__all__ = ["VAR", "requested", "apply", "count", "describe"]
+__all__ = ["VAR", "requested", "apply", "count", "describe", "limit_torch"]
 
 #: the environment variable that sets the thread count
 VAR = "FLOCKENV_THREADS"
@@ -132,3 +143,25 @@ def count() -> int:
 def describe() -> str:
     """One line: the threads in use and the rule that chose them (for logs and results)."""
     return f"{count()} thread(s) ({_CHOSEN[1]})"
+
+
+def limit_torch(threads: int | None = None) -> int:
+    """Set torch's CPU threads (``torch.set_num_threads``: its intra-op pool, OpenMP and MKL)
+    as the module docstring says, at most the process's cores, and return the count.
+
+    ``threads``: a count the caller chose (``TrainArgs.threads``); ``None``, the count the
+    thread policy chose (``FLOCKENV_THREADS`` and the rules of ``auto``), or one where it
+    chose every core.  Imports torch: call it where torch is about to be used.
+    """
+    if threads is None:
+        apply()
+        n = _CHOSEN[0] or 1
+    elif isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1 (got {threads!r})")
+    else:
+        n = threads
+    n = min(n, _cores())
+    import torch
+
+    torch.set_num_threads(n)
+    return n

@@ -34,6 +34,7 @@ LAYERS = (
     ("flockenv.baselines",),
     ("flockenv.training",),
     ("flockenv.app", "flockenv.benchmark"),
+    ("flockenv.__main__",),
 )
 
 #: Where each installed package's files live in the repository.

@@ -2,6 +2,8 @@
 
 import csv
 import importlib.util
+import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -132,14 +134,58 @@ def test_invalid_render_mode_raises(mode):
     assert mode in str(err.value)
 
 
-def test_human_without_display_raises_naming_render_mode(monkeypatch):
-    monkeypatch.setattr(render, "display_available", lambda: False)
-    with pytest.raises(ValueError, match="render_mode='human'"):
-        make(render_mode="human")
+def headless(monkeypatch):
+    """This process as on a Linux server: no X11 or Wayland display."""
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+
+
+def test_human_without_display_warns_once_how_to_get_the_frames(monkeypatch):
+    headless(monkeypatch)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = make(render_mode="human")
+        env.reset(seed=0)
+        assert env.render() is None and env.render() is None
+        env.close()
+    assert len(caught) == 1 and caught[0].category is UserWarning
+    message = str(caught[0].message)
+    for words in ("cannot open a window", "no display", "render_mode='rgb_array'",
+                  "flockenv simulate --gif"):
+        assert words in message
+    assert env._window.toolkit is None
+
+
+def test_human_without_a_toolkit_warns_and_runs(monkeypatch):
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pygame" else find_spec(name, *a))
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+
+    def no_backend(name):
+        raise ImportError(f"no {name}")
+
+    monkeypatch.setattr(plt, "switch_backend", no_backend)
+    with pytest.warns(UserWarning, match="pip install pygame"):
+        env = make(render_mode="human")
+    env.reset(seed=0)
+    assert env.render() is None
+
+
+def test_pettingzoo_render_test_without_a_display(monkeypatch):
+    headless(monkeypatch)
+    with pytest.warns(UserWarning, match="cannot open a window"):
+        render_test(lambda render_mode=None: flockenv.env(render_mode=render_mode,
+                                                          max_seconds=4.0))
 
 
 class FakeWindow:
-    """Stands in for the window on machines without a display."""
+    """Stands in for the window, to see what it is given."""
 
     def __init__(self, title, fps):
         self.frames, self.closed = [], False
@@ -149,11 +195,6 @@ class FakeWindow:
 
     def close(self):
         self.closed = True
-
-
-def test_pettingzoo_render_test_on_aec(monkeypatch):
-    monkeypatch.setattr(render, "HumanWindow", FakeWindow)
-    render_test(lambda render_mode=None: flockenv.env(render_mode=render_mode, max_seconds=4.0))
 
 
 def test_human_mode_shows_frames_and_closes(monkeypatch):

@@ -103,9 +103,55 @@ def test_a_ray_worker_takes_the_cpus_its_task_asked_for():
     assert n == 1 and "OMP_NUM_THREADS" in why
 
 
+FLY = ("import torch; torch.set_num_threads(2); import flockenv; "
+       "from flockenv.training.policy import load_policy; "
+       "load_policy('pretrained', flockenv.make_config('flocking', obs_contract=True)); "
+       "print(torch.get_num_threads())")
+
+
 def test_a_model_loaded_to_fly_runs_on_one_torch_thread():
-    out = _run("import torch; torch.set_num_threads(2); import flockenv; "
-               "from flockenv.training.policy import load_policy; "
-               "load_policy('pretrained', flockenv.make_config('flocking', obs_contract=True)); "
-               "print(torch.get_num_threads())")
-    assert out.splitlines()[-1] == "1"
+    assert _run(FLY).splitlines()[-1] == "1"
+
+
+def test_a_model_loaded_to_fly_takes_the_threads_the_policy_was_given():
+    cores = len(os.sched_getaffinity(0))
+    assert _run(FLY, FLOCKENV_THREADS="2").splitlines()[-1] == str(min(2, cores))
+
+
+def test_torch_takes_the_callers_count_at_most_the_cores():
+    cores = len(os.sched_getaffinity(0))
+    out = _run("import torch, flockenv; from flockenv import threads; "
+               "print(threads.limit_torch(1), torch.get_num_threads(), "
+               "threads.limit_torch(64), torch.get_num_threads(), threads.limit_torch())",
+               FLOCKENV_THREADS="64")
+    assert out.split() == ["1", "1", str(cores), str(cores), str(cores)]
+
+
+@pytest.mark.parametrize("value", [0, -1, 2.0, True, "2"])
+def test_a_bad_torch_thread_count_is_a_value_error_naming_threads(value):
+    with pytest.raises(ValueError, match=r"threads must be an integer >= 1"):
+        threads.limit_torch(value)
+
+
+def test_training_gives_torch_at_most_the_cores(tmp_path):
+    torch = pytest.importorskip("torch")
+    from flockenv.training.train import TrainArgs, train
+
+    before = torch.get_num_threads()
+    try:
+        train(TrainArgs(timesteps=160, num_envs=1, n_steps=16, batch_size=160, n_epochs=1,
+                        threads=64, out=str(tmp_path / "run"), progress=False,
+                        overrides={"n_agents": 10, "max_seconds": 4.0}))
+        assert torch.get_num_threads() == len(os.sched_getaffinity(0))
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_flying_without_a_learned_model_never_imports_torch():
+    out = _run("import sys, flockenv; from flockenv.training.policy import load_policy; "
+               "from flockenv.app.evaluate import compare; "
+               "cfg = flockenv.make_config('flocking', n_agents=4, max_seconds=1.0); "
+               "policy = load_policy('vasarhelyi', cfg); env = flockenv.parallel_env(config=cfg); "
+               "obs, _ = env.reset(seed=0); env.step(policy.act(obs)); "
+               "print(sorted(m for m in sys.modules if m.split('.')[0] == 'torch'))")
+    assert out.splitlines()[-1] == "[]"
