@@ -48,9 +48,10 @@ def draw_arena(ax, arena) -> None:
 def trajectories_with_phi(positions, times, phi, *, leader=None, path=None, marks=(),
                           window=None, title="", path_out=None):
     """Fig. 5 style: tracks of the agents (T, N, 2), the leader's (T, 2) and its path,
-    with an inset of Φ(t); ``marks`` are times drawn as blue lines (the corners),
-    ``window`` a (t0, t1) shaded as the averaging period."""
-    fig, ax = plt.subplots(figsize=(7.5, 6))
+    with Φ(t) in a strip below them (so it hides no track); ``marks`` are times drawn as
+    blue lines (the corners), ``window`` a (t0, t1) shaded as the averaging period."""
+    fig, (ax, strip) = plt.subplots(2, 1, figsize=(7.5, 8), height_ratios=(3, 1),
+                                  layout="constrained")
     if path is not None:
         p = np.asarray(path)
         ax.plot(p[:, 0], p[:, 1], color="0.75", lw=6, solid_capstyle="round", zorder=0)
@@ -63,16 +64,14 @@ def trajectories_with_phi(positions, times, phi, *, leader=None, path=None, mark
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title)
-    ins = ax.inset_axes([0.55, 0.04, 0.42, 0.26])
-    ins.plot(times, phi, lw=0.8, color="k")
+    strip.plot(times, phi, lw=0.8, color="k")
     for m in marks:
-        ins.axvline(m, color="tab:blue", lw=0.6)
+        strip.axvline(m, color="tab:blue", lw=0.6)
     if window is not None:
-        ins.axvspan(*window, color="0.9", zorder=0)
-    ins.set_ylim(-0.2, 1.05)
-    ins.set_xlabel("t (s)", fontsize=8)
-    ins.set_ylabel("Φ", fontsize=8)
-    ins.tick_params(labelsize=7)
+        strip.axvspan(*window, color="0.9", zorder=0)
+    strip.set_ylim(-0.2, 1.05)
+    strip.set_xlabel("t (s)")
+    strip.set_ylabel("Φ")
     return _save(fig, path_out)
 
 

@@ -141,7 +141,7 @@ def sweep_figure(doc: dict, name: str, path) -> bool:
         return False
     labels = [p["label"] for p in doc["policies"]]
     fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 5.4), squeeze=False,
-                             sharex="col")
+                             sharex="col", sharey="row", layout="constrained")
     for j, (xlabel, pts) in enumerate(panels):
         xs = [x for x, _ in pts]
         for label in labels:
@@ -151,16 +151,17 @@ def sweep_figure(doc: dict, name: str, path) -> bool:
                 err = np.array([[r["mean"] - r["lo"] for r in rows], [r["hi"] - r["mean"] for r in rows]])
                 axes[i, j].errorbar(xs, mean, yerr=err, marker="o", ms=4, capsize=3, lw=1.5,
                                     label=label)
-        axes[0, j].set_ylabel("Φ (episode mean)")
-        axes[0, j].set_ylim(-0.05, 1.02)
-        axes[1, j].set_ylabel("collisions / copter-minute")
         axes[1, j].set_xlabel(xlabel)
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
         if "copters" in xlabel:
             axes[1, j].set_xscale("log")
             axes[1, j].set_xticks(xs, [str(x) for x in xs])
-    axes[0, 0].legend(fontsize=8)
+    axes[0, 0].set_ylabel("Φ (episode mean)")   # the rows share their y axis: labelled once
+    axes[0, 0].set_ylim(-0.05, 1.02)
+    axes[1, 0].set_ylabel("collisions / copter-minute")
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     fig.suptitle(f"{doc['suite']['label']}: {title} (95 % CI over seeds)", fontsize=10)
     _save(fig, path)
     return True

@@ -35,6 +35,15 @@ def _ci(s: dict, digits: int = 2) -> str:
     return f"{s['mean']:.{digits}f} [{s['lo']:.{digits}f}, {s['hi']:.{digits}f}]"
 
 
+def _episodes(conditions: list) -> str:
+    """How long the episodes fly: the usual length, and the conditions that differ from it."""
+    seconds = [c["config"]["max_seconds"] for c in conditions]
+    usual = max(set(seconds), key=seconds.count)
+    other = [f"{c['name']} {c['config']['max_seconds']:g} s" for c in conditions
+             if c["config"]["max_seconds"] != usual]
+    return f"episodes of {usual:g} s of flight" + (f" ({', '.join(other)})" if other else "")
+
+
 def _run_line(doc: dict) -> str:
     s = doc["suite"]
     parts = [f"{len(doc['conditions'])} conditions"]
@@ -46,7 +55,8 @@ def _run_line(doc: dict) -> str:
     custom = s["conditions"] is not None or s["seeds"] is not None or s["seconds"] is not None
     wall = doc["wall_seconds"]
     took = f"{wall:.0f} s" if wall < 120 else f"{wall / 60:.1f} min"
-    line = ", ".join(parts) + f"; {doc['backend']} backend, {took} of flight"
+    line = (", ".join(parts) + f"; {_episodes(doc['conditions'])}; flying them took {took} "
+            f"of wall-clock time on the {doc['backend']} backend")
     if custom:
         line += " (**not the full suite**: a smoke run; its numbers are not the suite's)"
     return line
