@@ -318,7 +318,7 @@ def test_the_command_checks_its_arguments_before_the_work(tmp_path, capsys):
     assert "--suite must be one of" in capsys.readouterr().err
     assert main(["benchmark", "random", "--conditions", "zzz", "--out", str(tmp_path / "o")]) == 2
     assert "matches no scored condition" in capsys.readouterr().err
-    assert not any((tmp_path / "o").iterdir())
+    assert not (tmp_path / "o").exists()
 
 
 def test_the_scorecard_holds_the_rule_the_flags_and_fairness(tmp_path):

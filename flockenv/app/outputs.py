@@ -6,31 +6,34 @@ Rules (the same for every ``flockenv`` command):
   a folder that must exist already (a missing folder is a typo more often than a
   wish); the path must not be a folder; an existing file is replaced only with
   ``--force``;
-- a folder output (``--out``) is created, with its parents, when missing; it must not
-  be a file;
-- the place must be writable (tried by creating a temporary file there);
+- a folder output (``--out``) must not be a file; it is created, with its parents, only
+  when the run starts writing there (:func:`flockenv.provenance.locked_folder`), so a
+  command refused before that leaves no empty folder behind;
+- the place must be writable (tried by creating a temporary file there, or in the
+  nearest existing folder above a folder still to be created);
 - every file is written under a temporary name beside it and renamed when complete
-  (:func:`flockenv.provenance.atomic_write`, :func:`staged`), so an interrupted
-  command leaves the old file or none, never half of one.
+  (:func:`flockenv.provenance.staged`), the files of a folder output all together
+  (:func:`flockenv.provenance.staged_folder`), so an interrupted command leaves the old
+  files or none, never half of them; what a killed command left is removed here
+  (:func:`flockenv.provenance.remove_stale`).
 
 Every violation is a ``ValueError`` with one line naming the option and the path.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 import tempfile
 from pathlib import Path
 
-from flockenv.provenance import file_mode
+from flockenv.provenance import remove_stale, staged
 
 __all__ = ["check_file", "check_folder", "check_distinct", "staged"]
 
 
 def _probe(folder: Path, option: str, path) -> None:
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".flock-probe-", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".probe.flockenv-{os.getpid()}-", dir=folder)
         os.close(fd)
         os.unlink(tmp)
     except OSError as e:
@@ -61,21 +64,20 @@ def check_file(path, option: str, force: bool = False) -> Path | None:
     if p.exists() and not force:
         raise ValueError(f"{option} {path} exists (use --force to overwrite)")
     _probe(parent, option, path)
+    remove_stale(parent)
     return p
 
 
 def check_folder(path, option: str) -> Path:
-    """Check (and create) the folder output ``path`` of ``option``."""
+    """Check the folder output ``path`` of ``option`` (created later, when written)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ValueError(f"{option} {path} is a file, not a folder")
-    if not p.exists():
-        _nearest_folder(p, option, path)
-        try:
-            p.mkdir(parents=True)
-        except OSError as e:
-            raise ValueError(f"{option} {path}: cannot create it ({e.strerror})") from None
-    _probe(p, option, path)
+    if p.is_dir():
+        _probe(p, option, path)
+        remove_stale(p)
+    else:
+        _probe(_nearest_folder(p, option, path), option, path)
     return p
 
 
@@ -89,21 +91,3 @@ def check_distinct(**paths) -> None:
         if key in seen:
             raise ValueError(f"{seen[key]} and {option} name the same file {p}")
         seen[key] = option
-
-
-@contextlib.contextmanager
-def staged(path):
-    """A temporary path beside ``path`` (same suffix) for a writer that opens files by
-    name; renamed over ``path`` when the block ends, removed when it raises."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp",
-                               dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
