@@ -23,6 +23,7 @@ from flockenv.scenarios import task_for
 from flockenv.task.frame import draw_frames, to_world
 from flockenv.task.spec import Episode, FlockView
 from flockenv.task.target import Target
+from flockenv.sim import memory
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 from flockenv.sim.kernels import BUILDS, BuildChoice, Dispatch, all_finite, command
 
@@ -289,6 +290,7 @@ class BatchedFlock:
         self._choice = BuildChoice(self.par)
         self.layout = self.observer.layout
         self.obs_dim = self.observer.size
+        memory.check(self.sim, memory.Interface(obs_dim=self.obs_dim))  # before reset allocates
         self.metric_names = STEP_METRICS + tuple(self.task.metrics)
         self.state = None
         t = config.task
