@@ -226,3 +226,80 @@ def test_bars_show_no_time_left_before_steps_are_timed():
     bar.refresh()
     assert re.search(r"<\d\d:\d\d", out.getvalue().split("\r")[-1])
     bar.close()
+
+
+def _commands() -> dict:
+    import argparse
+
+    parser = cli.build_parser()
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+def _option_help(command, action) -> str:
+    """An option's entry in ``flockenv COMMAND --help``, its whitespace removed."""
+    return "".join(command._get_formatter()._format_action(action).split())
+
+
+@pytest.mark.parametrize("name", sorted(_commands()))
+def test_every_option_has_help_that_shows_its_default(name):
+    import argparse
+
+    from flockenv.training.common import TrainArgs
+
+    command = _commands()[name]
+    for action in command._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        label = f"flockenv {name} {'/'.join(action.option_strings) or action.dest}"
+        assert action.help and action.help != argparse.SUPPRESS, f"{label} has no help"
+        default = action.default
+        if name == "train" and default is None and action.dest != "out":
+            default = getattr(TrainArgs, action.dest, None)  # a recipe's value or TrainArgs'
+        if default is None or default is False or default == []:
+            continue
+        shown = _option_help(command, action)
+        assert re.search(r"default\W*" + re.escape("".join(str(default).split())), shown), \
+            f"{label}: its help does not show its default {default!r}: {shown}"
+
+
+@pytest.mark.parametrize("argv,option,value", [
+    (["simulate", "--gif", "x.gif"], "--size", "0"),
+    (["simulate", "--gif", "x.gif"], "--size", "100000"),
+    (["evaluate", "zero"], "--episodes", "0"),
+    (["compare", "zero"], "--episodes", "-3"),
+    (["sweep", "zero", "--param", "comm_delay=0"], "--episodes", "1000000000"),
+    (["reproduce", "fig3"], "--seeds", "0"),
+    (["reproduce", "fig3"], "--seeds", "10000000"),
+    (["benchmark", "zero"], "--seeds", "-1"),
+    (["benchmark", "zero"], "--seeds", "100000000"),
+])
+def test_sizes_out_of_range_are_refused_before_the_work(argv, option, value, tmp_path, capsys,
+                                                        no_work, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    low, high = cli.SIZE_LIMITS[option.lstrip("-")]
+    _fails([*argv, option, value], capsys,
+           rf"{option} must be from {low:,} to {high:,} \(got {int(value):,}\)")
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_reader_that_stops_reading_ends_the_command_quietly():
+    read, write = os.pipe()
+    os.close(read)                  # the reader has gone before the first line is written
+    try:
+        done = subprocess.run([sys.executable, "-m", "flockenv", "config", "flocking"],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert (done.returncode, done.stderr) == (cli.SIGPIPE_STATUS, "")
+    shell = subprocess.run(f"'{sys.executable}' -m flockenv scenarios | head -1", shell=True,
+                           capture_output=True, text=True, timeout=120)
+    assert shell.stdout.startswith("flocking") and shell.stderr == ""
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_an_error(monkeypatch, capsys):
+    def broken(args):
+        raise BrokenPipeError(32, "Broken pipe")    # e.g. a pipe to a worker process
+
+    monkeypatch.setattr(cli, "_dispatch", broken)
+    assert main(["scenarios"]) == 1
+    assert capsys.readouterr().err == "flockenv: error: [Errno 32] Broken pipe\n"

@@ -8,7 +8,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 
 class ProgressBarCallback(BaseCallback):
-    """Bar over agent-steps, with rate and time left once the first steps are timed."""
+    """Bar over agent-steps, with rate and time left once the first steps are timed.
+
+    ``total`` is what ``learn`` will train: whole rollouts
+    (:func:`~flockenv.training.common.whole_rollouts`), not the steps asked for; the bar
+    counts every step trained."""
 
     def __init__(self, total: int, disable: bool = False):
         super().__init__()
@@ -21,8 +25,7 @@ class ProgressBarCallback(BaseCallback):
                         disable=self.disable, mininterval=1.0)
 
     def _on_step(self) -> bool:
-        # the last rollout may run past the total (rollouts are whole): the bar stops at it
-        self.bar.update(max(0, min(self.training_env.num_envs, self.total - self.bar.n)))
+        self.bar.update(self.training_env.num_envs)   # one agent-step per copter slot
         return True
 
     def _on_training_end(self) -> None:

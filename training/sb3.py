@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from flockenv.training.common import TrainArgs, command_line, plot_curve
+from flockenv.training.common import TrainArgs, command_line, plot_curve, whole_rollouts
 from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, PROGRESS, RUN_JSON,
                                          checkpoint_path, latest_snapshot, truncate_progress,
                                          write_snapshot)
@@ -31,7 +31,6 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     """Train as ``args`` says into ``args.out`` (made ready by
     :func:`~flockenv.training.common.prepare_run_folder`; ``record`` is the run.json
     of the run being resumed)."""
-    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
@@ -39,6 +38,7 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
 
     from flockenv.provenance import versions, write_json
     from flockenv.scenarios import make_config
+    from flockenv.threads import limit_torch
     from flockenv.training import sb3_files as files
     from flockenv.training.callbacks import (FlockMetricsCallback, ProgressBarCallback,
                                              SnapshotCallback)
@@ -47,7 +47,7 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     from flockenv.vector import FlockMonitor
 
     out = Path(args.out)
-    torch.set_num_threads(args.threads)
+    limit_torch(args.threads)
 
     # 1. Where to start: nothing, or the newest snapshot of the run being resumed.
     snapshot = _resume_point(out) if args.resume else None
@@ -124,8 +124,15 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     model.set_logger(Logger(str(out), [AppendingCSV(out / PROGRESS),
                                        TensorBoardOutputFormat(str(out))]))
     remaining = args.timesteps - start
+    rollout = args.n_steps * env.num_envs
+    planned = whole_rollouts(remaining, rollout)   # what learn() trains: whole rollouts
+    if args.progress and planned != max(remaining, 0):
+        print(f"training {planned:,} agent-steps, to {start + planned:,} in all: PPO learns "
+              f"from whole rollouts of {rollout:,} ({env.num_envs} copter slots x "
+              f"{args.n_steps} steps), so --timesteps {args.timesteps:,} is rounded up",
+              file=sys.stderr)
     callbacks = CallbackList([
-        ProgressBarCallback(max(remaining, 0), disable=not args.progress),
+        ProgressBarCallback(planned, disable=not args.progress),
         FlockMetricsCallback(),
         SnapshotCallback(args.checkpoint_every, save_checkpoint),
     ])

@@ -4,7 +4,7 @@
     flockenv evaluate POLICY                 episode metrics of one policy
     flockenv sweep --param comm_delay=0,1,2  policies across a parameter grid
     flockenv train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
-    flockenv convert RUN --trust-pickles     a stable-baselines3 run folder into the safe format
+    flockenv convert RUN --trust-pickles     a run folder of pickles into the safe format
     flockenv reproduce all --quick           the paper's figures with the analytic law
     flockenv benchmark pretrained --quick    policies against the law on the benchmark suite
     flockenv simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
@@ -22,11 +22,14 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import os
+import select
 import sys
 import warnings
 from pathlib import Path
 
 from flockenv.app.outputs import check_distinct, check_file, check_folder, staged
+from flockenv.benchmark.suite import SEED_STRIDE
 
 #: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
@@ -34,6 +37,47 @@ EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap")
 POLICY_HELP = "vasarhelyi, random, zero, pretrained, or a run folder of flockenv train"
 TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
               "RLlib checkpoints), which can run any code: only for files you trust")
+#: The options that size a run, and the values they take (both ends included): ``--size``,
+#: a frame's pixels square, from the renderer's smallest, 32, to 2048 (a GIF keeps every
+#: frame, one byte a pixel: a minute of flight at 2048 px holds 1.3 GB); ``--episodes``
+#: per policy, flown as one batch of flocks; ``--seeds`` per setting of ``reproduce`` and
+#: per condition of ``benchmark``, up to the benchmark's block of evaluation seeds per
+#: condition, 1,000 (about 200 times as long as a full reproduction's 5 seeds, 60 times as
+#: long as the suite's 16).
+SIZE_LIMITS = {"size": (32, 2048), "episodes": (1, 10_000), "seeds": (1, SEED_STRIDE)}
+SCENARIO_HELP = "a scenario (flockenv scenarios lists them)"
+
+
+def _range(name: str) -> str:
+    """``"1-10000"``: the values :data:`SIZE_LIMITS` allows ``--name``, for its help."""
+    low, high = SIZE_LIMITS[name]
+    return f"{low}-{high}"
+
+
+class DefaultsHelp(argparse.HelpFormatter):
+    """Help that gives every option's default: ``(default: VALUE)`` follows the help of
+    an option whose default is a value (not None, False or empty), or joins the help's
+    closing parenthesis, unless the help shows it already with ``%(default)s``."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if _shows_a_default(action) and "%(default)" not in text:
+            text = (text[:-1] + "; default: %(default)s)" if text.endswith(")")
+                    else text + " (default: %(default)s)")
+        return text
+
+
+def _shows_a_default(action) -> bool:
+    d = action.default
+    return d is not argparse.SUPPRESS and d is not None and d is not False and d != []
+
+
+def check_sizes(args) -> None:
+    """A ValueError naming the option when a value of :data:`SIZE_LIMITS` is out of its range."""
+    for name, (low, high) in SIZE_LIMITS.items():
+        value = getattr(args, name, None)
+        if value is not None and not low <= value <= high:
+            raise ValueError(f"--{name} must be from {low:,} to {high:,} (got {value:,})")
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -89,13 +133,14 @@ def _write_json(path, doc, args) -> None:
     from flockenv.provenance import write_json
 
     if path:
-        write_json(path, {"command": "flock " + " ".join(args.argv), **doc}, default=float)
+        write_json(path, {"command": "flockenv " + " ".join(args.argv), **doc}, default=float)
 
 
-def _compile_notice() -> None:
+def _compile_notice(work: str = "flight") -> None:
+    """The notice of :func:`flockenv.progress.compile_notice`, with the estimate for ``work``."""
     from flockenv.progress import compile_notice
 
-    compile_notice()
+    compile_notice(work)
 
 
 def _for_policies(policies, overrides: dict) -> dict:
@@ -218,8 +263,8 @@ def _simulate(args) -> int:
     with contextlib.ExitStack() as stack:
         # Writers first, so that a missing encoder fails before the flight; each writes
         # to a temporary name, renamed once the flight is complete.
-        tmp = {o: stack.enter_context(staged(getattr(args, o))) for o in ("gif", "mp4", "trace")
-               if getattr(args, o)}
+        tmp = {o: stack.enter_context(staged(getattr(args, o), replace=args.force))
+               for o in ("gif", "mp4", "trace") if getattr(args, o)}
         movies = [stack.enter_context(AnimationWriter(tmp[o], fps)) for o in ("gif", "mp4")
                   if o in tmp]
         renderer = Renderer(env.core, size=args.size, links=not args.no_links) if movies else None
@@ -289,22 +334,19 @@ def _train(args) -> int:
     _compile_notice()
     folder = train(train_args)
     written = [n for n, t in stamps().items() if before.get(n) != t]
-    print(f"{folder}/: wrote {', '.join(written) or 'nothing'}"
+    steps = json.loads((Path(folder) / "run.json").read_text())["timesteps"]
+    print(f"{folder}/: {steps:,} agent-steps trained; wrote {', '.join(written) or 'nothing'}"
           + ("" if "curve.png" in written else " (curve.png not drawn: no episode has finished yet)"))
     return 0
 
 
 def _convert(args) -> int:
-    from flockenv.training.convert import convert_sb3
+    from flockenv.training.convert import convert_run
     from flockenv.training.runfolder import POLICY_FILE
 
-    out = Path(args.out) if args.out else Path(args.run)
     if args.out:
         check_folder(args.out, "--out")
-    target = out / POLICY_FILE
-    if target.exists() and not args.force:
-        raise ValueError(f"{target} exists (use --force to overwrite)")
-    folder = convert_sb3(args.run, args.out, trust=args.trust_pickles)
+    folder = convert_run(args.run, args.out, trust=args.trust_pickles, force=args.force)
     print(f"{folder}/: wrote {POLICY_FILE} and run.json (the pickles in {args.run} were left as "
           f"they are; the folder no longer needs them)")
     return 0
@@ -316,8 +358,6 @@ def _reproduce(args) -> int:
     unknown = [i for i in ids if i not in EXPERIMENT_IDS]
     if unknown:
         raise ValueError(f"unknown experiment(s) {unknown}; choose from {list(EXPERIMENT_IDS)} or all")
-    if args.seeds is not None and args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1 (got {args.seeds})")
     out = check_folder(args.out, "--out")
     existing = [n for n in ("results.json", "results.md", *(f"{i}.png" for i in ids))
                 if (out / n).exists()]
@@ -326,7 +366,7 @@ def _reproduce(args) -> int:
                          f"(use --force to overwrite)")
     from flockenv.app.reproduce import reproduce
 
-    _compile_notice()
+    _compile_notice("reproduce")
     reproduce(list(ids), quick=args.quick, out=out, seeds=args.seeds, backend=args.backend,
               address=args.address)
     print((out / "results.md").read_text(), end="")
@@ -338,21 +378,23 @@ def _benchmark(args) -> int:
     """``flockenv benchmark``: every policy and the law on the suite's conditions."""
     from flockenv.benchmark.report import check_out
 
-    if args.seeds is not None and args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1 (got {args.seeds})")
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError(f"--seconds must be > 0 (got {args.seconds})")
-    out = check_folder(args.out, "--out")
-    check_out(out, args.force)
-    from flockenv.benchmark.report import write_outputs
+    from flockenv.benchmark.report import scorecard, write_outputs
     from flockenv.benchmark.run import run_benchmark
+    from flockenv.provenance import staged_folder
 
-    _compile_notice()
-    doc = run_benchmark(args.policies, suite=args.suite, conditions=args.conditions,
-                        quick=args.quick, seeds=args.seeds, seconds=args.seconds,
-                        backend=args.backend, address=args.address, trust=args.trust_pickles)
-    write_outputs(doc, out, command="flock " + " ".join(args.argv))
-    print((out / "scorecard.md").read_text().split("\n## Scores")[0].rstrip())
+    out = check_folder(args.out, "--out")
+    # the folder is this run's from here on; its files appear there together at the end
+    with staged_folder(out, "--out", force=args.force) as stage:
+        check_out(out, args.force)
+        _compile_notice("benchmark")
+        doc = run_benchmark(args.policies, suite=args.suite, conditions=args.conditions,
+                            quick=args.quick, seeds=args.seeds, seconds=args.seconds,
+                            backend=args.backend, address=args.address,
+                            trust=args.trust_pickles)
+        write_outputs(doc, stage, command="flockenv " + " ".join(args.argv))
+    print(scorecard(doc).split("\n## Scores")[0].rstrip())
     print(f"\nresults.json, scorecard.md, scorecard.png and profile.png in {args.out}/")
     return 0
 
@@ -381,17 +423,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the scenarios")
 
     p = sub.add_parser("config", help="print the validated config of a scenario as JSON")
-    p.add_argument("scenario", nargs="?", default="flocking")
+    p.add_argument("scenario", nargs="?", default="flocking", help=SCENARIO_HELP)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
 
     p = sub.add_parser("simulate", help="fly a policy; write a GIF / MP4 animation and a CSV trace",
                        description="Output files go into existing folders; an existing file is "
                                    "replaced only with --force.")
-    p.add_argument("--scenario", default="flocking", help="a scenario (flockenv scenarios lists them)")
+    p.add_argument("--scenario", default="flocking", help=SCENARIO_HELP)
     p.add_argument("--policy", default="vasarhelyi", help=POLICY_HELP)
     p.add_argument("--seconds", type=float, default=None,
                    help="seconds of flight (default: the scenario's max_seconds)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the episode's seed (and a random policy's)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF")
     p.add_argument("--mp4", metavar="FILE", help="write an MP4 (needs imageio-ffmpeg)")
@@ -400,7 +442,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, default=1, metavar="K", help="draw every K-th step")
     p.add_argument("--fps", type=float, default=None,
                    help="frames per second of the animation (default: real time)")
-    p.add_argument("--size", type=int, default=480, help="frame width and height in pixels")
+    p.add_argument("--size", type=int, default=480,
+                   help=f"frame width and height in pixels, {_range('size')}")
     p.add_argument("--no-links", action="store_true", help="do not draw the communication links")
     force(p)
     trust(p)
@@ -444,9 +487,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "HOST:6379, so that env runners can run on its other machines "
                         "(default: start a local instance)")
 
-    p = sub.add_parser("convert", help="turn a run folder of stable-baselines3 pickles (model.zip, "
-                                       "vecnormalize.pkl) into the safe policy.npz format")
-    p.add_argument("run", help="the run folder (with model.zip and run.json)")
+    p = sub.add_parser("convert", help="turn a run folder of pickles (stable-baselines3's model.zip "
+                                       "and vecnormalize.pkl, or an RLlib checkpoint/) into the "
+                                       "safe policy.npz format")
+    p.add_argument("run", help="the run folder (with run.json and model.zip or checkpoint/)")
     p.add_argument("--out", default=None, help="write there instead of into RUN (created if missing)")
     p.add_argument("--trust-pickles", action="store_true",
                    help="required: the pickles are loaded once, which can run any code in them")
@@ -465,9 +509,12 @@ def build_parser() -> argparse.ArgumentParser:
                            help=f"{POLICY_HELP} (default: pretrained vasarhelyi random)")
         else:
             p.add_argument("policy", help=POLICY_HELP)
-        p.add_argument("--scenario", default="flocking")
-        p.add_argument("--episodes", type=int, default=10)
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--scenario", default="flocking", help=SCENARIO_HELP)
+        p.add_argument("--episodes", type=int, default=10,
+                       help=f"episodes per policy (sweep: per policy and grid point), "
+                            f"{_range('episodes')}")
+        p.add_argument("--seed", type=int, default=0,
+                       help="the first episode's seed: episode e flies seed SEED + e")
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter")
         p.add_argument("--json", metavar="FILE", help="write the results, config and versions")
         force(p)
@@ -494,7 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fewer seeds, shorter runs (all six: about 8 s on 2 cores)")
     p.add_argument("--out", default="reproduction",
                    help="folder for the figures and results (created if missing)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per setting (default 5, quick 2)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"seeds per setting, {_range('seeds')} (default 5, quick 2)")
     force(p)
     backend_args(p)
 
@@ -508,19 +556,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("policies", nargs="+", metavar="POLICY",
                    help=f"{POLICY_HELP}, or package.module:factory (a policy of your own, "
                         "importable from PYTHONPATH)")
-    p.add_argument("--suite", default="v1", help="suite version (default v1)")
+    p.add_argument("--suite", default="v1", help="suite version")
     p.add_argument("--conditions", default=None, metavar="PATTERN",
                    help="comma-separated shell patterns of condition names or groups, e.g. "
                         "'delay-*,open-space' (the controls are always flown)")
     p.add_argument("--quick", action="store_true",
                    help="the quick subset: 6 conditions and the controls, 4 seeds, 60 s")
     p.add_argument("--seeds", type=int, default=None,
-                   help="seeds per condition instead of the suite's (a smoke run, so marked)")
+                   help=f"seeds per condition instead of the suite's, {_range('seeds')} (a "
+                        "smoke run, so marked)")
     p.add_argument("--seconds", type=float, default=None,
                    help="episode length instead of the suite's (a smoke run, so marked)")
     p.add_argument("--out", default="benchmark",
                    help="folder for results.json, scorecard.md, scorecard.png, profile.png "
-                        "(created if missing; default benchmark)")
+                        "(created if missing)")
     force(p)
     trust(p)
     p.add_argument("--backend", default="local", choices=["local", "ray"],
@@ -528,6 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="with --backend ray: join the Ray cluster at this address "
                         "(default: start a local instance)")
+    for command in sub.choices.values():
+        command.formatter_class = DefaultsHelp
     return parser
 
 
@@ -535,7 +586,45 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
     print(f"flockenv: warning: {message}", file=file or sys.stderr)
 
 
+#: The exit status of a command whose reader stopped reading: a Unix tool's, killed by SIGPIPE.
+SIGPIPE_STATUS = 128 + 13
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv``; returns the exit status.
+
+    A reader that stops reading (``flockenv config | head -1``) ends the command as it ends
+    a Unix tool, quietly and with status 141 (128 + SIGPIPE).  SIGPIPE is not restored
+    to kill the process instead: that would also kill it, without a word or its clean-up,
+    when a pipe to a worker process (a vectorised env's, Ray's) breaks."""
+    try:
+        try:
+            return _main(argv)
+        finally:
+            sys.stdout.flush()  # what is still buffered: a reader gone shows here, not at exit
+    except BrokenPipeError as e:
+        gone = [s for s in (sys.stdout, sys.stderr) if _reader_gone(s)]
+        for stream in gone:  # so that the interpreter's last flush writes nowhere
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        if gone:
+            return SIGPIPE_STATUS
+        print(f"flockenv: error: {e}", file=sys.stderr)
+        return 1
+
+
+def _reader_gone(stream) -> bool:
+    """Whether ``stream`` is a pipe (or socket) whose reader has closed it."""
+    try:
+        poll = select.poll()
+        poll.register(stream.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), no file descriptor
+        return False
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     from flockenv.training.runfolder import PickleWarning
@@ -544,10 +633,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         warnings.showwarning = lambda m, c, *a, **k: (
             _one_line_warnings(m, c, *a, **k) if issubclass(c, PickleWarning) else shown(m, c, *a, **k))
+        check_sizes(args)
         return _dispatch(args)
     except ValueError as e:
         print(f"flockenv: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        raise  # main's: quiet when it is a reader that has gone
     except OSError as e:
         print(f"flockenv: error: {e}", file=sys.stderr)
         return 1
