@@ -185,7 +185,9 @@ def test_the_shipped_policy_comes_from_its_recipe():
 
     run = json.loads((PRETRAINED / "run.json").read_text())
     recipe = load_recipe(run["args"]["recipe"])
-    assert run["command"].startswith(f"flockenv train --recipe {recipe['name']} ")
+    program, _, command = run["command"].partition(" ")
+    assert program in ("flockenv", "flock")   # runs recorded before the rename say flock
+    assert command.startswith(f"train --recipe {recipe['name']} ")
     for key, value in recipe["args"].items():
         assert json.loads(json.dumps(run["args"][key])) == value, key
     assert run["status"] == "complete" and run["timesteps"] >= recipe["args"]["timesteps"]

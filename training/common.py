@@ -11,13 +11,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flockenv.training.recipe import RECIPES, load_recipe
-from flockenv.training.runfolder import RUN_JSON, clear_run_folder, holds_a_run
+from flockenv.training.limits import LAYER_WIDTH, MAX_DEPTH, Range
+from flockenv.training.runfolder import RUN_JSON, clear_run_folder, holds_a_run, read_json
 
 #: ``--arch`` choices (see :mod:`flockenv.training.extractors`).
 ARCHS = ("mlp", "deepsets", "attention")
 
 __all__ = ["ALGOS", "TrainArgs", "command_line", "prepare_run_folder", "resumed_args", "recipe_args",
-           "plot_curve"]
+           "plot_curve", "whole_rollouts"]
 
 #: ``ppo``: stable-baselines3 (the ``train`` extra); ``rllib-ppo``: RLlib (the ``rllib`` extra).
 ALGOS = ("ppo", "rllib-ppo")
@@ -79,6 +80,7 @@ class TrainArgs:
     recipe: str | None = None      # the recipe these arguments came from (run.json records it)
 
     def __post_init__(self):
+        _check_fields(self)
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {list(ALGOS)} (got {self.algo!r})")
         from flockenv.training.domains import check_mixture
@@ -99,11 +101,6 @@ class TrainArgs:
                                    or self.policy_frame != "observed"):
             raise ValueError(f"arch, mixture and policy_frame apply to algo='ppo' only (got "
                              f"algo={self.algo!r})")
-        for name in ("timesteps", "num_envs", "n_steps", "batch_size", "n_epochs", "threads",
-                     "checkpoint_every", "hidden", "heads"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1 (got {v!r})")
         if self.algo != "rllib-ppo":
             given = [n for n in ("num_env_runners", "address") if getattr(self, n) is not None]
             if given:
@@ -111,12 +108,53 @@ class TrainArgs:
                                  f"(got algo={self.algo!r})")
         if self.hidden % self.heads:
             raise ValueError(f"heads must divide hidden={self.hidden} (got {self.heads})")
-        v = self.num_env_runners
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-            raise ValueError(f"num_env_runners must be an integer >= 0 (got {v!r})")
         if self.address is not None and (not isinstance(self.address, str) or not self.address):
             raise ValueError(f"address must be a non-empty string such as 'auto' or "
                              f"'HOST:6379' (got {self.address!r})")
+
+
+#: The values every numeric argument may take (None as well, for those of :data:`OPTIONAL`).
+RANGES = {
+    "timesteps": Range(1, integer=True), "seed": Range(0, 2**32 - 1, integer=True),
+    "num_envs": Range(1, integer=True), "n_steps": Range(1, integer=True),
+    "batch_size": Range(2, integer=True), "n_epochs": Range(1, integer=True),
+    "learning_rate": Range(0, low_open=True), "gamma": Range(0, 1, low_open=True),
+    "gae_lambda": Range(0, 1), "clip_range": Range(0, low_open=True), "ent_coef": Range(0),
+    "log_std_init": Range(-20, 20), "checkpoint_every": Range(1, integer=True),
+    "threads": Range(1, integer=True), "hidden": LAYER_WIDTH, "heads": LAYER_WIDTH,
+    "num_env_runners": Range(0, integer=True),
+}
+#: Arguments that may be None (not given).
+OPTIONAL = ("num_env_runners", "address", "recipe")
+#: The arguments of each other kind (``net_arch`` and ``mixture`` are checked on their own).
+KINDS = {bool: ("resume", "force", "trust", "progress", "normalize"),
+         str: ("scenario", "algo", "out", "arch", "policy_frame", "address", "recipe"),
+         dict: ("overrides",)}
+_KIND_NAMES = {bool: "true or false", str: "a string", dict: "an object {name: value}"}
+
+
+def _check_fields(args: TrainArgs) -> None:
+    """Every argument of the kind and in the range it must be: a ValueError names it."""
+    for name, allowed in RANGES.items():
+        value = getattr(args, name)
+        if value is not None or name not in OPTIONAL:
+            allowed.check(name, value)
+    for kind, names in KINDS.items():
+        for name in names:
+            value = getattr(args, name)
+            if not isinstance(value, kind) and not (value is None and name in OPTIONAL):
+                raise ValueError(f"{name} must be {_KIND_NAMES[kind]} (got {value!r})")
+    net = args.net_arch
+    if not (isinstance(net, (list, tuple)) and 1 <= len(net) <= MAX_DEPTH
+            and all(LAYER_WIDTH.contains(n) for n in net)):
+        raise ValueError(f"net_arch must be a list of 1 to {MAX_DEPTH} layer sizes, each "
+                         f"{LAYER_WIDTH} (got {net!r})")
+    args.net_arch = tuple(net)
+    if not all(isinstance(k, str) for k in args.overrides):
+        raise ValueError(f"overrides must be an object of config parameters (got {args.overrides!r})")
+    from flockenv.scenarios import make_config
+
+    make_config(args.scenario, **args.overrides)   # a ValueError names a wrong one
 
 
 def prepare_run_folder(args: TrainArgs) -> dict | None:
@@ -158,12 +196,9 @@ def prepare_run_folder(args: TrainArgs) -> dict | None:
 
 def _read_record(out: Path) -> dict:
     path = out / RUN_JSON
-    try:
-        record = json.loads(path.read_text())
-        if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
-            raise ValueError("it has no 'args' object")
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ValueError(f"{path} is not a run record of flockenv train: {e}") from None
+    record = read_json(path, "run record of flockenv train")
+    if not isinstance(record, dict) or not isinstance(record.get("args"), dict):
+        raise ValueError(f"{path} is not a run record of flockenv train: it has no 'args' object")
     return record
 
 
@@ -219,6 +254,13 @@ def command_line(args: TrainArgs) -> str:
             f"--seed {args.seed} --out {args.out}{extra} {sets}").strip()
 
 
+def whole_rollouts(steps: int, rollout: int) -> int:
+    """The agent-steps PPO trains when asked for ``steps`` more: it learns from whole
+    rollouts of ``rollout`` agent-steps (every slot of every flock, ``n_steps`` each), so
+    ``steps`` rounded up to a multiple of ``rollout`` (0 for none)."""
+    return -(-max(steps, 0) // rollout) * rollout
+
+
 def _plain(v):
     return json.loads(json.dumps(v))
 
@@ -262,6 +304,10 @@ def recipe_args(spec: str, overrides: dict | None = None, **given) -> TrainArgs:
     overrides."""
     recipe = load_recipe(spec, known=[f.name for f in dataclasses.fields(TrainArgs)])
     args = {k: _tuples(v) for k, v in recipe["args"].items()}
+    try:
+        TrainArgs(**args)   # the recipe's own values, each in its range
+    except ValueError as e:
+        raise ValueError(f"recipe {recipe['path']}: {e}") from None
     args["overrides"] = {**args.get("overrides", {}), **(overrides or {})}
     args.update({k: v for k, v in given.items() if v is not None})
     args.setdefault("out", f"runs/{recipe['name']}")

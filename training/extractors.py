@@ -26,6 +26,7 @@ observation layout (in ``run.json``) to find the fields again.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,13 +35,29 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from flockenv.task.fields import NEIGHBOR_FIELDS
+from flockenv.training.limits import LAYER_WIDTH, MAX_OBS_WIDTH
 
 __all__ = ["SET_ARCHS", "SetLayout", "SetExtractor", "DeepSetsExtractor",
-           "AttentionExtractor", "extractor_class"]
+           "AttentionExtractor", "extractor_class", "check_config"]
 
 #: The set architectures of ``flockenv train --arch`` (besides ``mlp``, SB3's MlpPolicy).
 SET_ARCHS = ("deepsets", "attention")
 _ACTIVATIONS = ("ReLU", "Tanh", "ELU", "SiLU", "GELU")
+#: Dimensions of space a set layout may have.
+DIMS = (1, 2, 3)
+
+
+def _check_hidden(hidden, activation: str, where: str = "") -> None:
+    LAYER_WIDTH.check("hidden", hidden, where)
+    if activation not in _ACTIVATIONS:
+        raise ValueError(f"{where}activation must be one of {list(_ACTIVATIONS)} "
+                         f"(got {activation!r})")
+
+
+def _check_heads(heads, hidden: int, where: str = "") -> None:
+    if not LAYER_WIDTH.contains(heads) or hidden % heads:
+        raise ValueError(f"{where}heads must be an integer >= 1 that divides hidden={hidden} "
+                         f"(got {heads!r})")
 
 
 @dataclass(frozen=True)
@@ -82,8 +99,10 @@ class SetLayout:
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{source}: invalid set layout ({type(e).__name__}: {e}): it needs "
                              f"own [[name, size], ...], neighbors_at and dim") from None
-        if not 0 <= lay.neighbors_at <= len(own) or lay.dim < 1 or any(s < 1 for _, s in own):
-            raise ValueError(f"{source}: invalid set layout {d!r}")
+        if not 0 <= lay.neighbors_at <= len(own) or lay.dim not in DIMS \
+                or any(s < 1 for _, s in own) or lay.own_width > MAX_OBS_WIDTH:
+            raise ValueError(f"{source}: invalid set layout {d!r}: it needs dim in {list(DIMS)}, "
+                             f"fields of size >= 1 and at most {MAX_OBS_WIDTH} in all")
         return lay
 
     def to_json(self) -> dict:
@@ -149,10 +168,7 @@ class SetExtractor(BaseFeaturesExtractor):
     def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
                  summary_dim: int = 0):
         lay = layout if isinstance(layout, SetLayout) else SetLayout.from_json(layout)
-        if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
-            raise ValueError(f"hidden must be an integer >= 1 (got {hidden!r})")
-        if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {list(_ACTIVATIONS)} (got {activation!r})")
+        _check_hidden(hidden, activation)
         lay.k_of(int(np.prod(observation_space.shape)))   # the space must fit the layout
         super().__init__(observation_space, features_dim=hidden + summary_dim)
         self.layout, self.hidden, self.activation = lay, hidden, activation
@@ -248,9 +264,7 @@ class AttentionExtractor(SetExtractor):
 
     def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
                  heads: int = 4):
-        if isinstance(heads, bool) or not isinstance(heads, int) or heads < 1 or hidden % heads:
-            raise ValueError(f"heads must be an integer >= 1 that divides hidden={hidden} "
-                             f"(got {heads!r})")
+        _check_heads(heads, hidden)
         super().__init__(observation_space, layout, hidden, activation, summary_dim=hidden)
         self.heads = heads
         self.query = nn.Linear(hidden, hidden)
@@ -287,3 +301,28 @@ def extractor_class(arch: str):
         raise ValueError(f"arch must be one of {list(_CLASSES)} for a features extractor "
                          f"(got {arch!r})")
     return _CLASSES[arch]
+
+
+def check_config(record, source="run.json") -> tuple:
+    """(class, keyword arguments) of a ``features_extractor`` record of ``run.json``
+    (``{"kind": ..., "layout": ..., "hidden": ..., ...}``), every value checked against its
+    range before anything is built: a ValueError names ``source`` and the value."""
+    where = f"{source}: invalid policy architecture: features_extractor "
+    if not isinstance(record, dict):
+        raise ValueError(f"{where}must be an object")
+    kwargs = dict(record)
+    try:
+        cls = extractor_class(kwargs.pop("kind", None))
+    except ValueError as e:
+        raise ValueError(f"{where}{e}") from None
+    allowed = {"layout", "hidden", "activation"} | ({"heads"} if cls is AttentionExtractor else set())
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown or "layout" not in kwargs:
+        raise ValueError(f"{where}takes {sorted(allowed)} and needs layout (got {sorted(kwargs)})")
+    SetLayout.from_json(kwargs["layout"], source)
+    given = {**{name: p.default for name, p in inspect.signature(cls).parameters.items()
+                if name in allowed and p.default is not p.empty}, **kwargs}
+    _check_hidden(given["hidden"], given["activation"], where)
+    if cls is AttentionExtractor:
+        _check_heads(given["heads"], given["hidden"], where)
+    return cls, kwargs

@@ -16,8 +16,9 @@ overrides).  ``run.json`` records the arguments the run was made with and the re
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from flockenv.training.runfolder import read_json
 
 __all__ = ["RECIPES", "PER_CALL", "recipe_names", "load_recipe"]
 
@@ -34,7 +35,7 @@ def recipe_names() -> list:
 def _path(spec: str) -> Path:
     p = Path(spec)
     if p.suffix == ".json" or p.exists():
-        if not p.is_file():
+        if not p.exists():
             raise ValueError(f"--recipe {spec}: no such file")
         return p
     if spec in recipe_names():
@@ -45,14 +46,16 @@ def _path(spec: str) -> Path:
 
 def load_recipe(spec: str, known=None) -> dict:
     """The recipe ``spec`` (a name of :data:`RECIPES` or a file), checked: a ValueError
-    names the file and what is wrong (an argument outside ``known``, where given)."""
+    names the file and what is wrong (an argument outside ``known``, where given).  The
+    values of the arguments are checked where they are used
+    (:func:`flockenv.training.common.recipe_args`)."""
     path = _path(spec)
-    try:
-        recipe = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"recipe {path} is not readable JSON: {e}") from None
+    recipe = read_json(path, "recipe")
     if not isinstance(recipe, dict) or not isinstance(recipe.get("args"), dict):
         raise ValueError(f"recipe {path} must be an object with an 'args' object")
+    for key in ("name", "description"):
+        if not isinstance(recipe.get(key, ""), str):
+            raise ValueError(f"recipe {path}: {key} must be a string (got {recipe[key]!r})")
     known = set(recipe["args"]) if known is None else set(known) - set(PER_CALL)
     unknown = sorted(set(recipe["args"]) - known)
     if unknown:

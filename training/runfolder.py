@@ -24,8 +24,11 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+import os
 import re
 import shutil
+import stat
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -34,11 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from flockenv.provenance import atomic_write
+from flockenv.training.limits import (MAX_ARRAY_BYTES, MAX_RECORD_BYTES, MAX_RECORD_DEPTH,
+                                      MAX_SNAPSHOT_BYTES)
 
 __all__ = ["FORMAT", "POLICY_FILE", "RUN_JSON", "CHECKPOINTS", "PROGRESS", "Snapshot",
            "ObsNormalization", "PickleWarning", "write_snapshot", "read_snapshot",
            "checkpoint_path", "latest_snapshot", "truncate_progress", "clear_run_folder",
-           "holds_a_run", "untrusted", "warn_pickle"]
+           "holds_a_run", "untrusted", "warn_pickle", "open_regular", "read_json",
+           "snapshot_headers"]
 
 FORMAT = 1
 POLICY_FILE = "policy.npz"
@@ -72,6 +78,71 @@ def warn_pickle(files, why: str) -> None:
                   f"do this only with files you trust", PickleWarning, stacklevel=3)
 
 
+# ------------------------------------------------------------------ reading files
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def open_regular(path, what: str):
+    """``path`` opened for binary reading, if it is a regular file (a symbolic link to one
+    is followed).  A named pipe, a device, a socket or a folder is opened without
+    blocking and refused before any read: a ValueError ``PATH is not a valid WHAT: ...``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except FileNotFoundError:
+        raise ValueError(f"{path} is missing") from None
+    except OSError as e:
+        raise ValueError(f"{path} is not a valid {what}: it cannot be read ({e.strerror})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+            raise ValueError(f"{path} is not a valid {what}: it is {kind}, not a regular file")
+        if hasattr(os, "O_NONBLOCK"):
+            os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _depth(doc) -> int:
+    """How deeply lists and objects nest in the JSON document ``doc`` (without recursion)."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        node, level = stack.pop()
+        children = node.values() if isinstance(node, dict) else node if isinstance(node, list) else None
+        if children is not None:
+            deepest = max(deepest, level)
+            if level <= MAX_RECORD_DEPTH:
+                stack.extend((c, level + 1) for c in children)
+    return deepest
+
+
+def read_json(path, what: str):
+    """The JSON document in ``path``, ``what`` naming the record (``run record``, ``recipe``).
+    At most :data:`~flockenv.training.limits.MAX_RECORD_BYTES` are read, nesting is at most
+    :data:`~flockenv.training.limits.MAX_RECORD_DEPTH` deep, and only a regular file is
+    read (:func:`open_regular`); every defect is a ValueError naming the file."""
+    with open_regular(path, what) as f:
+        data = f.read(MAX_RECORD_BYTES + 1)
+    if len(data) > MAX_RECORD_BYTES:
+        raise ValueError(f"{path} is not a valid {what}: it is larger than "
+                         f"{MAX_RECORD_BYTES // 2**20} MiB, the most one may be")
+    too_deep = ValueError(f"{path} is not a valid {what}: it nests lists and objects more "
+                          f"than {MAX_RECORD_DEPTH} deep")
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except RecursionError:
+        raise too_deep from None
+    except (UnicodeDecodeError, ValueError) as e:   # JSONDecodeError, over-long integers
+        raise ValueError(f"{path} is not a valid {what}: it is not readable JSON ({e})") from None
+    if _depth(doc) > MAX_RECORD_DEPTH:
+        raise too_deep
+    return doc
+
+
 # ------------------------------------------------------------------ policy.npz
 @dataclass(frozen=True)
 class Snapshot:
@@ -98,24 +169,96 @@ def write_snapshot(path, *, timesteps: int, **groups) -> None:
         np.savez(f, **flat)
 
 
-def read_snapshot(path) -> Snapshot:
-    """Read ``path`` without pickle; every defect is a ValueError naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path} is missing")
-    try:
-        archive = np.load(path, allow_pickle=False)
-        if not isinstance(archive, np.lib.npyio.NpzFile):
+_PICKLED = "it holds pickled data, which is never loaded (a run folder holds plain arrays)"
+
+
+def _member_header(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple:
+    """(shape, dtype) of the array ``info`` of ``archive``, from its npy header alone,
+    which must agree with the size the archive declares for it."""
+    fmt = np.lib.format
+    with archive.open(info) as f:
+        version = fmt.read_magic(f)
+        if version == (1, 0):
+            shape, _, dtype = fmt.read_array_header_1_0(f)
+        elif version == (2, 0):
+            shape, _, dtype = fmt.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"{info.filename} is npy format {version}, not 1.0 or 2.0")
+        offset = f.tell()
+    if dtype.hasobject:
+        raise ValueError(_PICKLED)
+    if dtype.kind not in "fiub":
+        raise ValueError(f"{info.filename} has dtype {dtype}, not numbers")
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if nbytes != info.file_size - offset:
+        raise ValueError(f"{info.filename}: its header describes {nbytes} bytes of shape "
+                         f"{shape}, the archive declares {info.file_size - offset}")
+    return tuple(int(n) for n in shape), dtype
+
+
+def snapshot_headers(archive: zipfile.ZipFile) -> dict:
+    """{array name: (shape, dtype)} of an open ``policy.npz``, read from the archive's
+    directory and each array's npy header, nothing else decompressed.  The declared sizes
+    must be within :data:`~flockenv.training.limits.MAX_ARRAY_BYTES` each and
+    :data:`~flockenv.training.limits.MAX_SNAPSHOT_BYTES` together, and every array plain
+    numbers (no objects, nothing pickled)."""
+    infos = archive.infolist()
+    names = [i.filename for i in infos]
+    if len(set(names)) != len(names) or not all(n.endswith(".npy") for n in names):
+        raise ValueError("its members must be distinct .npy arrays")
+    big = [i.filename for i in infos if i.file_size > MAX_ARRAY_BYTES]
+    if big:
+        raise ValueError(f"{big[0]} would take {infos[names.index(big[0])].file_size} bytes, more "
+                         f"than the {MAX_ARRAY_BYTES} an array may")
+    total = sum(i.file_size for i in infos)
+    if total > MAX_SNAPSHOT_BYTES:
+        raise ValueError(f"its arrays would take {total} bytes, more than the "
+                         f"{MAX_SNAPSHOT_BYTES} a {POLICY_FILE} may")
+    return {i.filename[:-4]: _member_header(archive, i) for i in infos}
+
+
+def _headers_of(fid) -> dict:
+    if not zipfile.is_zipfile(fid):
+        fid.seek(0)
+        if fid.read(6) == b"\x93NUMPY":
             raise ValueError("it is a single array, not an archive of arrays")
-        with archive:
-            flat = {name: archive[name] for name in archive.files}
+        raise zipfile.BadZipFile("not a zip archive")
+    fid.seek(0)
+    with zipfile.ZipFile(fid) as archive:
+        return snapshot_headers(archive)
+
+
+def _arrays_of(fid) -> dict:
+    with np.load(fid, allow_pickle=False) as archive:
+        return {name: archive[name] for name in archive.files}
+
+
+def _guarded(path, read):
+    """``read()``, its failures a ValueError naming ``path``."""
+    try:
+        return read()
     except ValueError as e:
-        why = ("it holds pickled data, which is never loaded (a run folder holds plain arrays)"
-               if "pickle" in str(e) else str(e))
+        why = _PICKLED if "pickle" in str(e) else str(e)
         raise ValueError(f"{path} is not a readable {POLICY_FILE}: {why}") from None
     except (OSError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as e:
         raise ValueError(f"{path} is not a readable {POLICY_FILE} (corrupt or truncated): "
                          f"{type(e).__name__}: {e}") from None
+
+
+def read_snapshot(path, check=None) -> Snapshot:
+    """Read ``path`` without pickle; every defect is a ValueError naming the file.
+
+    Before any array is decompressed, its declared size and npy header are checked
+    (:func:`snapshot_headers`) and, when given, ``check(headers)`` is called with them
+    ({name: (shape, dtype)}): it raises a ValueError for arrays that do not fit the
+    record they belong to."""
+    path = Path(path)
+    with open_regular(path, POLICY_FILE) as fid:
+        headers = _guarded(path, lambda: _headers_of(fid))
+        if check is not None:
+            check(headers)
+        fid.seek(0)
+        flat = _guarded(path, lambda: _arrays_of(fid))
     version, steps = flat.pop("format", None), flat.pop("timesteps", None)
     if version is None or version.shape != () or version.dtype.kind not in "iu":
         raise ValueError(f"{path} is not a {POLICY_FILE} of flockenv train: it has no format number")

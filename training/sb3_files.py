@@ -9,10 +9,16 @@ a new VecNormalize) after checking that every array fits.  Nothing here unpickle
 
 from __future__ import annotations
 
+import contextlib
+import functools
+
 import numpy as np
 
-__all__ = ["architecture", "set_layout", "build_policy", "policy_group", "load_policy_group",
-           "optimizer_group", "load_optimizer_group", "normalize_group", "load_normalize_group"]
+from flockenv.training.limits import MAX_ACTION_DIM, MAX_DEPTH, MAX_LAYER_WIDTH, MAX_OBS_WIDTH
+
+__all__ = ["architecture", "set_layout", "build_policy", "snapshot_check", "policy_group",
+           "load_policy_group", "optimizer_group", "load_optimizer_group", "normalize_group",
+           "load_normalize_group"]
 
 _ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
 _ARCH_KEYS = ("observation_shape", "action_low", "action_high", "net_arch", "activation_fn",
@@ -60,56 +66,63 @@ def _check_architecture(arch, source) -> None:
     if missing:
         raise ValueError(f"{source}: the policy architecture lacks {missing}")
 
-    def ints(v):
-        return isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool)
-                                                 and x > 0 for x in v)
+    def ints(v, most, longest=MAX_DEPTH):
+        return isinstance(v, list) and 0 < len(v) <= longest and all(
+            isinstance(x, int) and not isinstance(x, bool) and 0 < x <= most for x in v)
 
     def floats(v):
-        return isinstance(v, list) and v and all(isinstance(x, (int, float))
-                                                 and not isinstance(x, bool) for x in v)
+        return isinstance(v, list) and 0 < len(v) <= MAX_ACTION_DIM and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
 
     net = arch["net_arch"]
-    good_net = ints(net) or (isinstance(net, dict) and set(net) == {"pi", "vf"}
-                             and all(ints(v) for v in net.values()))
+    good_net = ints(net, MAX_LAYER_WIDTH) or (isinstance(net, dict) and set(net) == {"pi", "vf"}
+                                              and all(ints(v, MAX_LAYER_WIDTH) for v in net.values()))
+    log_std = arch["log_std_init"]
     problems = [
-        (len(arch["observation_shape"]) == 1 if ints(arch["observation_shape"]) else False,
-         "observation_shape must be [size]"),
+        (ints(arch["observation_shape"], MAX_OBS_WIDTH, longest=1),
+         f"observation_shape must be [size], size at most {MAX_OBS_WIDTH}"),
         (floats(arch["action_low"]) and floats(arch["action_high"])
          and len(arch["action_low"]) == len(arch["action_high"]),
-         "action_low and action_high must be lists of numbers of one length"),
-        (good_net, "net_arch must be a list of layer sizes or {'pi': [...], 'vf': [...]}"),
+         f"action_low and action_high must be lists of finite numbers of one length, at most "
+         f"{MAX_ACTION_DIM}"),
+        (good_net, f"net_arch must be a list of 1 to {MAX_DEPTH} layer sizes, each 1 to "
+                   f"{MAX_LAYER_WIDTH}, or {{'pi': [...], 'vf': [...]}} of such lists"),
         (arch["activation_fn"] in _ACTIVATIONS, f"activation_fn must be one of {list(_ACTIVATIONS)}"),
         (isinstance(arch["ortho_init"], bool), "ortho_init must be true or false"),
         (isinstance(arch["share_features_extractor"], bool),
          "share_features_extractor must be true or false"),
-        (isinstance(arch["log_std_init"], (int, float)) and not isinstance(arch["log_std_init"], bool),
-         "log_std_init must be a number"),
+        (isinstance(log_std, (int, float)) and not isinstance(log_std, bool) and np.isfinite(log_std),
+         "log_std_init must be a finite number"),
     ]
     for ok, what in problems:
         if not ok:
             raise ValueError(f"{source}: invalid policy architecture: {what}")
+    if arch.get("features_extractor") is not None:
+        from flockenv.training.extractors import check_config
+
+        check_config(arch["features_extractor"], source)
 
 
-def build_policy(arch: dict, source="run.json", width: int | None = None):
+def build_policy(arch: dict, source="run.json", width: int | None = None, meta: bool = False):
     """A new ``ActorCriticPolicy`` of architecture ``arch`` (from :func:`architecture`).
     ``width``: a set architecture's observation width to build it for (any number of
-    neighbour slots; None: the recorded one); a flat policy takes only its own."""
+    neighbour slots; None: the recorded one); a flat policy takes only its own.
+    ``meta``: built on torch's ``meta`` device, shapes without data (no memory, no
+    arithmetic), to check files against."""
     import gymnasium
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy_class = _meta_policy_class() if meta else ActorCriticPolicy
 
     _check_architecture(arch, source)
     shape = tuple(arch["observation_shape"])
     kwargs = {}
     layout = set_layout(arch, source)
     if layout is not None:
-        from flockenv.training.extractors import extractor_class
+        from flockenv.training.extractors import check_config
 
-        ext = dict(arch["features_extractor"])
-        try:
-            cls = extractor_class(ext.pop("kind", None))
-        except ValueError as e:
-            raise ValueError(f"{source}: invalid policy architecture: features_extractor {e}") from None
+        cls, ext = check_config(arch["features_extractor"], source)
         kwargs = {"features_extractor_class": cls, "features_extractor_kwargs": ext}
         if width is not None:
             layout.k_of(width)
@@ -121,14 +134,78 @@ def build_policy(arch: dict, source="run.json", width: int | None = None):
     act_space = gymnasium.spaces.Box(np.array(arch["action_low"], np.float32),
                                      np.array(arch["action_high"], np.float32), dtype=np.float32)
     try:
-        return ActorCriticPolicy(obs_space, act_space, lambda _progress: 0.0,
-                                 net_arch=arch["net_arch"],
-                                 activation_fn=getattr(torch.nn, arch["activation_fn"]),
-                                 ortho_init=arch["ortho_init"],
-                                 log_std_init=float(arch["log_std_init"]),
-                                 share_features_extractor=arch["share_features_extractor"], **kwargs)
+        with torch.device("meta") if meta else contextlib.nullcontext():
+            return policy_class(obs_space, act_space, lambda _progress: 0.0,
+                                net_arch=arch["net_arch"],
+                                activation_fn=getattr(torch.nn, arch["activation_fn"]),
+                                ortho_init=arch["ortho_init"],
+                                log_std_init=float(arch["log_std_init"]),
+                                share_features_extractor=arch["share_features_extractor"],
+                                **kwargs)
     except TypeError as e:   # a features extractor's keyword arguments that do not fit it
         raise ValueError(f"{source}: invalid policy architecture: {e}") from None
+
+
+@functools.cache
+def _meta_policy_class():
+    """``ActorCriticPolicy`` that places its layers on the ``meta`` device (it would move
+    those of a parameterless features extractor to the CPU)."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    class MetaPolicy(ActorCriticPolicy):
+        device = property(lambda self: torch.device("meta"))
+
+    return MetaPolicy
+
+
+def snapshot_check(arch: dict, source, snapshot, width: int | None = None):
+    """The ``check`` of :func:`~flockenv.training.runfolder.read_snapshot` for a
+    ``policy.npz`` (``snapshot``) of the policy ``arch`` (from ``run.json``, ``source``),
+    built for ``width``: it compares the arrays' headers with the architecture before any
+    weight is read.  ``policy/*`` must be its parameters, shape for shape;
+    ``optimizer/*`` of their shapes (or single numbers); every other array at most as
+    long as the observation is wide.  The expected shapes come from the policy built on
+    torch's ``meta`` device, which allocates no memory and computes nothing."""
+    policy = build_policy(arch, source, width=width, meta=True)
+    expected = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
+    params = [tuple(p.shape) for p in policy.parameters()]
+    longest = max(arch["observation_shape"][0], width or 0)
+
+    def check(headers: dict) -> None:
+        stored = {k[len("policy/"):]: shape for k, (shape, _) in headers.items()
+                  if k.startswith("policy/")}
+        if stored:
+            _fit(expected, stored, snapshot)
+        for name, (shape, dtype) in headers.items():
+            group, _, key = name.partition("/")
+            index, _, _ = key.partition(".")
+            if group == "policy":
+                if dtype.kind != "f":
+                    raise ValueError(f"{snapshot}: {name} has dtype {dtype}, not floats")
+            elif group == "optimizer" and index.isdigit() and int(index) < len(params):
+                if shape not in ((), params[int(index)]):
+                    raise ValueError(f"{snapshot}: {name} has shape {shape}, its parameter "
+                                     f"{params[int(index)]}")
+            elif int(np.prod(shape, dtype=object)) > longest:
+                raise ValueError(f"{snapshot}: {name} has shape {shape}, more numbers than the "
+                                 f"{longest} inputs of the policy in {source}")
+
+    return check
+
+
+def _fit(expected: dict, stored: dict, source) -> None:
+    """The ``policy/*`` arrays of shapes ``stored`` must be those ``expected`` (both
+    {state dict key: shape})."""
+    missing, extra = sorted(set(expected) - set(stored)), sorted(set(stored) - set(expected))
+    if missing or extra:
+        raise ValueError(f"{source}: the weights do not fit the architecture in run.json "
+                         f"(missing {missing}, unexpected {extra}): the files do not belong together")
+    for key, shape in expected.items():
+        if tuple(stored[key]) != tuple(shape):
+            raise ValueError(f"{source}: policy/{key} has shape {tuple(stored[key])}, the "
+                             f"architecture in run.json needs {tuple(shape)}: the files do not "
+                             f"belong together")
 
 
 def policy_group(policy) -> dict:
@@ -140,15 +217,8 @@ def load_policy_group(policy, arrays: dict, source) -> None:
     import torch
 
     expected = policy.state_dict()
-    missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
-    if missing or extra:
-        raise ValueError(f"{source}: the weights do not fit the architecture in run.json "
-                         f"(missing {missing}, unexpected {extra}): the files do not belong together")
-    for key, tensor in expected.items():
-        if arrays[key].shape != tuple(tensor.shape):
-            raise ValueError(f"{source}: policy/{key} has shape {arrays[key].shape}, the "
-                             f"architecture in run.json needs {tuple(tensor.shape)}: the files "
-                             f"do not belong together")
+    _fit({k: v.shape for k, v in expected.items()}, {k: v.shape for k, v in arrays.items()},
+         source)
     policy.load_state_dict({k: torch.as_tensor(np.array(arrays[k])).to(expected[k].dtype)
                             for k in expected}, strict=True)
 
