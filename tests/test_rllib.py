@@ -133,7 +133,7 @@ def test_same_seed_trains_the_same_policy_in_any_process(local_ray, tmp_path):
 
     def weights(out):
         p = load_policy(str(out), _cfg(max_seconds=6.0))
-        return p.module.state_dict(), (p.filter.mean.tolist(), p.filter.var.tolist(), p.filter.count)
+        return p.actor.net.state_dict(), (p.filter.mean.tolist(), p.filter.var.tolist(), p.filter.count)
 
     # a saves a checkpoint after its first iteration, b does not: saving changes nothing
     a, fa = weights(train(_tiny(tmp_path / "a", checkpoint_every=256)))
@@ -238,10 +238,118 @@ def test_missing_corrupt_or_mismatched_checkpoints_get_clear_errors(run, tmp_pat
         load_policy(str(other), cfg)
 
 
-def test_an_rllib_run_without_rllib_says_what_to_install(run, monkeypatch):
-    monkeypatch.setitem(sys.modules, "flockenv.training.rllib", None)
-    with pytest.raises(ValueError, match=r'loading it needs RLlib: pip install "flockenv\[rllib\]"'):
-        load_policy(str(run), _cfg())
+def _batch(cfg) -> np.ndarray:
+    obs, _ = flockenv.parallel_env(config=cfg).reset(seed=5)
+    x = np.stack(list(obs.values()))
+    return np.concatenate([x, x * 3.0 + 1.0, -x]).astype(np.float32)
+
+
+def _rllib_actions(run, cfg, x) -> np.ndarray:
+    """The actions of RLlib's own module and filter, read from the run's checkpoint."""
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from flockenv.training.rllib import SharedObsFilter, filter_path, mean_action
+
+    checkpoint = (run / "checkpoint").resolve()
+    module = RLModule.from_checkpoint(module_path(checkpoint))
+    obs_filter = SharedObsFilter.from_checkpoint(filter_path(checkpoint))
+    pol = load_policy(str(run), cfg)                    # only for the model's input mapping
+    return np.clip(mean_action(module)(obs_filter.normalize(pol.model_input(x))), -1, 1)
+
+
+def test_policy_npz_gives_the_actions_of_rllibs_module(run):
+    cfg = _cfg()
+    x = _batch(cfg)
+    pol = load_policy(str(run), cfg)
+    assert pol.source.name == "policy.npz" and not hasattr(pol, "module")
+    np.testing.assert_allclose(pol.act_batch(x), _rllib_actions(run, cfg, x), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("change", [{}, {"vf_share_layers": True}, {"free_log_std": False},
+                                    {"fcnet_activation": "linear"},
+                                    {"fcnet_activation": "relu", "fcnet_hiddens": [8]}])
+def test_the_rebuilt_actor_is_rllibs_for_every_architecture(change):
+    from flockenv.training.rllib import build_module, mean_action
+    from flockenv.training.rllib_files import architecture, build_actor
+
+    arch = {**architecture(_cfg(), [16, 16], True), **change}
+    module = build_module(arch)                          # RLlib's initial (random) weights
+    x = np.random.default_rng(0).normal(0.0, 3.0, (64, arch["observation_shape"][0]))
+    x = x.astype(np.float32)
+    actor = build_actor(arch, {k: np.asarray(v) for k, v in module.get_state().items()})
+    np.testing.assert_allclose(actor(x), mean_action(module)(x), rtol=0, atol=1e-6)
+
+
+def test_the_run_folder_flies_where_ray_cannot_be_imported(run, tmp_path):
+    cfg = _cfg()
+    x = _batch(cfg)
+    np.save(tmp_path / "x.npy", x)
+    code = f"""
+import sys
+sys.modules["ray"] = None                  # importing ray, and so RLlib, fails
+import numpy as np
+import flockenv
+from flockenv.app.cli import main
+from flockenv.training.policy import load_policy
+config = flockenv.make_config("flocking", n_agents={N}, max_seconds={SECONDS})
+pol = load_policy({str(run)!r}, config)
+np.save({str(tmp_path / "a.npy")!r}, pol.act_batch(np.load({str(tmp_path / "x.npy")!r})))
+code = main(["compare", {str(run)!r}, "--episodes", "1", *{SETS!r}])
+print(sorted(m for m in sys.modules if m.startswith("ray.")))
+sys.exit(code)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"| rllib:{run.name} |" in done.stdout and done.stdout.strip().endswith("[]")
+    np.testing.assert_allclose(np.load(tmp_path / "a.npy"), _rllib_actions(run, cfg, x),
+                               rtol=0, atol=1e-6)
+
+
+def test_the_checked_in_run_folder_acts_as_rllib_does():
+    """tests/data/rllib-tiny (flown without RLlib by test_rllib_npz.py): its weights in
+    RLlib's own module give the recorded actions."""
+    import torch
+
+    from flockenv.training.rllib import build_module, mean_action
+    from flockenv.training.runfolder import ObsNormalization, read_snapshot
+
+    data = os.path.join(os.path.dirname(__file__), "data")
+    record = json.loads(open(os.path.join(data, "rllib-tiny", "run.json")).read())
+    snapshot = read_snapshot(os.path.join(data, "rllib-tiny", "policy.npz"))
+    module = build_module(record["policy"])
+    module.load_state_dict({k: torch.as_tensor(v) for k, v in snapshot.group("module").items()})
+    norm = ObsNormalization.from_group(snapshot.group("normalize"), snapshot.path,
+                                       record["policy"]["observation_shape"][0])
+    ref = np.load(os.path.join(data, "rllib-tiny-actions.npz"))
+    pol = load_policy(os.path.join(data, "rllib-tiny"), _cfg(max_seconds=6.0))
+    expected = np.clip(mean_action(module)(norm.normalize(pol.model_input(ref["obs"]))), -1, 1)
+    np.testing.assert_allclose(ref["actions"], expected, rtol=0, atol=1e-6)
+
+
+def test_convert_turns_a_checkpoint_only_folder_into_the_safe_form(run, tmp_path, capsys):
+    cfg = _cfg()
+    old = tmp_path / "old"                              # as a run before policy.npz was written
+    shutil.copytree(run, old)
+    (old / "policy.npz").unlink()
+    record = json.loads((old / "run.json").read_text())
+    del record["policy"]
+    (old / "run.json").write_text(json.dumps(record))
+    assert main(["convert", str(old), "--out", str(tmp_path / "safe")]) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint is an RLlib checkpoint" in err and "--trust-pickles" in err
+    assert main(["convert", str(old), "--out", str(tmp_path / "safe"), "--trust-pickles"]) == 0
+    assert "unpickling" in capsys.readouterr().err
+    assert main(["convert", str(old), "--trust-pickles"]) == 0      # in place
+    x = _batch(cfg)
+    for folder in (tmp_path / "safe", old):
+        assert (folder / "policy.npz").exists() and (folder / "progress.csv").exists()
+        assert json.loads((folder / "run.json").read_text())["policy"] == \
+            json.loads((run / "run.json").read_text())["policy"]
+        pol = load_policy(str(folder), cfg)
+        assert pol.source == folder / "policy.npz"
+        np.testing.assert_allclose(pol.act_batch(x), _rllib_actions(run, cfg, x), rtol=0,
+                                   atol=1e-6)
 
 
 def test_policy_npz_flies_exactly_as_the_pickled_checkpoint(run, tmp_path):

@@ -7,10 +7,11 @@ folder written by ``flockenv train`` (or of a ``policy.npz`` in it or in its
 stable-baselines3 (:class:`LearnedPolicy`) or RLlib (``--algo rllib-ppo``,
 :class:`RLlibPolicy`).  Both rebuild the network from the architecture in
 ``run.json`` and fill it from ``policy.npz`` (:mod:`flockenv.training.runfolder`):
-nothing is unpickled.  A folder with only stable-baselines3's ``model.zip`` (and
-``vecnormalize.pkl``) or an RLlib checkpoint holds pickles, which can run any code
-when loaded: it is loaded only with ``trust=True`` (``--trust-pickles``), with a
-warning; ``flockenv convert`` turns it into the safe format once.
+nothing is unpickled, and an RLlib run flies without RLlib.  A folder with only
+stable-baselines3's ``model.zip`` (and ``vecnormalize.pkl``) or an RLlib checkpoint
+holds pickles, which can run any code when loaded: it is loaded only with
+``trust=True`` (``--trust-pickles``), with a warning; ``flockenv convert`` turns it
+into the safe format once.
 
 A trained model can fly a flock of another size.  A flat (``mlp``) model's observation
 has K neighbour slots (nearest first), and :class:`TrainedPolicy` maps the evaluated
@@ -29,7 +30,6 @@ uses so that older models fly every condition, and says so on its scorecard.
 
 from __future__ import annotations
 
-import json
 import pickle
 from abc import abstractmethod
 from pathlib import Path
@@ -41,12 +41,12 @@ from flockenv.baselines.base import Policy
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 from flockenv.scenarios import make_config
+from flockenv.threads import limit_torch
 from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, ObsNormalization,
-                                         read_snapshot, untrusted, warn_pickle)
+                                         read_json, read_snapshot, untrusted, warn_pickle)
 
 __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
-           "flight_overrides", "one_torch_thread",
-           "policy_label", "read_run", "run_files"]
+           "flight_overrides", "policy_label", "read_run", "run_files"]
 
 PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
 _NEIGHBOR_FIELDS = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_age", "neighbor_mask")
@@ -70,8 +70,8 @@ def policy_label(spec: str) -> str:
         return spec
     folder, _ = run_files(spec)
     try:
-        algo = json.loads((folder / RUN_JSON).read_text())["args"]["algo"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        algo = read_json(folder / RUN_JSON, "run record")["args"]["algo"]
+    except (ValueError, KeyError, TypeError):
         algo = "ppo"
     return f"{'rllib' if algo == 'rllib-ppo' else 'ppo'}:{folder.name}"
 
@@ -91,20 +91,10 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
         raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
                          f"nor an existing model path")
     folder, _ = run_files(path)
-    one_torch_thread()
+    limit_torch()   # the thread policy's count, else one: the simulator's loops take the cores
     if read_run(folder)["args"]["algo"] == "rllib-ppo":
         return RLlibPolicy(path, config, trust=trust, unseen=unseen)
     return LearnedPolicy(path, config, trust=trust, unseen=unseen)
-
-
-def one_torch_thread() -> None:
-    """A model loaded to fly runs on one torch thread: the simulator's loops use the cores,
-    and on a busy machine torch's own pool made each small forward pass 10-100 times
-    slower (``flockenv compare``, ``evaluate``, ``simulate`` and ``benchmark`` load through
-    :func:`load_policy`)."""
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def _spec_path(spec: str) -> Path:
@@ -119,8 +109,10 @@ def read_run(folder) -> dict:
     run_json = Path(folder) / RUN_JSON
     if not run_json.exists():
         raise ValueError(f"{run_json} is missing: it records the config the model was trained on")
+    run = read_json(run_json, "run record")
     try:
-        run = json.loads(run_json.read_text())
+        if not isinstance(run, dict):
+            raise TypeError("it is not an object")
         run["model_config"] = make_config(run["scenario"], **_flat_overrides(run["config"]))
         run.setdefault("args", {}).setdefault("algo", "ppo")
         if run["args"]["algo"] not in ("ppo", "rllib-ppo"):
@@ -281,12 +273,18 @@ def _heading_frame(run: dict, layout, config: FlockConfig, source):
     return HeadingFrame(inputs, frame["vectors"], config.physics.dim)
 
 
-def _snapshot_of(folder: Path, asked: Path | None):
+def _snapshot_path(folder: Path, asked: Path | None) -> Path | None:
     """The ``policy.npz`` to load: the one asked for, else the folder's; None if none."""
     if asked is not None and asked.suffix == ".npz":
-        return read_snapshot(asked)
+        return asked
     path = folder / POLICY_FILE
-    return read_snapshot(path) if path.exists() else None
+    return path if path.exists() else None
+
+
+def _snapshot_of(folder: Path, asked: Path | None):
+    """The ``policy.npz`` to load (:func:`_snapshot_path`), read; None if none."""
+    path = _snapshot_path(folder, asked)
+    return None if path is None else read_snapshot(path)
 
 
 class LearnedPolicy(TrainedPolicy):
@@ -300,7 +298,7 @@ class LearnedPolicy(TrainedPolicy):
     def __init__(self, path, config: FlockConfig, trust: bool = False, unseen: str = "error"):
         folder, asked = run_files(path)
         run = read_run(folder)
-        snapshot = None if asked is not None and asked.suffix == ".zip" else _snapshot_of(folder, asked)
+        snapshot = None if asked is not None and asked.suffix == ".zip" else _snapshot_path(folder, asked)
         layout = None
         if snapshot is not None:
             layout = self._load_safe(folder, run, snapshot, config)
@@ -311,19 +309,24 @@ class LearnedPolicy(TrainedPolicy):
         self.frame = (_heading_frame(run, layout, config, folder / RUN_JSON)
                       if snapshot is not None else None)
 
-    def _load_safe(self, folder: Path, run: dict, snapshot, config: FlockConfig):
-        """Rebuild and fill the policy; returns its set layout (None: a flat network).  A
-        set architecture is built for ``config``'s neighbour slots."""
-        from flockenv.training.sb3_files import build_policy, load_policy_group, set_layout
+    def _load_safe(self, folder: Path, run: dict, path: Path, config: FlockConfig):
+        """Rebuild the policy and fill it from the ``policy.npz`` at ``path``; returns its
+        set layout (None: a flat network).  A set architecture is built for ``config``'s
+        neighbour slots.  The architecture is checked against its caps and the arrays'
+        headers against the architecture before any weight is read or any layer built."""
+        from flockenv.training.sb3_files import (build_policy, load_policy_group, set_layout,
+                                                 snapshot_check)
 
         arch = run.get("policy")
         if not isinstance(arch, dict) or arch.get("library") != "stable-baselines3":
             raise ValueError(f"{folder / RUN_JSON} has no stable-baselines3 policy architecture "
-                             f"('policy'), which {snapshot.path.name} needs to be rebuilt")
+                             f"('policy'), which {path.name} needs to be rebuilt")
         layout = set_layout(arch, folder / RUN_JSON)
         width = None
         if layout is not None:
             width = next(reversed(layout.layout(config.n_neighbors).values())).stop
+        check = snapshot_check(arch, folder / RUN_JSON, path, width=width)
+        snapshot = read_snapshot(path, check=check)
         self.policy = build_policy(arch, folder / RUN_JSON, width=width)
         load_policy_group(self.policy, snapshot.group("policy"), snapshot.path)
         self.policy.set_training_mode(False)
@@ -384,81 +387,73 @@ class LearnedPolicy(TrainedPolicy):
 
 
 class RLlibPolicy(TrainedPolicy):
-    """A policy trained by ``flockenv train --algo rllib-ppo``: the shared RLModule rebuilt
-    from ``run.json`` and filled from ``policy.npz`` (or, with ``trust``, read from the
-    pickled checkpoint), loaded without starting Ray, behind the observation
-    normalisation it was trained with, acting with the mean of its action
-    distribution."""
+    """A policy trained by ``flockenv train --algo rllib-ppo``, behind the observation
+    normalisation it was trained with, acting with the mean of its action distribution:
+    the module's actor rebuilt from ``run.json`` and filled from ``policy.npz`` with torch
+    alone (:mod:`flockenv.training.rllib_files`: RLlib need not be installed), or, with
+    ``trust``, RLlib's own module read from the pickled checkpoint (without starting Ray)."""
 
     name = "rllib-ppo"
 
     def __init__(self, path, config: FlockConfig, trust: bool = False, unseen: str = "error"):
         folder, asked = run_files(path)
         run = read_run(folder)
-        try:
-            from flockenv.training.rllib import (CHECKPOINT, SharedObsFilter, build_module,
-                                                 filter_path, module_path, quiet_rllib)
-        except ImportError as e:
-            raise ValueError(f"{folder} is an RLlib run; loading it needs RLlib: "
-                             f"{RLLIB_HINT} ({e})") from None
         snapshot = _snapshot_of(folder, asked)
         if snapshot is not None:
-            self.module = build_module(run.get("policy"), folder / RUN_JSON)
-            self._fill(snapshot)
-            norm = snapshot.groups.get("normalize")
-            if run["args"].get("normalize", True) and norm is None:
-                raise ValueError(f"{snapshot.path} has no normalize/* statistics, which the "
-                                 f"policy of {folder / RUN_JSON} was trained with")
-            size = self.module.observation_space.shape[0]
-            self.filter = ObsNormalization.from_group(norm, snapshot.path, size) if norm else None
-            source = snapshot.path
+            shape = self._load_safe(folder, run, snapshot)
         else:
-            checkpoint = (folder / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
-            if not module_path(checkpoint).is_dir():
-                raise ValueError(f"no model in {folder}: no {POLICY_FILE} and no RLlib checkpoint "
-                                 f"with a module at {module_path(checkpoint)} (expected a run "
-                                 f"folder of flockenv train --algo rllib-ppo)")
-            if not trust:
-                raise untrusted([folder / CHECKPOINT], "an RLlib checkpoint")
-            warn_pickle([folder / CHECKPOINT], "an RLlib checkpoint")
-            from ray.rllib.core.rl_module.rl_module import RLModule
+            shape = self._load_checkpoint(folder, run, trust)
+        self._bind(folder, run, config, shape, self.source, unseen)
 
-            try:  # unpickling arbitrary checkpoint files can fail in many ways; report them all
-                with quiet_rllib():
-                    self.module = RLModule.from_checkpoint(module_path(checkpoint))
-                    self.filter = (SharedObsFilter.from_checkpoint(filter_path(checkpoint))
-                                   if run["args"].get("normalize", True) else None)
-            except Exception as e:
-                raise ValueError(f"{checkpoint} is not a readable RLlib checkpoint: "
-                                 f"{type(e).__name__}: {e}") from None
-            source = checkpoint
-        self.module.eval()
-        self._dist = self.module.get_inference_action_dist_cls()
-        self._bind(folder, run, config, self.module.observation_space.shape, source, unseen)
+    def _load_safe(self, folder: Path, run: dict, snapshot) -> tuple:
+        """The actor and the normalisation from ``policy.npz``; returns the input shape."""
+        from flockenv.training.rllib_files import build_actor
 
-    def _fill(self, snapshot) -> None:
-        import torch
+        self.actor = build_actor(run.get("policy"), snapshot.group("module"),
+                                 record=folder / RUN_JSON, weights=snapshot.path)
+        norm = snapshot.groups.get("normalize")
+        if run["args"].get("normalize", True) and norm is None:
+            raise ValueError(f"{snapshot.path} has no normalize/* statistics, which the "
+                             f"policy of {folder / RUN_JSON} was trained with")
+        size = self.actor.observation_size
+        self.filter = ObsNormalization.from_group(norm, snapshot.path, size) if norm else None
+        self.source = snapshot.path
+        return (size,)
 
-        arrays, expected = snapshot.group("module"), self.module.state_dict()
-        missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
-        bad = [k for k in expected if k in arrays and arrays[k].shape != tuple(expected[k].shape)]
-        if missing or extra or bad:
-            raise ValueError(f"{snapshot.path}: the weights do not fit the architecture in "
-                             f"run.json (missing {missing}, unexpected {extra}, other shapes "
-                             f"{bad}): the files do not belong together")
-        self.module.load_state_dict({k: torch.as_tensor(np.array(arrays[k])).to(expected[k].dtype)
-                                     for k in expected}, strict=True)
+    def _load_checkpoint(self, folder: Path, run: dict, trust: bool) -> tuple:
+        """RLlib's module and filter from the pickled checkpoint; returns the input shape."""
+        try:
+            from flockenv.training.rllib import (CHECKPOINT, SharedObsFilter, filter_path,
+                                                 mean_action, module_path, quiet_rllib)
+        except ImportError as e:
+            raise ValueError(f"{folder} is an RLlib run without {POLICY_FILE}; loading its "
+                             f"checkpoint needs RLlib: {RLLIB_HINT} ({e}), or convert it once "
+                             f"where RLlib is installed (flockenv convert)") from None
+        checkpoint = (folder / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
+        if not module_path(checkpoint).is_dir():
+            raise ValueError(f"no model in {folder}: no {POLICY_FILE} and no RLlib checkpoint "
+                             f"with a module at {module_path(checkpoint)} (expected a run "
+                             f"folder of flockenv train --algo rllib-ppo)")
+        if not trust:
+            raise untrusted([folder / CHECKPOINT], "an RLlib checkpoint")
+        warn_pickle([folder / CHECKPOINT], "an RLlib checkpoint")
+        from ray.rllib.core.rl_module.rl_module import RLModule
+
+        try:  # unpickling arbitrary checkpoint files can fail in many ways; report them all
+            with quiet_rllib():
+                self.module = RLModule.from_checkpoint(module_path(checkpoint))
+                self.filter = (SharedObsFilter.from_checkpoint(filter_path(checkpoint))
+                               if run["args"].get("normalize", True) else None)
+        except Exception as e:
+            raise ValueError(f"{checkpoint} is not a readable RLlib checkpoint: "
+                             f"{type(e).__name__}: {e}") from None
+        self.actor, self.source = mean_action(self.module), checkpoint
+        return self.module.observation_space.shape
 
     def _act(self, x: np.ndarray) -> np.ndarray:
-        import torch
-        from ray.rllib.core import Columns
-
         if self.filter is not None:
             x = self.filter.normalize(x)
-        with torch.no_grad():
-            out = self.module.forward_inference({Columns.OBS: torch.from_numpy(x)})
-            dist = self._dist.from_logits(out[Columns.ACTION_DIST_INPUTS]).to_deterministic()
-            return dist.sample().numpy()
+        return self.actor(x)
 
 
 def _flat_overrides(nested: dict) -> dict:

@@ -7,7 +7,7 @@ filter, the flock metrics, the PPO config, learning, saving.  The run folder the
 holds ``checkpoint/`` (the RLlib algorithm checkpoint: the shared RLModule, its
 optimiser, the observation filter, the counters), ``run.json`` (the same keys as
 the stable-baselines3 path), ``progress.csv`` (one row per iteration, with the
-flock's Φ and collisions) and ``curve.png``.  ``flockenv evaluate`` / ``flock
+flock's Φ and collisions) and ``curve.png``.  ``flockenv evaluate`` / ``flockenv
 compare`` load it with :class:`training.policy.RLlibPolicy`; ``--resume``
 continues from the checkpoint.
 
@@ -15,7 +15,9 @@ RLlib writes its checkpoints with pickle (``class_and_ctor_args.pkl``, ``*state.
 and loading one can run any code in it.  So the run folder also holds
 ``policy.npz`` (:mod:`flockenv.training.runfolder`): the module's weights and the
 observation filter's statistics as plain arrays, with the module's architecture in
-``run.json`` (``policy``); evaluation rebuilds the module from those.  ``--resume``
+``run.json`` (``policy``); evaluation rebuilds the module's actor from those with
+torch alone (:mod:`flockenv.training.rllib_files`), so the run folder flies where
+RLlib is not installed.  ``--resume``
 restores the whole algorithm from ``checkpoint/`` and so needs ``--trust-pickles``
 (``TrainArgs.trust``).
 
@@ -81,7 +83,8 @@ from ray.rllib.connectors.connector_v2 import ConnectorV2
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 __all__ = ["ENV_NAME", "MODULE_ID", "CHECKPOINT", "FlockRLlibEnv", "SharedObsFilter",
-           "train_rllib", "module_path", "filter_path", "quiet_rllib"]
+           "train_rllib", "module_path", "filter_path", "quiet_rllib", "build_module",
+           "mean_action", "policy_groups", "export_policy"]
 
 ENV_NAME = "flockenv"
 MODULE_ID = "shared"         # the one RLModule every copter maps to
@@ -355,44 +358,20 @@ def filter_path(checkpoint) -> Path:
             / SharedObsFilter.__name__)
 
 
-def architecture(config, args) -> dict:
-    """What :func:`build_module` needs to rebuild the shared module (plain JSON)."""
-    from flockenv.observation import obs_layout
-
-    act = gymnasium.spaces.Box(-1.0, 1.0, (config.physics.dim,), np.float32)
-    return {"library": "ray.rllib", "class": "DefaultPPOTorchRLModule",
-            "observation_shape": [next(reversed(obs_layout(config).values())).stop],
-            "action_low": act.low.astype(float).tolist(), "action_high": act.high.astype(float).tolist(),
-            "fcnet_hiddens": list(args.net_arch), "fcnet_activation": "tanh",
-            "vf_share_layers": False, "free_log_std": True, "normalize": args.normalize}
-
-
-_ACTIVATIONS = ("tanh", "relu", "linear", "silu", "elu")
-
-
 def build_module(arch: dict, source="run.json"):
-    """A new shared module of architecture ``arch`` (from :func:`architecture`)."""
+    """A new shared RLModule of architecture ``arch`` (the ``policy`` record of
+    :func:`flockenv.training.rllib_files.architecture`)."""
     from ray.rllib.algorithms.ppo.ppo_catalog import PPOCatalog
     from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
-    keys = ("observation_shape", "action_low", "action_high", "fcnet_hiddens",
-            "fcnet_activation", "vf_share_layers", "free_log_std")
-    if not isinstance(arch, dict) or any(k not in arch for k in keys):
-        raise ValueError(f"{source}: the policy architecture must have {list(keys)}")
-    shape, hidden = arch["observation_shape"], arch["fcnet_hiddens"]
-    ok = (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int) and shape[0] > 0
-          and isinstance(hidden, list) and all(isinstance(h, int) and h > 0 for h in hidden)
-          and arch["fcnet_activation"] in _ACTIVATIONS
-          and isinstance(arch["vf_share_layers"], bool) and isinstance(arch["free_log_std"], bool)
-          and isinstance(arch["action_low"], list) and isinstance(arch["action_high"], list)
-          and len(arch["action_low"]) == len(arch["action_high"]) > 0)
-    if not ok:
-        raise ValueError(f"{source}: invalid policy architecture {arch!r}")
+    from flockenv.training.rllib_files import check_architecture
+
+    check_architecture(arch, source)
     model_config = dataclasses.asdict(DefaultModelConfig(
-        fcnet_hiddens=hidden, fcnet_activation=arch["fcnet_activation"],
+        fcnet_hiddens=arch["fcnet_hiddens"], fcnet_activation=arch["fcnet_activation"],
         vf_share_layers=arch["vf_share_layers"], free_log_std=arch["free_log_std"]))
-    obs = gymnasium.spaces.Box(-np.inf, np.inf, tuple(shape), np.float32)
+    obs = gymnasium.spaces.Box(-np.inf, np.inf, tuple(arch["observation_shape"]), np.float32)
     act = gymnasium.spaces.Box(np.array(arch["action_low"], np.float32),
                                np.array(arch["action_high"], np.float32), dtype=np.float32)
     with quiet_rllib():
@@ -401,12 +380,28 @@ def build_module(arch: dict, source="run.json"):
                                        catalog_class=PPOCatalog)
 
 
-def export_policy(checkpoint: Path, path: Path, steps: int, normalize: bool) -> None:
-    """``policy.npz`` from the checkpoint this process has just written: the module's
-    weights and the filter's statistics as plain arrays."""
-    from ray.rllib.core.rl_module.rl_module import RLModule
+def mean_action(module):
+    """The deterministic actor of an RLlib module: a function (M, obs) float32
+    observations -> (M, dim) mean actions, by RLlib's own inference pass."""
+    import torch
+    from ray.rllib.core import Columns
 
-    from flockenv.training.runfolder import write_snapshot
+    module.eval()
+    dist = module.get_inference_action_dist_cls()
+
+    def act(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = module.forward_inference({Columns.OBS: torch.from_numpy(x)})
+            mean = dist.from_logits(out[Columns.ACTION_DIST_INPUTS]).to_deterministic()
+            return mean.sample().numpy()
+
+    return act
+
+
+def policy_groups(checkpoint: Path, normalize: bool) -> dict:
+    """The groups of ``policy.npz`` from an algorithm checkpoint (which is unpickled): the
+    module's weights and, with ``normalize``, the filter's statistics, as plain arrays."""
+    from ray.rllib.core.rl_module.rl_module import RLModule
 
     import torch
 
@@ -418,18 +413,26 @@ def export_policy(checkpoint: Path, path: Path, steps: int, normalize: bool) -> 
             f = SharedObsFilter.from_checkpoint(filter_path(checkpoint))
             groups["normalize"] = {"obs_mean": f.mean, "obs_var": f.var, "obs_count": f.count,
                                    "clip_obs": f.clip, "epsilon": f.EPSILON}
-    write_snapshot(path, timesteps=steps, **groups)
+    return groups
+
+
+def export_policy(checkpoint: Path, path: Path, steps: int, normalize: bool) -> None:
+    """``policy.npz`` from the checkpoint this process has just written."""
+    from flockenv.training.runfolder import write_snapshot
+
+    write_snapshot(path, timesteps=steps, **policy_groups(checkpoint, normalize))
 
 
 def train_rllib(args, record: dict | None = None) -> Path:
     import ray
-    import torch
     from ray.tune.registry import register_env
 
     from flockenv.progress import Bar
     from flockenv.provenance import versions, write_json
     from flockenv.scenarios import make_config
+    from flockenv.threads import limit_torch
     from flockenv.training.common import command_line, plot_curve
+    from flockenv.training.rllib_files import architecture
     from flockenv.training.runfolder import (POLICY_FILE, PROGRESS, RUN_JSON, truncate_progress,
                                              untrusted, warn_pickle)
 
@@ -437,7 +440,7 @@ def train_rllib(args, record: dict | None = None) -> Path:
         args = dataclasses.replace(args, num_env_runners=DEFAULT_ENV_RUNNERS)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(args.threads)
+    limit_torch(args.threads)
     config = make_config(args.scenario, **args.overrides)
     checkpoint = (out / CHECKPOINT).resolve()   # RLlib takes absolute paths (or URIs)
     resuming = args.resume
@@ -465,7 +468,7 @@ def train_rllib(args, record: dict | None = None) -> Path:
             "scenario": args.scenario, "seed": args.seed, "timesteps": steps,
             "wall_seconds": previous.get("wall_seconds", 0.0) + wall, "versions": versions(),
             "command": command_line(args), "status": status,
-            "policy": architecture(config, args),
+            "policy": architecture(config, args.net_arch, args.normalize),
             "segments": segments + [{"from": start, "to": steps, "wall_seconds": wall,
                                      "status": status}],
         })
