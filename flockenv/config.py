@@ -21,6 +21,7 @@ import dataclasses
 import difflib
 import math
 import numbers
+import reprlib
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -84,6 +85,30 @@ def _range_text(m) -> str:
     return "valid"
 
 
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = _REPR.maxlong = 60
+
+
+def _shown(value) -> str:
+    """``value`` as a message shows it: its repr, shortened (an integer of thousands of
+    digits, which Python refuses to print, is described instead)."""
+    try:
+        return _REPR.repr(value)
+    except ValueError:
+        return "an integer too long to print"
+
+
+def _real(name: str, value) -> float:
+    """``value`` as a float: a real number (not a bool or a string) that a float holds,
+    else a ``ValueError`` naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}: {_shown(value)} is not a real number")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(f"{name}: {_shown(value)} is beyond the range of a float") from None
+
+
 def check_value(name: str, value, m: dict):
     """``value`` of parameter ``name`` checked against its metadata ``m`` (see :func:`_p`);
     returns it as the field's type, or raises ``ValueError`` naming the parameter and the
@@ -93,29 +118,34 @@ def check_value(name: str, value, m: dict):
     kind = m["kind"]
     if kind == "bool":
         if not isinstance(value, (bool, np.bool_)):
-            raise ValueError(f"{name} must be True or False (got {value!r})")
+            raise ValueError(f"{name} must be True or False (got {_shown(value)})")
         return bool(value)
-    if kind == "str":
-        if value not in m["choices"]:
-            raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
-        return value
+    if kind == "str":  # (a string first: an array's == is an array, not a truth value)
+        if not isinstance(value, str) or value not in m["choices"]:
+            raise ValueError(f"{name} must be {_range_text(m)} (got {_shown(value)})")
+        return str(value)
     if kind == "tuple":
         if isinstance(value, (str, bytes, dict)) or not isinstance(value, (tuple, list)):
-            raise ValueError(f"{name} must be a sequence (a tuple or list) (got {value!r})")
+            raise ValueError(f"{name} must be a sequence (a tuple or list) (got {_shown(value)})")
         return value  # structure is checked by the section's own __post_init__
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a number {_range_text(m)} (got {value!r})")
+        raise ValueError(f"{name} must be a number {_range_text(m)} (got {_shown(value)})")
     value = value.item() if isinstance(value, np.generic) else value  # numpy scalars
-    if kind == "int" and not float(value).is_integer():
-        raise ValueError(f"{name} must be an integer {_range_text(m)} (got {value!r})")
-    if math.isnan(value):
+    try:
+        x = float(value)
+    except OverflowError:  # an integer beyond the range of a float
+        raise ValueError(f"{name} must be a number {_range_text(m)} "
+                         f"(got {_shown(value)})") from None
+    if kind == "int" and not x.is_integer():
+        raise ValueError(f"{name} must be an integer {_range_text(m)} (got {_shown(value)})")
+    if math.isnan(x):
         raise ValueError(f"{name} must be {_range_text(m)} (got nan)")
     lo, hi = m["lo"], m["hi"]
     bad = (lo is not None and (value < lo or (m["lo_open"] and value == lo))) or (
         hi is not None and (value > hi or (m["hi_open"] and value == hi)))
     if bad:
-        raise ValueError(f"{name} must be {_range_text(m)} (got {value!r})")
-    return int(value) if kind == "int" else float(value)
+        raise ValueError(f"{name} must be {_range_text(m)} (got {_shown(value)})")
+    return int(value) if kind == "int" else x
 
 
 def _check_field(obj, f) -> None:
@@ -161,9 +191,9 @@ class _Section:
 def _points(name: str, value, dim: int | None = None) -> tuple:
     """Validate a tuple of points and return it as nested tuples of floats."""
     try:
-        pts = tuple(tuple(float(c) for c in p) for p in value)
+        pts = tuple(tuple(_real(f"{name} coordinates", c) for c in p) for p in value)
     except TypeError:
-        raise ValueError(f"{name} must be a sequence of points (got {value!r})") from None
+        raise ValueError(f"{name} must be a sequence of points (got {_shown(value)})") from None
     for p in pts:
         if dim is not None and len(p) != dim:
             raise ValueError(f"{name} points must have {dim} coordinates (got {p!r})")
@@ -284,7 +314,7 @@ class ArenaConfig(_Section):
         if self.arena_center is not None:
             object.__setattr__(self, "arena_center", _points("arena_center", [self.arena_center])[0])
         try:
-            circles = tuple((_points("obstacle_circles", [c])[0], float(r))
+            circles = tuple((_points("obstacle_circles", [c])[0], _real("obstacle_circles radii", r))
                             for c, r in self.obstacle_circles)
         except (TypeError, ValueError) as e:
             if isinstance(e, ValueError) and "obstacle_circles" in str(e):
@@ -356,10 +386,13 @@ class TaskConfig(_Section):
 
     def _check(self):
         try:
-            sched = tuple((float(t), float(r)) for t, r in self.r0_schedule)
-        except (TypeError, ValueError):
+            sched = tuple((_real("r0_schedule times", t), _real("r0_schedule values", r))
+                          for t, r in self.r0_schedule)
+        except (TypeError, ValueError) as e:
+            if isinstance(e, ValueError) and "r0_schedule" in str(e):
+                raise
             raise ValueError("r0_schedule must be ((time, r0), ...) "
-                             f"(got {self.r0_schedule!r})") from None
+                             f"(got {_shown(self.r0_schedule)})") from None
         times = [t for t, _ in sched]
         if any(not 0 <= t <= TIME_MAX for t in times) or times != sorted(times):
             raise ValueError(f"r0_schedule times must be in [0, {TIME_MAX:g}] s and increasing "
@@ -372,9 +405,11 @@ class TaskConfig(_Section):
             if value is None:
                 continue
             try:
-                low, high = (float(v) for v in value)
-            except (TypeError, ValueError):
-                raise ValueError(f"{name} must be (low, high) (got {value!r})") from None
+                low, high = (_real(name, v) for v in value)
+            except (TypeError, ValueError) as e:
+                if isinstance(e, ValueError) and str(e).startswith(name):
+                    raise
+                raise ValueError(f"{name} must be (low, high) (got {_shown(value)})") from None
             if not 0 <= low <= high <= hi or (name == "r0_range" and low <= 0):
                 raise ValueError(f"{name} must be (low, high) with {'0 <' if name == 'r0_range' else '0 <='}"
                                  f" low <= high <= {hi:g} (got {value!r})")
@@ -505,16 +540,17 @@ class FaultConfig(_Section):
                     end = rest[0] if rest else None
             except (TypeError, ValueError, KeyError) as e:
                 raise ValueError(f"faults[{i}] must be (agent, kind, start[, end]) or a dict with "
-                                 f"agent, kind, start[, end] (got {f!r}: {e})") from None
+                                 f"agent, kind, start[, end] (got {_shown(f)}: {e})") from None
             if isinstance(agent, bool) or not isinstance(agent, int) or agent < 0:
                 raise ValueError(f"faults[{i}] agent must be an integer >= 0 (got {agent!r})")
-            if kind not in FAULT_KINDS:
-                raise ValueError(f"faults[{i}] kind must be one of {list(FAULT_KINDS)} (got {kind!r})")
-            end = math.inf if end is None else end
-            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (start, end)) \
-                    or not (0 <= start < end) or math.isnan(start):
+            if not isinstance(kind, str) or kind not in FAULT_KINDS:
+                raise ValueError(f"faults[{i}] kind must be one of {list(FAULT_KINDS)} "
+                                 f"(got {_shown(kind)})")
+            start = _real(f"faults[{i}] start", start)
+            end = math.inf if end is None else _real(f"faults[{i}] end", end)
+            if not 0 <= start < end:
                 raise ValueError(f"faults[{i}] needs 0 <= start < end (got start={start!r}, end={end!r})")
-            out.append((agent, kind, float(start), float(end)))
+            out.append((agent, kind, start, end))
         object.__setattr__(self, "faults", tuple(out))
 
 

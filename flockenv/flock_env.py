@@ -11,11 +11,14 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from flockenv import docs
-from flockenv.config import LENGTH_MAX, FlockConfig
+from flockenv.config import LENGTH_MAX, TIME_MAX, FlockConfig
 from flockenv.engine import INT_METRICS, BatchedFlock, as_actions, check_seed, episode_seed
 from flockenv.scenarios import make_config
+from flockenv.sim import memory
 
 __all__ = ["FlockEnv", "parallel_env", "env"]
 
@@ -102,8 +105,9 @@ class FlockEnv(ParallelEnv):
     collisions), drawn by ``env.renderer``, a :class:`flockenv.render.Renderer` whose
     ``world_to_pixel`` gives the mapping.  ``render_mode="human"`` shows the same
     frame in a window (pygame, or an interactive matplotlib backend) at each
-    ``render()`` call, paced to real time, and returns None; without a display the
-    constructor raises ``ValueError``.  ``env.render_links = False`` hides the
+    ``render()`` call, paced to real time, and returns None; where no window can open
+    (no display, no toolkit) the constructor warns once and the frames are drawn but not
+    shown (:class:`flockenv.render.HumanWindow`).  ``env.render_links = False`` hides the
     communication links.  With ``render_mode=None``, ``render()`` warns and returns None.
     """
 
@@ -126,6 +130,7 @@ class FlockEnv(ParallelEnv):
         self.render_mode = render_mode
         self.config = config
         self.core = BatchedFlock(config, batch_size=1)
+        memory.check(self.core.sim, memory.Interface(obs_dim=self.core.obs_dim, per_agent=True))
         self.metadata = {**self.metadata, "render_fps": 1.0 / config.physics.dt_decision}
         self.render_links = True   # draw the communication links
         self.renderer = self._window = None
@@ -244,12 +249,17 @@ class FlockEnv(ParallelEnv):
                 raise ValueError
             x = as_actions(given, (len(live), d))
         except ValueError:
-            x = np.stack([as_actions(actions[a], (d,), f"action for {a}") for a in live])
+            x = np.stack([self._action(a, actions[a]) for a in live])
         if len(live) == len(self.possible_agents):  # every copter flies, in index order
             return x
         out = np.zeros((len(self.possible_agents), d))
         out[[self._index[a] for a in live]] = x
         return out
+
+    def _action(self, agent: str, action) -> np.ndarray:
+        """The action of one agent as a ``(dim,)`` float array, or a ``ValueError`` naming
+        the agent and what is wrong."""
+        return as_actions(action, (self.config.physics.dim,), f"action for {agent}")
 
     def _check_agents(self, actions: Mapping) -> None:
         """The ValueError of an action dict whose agents are not exactly ``self.agents``."""
@@ -327,6 +337,10 @@ def _with_max_cycles(config: FlockConfig, max_cycles, max_seconds) -> FlockConfi
             or max_cycles < 1:
         raise ValueError(f"max_cycles must be an integer >= 1 (got {max_cycles!r})")
     dt = config.physics.dt_decision
+    most = math.floor(TIME_MAX / dt + 1e-9)  # max_seconds' bound, in decisions
+    if max_cycles > most:
+        raise ValueError(f"max_cycles must be an integer in [1, {most}]: max_seconds = max_cycles "
+                         f"* dt_decision is at most {TIME_MAX:g} s (dt_decision={dt:g})")
     seconds = int(max_cycles) * dt
     if max_seconds is not None and not math.isclose(float(max_seconds), seconds, rel_tol=1e-9):
         raise ValueError(f"max_cycles={max_cycles} and max_seconds={max_seconds:g} disagree: "
@@ -354,7 +368,22 @@ def parallel_env(scenario: str = "flocking", render_mode: str | None = None,
 
 def env(scenario: str = "flocking", render_mode: str | None = None,
         config: FlockConfig | None = None, max_cycles: int | None = None, **overrides):
-    """The AEC form of :func:`parallel_env`, for PettingZoo tools that need it."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC form of :func:`parallel_env`, for PettingZoo tools that need it.  Each agent's
+    action is checked at its own ``step`` (as the parallel env checks it): a bad one raises
+    ``ValueError`` there and is not kept, so the agent can step again with a valid one."""
+    return OrderEnforcingWrapper(_AECFlockEnv(
+        parallel_env(scenario, render_mode, config, max_cycles, **overrides)))
 
-    return parallel_to_aec(parallel_env(scenario, render_mode, config, max_cycles, **overrides))
+
+class _AECFlockEnv(parallel_to_aec_wrapper):
+    """PettingZoo's AEC form of a parallel env, checking each action as it is given."""
+
+    def step(self, action):
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise ValueError(f"{agent} is done (terminated or truncated): its step takes "
+                                 f"None (got {action!r})"[:300])
+        else:
+            self.env._action(agent, action)
+        super().step(action)

@@ -139,6 +139,63 @@ def test_a_misspelt_reset_option_is_an_error_and_a_foreign_one_a_warning():
         env.reset(seed=0, options={"positions": np.zeros((10, 2))})
 
 
+# --- the AEC env: each action checked at its own agent's step ------------------------
+
+
+def _aec_cycle(env, action) -> None:
+    """Step every agent of one cycle with ``action``."""
+    for _ in env.agents:
+        env.step(action)
+
+
+@pytest.mark.parametrize("bad", [np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.zeros(3),
+                                 ["0.5", "0.1"], np.array([None, None])])
+def test_a_bad_action_in_the_aec_env_is_refused_at_its_own_step(bad):
+    env, clean = flockenv.env("flocking", n_agents=3), flockenv.env("flocking", n_agents=3)
+    for e in (env, clean):
+        e.reset(seed=0)
+    _aec_cycle(env, np.array([0.3, 0.1]))
+    _aec_cycle(clean, np.array([0.3, 0.1]))
+    env.step(np.array([0.5, 0.0]))  # drone_0
+    clean.step(np.array([0.5, 0.0]))
+    with pytest.raises(ValueError, match="action for drone_1"):
+        env.step(bad)
+    assert env.agent_selection == "drone_1"  # nothing kept: drone_1 steps again
+    for e in (env, clean):
+        e.step(np.array([0.0, -0.5]))
+        e.step(np.array([0.2, 0.2]))
+    assert env.agent_selection == clean.agent_selection == "drone_0"
+    assert env.rewards == clean.rewards
+    assert all(np.array_equal(env.observe(a), clean.observe(a)) for a in env.agents)
+
+
+def test_the_aec_env_refuses_an_action_for_a_copter_that_is_gone():
+    env = flockenv.env("flocking", n_agents=3, faults=((1, "lost", 0.0),))
+    env.reset(seed=0)
+    _aec_cycle(env, np.zeros(2))
+    assert env.agent_selection == "drone_1" and env.terminations["drone_1"]
+    with pytest.raises(ValueError, match="drone_1 is done.*None"):
+        env.step(np.zeros(2))
+    env.step(None)
+    assert env.agents == ["drone_0", "drone_2"] and env.agent_selection == "drone_0"
+
+
+@pytest.mark.parametrize("cycles", [10**12, 10**400, 10**5000], ids=["1e12", "1e400", "1e5000"])
+def test_too_many_cycles_are_refused_by_name(cycles):
+    for make in (flockenv.parallel_env, flockenv.env):
+        with pytest.raises(ValueError, match=r"max_cycles must be an integer in \[1, 50000000\]"):
+            make("flocking", max_cycles=cycles)
+
+
+def test_the_command_line_refuses_a_huge_integer_in_one_line(capsys):
+    from flockenv.app.cli import main
+
+    assert main(["config", "--set", "comm_delay=" + "9" * 400]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("flockenv: error: comm_delay must be") and "\n" not in err
+    assert len(err) < 300
+
+
 # --- faults at the start ---------------------------------------------------------------
 
 

@@ -313,7 +313,7 @@ def test_the_command_checks_its_arguments_before_the_work(tmp_path, capsys):
     assert main(["benchmark", "random", "--out", str(tmp_path / "file")]) == 2
     assert "is a file, not a folder" in capsys.readouterr().err
     assert main(["benchmark", "random", "--seeds", "0", "--out", str(tmp_path / "o")]) == 2
-    assert "--seeds must be >= 1" in capsys.readouterr().err
+    assert "--seeds must be from 1 to 1,000" in capsys.readouterr().err
     assert main(["benchmark", "random", "--suite", "v9", "--out", str(tmp_path / "o")]) == 2
     assert "--suite must be one of" in capsys.readouterr().err
     assert main(["benchmark", "random", "--conditions", "zzz", "--out", str(tmp_path / "o")]) == 2

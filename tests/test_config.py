@@ -337,3 +337,103 @@ def test_message_timeout_follows_the_delay_unless_set():
     assert make_config("flocking").radio.timeout == 2.0
     assert make_config("flocking", comm_delay=2.0).radio.timeout == pytest.approx(3.2)
     assert make_config("flocking", comm_delay=2.0, comm_timeout=5.0).radio.timeout == 5.0
+
+
+# --- every parameter against values of the wrong kind ------------------------
+
+
+def _every_parameter() -> dict:
+    """``(scenario, name) -> metadata`` of every parameter that has a range: the core
+    config's fields (checked on the flocking scenario) and each scenario's own."""
+    from flockenv.config import PARAM_SPECS, SECTIONS
+
+    out = {("flocking", f.name): f.metadata for cls in (FlockConfig, *SECTIONS.values())
+           for f in dataclasses.fields(cls) if f.metadata}
+    out.update({(s, k): m for s, specs in PARAM_SPECS.items() for k, m in specs.items()})
+    return out
+
+
+PARAMETERS = _every_parameter()
+NUMERIC = sorted(k for k, m in PARAMETERS.items() if m["kind"] in ("int", "float"))
+CHOICE = sorted(k for k, m in PARAMETERS.items() if m["kind"] == "str")
+
+#: values of the wrong type for a field of each kind (None only where it is not optional)
+WRONG = {"float": [[1.0], {"a": 1.0}, True, np.bool_(False), "1", np.array([1.0]), 1j],
+         "int": [[1], {"a": 1}, True, "1", np.array([1]), 2.5],
+         "bool": [[True], {"a": True}, "True", 1, 0.0, np.array([True])],
+         "str": [["none"], {"none": 1}, 1, True, b"none"],
+         "tuple": [5, "ab", {"a": 1}, True, 1.5]}
+
+
+def _refused(scenario: str, name: str, value, match: str | None = None) -> str:
+    """The message ``value`` for ``name`` is refused with; the scenario's config is unchanged."""
+    cfg = make_config(scenario)
+    before = cfg.flat()
+    with pytest.raises(ValueError, match=match or rf"\b{re.escape(name)}\b") as e:
+        cfg.replace(**{name: value})
+    assert cfg.flat() == before and make_config(scenario).flat() == before
+    return str(e.value)
+
+
+def test_the_tables_below_cover_every_kind_of_parameter():
+    assert len(NUMERIC) >= 50 and len(CHOICE) >= 4
+    assert ("predator", "predator_speed") in NUMERIC
+    assert {m["kind"] for m in PARAMETERS.values()} == set(WRONG)
+
+
+@pytest.mark.parametrize("value", [10**400, -(10**400), 10**5000],
+                         ids=["1e400", "-1e400", "1e5000"])
+@pytest.mark.parametrize("scenario, name", NUMERIC, ids=[n for _, n in NUMERIC])
+def test_an_integer_beyond_float_range_is_refused_by_name(scenario, name, value):
+    message = _refused(scenario, name, value)
+    assert "must be" in message and len(message) < 300
+    with pytest.raises(ValueError, match=rf"\b{name}\b"):
+        make_config(scenario, **{name: value})
+
+
+@pytest.mark.parametrize("scenario, name", CHOICE, ids=[n for _, n in CHOICE])
+def test_an_array_for_a_choice_is_refused_naming_the_choices(scenario, name):
+    choices = PARAMETERS[scenario, name]["choices"]
+    for value in (np.array([choices[0]]), np.array(choices), np.array(choices[0])):
+        message = _refused(scenario, name, value)
+        assert all(repr(c) in message for c in choices), message
+    value = make_config(scenario, **{name: np.str_(choices[0])}).flat()[name]
+    assert value == choices[0] and type(value) is str
+
+
+WRONG_TYPE_CASES = [(s, n, v) for (s, n), m in sorted(PARAMETERS.items(), key=lambda kv: kv[0])
+                    for v in WRONG[m["kind"]] + ([] if m["optional"] else [None])]
+
+
+@pytest.mark.parametrize("scenario, name, value", WRONG_TYPE_CASES,
+                         ids=[f"{n}={type(v).__name__}" for _, n, v in WRONG_TYPE_CASES])
+def test_a_value_of_the_wrong_type_is_refused_by_name(scenario, name, value):
+    _refused(scenario, name, value)
+
+
+#: entries of the wrong kind inside the structured fields: strings, bools and integers
+#: beyond float range where numbers belong, an array where a name belongs
+BAD_ENTRIES = [
+    ("arena_center", ("1", "2")), ("arena_center", (True, False)), ("arena_center", (10**400, 0)),
+    ("init_center", ("1", "2")), ("init_center", (10**400, 0)),
+    ("target_position", ("a", "b")), ("target_position", (0, 10**400)),
+    ("target_waypoints", (("1", 0), (1, 2))), ("target_waypoints", ((10**400, 0), (1, 2))),
+    ("obstacle_circles", (((0, 0), "3"),)), ("obstacle_circles", (((0, 0), True),)),
+    ("obstacle_circles", (((0, 0), 10**400),)), ("obstacle_circles", ((("a", 0), 3),)),
+    ("obstacle_polygons", ((("1", 0), (10, 0), (0, 10)),)),
+    ("obstacle_polygons", (((10**400, 0), (10, 0), (0, 10)),)),
+    ("r0_schedule", (("1", 5.0),)), ("r0_schedule", ((1.0, True),)),
+    ("r0_schedule", ((10**400, 5.0),)),
+    ("r0_range", ("1", 5)), ("r0_range", (True, 5)), ("r0_range", (1, 10**400)),
+    ("v_flock_range", ("0", 1)), ("v_flock_range", (0, 10**400)),
+    ("faults", ((0, "lost", "1"),)), ("faults", ((0, "lost", True),)),
+    ("faults", ((0, "lost", 10**400),)), ("faults", ((0, "radio_off", 1.0, 10**400),)),
+    ("faults", ((0, np.array(["lost"]), 1.0),)),
+    ("faults", ((0, np.array(["lost", "gps_jump"]), 1.0),)),
+]
+
+
+@pytest.mark.parametrize("name, value", BAD_ENTRIES,
+                         ids=[f"{n}-{i}" for i, (n, _) in enumerate(BAD_ENTRIES)])
+def test_an_entry_of_the_wrong_kind_in_a_structured_field_is_refused_by_name(name, value):
+    _refused("flocking", name, value, match=rf"\b{name}")
