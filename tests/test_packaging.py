@@ -85,6 +85,7 @@ def test_the_wheel_holds_the_license_and_declares_its_dependencies(wheel):
     assert "Requires-Dist: pillow" in meta          # flockenv.render imports PIL
     for data in ("flockenv/pretrained/ppo-flocking/policy.npz",
                  "flockenv/pretrained/ppo-flocking/run.json", "flockenv/scenarios/__init__.py",
+                 "flockenv/benchmark/pins/v1.json",
                  "flockenv/task/__init__.py", "flockenv/baselines/vasarhelyi.py",
                  "flockenv/training/sb3.py"):
         assert data in names, f"{data} is missing from the wheel"

@@ -8,7 +8,7 @@ A recipe is a JSON object::
               "mixture": [{"name": "...", "flocks": 2, "set": {...}}, ...], ...}}
 
 whose ``args`` are :class:`~flockenv.training.common.TrainArgs` fields.  ``flockenv train
---recipe NAME`` reads ``training/recipes/NAME.json`` (installed with the package), ``flock
+--recipe NAME`` reads ``training/recipes/NAME.json`` (installed with the package), ``flockenv
 train --recipe FILE.json`` any file; what the command line gives besides (``--timesteps``,
 ``--seed``, ``--out``, ``--set``) replaces the recipe's value (``--set`` adds to its
 overrides).  ``run.json`` records the arguments the run was made with and the recipe.

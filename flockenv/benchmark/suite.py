@@ -3,7 +3,7 @@
 A condition is a scenario, the overrides in which it differs from it, and its own
 evaluation seeds.  Seeds are split once for all suites:
 
-- root seeds below :data:`EVAL_SEED_BASE` (10,000) are for training and tuning (``flock
+- root seeds below :data:`EVAL_SEED_BASE` (10,000) are for training and tuning (``flockenv
   train --seed s --num-envs n`` flies the root seeds ``s .. s + n - 1``);
 - condition ``k`` (its place in the table, from 0) of a suite evaluates on the root seeds
   ``10,000 + 1,000 k + (0 .. n - 1)``, one episode each (the first episode of that root,
