@@ -12,9 +12,17 @@ agents slower than ``eps`` have a zero unit velocity, and no function returns
 NaN or inf except :func:`nearest_neighbor_distances` for ``N < 2``.  Functions
 that need pair distances accept ``dist=``, a precomputed :func:`pair_distances`
 of ``x``, so several metrics of one state share one computation.
+
+The whole-task scores (speed, arena, cohesion, target and formation errors) are per
+time step too; :func:`fitness_2018` combines their time averages into the fitness of
+Vásárhelyi et al. (2018), "Optimized flocking of autonomous drones in confined
+environments", Science Robotics 3, eaat3536.
 """
 
+import dataclasses
 import functools
+import numbers
+import typing
 
 import numpy as np
 
@@ -32,6 +40,23 @@ __all__ = [
     "clusters",
     "mean_speed",
     "arena_exits",
+    "cluster_velocity_correlation",
+    "speed_ratio",
+    "speed_within_tolerance",
+    "arena_scores",
+    "cohesion_scores",
+    "flock_center",
+    "target_distance",
+    "neighbor_distance_error",
+    "ring_radius_error",
+    "line_straightness",
+    "collision_ratio",
+    "smooth_step",
+    "gaussian_decay",
+    "rational_decay",
+    "FitnessTolerances",
+    "Fitness2018",
+    "fitness_2018",
 ]
 
 
@@ -479,3 +504,546 @@ def arena_exits(x, arena, mask=None):
         outside, distance = outside & m, np.where(m, distance, 0.0)
     max_distance = distance.max(axis=-1) if x.shape[-2] else np.zeros(x.shape[:-2])
     return np.asarray(outside.sum(axis=-1)), np.asarray(max_distance), distance
+
+
+# --- whole-task scores (per time step; a caller averages them over time) ------
+
+
+def _existing(shape, mask):
+    """Bool ``(..., N)`` of the agents that exist: ``mask`` broadcast, or all of them."""
+    if mask is None:
+        return np.ones(shape, dtype=bool)
+    mask = np.asarray(mask, dtype=bool)
+    return np.broadcast_to(mask, np.broadcast_shapes(shape, mask.shape))
+
+
+def _share(count, n):
+    """``count / n`` as floats, 0.0 where ``n = 0`` (a share of an empty set)."""
+    count, n = np.asarray(count, dtype=float), np.asarray(n, dtype=float)
+    return np.asarray(np.where(n > 0, count / np.maximum(n, 1.0), 0.0))
+
+
+def _check(value, name, allowed, ok):
+    """``value`` as a float array; ValueError naming ``name`` and ``allowed`` unless ``ok``."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = np.array(np.nan)
+    if not (np.all(np.isfinite(a)) and np.all(ok(a))):
+        raise ValueError(f"{name} must be {allowed} (got {value!r})")
+    return a
+
+
+def _positive(value, name, unit=""):
+    return _check(value, name, f"a finite number > 0{unit}", lambda a: a > 0.0)
+
+
+def _per_flock(value, lead, name):
+    """``value`` (an array) if it broadcasts to the flocks' shape ``lead`` without widening it."""
+    try:
+        fits = np.broadcast_shapes(value.shape, lead) == tuple(lead)
+    except ValueError:
+        fits = False
+    if not fits:
+        raise ValueError(f"{name} must be one per flock, shaped like (a tail of) {tuple(lead)} "
+                         f"or a single value (got shape {value.shape})")
+    return value
+
+
+def _nonnegative(value, name, unit=""):
+    return _check(value, name, f"a finite number >= 0{unit}", lambda a: a >= 0.0)
+
+
+def cluster_velocity_correlation(x, v, radius, *, mask=None, dist=None):
+    """Velocity correlation within clusters, weighted by agents.
+
+    Clusters are the components of :func:`clusters` for link distance ``radius``.  Each
+    agent in a cluster of two or more gets the mean of ``vhat_i . vhat_j`` over the other
+    members ``j`` of its cluster; the score is the mean of that over those agents.  This
+    is the 2018 study's correlation "within clusters"; it equals the mean over clusters of
+    size >= 2 of each cluster's eq. 10 correlation weighted by the cluster's size (its
+    agents, not its pairs).  Isolated agents take no part.
+
+    Parameters
+    ----------
+    x, v : array_like, shape (..., N, dim)
+        Positions [m] and velocities [m/s].
+    radius : float
+        Link distance of the clusters [m] (strict, transitive).
+    mask : array_like of bool, shape (..., N), optional
+        Agents that exist.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Dimensionless, in [-1, 1]; 0.0 where no cluster has two agents.
+    """
+    u = unit_vectors(v)
+    labels = clusters(x, radius, mask=mask, dist=dist)[0]
+    n = labels.shape[-1]
+    member = labels[..., :, None]
+    same = (member == labels[..., None, :]) & (member >= 0) & _offdiag(n)
+    count = same.sum(axis=-1)
+    per_agent = np.sum(np.where(same, _pair_dots(u), 0.0), axis=-1) / np.maximum(count, 1)
+    in_cluster = count > 0
+    total = np.sum(np.where(in_cluster, per_agent, 0.0), axis=-1)
+    return _share(total, in_cluster.sum(axis=-1))
+
+
+def speed_ratio(v, v_flock, mask=None):
+    """Mean speed over the commanded flocking speed.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., N, dim)
+        Velocities [m/s].
+    v_flock : float or array_like, shape (...)
+        Commanded speed [m/s], > 0 (a ratio to a zero speed is undefined: ValueError);
+        one per flock, or one for all.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``mean_i |v_i| / v_flock`` (dimensionless; 1 at the commanded speed); 0.0 when
+        no agent exists.
+    """
+    v = _as_states(v, "v")
+    v_flock = _per_flock(_positive(v_flock, "v_flock", " [m/s]"), v.shape[:-2], "v_flock")
+    return np.asarray(mean_speed(v, mask) / v_flock)
+
+
+def speed_within_tolerance(v, v_flock, rel_tol=0.1, mask=None):
+    """Share of the agents flying at the commanded speed, within a relative tolerance.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., N, dim)
+        Velocities [m/s].
+    v_flock : float or array_like, shape (...)
+        Commanded speed [m/s], > 0 (ValueError otherwise).
+    rel_tol : float
+        Relative tolerance, >= 0: agent ``i`` counts if ``| |v_i| - v_flock | <=
+        rel_tol * v_flock`` (inclusive).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Share of the existing agents, in [0, 1]; 0.0 when no agent exists.
+    """
+    v = _as_states(v, "v")
+    v_flock = _per_flock(_positive(v_flock, "v_flock", " [m/s]"), v.shape[:-2], "v_flock")[..., None]
+    rel_tol = _nonnegative(rel_tol, "rel_tol")
+    alive = _existing(v.shape[:-1], mask)
+    near = np.abs(np.linalg.norm(v, axis=-1) - v_flock) <= rel_tol * v_flock
+    return _share((near & alive).sum(axis=-1), alive.sum(axis=-1))
+
+
+def arena_scores(x, arena, mask=None):
+    """How much of the flock is outside the flight area, and how far (from :func:`arena_exits`).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    arena : flockenv.geometry.Arena
+        The flight area (outside the arena or inside an obstacle is outside).
+    mask : array_like of bool, shape (..., N), optional
+        Agents that exist.
+
+    Returns
+    -------
+    share_outside : ndarray, shape (...)
+        Share of the existing agents outside, in [0, 1].
+    mean_distance : ndarray, shape (...)
+        Distance outside [m] averaged over all existing agents (those inside count 0).
+    mean_distance_outside : ndarray, shape (...)
+        Distance outside [m] averaged over the agents outside only (the 2018 study's
+        wall term); 0.0 when none is outside.
+
+    All three are 0.0 when no agent exists.
+    """
+    x = _as_states(x, "x")
+    n_out, _, distance = arena_exits(x, arena, mask)
+    n = _existing(x.shape[:-1], mask).sum(axis=-1)
+    total = distance.sum(axis=-1)
+    return _share(n_out, n), _share(total, n), _share(total, n_out)
+
+
+def cohesion_scores(x, radius, mask=None, dist=None):
+    """Disconnected agents and cluster sizes of :func:`clusters` for link distance ``radius``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    radius : float
+        Range [m] (strict): an agent is disconnected when no other existing agent is
+        closer than ``radius``; clusters link agents closer than ``radius``.
+    mask : array_like of bool, shape (..., N), optional
+        Agents that exist.
+
+    Returns
+    -------
+    n_disconnected : ndarray of int, shape (...)
+        Number of disconnected agents.
+    disconnected_share : ndarray, shape (...)
+        ``n_disconnected`` over the number of existing agents.
+    largest_share : ndarray, shape (...)
+        Size of the largest cluster over the number of existing agents (1 for one flock).
+    smallest : ndarray of int, shape (...)
+        Size of the smallest cluster (a disconnected agent is a cluster of 1).
+
+    Every value is 0 when no agent exists.
+    """
+    x = _as_states(x, "x")
+    labels, _, largest = clusters(x, radius, mask=mask, dist=dist)
+    idx = np.arange(labels.shape[-1])
+    sizes = np.sum(labels[..., :, None] == idx, axis=-2)  # (..., N): the cluster rooted at j
+    singles = np.asarray((sizes == 1).sum(axis=-1), dtype=np.int64)
+    n = (labels >= 0).sum(axis=-1)
+    big = labels.shape[-1] + 1
+    smallest = np.where(sizes > 0, sizes, big).min(axis=-1, initial=big)
+    smallest = np.asarray(np.where(n > 0, smallest, 0), dtype=np.int64)
+    return singles, _share(singles, n), _share(largest, n), smallest
+
+
+def flock_center(x, mask=None):
+    """Centre of mass of the existing agents.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+
+    Returns
+    -------
+    ndarray, shape (..., dim)
+        [m]; 0 when no agent exists.
+    """
+    x = _as_states(x, "x")
+    w = _existing(x.shape[:-1], mask).astype(float)
+    n = w.sum(axis=-1)[..., None]
+    return np.sum(x * w[..., None], axis=-2) / np.maximum(n, 1.0)
+
+
+def target_distance(x, target, mask=None):
+    """Distance of the flock's centre (:func:`flock_center`) from a target position.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    target : array_like, shape (..., dim)
+        Target position [m], one per flock or one for all.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        [m]; 0.0 when no agent exists (there is no centre).
+    """
+    x = _as_states(x, "x")
+    target = np.asarray(target, dtype=np.float64)
+    if target.ndim < 1 or target.shape[-1] != x.shape[-1]:
+        raise ValueError(f"target must be shaped (..., {x.shape[-1]}), got shape {target.shape}")
+    _per_flock(target[..., 0], x.shape[:-2], "target")
+    d = np.linalg.norm(flock_center(x, mask) - target, axis=-1)
+    n = _existing(x.shape[:-1], mask).sum(axis=-1)
+    return np.asarray(np.where(n > 0, d, 0.0))
+
+
+def neighbor_distance_error(x, r0, mask=None, dist=None):
+    """The formation measure of the paper's Fig. 6: closest-neighbour distances against ``r0``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    r0 : float or array_like, shape (...)
+        Commanded equilibrium distance [m], > 0.
+
+    Returns
+    -------
+    mean_error : ndarray, shape (...)
+        Mean nearest-neighbour distance minus ``r0`` [m] (negative: too tight).
+    std : ndarray, shape (...)
+        Population std of the nearest-neighbour distances [m] (the paper's stability
+        measure, "as small as 1 m").
+
+    Both are 0.0 where fewer than two agents exist (no neighbour distance).
+    """
+    x = _as_states(x, "x")
+    r0 = _per_flock(_positive(r0, "r0", " [m]"), x.shape[:-2], "r0")
+    mean, std = nearest_neighbor_stats(x, mask, dist)
+    enough = _existing(x.shape[:-1], mask).sum(axis=-1) >= 2
+    return np.asarray(np.where(enough, mean - r0, 0.0)), np.asarray(np.where(enough, std, 0.0))
+
+
+def ring_radius_error(x, radius, mask=None):
+    """A ring formation's radius against the commanded radius, measured from the flock's centre.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    radius : float or array_like, shape (...)
+        Commanded ring radius [m], > 0.
+
+    Returns
+    -------
+    mean_error : ndarray, shape (...)
+        Mean over agents of ``|x_i - c| - radius`` [m], ``c`` the :func:`flock_center`
+        (negative: the ring is too small).
+    rms_error : ndarray, shape (...)
+        Root mean square of ``|x_i - c| - radius`` over agents [m].
+
+    Both are 0.0 when no agent exists.
+    """
+    x = _as_states(x, "x")
+    radius = _per_flock(_positive(radius, "radius", " [m]"), x.shape[:-2], "radius")
+    alive = _existing(x.shape[:-1], mask)
+    err = np.linalg.norm(x - flock_center(x, mask)[..., None, :], axis=-1) - radius[..., None]
+    err = np.where(alive, err, 0.0)
+    n = alive.sum(axis=-1)
+    return _share(err.sum(axis=-1), n), np.sqrt(_share((err * err).sum(axis=-1), n))
+
+
+def line_straightness(x, mask=None):
+    """A line formation's straightness: RMS distance of the agents from their best-fit line.
+
+    The line passes through the :func:`flock_center` along the principal axis of the
+    agents' positions (the first right singular vector of the centred positions), so the
+    squared distances sum to the squared singular values other than the largest.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+
+    Returns
+    -------
+    ndarray, shape (...)
+        [m]; 0 for agents on one straight line, and 0.0 when no agent exists.
+    """
+    x = _as_states(x, "x")
+    alive = _existing(x.shape[:-1], mask)
+    n = alive.sum(axis=-1)
+    if x.shape[-2] == 0 or x.shape[-1] < 2:
+        return np.zeros(np.broadcast_shapes(x.shape[:-2], n.shape))
+    centred = np.where(alive[..., None], x - flock_center(x, mask)[..., None, :], 0.0)
+    s = np.linalg.svd(centred, compute_uv=False)  # (..., min(N, dim)), descending
+    return np.sqrt(_share(np.sum(s[..., 1:] ** 2, axis=-1), n))
+
+
+def collision_ratio(x, r, mask=None, dist=None):
+    """Share of the pairs of agents closer than ``r``: ``2 n_pairs / (N (N - 1))``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    r : float
+        Collision distance [m] (strict; the 2018 study uses 3 m).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        In [0, 1]; 0.0 where fewer than two agents exist.
+    """
+    x = _as_states(x, "x")
+    n_agents = x.shape[-2]
+    hits = _mask_pairs((_distances(x, dist) < r) & _upper(n_agents), mask).sum(axis=(-2, -1))
+    n = _existing(x.shape[:-1], mask).sum(axis=-1)
+    return _share(2 * hits, n * (n - 1))
+
+
+# --- the 2018 fitness ---------------------------------------------------------
+
+
+def smooth_step(phi, phi0, d):
+    """F1 of the 2018 fitness: a smooth step up to 1 at ``phi0``.
+
+    ``0`` for ``phi <= phi0 - d``, ``sin^2(pi (phi - phi0 + d) / (2 d))`` between, and
+    ``1`` for ``phi >= phi0`` (a half cosine from 0 to 1 over a width ``d``).
+
+    Parameters
+    ----------
+    phi, phi0 : float or array_like
+        The value and where the step reaches 1 (same units; they broadcast).
+    d : float or array_like
+        Width of the step, > 0.
+
+    Returns
+    -------
+    ndarray
+        In [0, 1].
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    phi0 = np.asarray(phi0, dtype=np.float64)
+    d = _positive(d, "d (the width of the step)")
+    s = np.clip((phi - phi0 + d) / d, 0.0, 1.0)
+    return np.asarray(np.sin(0.5 * np.pi * s) ** 2)
+
+
+def gaussian_decay(phi, sigma):
+    """F2 of the 2018 fitness: ``exp(-phi^2 / sigma^2)``, 1 at 0.
+
+    Parameters
+    ----------
+    phi : float or array_like
+    sigma : float or array_like
+        Width, > 0 (units of ``phi``).
+
+    Returns
+    -------
+    ndarray
+        In (0, 1].
+    """
+    sigma = _positive(sigma, "sigma")
+    phi = np.asarray(phi, dtype=np.float64)
+    return np.asarray(np.exp(-(phi / sigma) ** 2))
+
+
+def rational_decay(phi, a):
+    """F3 of the 2018 fitness: ``a^2 / (phi + a)^2``, 1 at 0, 1/4 at ``phi = a``.
+
+    Parameters
+    ----------
+    phi : float or array_like
+        A count or ratio, >= 0.
+    a : float or array_like
+        Scale, > 0 (units of ``phi``).
+
+    Returns
+    -------
+    ndarray
+        In (0, 1].
+    """
+    a = _positive(a, "a")
+    phi = _nonnegative(phi, "phi")
+    return np.asarray(a * a / (phi + a) ** 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitnessTolerances:
+    """The tolerances of the 2018 fitness (:func:`fitness_2018`).
+
+    The paper's table of them is not reproduced here; the defaults are those of the
+    public implementations of the fitness (the group's ``robotsim`` order parameters,
+    CoFlyers' ``evaluation_0_module`` and MOflock's ``transfer_funcs.py``).
+
+    Attributes
+    ----------
+    v_tol : float
+        Width of the speed step, as a fraction of ``v_flock``: ``F_speed =
+        F1(speed, v_flock, v_tol * v_flock)``.  Default 1.5 / 4 (1.5 m/s at 4 m/s), as
+        CoFlyers' ``vTol = 1.5/4*v_flock``.
+    a_tol : float
+        Scale of the collision-ratio term ``F3(collision_ratio, a_tol)``.  Sources
+        disagree: CoFlyers uses 0.00003, and 0.03 is quoted too.  The default is
+        0.00003, which makes a single pair in collision in a flock of 100 (ratio
+        2 / 9900) cost most of the fitness: the 2018 study treats any collision as a
+        failure.
+    r_tol : float
+        Width [m] of the wall term ``F2(distance outside, r_tol)``. Default 2 m
+        (CoFlyers' ``rTol``).
+    disconnected : float
+        Scale of ``F3(disconnected agents, disconnected * N)``, as a fraction of the
+        flock size N. Default 1/5 (N / 5, as MOflock).
+    cluster : float
+        ``F_cluster = F1(smallest cluster, cluster * N, cluster * N)``, as a fraction of
+        N. Default 1/5 (N / 5 for both, as MOflock).
+    """
+
+    v_tol: float = 1.5 / 4.0
+    a_tol: float = 3e-5
+    r_tol: float = 2.0
+    disconnected: float = 0.2
+    cluster: float = 0.2
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            number = isinstance(value, numbers.Real) and not isinstance(value, bool)
+            if not (number and np.isfinite(value) and value > 0):
+                raise ValueError(f"FitnessTolerances.{f.name} must be a finite number > 0 "
+                                 f"(got {value!r})")
+
+
+class Fitness2018(typing.NamedTuple):
+    """:func:`fitness_2018`: the total and its six parts, each in [0, 1]."""
+
+    total: np.ndarray
+    speed: np.ndarray
+    collisions: np.ndarray
+    wall: np.ndarray
+    correlation: np.ndarray
+    disconnected: np.ndarray
+    cluster: np.ndarray
+
+
+def fitness_2018(*, speed, collision_ratio, wall_distance, correlation, disconnected,
+                 smallest_cluster, v_flock, n_agents, tolerances=FitnessTolerances()):
+    """The total fitness of Vásárhelyi et al. (2018): the product of six parts.
+
+    Every input is a time average over one flight (the caller averages the per-step
+    scores, as the 2018 study did); all broadcast, so flights can be batched.
+
+    Parameters
+    ----------
+    speed : array_like
+        Mean speed [m/s], >= 0 (:func:`mean_speed`).  Its part is 1 at and above
+        ``v_flock``: the step does not penalise flying faster.
+    collision_ratio : array_like
+        Share of the pairs in collision, >= 0 (:func:`collision_ratio`, 3 m in 2018).
+    wall_distance : array_like
+        Mean distance outside [m] of the agents outside, >= 0 (:func:`arena_scores`'s
+        ``mean_distance_outside``).
+    correlation : array_like
+        Velocity correlation within clusters, in [-1, 1]
+        (:func:`cluster_velocity_correlation`).
+    disconnected : array_like
+        Number of disconnected agents, >= 0 (:func:`cohesion_scores`).
+    smallest_cluster : array_like
+        Size of the smallest cluster, >= 0 (:func:`cohesion_scores`).  robotsim links
+        clusters (and finds disconnected agents) within the alignment range plus the
+        braking distance; the caller chooses that range.
+    v_flock : float or array_like
+        Commanded speed [m/s], > 0.
+    n_agents : int or array_like
+        Flock size N, > 0.
+    tolerances : FitnessTolerances
+
+    Returns
+    -------
+    Fitness2018
+        ``speed = F1(speed, v_flock, v_tol v_flock)``, ``collisions = F3(collision_ratio,
+        a_tol)``, ``wall = F2(wall_distance, r_tol)``, ``correlation = max(0,
+        correlation)``, ``disconnected = F3(disconnected, N / 5)``, ``cluster =
+        F1(smallest_cluster, N / 5, N / 5)``, and ``total``, their product.
+
+    Raises
+    ------
+    ValueError
+        For an input outside the range given above (naming it), or a ``v_flock`` or
+        ``n_agents`` that is not > 0.
+    """
+    v_flock = _positive(v_flock, "v_flock", " [m/s]")
+    n_agents = _positive(n_agents, "n_agents")
+    speed = _nonnegative(speed, "speed", " [m/s]")
+    correlation = _check(correlation, "correlation", "a finite number in [-1, 1]",
+                         lambda a: np.abs(a) <= 1.0)
+    smallest_cluster = _nonnegative(smallest_cluster, "smallest_cluster")
+    collision_ratio = _nonnegative(collision_ratio, "collision_ratio")
+    wall_distance = _nonnegative(wall_distance, "wall_distance", " [m]")
+    disconnected = _nonnegative(disconnected, "disconnected")
+    tol = tolerances
+    parts = dict(
+        speed=smooth_step(speed, v_flock, tol.v_tol * v_flock),
+        collisions=rational_decay(collision_ratio, tol.a_tol),
+        wall=gaussian_decay(wall_distance, tol.r_tol),
+        correlation=np.asarray(np.maximum(correlation, 0.0)),
+        disconnected=rational_decay(disconnected, tol.disconnected * n_agents),
+        cluster=smooth_step(smallest_cluster, tol.cluster * n_agents, tol.cluster * n_agents),
+    )
+    total = functools.reduce(np.multiply, parts.values())
+    return Fitness2018(total=np.asarray(total), **parts)
