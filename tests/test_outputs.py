@@ -220,6 +220,33 @@ def test_what_a_killed_simulate_left_is_removed_by_the_next_run(tmp_path, capsys
     assert os.listdir(tmp_path) == ["u.csv"]
 
 
+TERMINATE_IN_TRACE = """
+    import os, signal, sys
+    import flockenv.render as render
+    from flockenv.app.cli import main
+
+    add = render.TraceWriter.add
+    def terminated(self, b=0):   # some rows into the trace, as `kill` or `timeout` would
+        add(self, b)
+        if self.rows > 50:
+            os.kill(os.getpid(), signal.SIGTERM)
+    render.TraceWriter.add = terminated
+    sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_terminated_command_cleans_up_at_once_and_says_so(tmp_path):
+    """SIGTERM ends a command as Ctrl-C does: its temporary files are removed on the way
+    out (no later run needed), one line says why, and the status is 128 + 15."""
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(TERMINATE_IN_TRACE), "simulate",
+                        "--seconds", "2", "--trace", str(tmp_path / "t.csv")],
+                       capture_output=True, text=True, cwd=ROOT,
+                       env={**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 143, r.stderr
+    assert r.stderr.strip().endswith("flockenv: terminated")
+    assert os.listdir(tmp_path) == []
+
+
 def test_a_trace_written_there_during_the_run_is_kept_without_force(tmp_path, monkeypatch,
                                                                      capsys):
     import flockenv.render as render
@@ -344,3 +371,10 @@ def test_a_training_killed_hard_resumes_from_its_checkpoint(tmp_path):
     assert record["status"] == "complete" and record["segments"][-1]["from"] == 1280
     assert not [n for n in os.listdir(out) if n.startswith(".")]
     assert not [n for n in os.listdir(out / "checkpoints") if n.startswith(".")]
+
+
+def test_main_leaves_the_callers_sigterm_as_it_was(capsys):
+    import signal
+
+    assert main(["scenarios"]) == 0
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

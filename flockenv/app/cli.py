@@ -24,7 +24,9 @@ import ast
 import json
 import os
 import select
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -588,6 +590,27 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
 
 #: The exit status of a command whose reader stopped reading: a Unix tool's, killed by SIGPIPE.
 SIGPIPE_STATUS = 128 + 13
+#: The exit status of a command ended by SIGTERM (``kill``, a job scheduler, ``timeout``).
+SIGTERM_STATUS = 128 + 15
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, as Ctrl-C is: every clean-up runs (temporary
+    files removed, locks released, a training saves ``policy.npz`` to resume from)."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _on_sigterm() -> bool:
+    """Turn SIGTERM into :class:`Terminated` while :func:`main` runs, unless a program that
+    called it set a handler of its own (or this is not the main thread); whether it did."""
+    if (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL):
+        signal.signal(signal.SIGTERM, _raise_terminated)
+        return True
+    return False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -596,11 +619,15 @@ def main(argv: list[str] | None = None) -> int:
     A reader that stops reading (``flockenv config | head -1``) ends the command as it ends
     a Unix tool, quietly and with status 141 (128 + SIGPIPE).  SIGPIPE is not restored
     to kill the process instead: that would also kill it, without a word or its clean-up,
-    when a pipe to a worker process (a vectorised env's, Ray's) breaks."""
+    when a pipe to a worker process (a vectorised env's, Ray's) breaks.  SIGTERM ends it
+    as Ctrl-C does, with every clean-up, and status 143 (128 + SIGTERM)."""
+    handled = _on_sigterm()
     try:
         try:
             return _main(argv)
         finally:
+            if handled:
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
             sys.stdout.flush()  # what is still buffered: a reader gone shows here, not at exit
     except BrokenPipeError as e:
         gone = [s for s in (sys.stdout, sys.stderr) if _reader_gone(s)]
@@ -643,6 +670,9 @@ def _main(argv: list[str] | None) -> int:
     except OSError as e:
         print(f"flockenv: error: {e}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("flockenv: terminated", file=sys.stderr)
+        return SIGTERM_STATUS
     except KeyboardInterrupt:
         print("flockenv: interrupted", file=sys.stderr)
         return 130
