@@ -11,11 +11,13 @@ import difflib
 from flockenv.baselines.base import Policy
 from flockenv.baselines.simple import RandomPolicy, ZeroPolicy
 from flockenv.baselines.vasarhelyi import VasarhelyiParams, VasarhelyiPolicy, circle_packing_radius, transfer
+from flockenv.baselines.vasarhelyi2018 import Vasarhelyi2018Params, Vasarhelyi2018Policy, braking_curve
 
-__all__ = ["Policy", "VasarhelyiPolicy", "VasarhelyiParams", "RandomPolicy", "ZeroPolicy", "POLICIES",
-           "make_policy", "circle_packing_radius", "transfer"]
+__all__ = ["Policy", "VasarhelyiPolicy", "VasarhelyiParams", "Vasarhelyi2018Policy", "Vasarhelyi2018Params",
+           "RandomPolicy", "ZeroPolicy", "POLICIES", "make_policy", "circle_packing_radius", "transfer",
+           "braking_curve"]
 
-POLICIES = {p.name: p for p in (VasarhelyiPolicy, RandomPolicy, ZeroPolicy)}
+POLICIES = {p.name: p for p in (VasarhelyiPolicy, Vasarhelyi2018Policy, RandomPolicy, ZeroPolicy)}
 
 
 def make_policy(name: str, env_or_config, **kwargs):

@@ -231,7 +231,7 @@ def test_params_are_validated():
 def test_registry_and_simple_policies():
     env = flockenv.parallel_env("flocking")
     obs, _ = env.reset(seed=0)
-    assert set(baselines.POLICIES) == {"vasarhelyi", "random", "zero"}
+    assert set(baselines.POLICIES) == {"vasarhelyi", "vasarhelyi2018", "random", "zero"}
     assert isinstance(make_policy("vasarhelyi", env), VasarhelyiPolicy)
     zero = make_policy("zero", env).act(obs)
     assert all(np.array_equal(a, np.zeros(2)) for a in zero.values())

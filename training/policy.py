@@ -1,6 +1,6 @@
 """Policies by name or path: the scripted baselines and trained models, one interface.
 
-``load_policy(spec, config)`` accepts ``vasarhelyi``, ``random``, ``zero``,
+``load_policy(spec, config)`` accepts ``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``,
 ``pretrained`` (the PPO policy shipped with the package) or the path of a run
 folder written by ``flockenv train`` (or of a ``policy.npz`` in it or in its
 ``checkpoints/``): its ``run.json`` says which algorithm made it,
@@ -66,7 +66,7 @@ def run_files(path) -> tuple[Path, Path | None]:
 
 
 def policy_label(spec: str) -> str:
-    if spec in ("vasarhelyi", "random", "zero", "pretrained"):
+    if spec in ("vasarhelyi", "vasarhelyi2018", "random", "zero", "pretrained"):
         return spec
     folder, _ = run_files(spec)
     try:

@@ -2,8 +2,8 @@
 
 A contender is given as
 
-- a built-in name (``vasarhelyi``, ``random``, ``zero``, ``pretrained``) or the path of a run
-  folder of ``flockenv train`` (stable-baselines3 or RLlib), loaded by
+- a built-in name (``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``, ``pretrained``)
+  or the path of a run folder of ``flockenv train`` (stable-baselines3 or RLlib), loaded by
   :func:`flockenv.training.policy.load_policy`; a trained model that never saw some fields of
   the contract's observation (a model trained before it has no masks, r0 or v_flock) flies
   without them (``unseen="drop"``), and the scorecard says which it was not given;
@@ -32,7 +32,7 @@ __all__ = ["LAW", "Contender", "contender", "contenders", "build"]
 
 #: The reference every policy is scored against.
 LAW = "vasarhelyi"
-_BUILT_IN = ("vasarhelyi", "random", "zero", "pretrained")
+_BUILT_IN = ("vasarhelyi", "vasarhelyi2018", "random", "zero", "pretrained")
 
 
 @dataclass(frozen=True)
