@@ -187,9 +187,8 @@ def test_files_written_into_the_folder_during_the_run_are_kept_without_force(
 # ------------------------------------------------------------------ failed validation
 def test_a_command_refused_before_its_work_leaves_no_folder(tmp_path, capsys):
     fresh = tmp_path / "a" / "b"
-    assert main(["benchmark", "no-such-policy", "--conditions", "nominal",
-                 "--out", str(fresh)]) == 2
-    assert "no-such-policy" in capsys.readouterr().err
+    assert main(["benchmark", "random", "--suite", "v9", "--out", str(fresh)]) == 2
+    assert "--suite must be one of" in capsys.readouterr().err
     assert main(["train", "--resume", "--out", str(fresh)]) == 2
     assert "nothing to resume" in capsys.readouterr().err
     assert main(["convert", str(tmp_path / "no-run"), "--trust-pickles", "--out", str(fresh)]) == 2
