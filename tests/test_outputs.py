@@ -373,7 +373,19 @@ def test_a_training_killed_hard_resumes_from_its_checkpoint(tmp_path):
 
 
 def test_main_leaves_the_callers_sigterm_as_it_was(capsys):
+    """Called from a program, main turns SIGTERM into its clean exit only while it runs,
+    and only where the program left SIGTERM's default (a handler of its own is kept)."""
     import signal
 
-    assert main(["scenarios"]) == 0
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    before = signal.getsignal(signal.SIGTERM)
+
+    def own(signum, frame):
+        pass
+
+    try:
+        for handler in (signal.SIG_DFL, own):
+            signal.signal(signal.SIGTERM, handler)
+            assert main(["scenarios"]) == 0
+            assert signal.getsignal(signal.SIGTERM) is handler
+    finally:
+        signal.signal(signal.SIGTERM, before)
