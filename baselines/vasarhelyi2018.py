@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flockenv.baselines.base import Policy
+from flockenv.baselines.law2018_kernels import Columns2018, Constants2018, braking_record, law2018
 from flockenv.baselines.vasarhelyi import _cap, _unit
 from flockenv.config import FlockConfig, check_value, param
 
@@ -161,20 +162,47 @@ class Vasarhelyi2018Policy(Policy):
         self.v_max = float(cfg.physics.v_max)
         self.v_flock = float(cfg.task.v_flock)
         self.pos_scale = float(cfg.obs.obs_pos_scale)
+        self._compiled = self._law_records()
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """(M, obs_dim) observations -> (M, dim) actions (desired velocity / v_max)."""
+        """(M, obs_dim) observations -> (M, dim) actions (desired velocity / v_max), by the
+        compiled pass :func:`~flockenv.baselines.law2018_kernels.law2018` (the bits of
+        :meth:`desired_velocity`: tests/test_law2018.py)."""
         obs = np.asarray(obs)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (M, {self.obs_dim}) (got {obs.shape})")
-        return self.desired_velocity(obs) / self.v_max
+        if obs.dtype.kind != "f":
+            obs = obs.astype(np.float64)
+        return law2018(obs, *self._compiled) / self.v_max
+
+    def _law_records(self) -> tuple:
+        """The columns and constants of :func:`~flockenv.baselines.law2018_kernels.law2018`,
+        the compiled twin of :meth:`desired_velocity`."""
+        p = self.params
+        first = lambda name: self.layout[name].start if name in self.layout else -1  # noqa: E731
+        cols = Columns2018(vel=first("own_velocity"), rel=first("neighbor_rel_pos"),
+                           rel_vel=first("neighbor_rel_vel"), mask=first("neighbor_mask"),
+                           v_flock=first("v_flock"), wall=first("wall"),
+                           wall_distance=first("wall_distance"), wall_mask=first("wall_mask"),
+                           obstacle=first("obstacle"),
+                           obstacle_distance=first("obstacle_distance"),
+                           obstacle_mask=first("obstacle_mask"))
+        k = Constants2018(neighbors=self.K, dim=self.D, pos_scale=self.pos_scale,
+                          vel_scale=self.v_max, v_flock=self.v_flock, r0_rep=float(p.r0_rep),
+                          p_rep=float(p.p_rep), r0_frict=float(p.r0_frict),
+                          C_frict=float(p.C_frict), v_frict=float(p.v_frict),
+                          frict=tuple(braking_record(p.a_frict, p.p_frict)),
+                          r0_shill=float(p.r0_shill), v_shill=float(p.v_shill),
+                          shill=tuple(braking_record(p.a_shill, p.p_shill)))
+        return tuple(cols), tuple(k)
 
     def _field(self, obs, name, *shape):
         x = obs[:, self.layout[name]].astype(np.float64)
         return x.reshape(len(obs), *shape) if shape else x
 
     def desired_velocity(self, obs: np.ndarray) -> np.ndarray:
-        """The law for every row of ``obs``: (M, dim) desired velocities in m/s."""
+        """The law for every row of ``obs``: (M, dim) desired velocities in m/s.  The
+        readable source of the law, in numpy (:meth:`act_batch` runs its compiled twin)."""
         vs = self.v_max
         v = self._field(obs, "own_velocity") * vs
         v_flock = (self._field(obs, "v_flock") * vs if "v_flock" in self.layout

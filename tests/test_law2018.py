@@ -8,6 +8,8 @@ import pytest
 import flockenv
 from flockenv.baselines import (POLICIES, Vasarhelyi2018Params, Vasarhelyi2018Policy, braking_curve,
                                 make_policy)
+from flockenv.baselines.law2018_kernels import law2018
+from flockenv.engine import BatchedFlock
 from flockenv.rollout import rollout
 
 PS, VMAX, VFLOCK = 25.0, 6.0, 2.0  # default obs_pos_scale, v_max and flocking's v_flock
@@ -235,3 +237,99 @@ def test_a_real_flock_flies_near_v_flock_without_collisions():
     assert [s["collision_events"] for s in res.summaries] == [0, 0, 0]
     assert all(1.6 <= s["mean_speed"] <= 2.1 for s in res.summaries)
     assert all(s["outside_fraction"] == 0.0 for s in res.summaries)
+
+
+# --------------------------------------------------------------- the compiled pass
+#: configs of the equality tests: no walls, square and circular walls, obstacles (masked
+#: in the observation's contract), dim 3, the ring-shaped arena, commanded speeds observed
+KERNEL_CASES = [
+    ("flocking", dict(arena_shape="none"), {}),
+    ("flocking", dict(arena_shape="square"), dict(v_shill=2.0)),
+    ("flocking", dict(arena_shape="circle", obstacle_circles=(((10.0, 0.0), 5.0),),
+                      obs_contract=True), dict(C_frict=0.5, v_frict=0.0)),
+    ("flocking", dict(dim=3, obstacle_circles=(((10.0, 0.0, 5.0), 5.0),)), dict(r0_frict=20.0)),
+    ("ring-arena", {}, {}),
+    ("flocking", dict(v_flock_range=(1.0, 3.0)), dict(p_frict=1.0, p_shill=1.0)),
+]
+
+
+def random_obs(policy, rng, rows=1000):
+    """Rows with every term's branches in reach: neighbours at 0-130 m (some at 0 m, some
+    at 1e-10 m, some unheard), relative speeds up to ~15 m/s (some 0), own velocities
+    some 0, walls and obstacles from 10 m beyond their surface to 40 m before it, half of
+    them within 1.5 m before it (some masked); the fields the law does not read are noise."""
+    lay, K, D = policy.layout, policy.K, policy.D
+    o = rng.normal(0.0, 1.0, (rows, policy.obs_dim))
+    unit = rng.normal(size=(rows, max(K, 1), D))
+    unit /= np.linalg.norm(unit, axis=-1, keepdims=True)
+    rel = unit[:, :K] * rng.uniform(0.0, 130.0, (rows, K, 1))
+    rel[::7, :1] = 0.0
+    rel[1::7, :1] = unit[1::7, :1] * 1e-10                # within the unit vector's 1e-9 m
+    o[:, lay["neighbor_rel_pos"]] = rel.reshape(rows, -1) / PS
+    o[:, lay["neighbor_rel_vel"]] *= 1.5
+    o[::5, lay["neighbor_rel_vel"].start:lay["neighbor_rel_vel"].start + D] = 0.0
+    o[:, lay["neighbor_mask"]] = rng.random((rows, K)) > 0.3
+    o[:, lay["own_velocity"]] *= 0.5
+    o[::4, lay["own_velocity"]] = 0.0
+    for name in ("wall", "obstacle"):
+        if name in lay:
+            sd = rng.uniform(-10.0, 40.0, (rows, 1))
+            sd[::2] = rng.uniform(0.0, 1.5, (rows // 2, 1))  # around the stopping point
+            o[:, lay[name]] = unit[:, 0] * np.abs(sd) / PS
+            o[:, lay[f"{name}_distance"]] = sd / PS
+            if f"{name}_mask" in lay:
+                o[:, lay[f"{name}_mask"]] = rng.random((rows, 1)) > 0.2
+    if "v_flock" in lay:
+        o[:, lay["v_flock"]] = rng.uniform(0.0, 0.6, (rows, 1))
+    return o
+
+
+def branches(policy, obs):
+    """How many heard pairs (and wall or obstacle rows) of ``obs`` take each branch of the
+    law's terms, from the observation read back in m and m/s."""
+    p, lay, K, D = policy.params, policy.layout, policy.K, policy.D
+    heard = obs[:, lay["neighbor_mask"]] > 0.5
+    r = np.linalg.norm(obs[:, lay["neighbor_rel_pos"]].reshape(-1, K, D) * PS, axis=-1)[heard]
+    dv = np.linalg.norm(obs[:, lay["neighbor_rel_vel"]].reshape(-1, K, D) * VMAX, axis=-1)[heard]
+    into = r - p.r0_frict
+    allowed = np.maximum(p.v_frict, braking_curve(into, p.a_frict, p.p_frict))
+    out = {"repulsion": r < p.r0_rep, "no repulsion": r >= p.r0_rep,
+           "alignment": dv > allowed, "no alignment": dv <= allowed,
+           "alignment braking linear": (into > 0) & (into * p.p_frict < p.a_frict / p.p_frict),
+           "alignment braking root": into * p.p_frict >= p.a_frict / p.p_frict}
+    for name in ("wall", "obstacle"):
+        if name in lay:
+            gap = obs[:, lay[f"{name}_distance"]][:, 0] * PS - p.r0_shill
+            out[f"{name} beyond its stopping point"] = gap <= 0
+            out[f"{name} braking linear"] = (gap > 0) & (gap * p.p_shill < p.a_shill / p.p_shill)
+            out[f"{name} braking root"] = gap * p.p_shill >= p.a_shill / p.p_shill
+    return {key: int(np.sum(hit)) for key, hit in out.items()}
+
+
+@pytest.mark.parametrize("scenario, overrides, params", KERNEL_CASES)
+def test_the_compiled_law_gives_the_bits_of_its_numpy_source(scenario, overrides, params):
+    # act_batch runs the law as one compiled pass (law2018_kernels.law2018); it must give
+    # what desired_velocity, the law's numpy source, gives, bit for bit, in both precisions
+    pol = Vasarhelyi2018Policy(flockenv.make_config(scenario, **overrides), **params)
+    obs = random_obs(pol, np.random.default_rng(0))
+    hits = branches(pol, obs)
+    assert min(hits.values()) >= 3, hits                 # every branch is exercised
+    for o in (obs, obs.astype(np.float32)):
+        assert np.array_equal(law2018(o, *pol._compiled), pol.desired_velocity(o))
+        assert np.array_equal(pol.act_batch(o), pol.desired_velocity(o) / VMAX)
+
+
+@pytest.mark.parametrize("scenario, overrides, params", KERNEL_CASES[1:])
+def test_the_compiled_law_gives_the_bits_of_its_numpy_source_in_flight(scenario, overrides,
+                                                                         params):
+    # on the observations of real flights (float32, of BatchedFlock), flown by act_batch
+    cfg = flockenv.make_config(scenario, **overrides)
+    pol = Vasarhelyi2018Policy(cfg, **params)
+    core = BatchedFlock(cfg, 2)
+    obs = core.reset([0, 1])
+    for _ in range(15):
+        flat = obs.reshape(-1, obs.shape[-1])
+        act = pol.act_batch(flat)
+        assert np.array_equal(act, pol.desired_velocity(flat) / VMAX)
+        obs = core.step(act.reshape(2, cfg.n_agents, -1)).obs
+    assert flat[:, pol.layout["neighbor_mask"]].any()           # neighbours were heard
