@@ -1,7 +1,10 @@
 """Policies by name or path: the scripted baselines and trained models, one interface.
 
-``load_policy(spec, config)`` accepts ``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``,
-``pretrained`` (the PPO policy shipped with the package) or the path of a run
+``load_policy(spec, config)`` accepts a built-in name (:func:`flockenv.baselines.built_in_names`:
+``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``, ``pretrained``, the PPO policy
+shipped with the package, and the shipped tuned parameter sets), the folder of a tuned
+parameter set written by ``flockenv tune`` (:func:`read_tuned`: the scripted law with the
+parameters of its ``params.json``, plain data) or the path of a run
 folder written by ``flockenv train`` (or of a ``policy.npz`` in it or in its
 ``checkpoints/``): its ``run.json`` says which algorithm made it,
 stable-baselines3 (:class:`LearnedPolicy`) or RLlib (``--algo rllib-ppo``,
@@ -36,7 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-import flockenv
+from flockenv.baselines import (TRAINED, TUNED_FILE, built_in_folder, built_in_names,
+                                make_policy)
 from flockenv.baselines.base import Policy
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
@@ -46,9 +50,16 @@ from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, Obs
                                          read_json, read_snapshot, untrusted, warn_pickle)
 
 __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
-           "flight_overrides", "policy_label", "read_run", "run_files"]
+           "flight_overrides", "policy_label", "read_run", "run_files", "TUNED_FORMAT",
+           "TUNED_LAWS", "is_tuned", "read_tuned"]
 
-PRETRAINED = Path(flockenv.__file__).resolve().parent / "pretrained" / "ppo-flocking"
+PRETRAINED = TRAINED["pretrained"]
+#: The format tag of a tuned parameter set's ``params.json``.
+TUNED_FORMAT = "flockenv-tuned/1"
+#: The scripted laws a tuned parameter set may name, and their parameters' dataclass
+#: (module of :mod:`flockenv.baselines`, class).
+TUNED_LAWS = {"vasarhelyi": ("vasarhelyi", "VasarhelyiParams"),
+              "vasarhelyi2018": ("vasarhelyi2018", "Vasarhelyi2018Params")}
 _NEIGHBOR_FIELDS = ("neighbor_rel_pos", "neighbor_rel_vel", "neighbor_age", "neighbor_mask")
 RLLIB_HINT = 'pip install "flockenv[rllib]"'
 #: What a trained model does with observation fields it never saw (:func:`_remap`).
@@ -66,8 +77,12 @@ def run_files(path) -> tuple[Path, Path | None]:
 
 
 def policy_label(spec: str) -> str:
-    if spec in ("vasarhelyi", "vasarhelyi2018", "random", "zero", "pretrained"):
+    """The name a policy is shown under: a built-in name itself, ``tuned:<folder>`` for a
+    tuned parameter set, ``ppo:<folder>`` or ``rllib:<folder>`` for a run folder."""
+    if spec in built_in_names():
         return spec
+    if is_tuned(spec):
+        return f"tuned:{Path(spec).name}"
     folder, _ = run_files(spec)
     try:
         algo = read_json(folder / RUN_JSON, "run record")["args"]["algo"]
@@ -82,14 +97,17 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
     ``trust`` allows unpickling a folder's foreign files (a warning says so); ``unseen``
     (trained models only): ``"error"`` refuses a flock whose observation has fields the
     model never saw, ``"drop"`` leaves them out of its input."""
-    from flockenv.baselines import POLICIES, make_policy
+    from flockenv.baselines import POLICIES
 
     if spec in POLICIES:
         return make_policy(spec, config, **({"seed": seed} if spec == "random" else {}))
     path = _spec_path(spec)
     if not path.exists():
-        raise ValueError(f"policy {spec!r} is neither one of {', '.join([*POLICIES, 'pretrained'])} "
+        raise ValueError(f"policy {spec!r} is neither one of {', '.join(built_in_names())} "
                          f"nor an existing model path")
+    if is_tuned(path):
+        law, params = read_tuned(path)
+        return make_policy(law, config, **params)
     folder, _ = run_files(path)
     limit_torch()   # the thread policy's count, else one: the simulator's loops take the cores
     if read_run(folder)["args"]["algo"] == "rllib-ppo":
@@ -98,8 +116,53 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
 
 
 def _spec_path(spec: str) -> Path:
-    """Where the trained policy ``spec`` (``pretrained`` or a path) lives."""
-    return PRETRAINED if spec == "pretrained" else Path(spec)
+    """Where the policy ``spec`` (a built-in model or tuned set, or a path) lives."""
+    return built_in_folder(spec) or Path(spec)
+
+
+def is_tuned(spec) -> bool:
+    """Whether ``spec`` (a built-in name or a path) is a tuned parameter set: a folder
+    holding a ``params.json``."""
+    path = _spec_path(str(spec))
+    return path.is_dir() and (path / TUNED_FILE).is_file()
+
+
+def read_tuned(folder) -> tuple[str, dict]:
+    """``(law, params)`` of the tuned parameter set in ``folder``: its ``params.json``
+    (``{"format": TUNED_FORMAT, "policy": law, "params": {name: number}}``), read as
+    data only and capped in size (:func:`~flockenv.training.runfolder.read_json`), every
+    parameter checked by the law's own dataclass.  A defect is a ValueError naming the
+    file and the parameter."""
+    import dataclasses
+    import importlib
+    import math
+
+    path = Path(folder) / TUNED_FILE
+    doc = read_json(path, "tuned parameter set")
+    bad = f"{path} is not a valid tuned parameter set"
+    if not isinstance(doc, dict) or doc.get("format") != TUNED_FORMAT:
+        raise ValueError(f"{bad}: its format must be {TUNED_FORMAT!r}")
+    law = doc.get("policy")
+    if law not in TUNED_LAWS:
+        raise ValueError(f"{bad}: policy must be one of {list(TUNED_LAWS)} (got {law!r})")
+    params = doc.get("params")
+    if not isinstance(params, dict):
+        raise ValueError(f"{bad}: params must be an object of parameter names and numbers")
+    module, cls = TUNED_LAWS[law]
+    dataclass = getattr(importlib.import_module(f"flockenv.baselines.{module}"), cls)
+    known = {f.name for f in dataclasses.fields(dataclass)}
+    for name, value in params.items():
+        if name not in known:
+            raise ValueError(f"{bad}: {name!r} is no parameter of {law} "
+                             f"(known: {', '.join(sorted(known))})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ValueError(f"{bad}: parameter {name} must be a finite number (got {value!r})")
+    try:
+        dataclass(**params)
+    except ValueError as e:
+        raise ValueError(f"{bad}: {e}") from None
+    return law, dict(params)
 
 
 def read_run(folder) -> dict:
@@ -139,7 +202,7 @@ def flight_overrides(specs, overrides: dict) -> dict:
         return {}
     for spec in specs:
         path = _spec_path(spec)
-        if spec in POLICIES or not path.exists():
+        if spec in POLICIES or not path.exists() or is_tuned(spec):
             continue
         try:
             run = read_run(run_files(path)[0])

@@ -36,7 +36,8 @@ from flockenv.benchmark.suite import SEED_STRIDE
 #: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
 EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap")
-POLICY_HELP = "vasarhelyi, vasarhelyi2018, random, zero, pretrained, or a run folder of flockenv train"
+from flockenv.baselines import policy_help  # noqa: E402 (the registry of built-in policy names)
+POLICY_HELP = policy_help()
 TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
               "RLlib checkpoints), which can run any code: only for files you trust")
 #: The options that size a run, and the values they take (both ends included): ``--size``,

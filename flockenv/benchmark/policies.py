@@ -2,8 +2,10 @@
 
 A contender is given as
 
-- a built-in name (``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``, ``pretrained``)
-  or the path of a run folder of ``flockenv train`` (stable-baselines3 or RLlib), loaded by
+- a built-in name (:func:`flockenv.baselines.built_in_names`: ``vasarhelyi``,
+  ``vasarhelyi2018``, ``random``, ``zero``, ``pretrained``, the shipped tuned sets), the folder
+  of a tuned parameter set of ``flockenv tune``, or the path of a run folder of ``flockenv
+  train`` (stable-baselines3 or RLlib), loaded by
   :func:`flockenv.training.policy.load_policy`; a trained model that never saw some fields of
   the contract's observation (a model trained before it has no masks, r0 or v_flock) flies
   without them (``unseen="drop"``), and the scorecard says which it was not given;
@@ -25,6 +27,7 @@ import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
+from flockenv.baselines import built_in_names
 from flockenv.config import FlockConfig
 from flockenv.observation import obs_layout
 
@@ -32,7 +35,6 @@ __all__ = ["LAW", "Contender", "contender", "contenders", "build"]
 
 #: The reference every policy is scored against.
 LAW = "vasarhelyi"
-_BUILT_IN = ("vasarhelyi", "vasarhelyi2018", "random", "zero", "pretrained")
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ class Contender:
 
 
 def _is_outside(spec: str) -> bool:
-    return spec not in _BUILT_IN and not Path(spec).exists() and ":" in spec
+    return spec not in built_in_names() and not Path(spec).exists() and ":" in spec
 
 
 def contender(item) -> Contender:
@@ -72,10 +74,11 @@ def contender(item) -> Contender:
     return Contender(label=policy_label(item), spec=item)
 
 
-def contenders(items) -> list[Contender]:
-    """The law first, then each of ``items`` once (repeats dropped); labels must differ."""
+def contenders(items, references=(LAW,)) -> list[Contender]:
+    """The ``references`` first (the paper's law by default), then each of ``items`` once
+    (repeats dropped); labels must differ."""
     out: list[Contender] = []
-    for c in [contender(LAW), *map(contender, items)]:
+    for c in [*map(contender, references), *map(contender, items)]:
         if any(o.label == c.label and o.source == c.source for o in out):
             continue
         if any(o.label == c.label for o in out):
@@ -122,9 +125,9 @@ def build(c: Contender, config: FlockConfig, trust: bool = False):
         return policy, []
     from flockenv.training.policy import TrainedPolicy, load_policy
 
-    if c.spec not in _BUILT_IN and not Path(c.spec).exists():
-        raise ValueError(f"policy {c.spec!r} is neither one of {', '.join(_BUILT_IN)}, an "
-                         "existing run folder, nor package.module:factory")
+    if c.spec not in built_in_names() and not Path(c.spec).exists():
+        raise ValueError(f"policy {c.spec!r} is neither one of {', '.join(built_in_names())}, "
+                         "an existing run folder, nor package.module:factory")
     policy = load_policy(c.spec, config, trust=trust, unseen="drop")
     notes = []
     if isinstance(policy, TrainedPolicy):
