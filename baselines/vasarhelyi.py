@@ -44,6 +44,7 @@ from flockenv.baselines.base import Policy
 from flockenv.baselines.law_kernels import Columns, Constants, flocking_law, pair_row
 from flockenv.config import FlockConfig
 from flockenv.jit import jit
+from flockenv.metrics import ring_formation_radius
 
 __all__ = ["VasarhelyiParams", "VasarhelyiPolicy", "transfer", "circle_packing_radius"]
 
@@ -366,7 +367,7 @@ class VasarhelyiPolicy(Policy):
     def _ring(self, rel, mask, com, r0, v, rv):
         """Ring point on the bisectrix of the two angular neighbours, and the rotation."""
         N = self.N
-        radius = r0 / (2 * math.sin(math.pi / N)) if N > 1 else np.zeros_like(r0)
+        radius = ring_formation_radius(r0, N)
         me = -com                                                       # own position from COM
         others = rel - com[:, None]
         theta_i = np.arctan2(me[:, 1], me[:, 0])

@@ -21,6 +21,7 @@ environments", Science Robotics 3, eaat3536.
 
 import dataclasses
 import functools
+import math
 import numbers
 import typing
 
@@ -48,6 +49,7 @@ __all__ = [
     "flock_center",
     "target_distance",
     "neighbor_distance_error",
+    "ring_formation_radius",
     "ring_radius_error",
     "line_straightness",
     "collision_ratio",
@@ -776,6 +778,27 @@ def neighbor_distance_error(x, r0, mask=None, dist=None):
     mean, std = nearest_neighbor_stats(x, mask, dist)
     enough = _existing(x.shape[:-1], mask).sum(axis=-1) >= 2
     return np.asarray(np.where(enough, mean - r0, 0.0)), np.asarray(np.where(enough, std, 0.0))
+
+
+def ring_formation_radius(r0, n):
+    """The radius of a ring of ``n`` agents spaced ``r0`` apart: ``r0 / (2 sin(pi / n))``.
+
+    Parameters
+    ----------
+    r0 : float or array_like
+        Spacing [m] between ring neighbours (the chord), >= 0.
+    n : int
+        Agents on the ring, >= 2 (one agent has no ring: 0.0 for ``n < 2``).
+
+    Returns
+    -------
+    ndarray
+        [m].
+    """
+    r0 = _nonnegative(r0, "r0", " [m]")
+    if n < 2:
+        return np.zeros_like(r0)
+    return np.asarray(r0 / (2 * math.sin(math.pi / n)))
 
 
 def ring_radius_error(x, radius, mask=None):

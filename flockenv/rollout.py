@@ -2,7 +2,8 @@
 
 Each seed is one episode, all stepped together in one :class:`BatchedFlock`;
 episode ``e`` seeded ``s`` is the first episode the PettingZoo env seeded ``s``
-flies, so results match the env on identical seeds.
+flies, so results match the env on identical seeds.  Asked for, the whole-task scores of
+:mod:`flockenv.scoring` are kept too (one value per episode and score).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, episode_seed
+from flockenv.scoring import FlightScores
 
 __all__ = ["Rollout", "rollout"]
 
@@ -30,6 +32,7 @@ class Rollout:
     velocities: np.ndarray | None = None  # (T + 1, B, M, D)
     measured: np.ndarray | None = None    # (T + 1, B, M, D) the GPS-measured velocities
     commands: np.ndarray | None = None    # (T, B, N, D) desired velocities commanded (m/s)
+    scores: dict | None = None            # score key -> (B,) whole-task scores (flockenv.scoring)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -41,6 +44,9 @@ class Rollout:
         def cat(arrays, axis):
             return None if arrays[0] is None else np.concatenate(arrays, axis=axis)
 
+        scores = None if parts[0].scores is None else {
+            k: cat([p.scores[k] for p in parts], 0) for k in parts[0].scores}
+
         return cls(config=parts[0].config, seeds=[s for p in parts for s in p.seeds],
                    times=parts[0].times,
                    metrics={k: cat([p.metrics[k] for p in parts], 1) for k in parts[0].metrics},
@@ -49,18 +55,22 @@ class Rollout:
                    positions=cat([p.positions for p in parts], 1),
                    velocities=cat([p.velocities for p in parts], 1),
                    measured=cat([p.measured for p in parts], 1),
-                   commands=cat([p.commands for p in parts], 1))
+                   commands=cat([p.commands for p in parts], 1), scores=scores)
 
     def summary_mean(self) -> dict:
         keys = self.summaries[0].keys()
         return {k: float(np.mean([s[k] for s in self.summaries])) for k in keys}
 
 
-def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None) -> Rollout:
+def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None,
+            scores: bool = False) -> Rollout:
     """Fly ``policy`` (anything with ``act_batch((M, obs_dim)) -> (M, dim)``) for one
     episode per seed.  ``record`` keeps the true positions and velocities of every
     step, the measured (GPS) velocities and the commanded desired velocities (the
-    engine's :meth:`~flockenv.engine.BatchedFlock.command` of each action); ``progress`` is an optional callable ``progress(steps_done)``."""
+    engine's :meth:`~flockenv.engine.BatchedFlock.command` of each action); ``progress`` is an optional callable ``progress(steps_done)``.
+    ``scores`` keeps the whole-task scores of each episode as ``Rollout.scores``
+    (:class:`~flockenv.scoring.FlightScores`: every score the config has, with the 2018
+    fitness and its parts)."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must hold at least one seed")
@@ -68,6 +78,7 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
     if hasattr(policy, "reset"):
         policy.reset(seeds)
     obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
+    whole = FlightScores(core) if scores else None
     B, N, D, T = core.B, core.N, core.D, config.n_steps
     steps: dict[str, list] = {}
     xs, vs = ([core.state.pos.copy()], [core.state.vel.copy()]) if record else ([], [])
@@ -79,6 +90,8 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
             cs.append(core.command(actions))
         tr = core.step(actions)
         obs = tr.obs
+        if whole is not None:
+            whole.add(tr)
         for name, value in tr.metrics.items():
             steps.setdefault(name, []).append(value)
         if record:
@@ -94,4 +107,5 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
                    wall_seconds=wall, positions=np.array(xs) if record else None,
                    velocities=np.array(vs) if record else None,
                    measured=np.array(ms) if record else None,
-                   commands=np.array(cs) if record else None)
+                   commands=np.array(cs) if record else None,
+                   scores=whole.result() if whole is not None else None)

@@ -29,11 +29,12 @@ LAYERS = (
     ("flockenv.scenarios",),
     ("flockenv.observation", "flockenv.rewards"),
     ("flockenv.engine",),
+    ("flockenv.scoring",),
     ("flockenv.flock_env", "flockenv.vector", "flockenv.rollout", "flockenv.render",
      "flockenv.docs", "flockenv.progress"),
     ("flockenv.baselines",),
     ("flockenv.training",),
-    ("flockenv.app", "flockenv.benchmark"),
+    ("flockenv.app", "flockenv.benchmark", "flockenv.tuning"),
     ("flockenv.__main__",),
 )
 

@@ -1,5 +1,6 @@
-"""Training callbacks: a progress bar with time left, flock metrics in the logs, and
-snapshots of the run (``checkpoints/policy_<STEPS>_steps.npz``)."""
+"""Training callbacks: a progress bar with time left, flock metrics and the whole-task
+scores they give in the logs, and snapshots of the run
+(``checkpoints/policy_<STEPS>_steps.npz``)."""
 
 from __future__ import annotations
 
@@ -32,8 +33,41 @@ class ProgressBarCallback(BaseCallback):
         self.bar.close()
 
 
+def episode_scores(summary: dict, config) -> dict[str, float]:
+    """The whole-task scores (:mod:`flockenv.scoring`) that follow from a flock's episode
+    ``summary`` alone, for a flock of ``config``; no step is looked at again.
+
+    - ``phi``: the summary's Φ, the time mean over every step (the score's own definition).
+    - ``collisions``: collision events per copter-minute, where no copter can be lost (the
+      summary does not hold the copters flying each step, only the flock's size).
+    - ``speed_ratio`` and ``speed_error``: the time mean of the flock's mean speed over
+      the commanded ``v_flock``, where that command is fixed (not drawn per episode, which
+      the summary does not hold) and above 0; every step here, once per
+      :data:`~flockenv.scoring.SAMPLE_SECONDS` in :class:`~flockenv.scoring.FlightScores`.
+    """
+    out = {"phi": float(summary["phi_mean"])}
+    if keeps_every_copter(config) and summary["seconds"] > 0:
+        minutes = config.n_agents * summary["seconds"] / 60.0
+        out["collisions"] = summary["collision_events"] / minutes
+    task = config.task
+    if task.v_flock_range is None and task.v_flock > 0:
+        out["speed_ratio"] = summary["mean_speed"] / task.v_flock
+        out["speed_error"] = abs(out["speed_ratio"] - 1.0)
+    return out
+
+
+def keeps_every_copter(config) -> bool:
+    """Whether no copter of a flock of ``config`` can be lost (no ``lost`` fault, scheduled,
+    by share or at random)."""
+    f = config.faults   # scheduled faults are held as (agent, kind, start, end)
+    scheduled = any(kind == "lost" for _, kind, *_ in f.faults)
+    return not scheduled and f.fault_lost_fraction == 0 and f.fault_rate_lost == 0
+
+
 class FlockMetricsCallback(BaseCallback):
-    """Logs the mean of each finished flock's episode summary (Φ, collisions, ...)."""
+    """Logs the mean of each finished flock's episode summary (Φ, collisions, ...) as
+    ``flock/<key>``, and the whole-task scores that follow from the summary
+    (:func:`episode_scores`) as ``task/<score>``, each over the flocks that have it."""
 
     KEYS = ("phi_mean", "collision_events", "collision_ratio", "nn_mean", "outside_fraction",
             "mean_speed")
@@ -41,23 +75,33 @@ class FlockMetricsCallback(BaseCallback):
     def __init__(self):
         super().__init__()
         self.buffer: dict[str, list] = {k: [] for k in self.KEYS}
+        self.scores: dict[str, list] = {}
+        self.configs: list = []
+
+    def _on_training_start(self) -> None:
+        self.configs = self.training_env.get_attr("config")   # one per slot, read once
 
     def _on_step(self) -> bool:
         seen = set()
-        for info in self.locals.get("infos", ()):
+        for slot, info in enumerate(self.locals.get("infos", ())):
             # every slot of a flock carries the same summary object: one summary per flock
             # (flocks of a mixture differ in size, so slots cannot be grouped by number)
             if "flock" in info and id(info["flock"]) not in seen:
                 seen.add(id(info["flock"]))
                 for k in self.KEYS:
                     self.buffer[k].append(info["flock"][k])
+                for k, v in episode_scores(info["flock"], self.configs[slot]).items():
+                    self.scores.setdefault(k, []).append(v)
         return True
 
     def _on_rollout_end(self) -> None:
         if self.buffer["phi_mean"]:
             for k, v in self.buffer.items():
                 self.logger.record(f"flock/{k}", float(np.mean(v)))
+            for k, v in self.scores.items():
+                self.logger.record(f"task/{k}", float(np.mean(v)))
             self.buffer = {k: [] for k in self.KEYS}
+            self.scores = {}
 
 
 class SnapshotCallback(BaseCallback):

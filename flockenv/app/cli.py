@@ -163,7 +163,7 @@ def _policy_command(args) -> int:
     import numpy as np
 
     from flockenv import plots
-    from flockenv.app.evaluate import compare, format_table, sweep
+    from flockenv.app.evaluate import compare, format_scores_table, format_table, sweep
 
     plot = getattr(args, "plot", None)
     check_distinct(**{"--json": args.json, "--plot": plot})
@@ -203,6 +203,8 @@ def _policy_command(args) -> int:
     print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
           f" (mean ± 95% CI)")
     print(format_table(doc["results"]))
+    if any("scores" in r for r in doc["results"]):
+        print("\nwhole-task scores (flockenv.scoring):\n" + format_scores_table(doc["results"]))
     _write_json(args.json, doc, args)
     if plot:
         labels = [r["policy"] for r in doc["results"]]

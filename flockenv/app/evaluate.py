@@ -3,7 +3,10 @@
 Every policy flies the same episodes: episode ``e`` uses seed ``seed + e`` for the
 start, the GPS errors, the radio and the noise (none of which depend on the
 actions), so differences between policies are differences of control.  Results
-are means with 95 % confidence intervals (Student's t over episodes).
+are means with 95 % confidence intervals (Student's t over episodes).  :func:`evaluate`
+and :func:`compare` report the episode summaries (:data:`METRICS`) and the whole-task
+scores of :mod:`flockenv.scoring` (``scores``: every score the scenario has, the 2018
+fitness and its parts), both from the same flights.
 """
 
 from __future__ import annotations
@@ -17,9 +20,10 @@ from flockenv.config import FlockConfig
 from flockenv.provenance import versions
 from flockenv.rollout import rollout
 from flockenv.scenarios import make_config
+from flockenv.scoring import SCORE_KEYS, SCORES
 from flockenv.training.policy import load_policy, policy_label
 
-__all__ = ["METRICS", "evaluate", "compare", "sweep", "format_table"]
+__all__ = ["METRICS", "evaluate", "compare", "sweep", "format_table", "format_scores_table"]
 
 #: Episode metrics reported, with their table headings.
 METRICS = {
@@ -53,24 +57,41 @@ def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int 
                    list(seeds)).summaries
 
 
-def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float) -> dict:
+def _intervals(per_episode: dict) -> dict:
+    """Key -> {"mean", "ci95"} of each list of per-episode values."""
+    return {k: dict(zip(("mean", "ci95"), confidence(v))) for k, v in per_episode.items()}
+
+
+def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float,
+                    scores: dict | None = None) -> dict:
     per_episode = {k: [s[k] for s in summaries] for k in METRICS}
-    return {
+    out = {
         "policy": policy_label(policy), "spec": policy, "episodes": len(summaries), "seed": seed,
         "wall_seconds": wall,
-        "metrics": {k: dict(zip(("mean", "ci95"), confidence(v))) for k, v in per_episode.items()},
+        "metrics": _intervals(per_episode),
         "per_episode": per_episode,
     }
+    if scores is not None:   # in the order of SCORES, then the fitness's parts
+        order = {k: i for i, k in enumerate(SCORE_KEYS)}
+        per_score = {k: [float(x) for x in scores[k]]
+                     for k in sorted(scores, key=lambda k: order.get(k, len(order)))}
+        out.update(scores=_intervals(per_score), per_episode_scores=per_score)
+    return out
 
 
 def evaluate(policy: str, config: FlockConfig, episodes: int = 10, seed: int = 0,
              trust: bool = False) -> dict:
-    """Fly ``episodes`` episodes of ``policy`` on seeds ``seed ...``; metrics with CIs."""
+    """Fly ``episodes`` episodes of ``policy`` on seeds ``seed ...``: the episode
+    summaries (``metrics``, ``per_episode``) and the whole-task scores (``scores``, ``per_episode_scores``:
+    :class:`~flockenv.scoring.FlightScores` of the same flights), each a mean with its
+    95 % CI."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
     t0 = time.perf_counter()
-    summaries = episode_summaries(policy, config, range(seed, seed + episodes), seed, trust)
-    return _with_intervals(policy, summaries, seed, time.perf_counter() - t0)
+    flown = rollout(config, load_policy(policy, config, seed=seed, trust=trust),
+                    list(range(seed, seed + episodes)), scores=True)
+    return _with_intervals(policy, flown.summaries, seed, time.perf_counter() - t0,
+                           scores=flown.scores)
 
 
 def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0,
@@ -134,5 +155,23 @@ def format_table(results: list[dict], keys=tuple(METRICS)) -> str:
             m = r["metrics"][k]
             digits = 1 if k in ("collision_events", "nn_mean", "nn_std", "return_mean") else 3
             cells.append(f"{m['mean']:.{digits}f} ± {m['ci95']:.{digits}f}")
+        lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_scores_table(results: list[dict]) -> str:
+    """Markdown table of the whole-task scores (:data:`flockenv.scoring.SCORES` that the
+    results hold, in that order): one row per result, 'mean ± ci' per score; empty when
+    no result holds scores."""
+    held = [r for r in results if "scores" in r]
+    if not held:
+        return ""
+    shown = [s for s in SCORES if all(s.key in r["scores"] for r in held)]
+    head = "| policy | " + " | ".join(s.heading + (f" ({s.unit})" if s.unit else "")
+                                     for s in shown) + " |"
+    lines = [head, "|---|" + "---|" * len(shown)]
+    for r in held:
+        cells = [f"{r['scores'][s.key]['mean']:.3f} ± {r['scores'][s.key]['ci95']:.3f}"
+                 for s in shown]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
