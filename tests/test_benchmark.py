@@ -200,8 +200,8 @@ def test_a_cell_flies_the_episodes_of_a_rollout():
 
 
 def test_a_shortcut_policy_is_flagged_and_loses_where_the_frame_is_its_own():
-    doc = run_benchmark([("circle", CirclePolicy)], conditions="nominal,open-space", seeds=4,
-                        seconds=30.0, progress=False)
+    doc = run_benchmark([("circle", CirclePolicy)], suite="v1", conditions="nominal,open-space",
+                        seeds=4, seconds=30.0, progress=False)
     circle, law = doc["overall"]["circle"], doc["overall"][LAW]
     assert circle["shortcut"] and len(circle["flags"]) == 2, circle
     assert circle["radio_off_phi"] > 0.9 and circle["route_resultant"] > 0.9
@@ -249,13 +249,13 @@ def test_policies_are_named_and_bad_ones_refused_before_the_work():
     with pytest.raises(ValueError, match="share the label"):
         contenders(["random", ("random", CirclePolicy)])
     with pytest.raises(ValueError, match="cannot import"):
-        run_benchmark(["no_such_module_x:make"], conditions="nominal", seeds=1, seconds=1.0,
-                      progress=False)
+        run_benchmark(["no_such_module_x:make"], suite="v1", conditions="nominal", seeds=1,
+                      seconds=1.0, progress=False)
 
 
 def test_the_worked_example_of_an_outside_policy_flocks(monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT / "examples" / "outside_policy"))
-    doc = run_benchmark(["my_policy:make", "random"], conditions="nominal", seeds=4,
+    doc = run_benchmark(["my_policy:make", "random"], suite="v1", conditions="nominal", seeds=4,
                         seconds=40.0, progress=False)
     mine = doc["scores"]["nominal"]["my_policy:make"]["scores"]
     rand = doc["scores"]["nominal"]["random"]["scores"]
@@ -284,7 +284,7 @@ def test_flock_benchmark_runs_an_outside_policy_from_its_own_module(tmp_path):
         "    return Hover(config, layout)\n")
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
-    cmd = [sys.executable, "-m", "flockenv.app.cli", "benchmark", "pkg.mod:make",
+    cmd = [sys.executable, "-m", "flockenv.app.cli", "benchmark", "pkg.mod:make", "--suite", "v1",
            "--conditions", "nominal", "--seeds", "2", "--seconds", "4", "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -322,7 +322,8 @@ def test_the_command_checks_its_arguments_before_the_work(tmp_path, capsys):
 
 
 def test_the_scorecard_holds_the_rule_the_flags_and_fairness(tmp_path):
-    doc = run_benchmark(["random"], conditions="nominal", seeds=2, seconds=4.0, progress=False)
+    doc = run_benchmark(["random"], suite="v1", conditions="nominal", seeds=2, seconds=4.0,
+                        progress=False)
     write_outputs(doc, tmp_path)
     md = (tmp_path / "scorecard.md").read_text()
     for title in ("## Overall", "## Conditions", "## The win rule", "## Controls and the shortcut flag",
@@ -334,8 +335,8 @@ def test_the_scorecard_holds_the_rule_the_flags_and_fairness(tmp_path):
 
 
 def test_collisions_overall_are_the_mean_over_the_scored_conditions_and_paired_with_the_law():
-    doc = run_benchmark(["random"], conditions="nominal,dense-start", seeds=3, seconds=6.0,
-                        progress=False)
+    doc = run_benchmark(["random"], suite="v1", conditions="nominal,dense-start", seeds=3,
+                        seconds=6.0, progress=False)
     plain = [c for c in doc["conditions"] if not c["control"]]
     assert [c["name"] for c in plain] == ["nominal", "dense-start"]
 
@@ -358,11 +359,12 @@ def test_collisions_overall_are_the_mean_over_the_scored_conditions_and_paired_w
 def test_the_ray_backend_gives_the_local_table():
     ray = pytest.importorskip("ray")
 
-    kw = dict(policies=["random"], conditions="nominal", seeds=3, seconds=6.0, progress=False)
+    kw = dict(policies=["random"], suite="v1", conditions="nominal", seeds=3, seconds=6.0,
+              progress=False)
     local = run_benchmark(**kw)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
-        remote = run_benchmark(**kw, backend="ray")
+        remote = run_benchmark(**kw, executor="ray")
     finally:
         ray.shutdown()
     assert remote["backend"] == "ray"

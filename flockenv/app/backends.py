@@ -12,10 +12,19 @@ extra (``pip install "flockenv[ray]"``).
 from __future__ import annotations
 
 import sys
+from typing import NamedTuple
 
-__all__ = ["BACKENDS", "run_cells"]
+__all__ = ["BACKENDS", "Executor", "run_cells"]
 
 BACKENDS = ("local", "ray")
+
+
+class Executor(NamedTuple):
+    """Where cells run: ``backend`` (one of :data:`BACKENDS`) and, for Ray, the
+    ``address`` of a cluster to join (None: a local Ray instance)."""
+
+    backend: str = "local"
+    address: str | None = None
 
 
 def run_cells(fn, cells: list, backend: str = "local", address: str | None = None,

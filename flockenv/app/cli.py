@@ -31,7 +31,7 @@ import warnings
 from pathlib import Path
 
 from flockenv.app.outputs import check_distinct, check_file, check_folder, staged
-from flockenv.benchmark.suite import SEED_STRIDE
+from flockenv.benchmark.suite import DEFAULT_SUITE, SEED_STRIDE, SUITES
 
 #: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
@@ -379,6 +379,28 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _references(text: str | None):
+    """The ``--references`` list (None: the suite's own)."""
+    if text is None:
+        return None
+    refs = [r.strip() for r in text.split(",") if r.strip()]
+    if not refs:
+        raise ValueError(f"--references must name at least one policy (got {text!r})")
+    return refs
+
+
+def _reused(path: str | None):
+    """The results document ``--reuse`` names (None: none)."""
+    if path is None:
+        return None
+    from flockenv.training.runfolder import read_json
+
+    doc = read_json(Path(path), "--reuse results document")
+    if not isinstance(doc, dict) or "conditions" not in doc:
+        raise ValueError(f"--reuse {path}: not a results.json of flockenv benchmark")
+    return doc
+
+
 def _benchmark(args) -> int:
     """``flockenv benchmark``: every policy and the law on the suite's conditions."""
     from flockenv.benchmark.report import check_out
@@ -386,7 +408,7 @@ def _benchmark(args) -> int:
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError(f"--seconds must be > 0 (got {args.seconds})")
     from flockenv.benchmark.report import scorecard, write_outputs
-    from flockenv.benchmark.run import run_benchmark
+    from flockenv.benchmark.run import run_benchmark, with_references
     from flockenv.provenance import staged_folder
 
     out = check_folder(args.out, "--out")
@@ -394,10 +416,12 @@ def _benchmark(args) -> int:
     with staged_folder(out, "--out", force=args.force) as stage:
         check_out(out, args.force)
         _compile_notice("benchmark")
-        doc = run_benchmark(args.policies, suite=args.suite, conditions=args.conditions,
+        doc = run_benchmark(args.policies,
+                            suite=with_references(args.suite, _references(args.references)),
+                            conditions=args.conditions,
                             quick=args.quick, seeds=args.seeds, seconds=args.seconds,
-                            backend=args.backend, address=args.address,
-                            trust=args.trust_pickles)
+                            executor=(args.backend, args.address),
+                            trust=args.trust_pickles, reuse=_reused(args.reuse))
         write_outputs(doc, stage, command="flockenv " + " ".join(args.argv))
     print(scorecard(doc).split("\n## Scores")[0].rstrip())
     print(f"\nresults.json, scorecard.md, scorecard.png and profile.png in {args.out}/")
@@ -561,12 +585,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("policies", nargs="+", metavar="POLICY",
                    help=f"{POLICY_HELP}, or package.module:factory (a policy of your own, "
                         "importable from PYTHONPATH)")
-    p.add_argument("--suite", default="v1", help="suite version")
+    p.add_argument("--suite", default=DEFAULT_SUITE,
+                   help=f"suite version, one of {', '.join(SUITES)}")
+    p.add_argument("--reuse", default=None, metavar="RESULTS_JSON",
+                   help="take the cells an earlier run flew the same way (same condition "
+                        "config, seeds, policy and package versions) from its results.json "
+                        "instead of flying them again; the new results list them")
+    p.add_argument("--references", default=None, metavar="POLICY[,POLICY...]",
+                   help="the analytic references, comma-separated (default: the suite's; "
+                        + "; ".join(f"{v}: {','.join(st.references)}" for v, st in SUITES.items())
+                        + "); every outcome is against the strongest of them")
     p.add_argument("--conditions", default=None, metavar="PATTERN",
                    help="comma-separated shell patterns of condition names or groups, e.g. "
                         "'delay-*,open-space' (the controls are always flown)")
     p.add_argument("--quick", action="store_true",
-                   help="the quick subset: 6 conditions and the controls, 4 seeds, 60 s")
+                   help="the quick subset: "
+                        + "; ".join(f"{v}: {sum(c.quick and not c.control for c in st.conditions)} "
+                                    f"conditions" for v, st in SUITES.items())
+                        + "; and the controls, 4 seeds, 60 s")
     p.add_argument("--seeds", type=int, default=None,
                    help=f"seeds per condition instead of the suite's, {_range('seeds')} (a "
                         "smoke run, so marked)")

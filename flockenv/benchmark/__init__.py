@@ -1,4 +1,4 @@
-"""The benchmark: learned policies against the paper's law, on a suite a shortcut cannot pass.
+"""The benchmark: learned policies against the analytic laws, on a suite a shortcut cannot pass.
 
 ``flockenv benchmark POLICY ...`` flies the law (``vasarhelyi``) and every policy on every
 condition of a versioned suite (:mod:`flockenv.benchmark.suite`), on identical seeds, and
@@ -71,6 +71,70 @@ observation (the contract) through the same interface and act at the same rate; 
 model that never saw some fields of the contract flies without them, and its row on the
 scorecard says so.  Every policy flies the same episodes: the start, the GPS errors, the
 radio and the noise of an episode depend only on its seed.
+
+Suite v2
+--------
+
+Suite v2 scores the whole task.  It has v1's 32 scored conditions (the same configs and
+seed blocks) and six more: the paper's Fig. 6 line (360 s), tracking a target twice as
+fast (4 m/s), a field of seven pillars, the predator scenario, a flock of 1,000 copters
+(a 600 m square, 60 s, 3 seeds) and 3D flight (``dim=3``); each has its own seed block.
+``--quick`` flies nominal, delay-2, open-space, r0-drawn, speed-drawn, tracking, fig5-grid
+and the controls, 4 seeds, 60 s.
+
+Scores v2
+---------
+
+Per episode, from the true states (:mod:`flockenv.scoring`, each defined once in
+:mod:`flockenv.metrics`): Φ (eq. 10) and Φ within clusters; the mean speed over the
+commanded v_flock, its distance from 1 (the speed error) and the share of copter-time
+within ±10 % of the command; collision events per copter-minute; the share of copter-time
+outside the flight area and the mean distance outside; the share of copter-time with no
+copter within radio range (disconnected) and the largest cluster's share; where the task
+has them, the flock centre's distance from the target or leader and the formation errors
+of the paper's Fig. 6 (closest-neighbour distance against r0 and its spread, the ring's
+radius, the line's straightness), averaged over the last three quarters of the flight;
+and the total fitness of Vásárhelyi et al. 2018, the product of six parts with the
+tolerances of :class:`flockenv.metrics.FitnessTolerances`.  Order and collisions are read
+every step; the others are sampled once per second of flight.  A score applies only where
+its task has it: speed where a speed is commanded, the arena where there are walls or
+obstacles, the target where there is one, the formation errors in a formation.
+
+Win rule v2
+-----------
+
+Decided before any run.  Per condition, policy A is compared with a reference on
+identical seeds, paired over seeds, in every deciding score the condition has: Φ (not in
+the rotating ring, whose rotation lowers it by design), the speed error, collisions, the
+share outside, the largest cluster's share, the target distance and the formation errors.
+With d the per-seed difference A − reference signed so that up is better, and the 95 %
+bootstrap CI of its mean, A is better in a score when the CI lies above the score's
+practical tolerance and worse when it lies below minus it (the table of scores on the
+scorecard gives each tolerance: a 2 % speed difference, for one, is none).  A **wins** when it is worse in none of the
+condition's scores and better in at least one, **loses** when it is better in none and
+worse in at least one, **splits** when it is better in some and worse in others, and
+**ties** otherwise.  A policy that cannot fly a condition (a model made for another
+dimension) loses it.  The scorecard lists, per condition, the scores in which A is better
+and worse.
+
+References
+----------
+
+The analytic references fly every condition with their default parameters: the paper's
+law (``vasarhelyi``, Table II) and the 2018 law (``vasarhelyi2018``, the public default
+set), and any tuned set named with ``--references``.  The strongest reference is the one
+with the highest IQM of the 2018 fitness over the scored conditions every policy flew
+with the run's seed count (the 1,000-copter condition, with its own 3 seeds, is scored
+but left out of the aggregates); every outcome and overall count is against it, and the
+results hold the outcomes against each reference.
+
+Controls and flags v2
+---------------------
+
+v1's two controls and shortcut flags stay (radio-off Φ above 0.3; shared-route resultant
+above 0.6).  The speed control: a policy whose mean speed over the command, averaged over
+the self-propelled scored conditions, departs from 1 by more than 15 % is flagged "ignores
+the commanded speed": its order and collisions are those of another task.
 """
 
 from __future__ import annotations

@@ -24,21 +24,35 @@ def _save(fig, path) -> None:
     plt.close(fig)
 
 
+def reference(doc: dict) -> str:
+    """The label every policy is scored against: the law (v1), or the strongest of the
+    references (a suite that scores the whole task)."""
+    return doc.get("strongest_reference", doc["law"])
+
+
+def _outcome(doc: dict, row: dict) -> str:
+    return row["vs"][reference(doc)]["outcome"] if "vs" in row else row["vs_law"]["outcome"]
+
+
 def _cell(doc: dict, c: dict, label: str) -> tuple[str, str]:
     """(colour key, text) of one cell."""
     row = doc["scores"][c["name"]][label]
     st = doc["statistics"]
+    if "unable" in row:
+        return "lose", "CANNOT FLY"
     phi, col = row["scores"]["phi"]["mean"], row["scores"]["collisions"]["mean"]
     text = f"Φ {phi:.2f}  c {col:.2f}"
+    if "fitness" in row["scores"]:
+        text = f"Φ {phi:.2f}  F {row['scores']['fitness']['mean']:.2f}"
     if c["control"] == "radio-off":
         return ("control flagged" if phi > st["radio_phi_max"] else "control ok"), text
     if c["control"] == "shared-route":
         r = row["resultant"]
         return ("control flagged" if r > st["route_resultant_max"] else "control ok"), \
             f"R {r:.2f}  Φ {phi:.2f}"
-    if label == doc["law"]:
+    if label == reference(doc):
         return "reference", text
-    outcome = row["vs_law"]["outcome"]
+    outcome = _outcome(doc, row)
     return outcome, f"{outcome.upper()}  {text}"
 
 
@@ -64,12 +78,14 @@ def scorecard_figure(doc: dict, path) -> None:
     heads = []
     for label in labels:
         o = doc["overall"][label]
-        if label == doc["law"]:
+        if label == reference(doc):
             head = f"{label}\n(reference)"
         else:
             head = f"{label}\n{o['win']} won  {o['lose']} lost\n{o['tie']} tied  {o['split']} split"
         if o["shortcut"]:
             head += "\nSHORTCUT"
+        if o.get("ignores_speed"):
+            head += "\nIGNORES SPEED"
         heads.append(head)
     ax.set_xlim(0, n_cols)
     ax.set_ylim(n_rows, 0)
@@ -83,21 +99,27 @@ def scorecard_figure(doc: dict, path) -> None:
     handles = [Patch(facecolor=v, edgecolor="0.6", label=k) for k, v in COLOURS.items()]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=4,
               fontsize=7.5, frameon=False)
-    ax.set_title(f"{doc['suite']['label']}{' (quick)' if doc['suite']['quick'] else ''}: "
-                 "against the law, paired over seeds (Φ: order, c: collisions per copter-minute)",
+    what = ("against the strongest reference, every score paired over seeds (Φ: order, F: "
+            "the 2018 fitness)" if "strongest_reference" in doc else
+            "against the law, paired over seeds (Φ: order, c: collisions per copter-minute)")
+    ax.set_title(f"{doc['suite']['label']}{' (quick)' if doc['suite']['quick'] else ''}: {what}",
                  fontsize=9, pad=12)
     _save(fig, path)
 
 
 def profile_figure(doc: dict, path) -> None:
-    """rliable's performance profile of Φ: the fraction of (seed, scored condition) runs
-    with Φ above each threshold, with 95 % CI bands."""
+    """rliable's performance profile of Φ (v1) or of the 2018 fitness (a suite that scores
+    the whole task, over the conditions of its aggregates): the fraction of (seed, scored
+    condition) runs above each threshold, with 95 % CI bands."""
     from flockenv.benchmark.stats import performance_profile
 
+    key, name = ("fitness", "2018 fitness F") if "strongest_reference" in doc else ("phi", "Φ")
     plain = [c for c in doc["conditions"] if not c["control"]]
+    if "aggregate_conditions" in doc:
+        plain = [c for c in plain if c["name"] in doc["aggregate_conditions"]]
     n = doc["statistics"]["iqm_seeds"]
     labels = [p["label"] for p in doc["policies"]]
-    phi = {label: np.array([c["results"][label]["per_seed"]["phi"][:n] for c in plain]).T
+    phi = {label: np.array([c["results"][label]["per_seed"][key][:n] for c in plain]).T
            for label in labels}
     taus = np.linspace(0.0, 1.0, 101)
     profiles = performance_profile(phi, taus)
@@ -106,8 +128,8 @@ def profile_figure(doc: dict, path) -> None:
         frac, lo, hi = profiles[label]
         (line,) = ax.plot(taus, frac, label=label, lw=1.8)
         ax.fill_between(taus, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
-    ax.set_xlabel("Φ threshold τ")
-    ax.set_ylabel("fraction of runs with Φ > τ")
+    ax.set_xlabel(f"{name} threshold τ")
+    ax.set_ylabel(f"fraction of runs with {name} > τ")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -139,7 +161,8 @@ def sweep_figure(doc: dict, name: str, path) -> bool:
     have = set(doc["scores"])
     if not all(c in have for _, pts in panels for _, c in pts):
         return False
-    labels = [p["label"] for p in doc["policies"]]
+    labels = [p["label"] for p in doc["policies"]
+              if all("scores" in doc["scores"][c][p["label"]] for _, pts in panels for _, c in pts)]
     fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 5.4), squeeze=False,
                              sharex="col", sharey="row", layout="constrained")
     for j, (xlabel, pts) in enumerate(panels):

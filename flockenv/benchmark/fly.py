@@ -2,7 +2,8 @@
 
 The episodes are those of :func:`flockenv.rollout.rollout` on the same seeds (episode 0 of
 each root seed), so every policy meets the same starts, GPS errors, radio and noise.
-What is kept of each episode is its scores (:data:`SCORES`, from the true states), the
+What is kept of each episode is its scores (suite v1's :data:`SCORES`, or the whole-task
+scores of :mod:`flockenv.scoring` for a suite that scores the task), from the true states, the
 commands it was given (r0 and v_flock, drawn per episode where the condition draws them)
 and the flock's final heading in the world frame (for the shared-route control).
 """
@@ -13,6 +14,7 @@ import numpy as np
 
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, episode_seed
+from flockenv.scoring import FlightScores
 
 __all__ = ["SCORES", "fly", "resultant"]
 
@@ -30,13 +32,17 @@ SCORES = {
 }
 
 
-def fly(config: FlockConfig, policy, seeds, progress=None) -> dict:
+def fly(config: FlockConfig, policy, seeds, progress=None, scores: str = "v1") -> dict:
     """Fly ``policy`` (``act_batch((M, obs_dim)) -> (M, dim)``, optionally ``reset(seeds)``)
     for one episode per seed, all in one :class:`BatchedFlock`; ``progress(copter_steps)``
-    is called after every step.  Returns per-seed lists: every :data:`SCORES` key,
+    is called after every step.  Returns per-seed lists: every :data:`SCORES` key
+    (``scores="v1"``) or every whole-task score the condition has (``scores="task"``,
+    :func:`flockenv.scoring.applicable`, with the 2018 fitness's parts),
     ``r0`` and ``v_flock`` (the episode's commands), ``heading`` (the unit vector of the
     flock's mean velocity at the end, world frame; 0 for a flock at rest) and the
     episode summaries (``summary``)."""
+    if scores not in ("v1", "task"):
+        raise ValueError(f"scores must be 'v1' or 'task' (got {scores!r})")
     seeds = [int(s) for s in seeds]
     core = BatchedFlock(config, batch_size=len(seeds))
     if hasattr(policy, "reset"):
@@ -47,9 +53,12 @@ def fly(config: FlockConfig, policy, seeds, progress=None) -> dict:
     r0_drawn = core.episode.r0.copy()
     nn_rel = np.zeros(B)
     nn_rel_std = np.zeros(B)
+    whole = FlightScores(core) if scores == "task" else None
     for _ in range(config.n_steps):
         tr = core.step(policy.act_batch(obs.reshape(B * N, -1)).reshape(B, N, D))
         obs = tr.obs
+        if whole is not None:
+            whole.add(tr)
         m = tr.metrics
         r0 = task.r0_at(m["time"]) if task.r0_schedule else r0_drawn
         nn_rel += m["nn_mean"] / r0
@@ -74,6 +83,8 @@ def fly(config: FlockConfig, policy, seeds, progress=None) -> dict:
         "largest_cluster": [s["largest_cluster_fraction"] for s in summaries],
     }
     assert set(out) == set(SCORES)
+    if whole is not None:
+        out = whole.result()
     out = {k: [float(x) for x in v] for k, v in out.items()}
     out.update(r0=[float(x) for x in r0_drawn], v_flock=[float(x) for x in core.episode.v_flock],
                heading=heading.tolist(), summary=summaries)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from flockenv import scoring
 from flockenv.benchmark import section
 from flockenv.benchmark.fly import SCORES
 from flockenv.provenance import write_json, write_text
@@ -16,6 +17,8 @@ OUTPUTS = ("results.json", "scorecard.md", "scorecard.png", "profile.png")
 #: drawn too when the run has every condition of the sweep (not the quick subset)
 SWEEP_OUTPUTS = ("sweep_delay.png", "sweep_size.png", "sweep_noise.png")
 _SECTIONS = ("The win rule", "Controls and the shortcut flag", "Fairness", "The suite")
+_SECTIONS_TASK = ("Win rule v2", "Controls and flags v2", "References", "Scores v2", "Fairness",
+                  "Suite v2")
 
 
 def check_out(out: Path, force: bool) -> None:
@@ -78,8 +81,23 @@ def _cell(doc: dict, condition: dict, label: str) -> str:
     return f"**{row['vs_law']['outcome']}** {values}"
 
 
+def _closing(doc: dict, lines: list, titles) -> str:
+    """The scorecard ``lines`` with the sections ``titles`` of the benchmark's docstring and
+    the table of the conditions after them, as one text."""
+    for title in titles:
+        lines += ["", f"## {title}", "", _md(section(title))]
+    lines += ["", "## What each condition is", "", "| condition | group | scenario | overrides | note |",
+              "|---|---|---|---|---|"]
+    for c in doc["conditions"]:
+        over = ", ".join(f"{k}={v}" for k, v in c["overrides"].items()) or "–"
+        lines.append(f"| {c['name']} | {c['group']} | {c['scenario']} | {over} | {c['note']} |")
+    return "\n".join(lines) + "\n"
+
+
 def scorecard(doc: dict) -> str:
     """The scorecard of a results document, as markdown."""
+    if doc["suite"].get("scores", "v1") == "task":
+        return scorecard_task(doc)
     s, law = doc["suite"], doc["law"]
     labels = [p["label"] for p in doc["policies"]]
     st = doc["statistics"]
@@ -131,14 +149,7 @@ def scorecard(doc: dict) -> str:
             lines.append(f"| {c['name']} | {label} | "
                          + " | ".join(_ci(row["scores"][k]) for k in keys)
                          + f" | {row['resultant']:.2f} |")
-    for title in _SECTIONS:
-        lines += ["", f"## {title}", "", _md(section(title))]
-    lines += ["", "## What each condition is", "", "| condition | group | scenario | overrides | note |",
-              "|---|---|---|---|---|"]
-    for c in doc["conditions"]:
-        over = ", ".join(f"{k}={v}" for k, v in c["overrides"].items()) or "–"
-        lines.append(f"| {c['name']} | {c['group']} | {c['scenario']} | {over} | {c['note']} |")
-    return "\n".join(lines) + "\n"
+    return _closing(doc, lines, _SECTIONS)
 
 
 def write_outputs(doc: dict, out, command: str | None = None) -> list[Path]:
@@ -153,3 +164,141 @@ def write_outputs(doc: dict, out, command: str | None = None) -> list[Path]:
     profile_figure(doc, out / "profile.png")
     swept = [n for n in SWEEP_OUTPUTS if sweep_figure(doc, n, out / n)]
     return [out / n for n in OUTPUTS + tuple(swept)]
+
+
+def _short(key: str) -> str:
+    return scoring.SCORE[key].heading
+
+
+def _value(x: float) -> str:
+    return f"{x:.3f}" if abs(x) < 10 else f"{x:.1f}"
+
+
+def _task_cell(doc: dict, condition: dict, label: str) -> str:
+    row = doc["scores"][condition["name"]][label]
+    if "unable" in row:
+        return "**lose**: cannot fly it"
+    sc = row["scores"]
+    values = f"Φ {sc['phi']['mean']:.2f}, F {sc['fitness']['mean']:.2f}"
+    kind = condition["control"]
+    if kind == "radio-off":
+        return values + (" — **high**" if sc["phi"]["mean"] > doc["statistics"]["radio_phi_max"] else "")
+    if kind == "shared-route":
+        r = row["resultant"]
+        return f"{values}, R {r:.2f}" + (" — **agree**" if r > doc["statistics"]["route_resultant_max"] else "")
+    ref = doc["strongest_reference"]
+    if label == ref:
+        return values
+    vs = row["vs"][ref]
+    why = []
+    if vs["better"]:
+        why.append("better: " + ", ".join(map(_short, vs["better"])))
+    if vs["worse"]:
+        why.append("worse: " + ", ".join(map(_short, vs["worse"])))
+    return f"**{vs['outcome']}** {values}" + (f" ({'; '.join(why)})" if why else "")
+
+
+def _verdict(doc: dict) -> list[str]:
+    ref = doc["strongest_reference"]
+    o_ref = doc["overall"][ref]
+    if o_ref["iqm_fitness"] is None:
+        lines = [f"**Verdict.** No scored condition was flown by every policy, so there is no "
+                 f"aggregate; the reference is the first named, `{ref}`."]
+    else:
+        lines = [f"**Verdict.** The strongest analytic reference is `{ref}` (IQM 2018 fitness "
+                 f"{_ci(o_ref['iqm_fitness'])}; the references: "
+                 + ", ".join(f"`{r}` {doc['overall'][r]['iqm_fitness']['mean']:.2f}"
+                             for r in doc["references"]) + ")."]
+    n = len([c for c in doc["conditions"] if not c["control"]])
+    for p in doc["policies"]:
+        label = p["label"]
+        if label == ref:
+            continue
+        o = doc["overall"][label]
+        line = (f"`{label}` against it: won {o['win']}, lost {o['lose']}, tied {o['tie']}, "
+                f"split {o['split']} of {n} scored conditions")
+        if o["unable"]:
+            line += f" (it cannot fly {', '.join(o['unable'])}: lost)"
+        line += "; " + ("flagged: " + "; ".join(o["flags"]) if o["flags"] else "no flag") + "."
+        lines.append(line)
+    return lines
+
+
+def _score_table(doc: dict) -> list[str]:
+    st = doc["statistics"]
+    lines = ["| score | better | tolerance | decides | what it is |", "|---|---|---|---|---|"]
+    for sc in scoring.SCORES:
+        unit = f" {sc.unit}" if sc.unit else ""
+        better = {1: "higher", -1: "lower", 0: "neither"}[sc.better]
+        lines.append(f"| {sc.heading} (`{sc.key}`) | {better} | "
+                     f"{st['tolerances'][sc.key]:g}{unit} | {'yes' if sc.decides else 'no'} | "
+                     f"{sc.doc} |")
+    return lines
+
+
+def scorecard_task(doc: dict) -> str:
+    """The scorecard of a suite that scores the whole task, as markdown."""
+    s, ref = doc["suite"], doc["strongest_reference"]
+    labels = [p["label"] for p in doc["policies"]]
+    st = doc["statistics"]
+    lines = [f"# Scorecard: {s['label']}", "",
+             f"{_run_line(doc)}. Policies: {', '.join(labels)}; references: "
+             f"{', '.join(doc['references'])}. Outcomes against the strongest reference on "
+             f"identical seeds, every deciding score of a condition paired over seeds (win rule "
+             f"v2 below); 95 % stratified-bootstrap CIs ({st['reps']} replications, rliable).", "",
+             *_verdict(doc), "",
+             "## Overall", "",
+             "| policy | won | lost | tied | split | IQM Φ [95 % CI] | IQM 2018 fitness [95 % CI] "
+             "| collisions /copter-min [95 % CI] | speed / command | radio-off Φ | shared-route R "
+             "| flags |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label in labels:
+        o = doc["overall"][label]
+        counts = ["–"] * 4 if label == ref else [str(o[k]) for k in ("win", "lose", "tie", "split")]
+        name = (f"{label} (strongest reference)" if label == ref else
+                f"{label} (reference)" if label in doc["references"] else label)
+        speed = "–" if o["speed_ratio"] is None else f"{o['speed_ratio']:.2f}"
+        radio = "–" if o["radio_off_phi"] is None else f"{o['radio_off_phi']:.2f}"
+        route = "–" if o["route_resultant"] is None else f"{o['route_resultant']:.2f}"
+        flags = "; ".join(f"**{f}**" for f in o["flags"]) or "–"
+        aggregates = ([_ci(o["iqm_phi"]), _ci(o["iqm_fitness"]), _ci(o["collisions"], 3)]
+                      if o["iqm_phi"] is not None else ["–"] * 3)
+        lines.append(f"| {name} | " + " | ".join(counts + aggregates) + f" | {speed} | {radio} | "
+                     f"{route} | {flags} |")
+    lines += ["", f"Aggregates over {len(doc['aggregate_conditions'])} scored conditions x "
+              f"{st['iqm_seeds']} seeds (those every policy flew with the run's seed count); speed "
+              f"/ command: the mean over the self-propelled scored conditions. Flags: radio-off Φ "
+              f"above {st['radio_phi_max']}, shared-route resultant above "
+              f"{st['route_resultant_max']}, speed more than {st['speed_off_max']:.0%} off the "
+              "command."]
+    notes = [(p["label"], n) for p in doc["policies"] for n in p["notes"]]
+    if notes:
+        lines += ["", "Notes:"] + [f"- {label}: {n}." for label, n in notes]
+    lines += ["", "## Conditions", "",
+              f"Against `{ref}`. Φ: order (eq. 10); F: the 2018 fitness; R: resultant of the "
+              "final headings across seeds; better/worse: the deciding scores outside their "
+              "tolerance.", "",
+              "| condition | group | seeds | deciding scores | " + " | ".join(labels) + " |",
+              "|---|---|---|---|" + "---|" * len(labels)]
+    for c in doc["conditions"]:
+        seeds = c["seeds"]
+        deciding = ", ".join(map(_short, c["deciding"])) if not c["control"] else "control"
+        lines.append(f"| {c['name']} | {c['group']} | {seeds[0]}–{seeds[-1]} | {deciding} | "
+                     + " | ".join(_task_cell(doc, c, label) for label in labels) + " |")
+    keys = list(scoring.SCORE_KEYS)
+    lines += ["", "## Scores (mean [95 % CI] over seeds; – where a condition has no such score)", "",
+              "| condition | policy | " + " | ".join(_short(k) for k in keys) + " |",
+              "|---|---|" + "---|" * len(keys)]
+    for c in doc["conditions"]:
+        for label in labels:
+            row = doc["scores"][c["name"]][label]
+            if "unable" in row:
+                lines.append(f"| {c['name']} | {label} | cannot fly it: {row['unable']} |"
+                             + " |" * (len(keys) - 1))
+                continue
+            sc = row["scores"]
+            cells = [f"{_value(sc[k]['mean'])} [{_value(sc[k]['lo'])}, {_value(sc[k]['hi'])}]"
+                     if k in sc else "–" for k in keys]
+            lines.append(f"| {c['name']} | {label} | " + " | ".join(cells) + " |")
+    lines += ["", "## The scores and their tolerances", "", *_score_table(doc)]
+    return _closing(doc, lines, _SECTIONS_TASK)

@@ -22,11 +22,12 @@ world direction is there to be used.
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 from dataclasses import dataclass, field
 
 __all__ = ["Condition", "Suite", "SUITES", "EVAL_SEED_BASE", "SEED_STRIDE", "get_suite",
-           "CONTROL_RADIO", "CONTROL_ROUTE"]
+           "CONTROL_RADIO", "CONTROL_ROUTE", "V1", "V2", "DEFAULT_SUITE"]
 
 #: Root seeds below this are for training and tuning; evaluation seeds start here.
 EVAL_SEED_BASE = 10_000
@@ -70,6 +71,11 @@ class Suite:
     seconds: float        # episode length of a condition that names none
     quick_seeds: int      # --quick: seeds per condition (the route control keeps its own)
     quick_seconds: float  # --quick: episode length of every condition
+    #: what is scored: "v1" (order and collisions, :data:`flockenv.benchmark.fly.SCORES`)
+    #: or "task" (the whole task, :data:`flockenv.scoring.SCORES`, and win rule v2)
+    scores: str = "v1"
+    #: the analytic references a run flies by default (the first is the paper's law)
+    references: tuple = ("vasarhelyi",)
 
     def __post_init__(self):
         names = [c.name for c in self.conditions]
@@ -79,6 +85,8 @@ class Suite:
             if (c.seeds or self.seeds) > SEED_STRIDE:
                 raise ValueError(f"suite {self.version}: condition {c.name} asks for more than "
                                  f"{SEED_STRIDE} seeds")
+        if self.scores not in ("v1", "task"):
+            raise ValueError(f"suite {self.version}: scores must be 'v1' or 'task' (got {self.scores!r})")
         kinds = sorted(c.control for c in self.conditions if c.control)
         if kinds != sorted((CONTROL_RADIO, CONTROL_ROUTE)):
             raise ValueError(f"suite {self.version} must hold one {CONTROL_RADIO} and one "
@@ -207,10 +215,47 @@ V1 = Suite(
     ),
 )
 
-SUITES = {V1.version: V1}
+
+def _quick(condition: Condition, quick: bool) -> Condition:
+    return dataclasses.replace(condition, quick=quick)
 
 
-def get_suite(version: str = "v1") -> Suite:
+#: v2's quick subset among v1's conditions (v1's quick flags are v1's)
+_V2_QUICK = ("nominal", "delay-2", "open-space", "r0-drawn", "speed-drawn", "tracking",
+             "fig5-grid", "radio-off", "shared-route")
+_FIELD = dict(obstacle_circles=(((45.0, 0.0), 8.0), ((-40.0, 45.0), 8.0), ((5.0, 60.0), 8.0),
+                                ((-10.0, -55.0), 8.0), ((-60.0, -30.0), 8.0),
+                                ((60.0, -60.0), 8.0), ((55.0, 55.0), 8.0)))
+
+#: Suite v2: the whole task.  v1's conditions (the same configs, in the same order, so the
+#: same seed blocks), then what v1 lacks; scored by every score of :mod:`flockenv.scoring`
+#: that a condition has, under win rule v2, against the analytic references.  Its order is
+#: its seed blocks: append, never reorder.
+V2 = Suite(
+    name="flockenv-suite", version="v2", seeds=16, seconds=120.0, quick_seeds=4,
+    quick_seconds=60.0, scores="task", references=("vasarhelyi", "vasarhelyi2018"),
+    conditions=tuple(_quick(c, c.name in _V2_QUICK) for c in V1.conditions) + (
+        _c("fig6-line", "formation", scenario="fig6-line", seconds=360.0,
+           note="the paper's Fig. 6: a line behind a leader, r0 stepped 7-17-7 m"),
+        _c("tracking-fast", "formation", scenario="tracking", target_speed=4.0,
+           note="tracking a target twice as fast (4 m/s) on the 60 m x 40 m rectangle"),
+        _c("obstacle-field", "arena", **_FIELD,
+           note="200 m square with seven pillars of radius 8 m scattered in it"),
+        _c("predator", "predator", scenario="predator",
+           note="a predator at 3 m/s hunts the nearest copter; seen within 40 m"),
+        _c("size-1000", "size", n_agents=1000, arena_size=600.0, seconds=60.0, seeds=3,
+           note="1,000 copters in a 600 m square, 60 s, 3 seeds"),
+        _c("flight-3d", "dimension", dim=3,
+           note="3D flight (dim=3): the 200 m cube; a model trained in 2D cannot fly it"),
+    ),
+)
+
+SUITES = {V1.version: V1, V2.version: V2}
+#: The suite ``flockenv benchmark`` flies unless told otherwise.
+DEFAULT_SUITE = V2.version
+
+
+def get_suite(version: str = DEFAULT_SUITE) -> Suite:
     if version not in SUITES:
         raise ValueError(f"--suite must be one of {list(SUITES)} (got {version!r})")
     return SUITES[version]

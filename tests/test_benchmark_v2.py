@@ -1,0 +1,180 @@
+"""Benchmark v2: the whole task scored, win rule v2, the speed control, the references."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+
+from flockenv import scoring  # noqa: E402
+from flockenv.benchmark import rule, section  # noqa: E402
+from flockenv.benchmark.report import scorecard  # noqa: E402
+from flockenv.benchmark.run import run_benchmark, versus, with_references  # noqa: E402
+from flockenv.benchmark.suite import DEFAULT_SUITE, V1, V2, get_suite  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------------ the rule
+@pytest.mark.parametrize("ci, better, tol, expected", [
+    ((0.03, 0.10), +1, 0.02, "better"),     # entirely above +tol
+    ((0.01, 0.10), +1, 0.02, "same"),       # reaches into the tolerance
+    ((0.02, 0.10), +1, 0.02, "same"),       # on its edge: not beyond it
+    ((-0.10, -0.03), +1, 0.02, "worse"),
+    ((-0.10, -0.01), +1, 0.02, "same"),
+    ((-0.10, -0.03), -1, 0.02, "better"),   # lower is better: a fall is a gain
+    ((0.03, 0.10), -1, 0.02, "worse"),
+    ((0.001, 0.002), -1, 0.0, "worse"),     # no tolerance: any sure rise of collisions
+    ((-0.02, 0.05), +1, 0.0, "same"),       # the CI straddles 0
+])
+def test_a_score_is_better_or_worse_only_beyond_its_tolerance(ci, better, tol, expected):
+    assert rule.verdict(ci, better, tol) == expected
+
+
+@pytest.mark.parametrize("verdicts, expected", [
+    (["better", "same", "same"], "win"),
+    (["same", "worse"], "lose"),
+    (["better", "worse", "same"], "split"),
+    (["same", "same"], "tie"),
+    (["better"], "win"),
+])
+def test_the_outcome_of_a_condition_reads_every_score(verdicts, expected):
+    assert rule.outcome_of(verdicts) == expected
+
+
+def test_the_rule_refuses_what_is_not_an_interval_a_direction_or_a_verdict():
+    with pytest.raises(ValueError, match="ci must be an interval"):
+        rule.verdict((0.2, 0.1), +1, 0.0)
+    with pytest.raises(ValueError, match="better must be"):
+        rule.verdict((0.1, 0.2), 0, 0.0)
+    with pytest.raises(ValueError, match="tolerance must be >= 0"):
+        rule.verdict((0.1, 0.2), 1, -0.1)
+    with pytest.raises(ValueError, match="verdicts must be"):
+        rule.outcome_of([])
+    with pytest.raises(ValueError, match="verdicts must be"):
+        rule.outcome_of(["better", "best"])
+
+
+@pytest.mark.parametrize("ratio, flagged", [(1.16, True), (1.15, False), (1.0, False),
+                                            (0.86, False), (0.84, True), (1.75, True),
+                                            (None, False)])
+def test_the_speed_control_flags_more_than_15_percent_off_the_command(ratio, flagged):
+    flags = rule.speed_flags(ratio)
+    assert bool(flags) == flagged
+    if flagged:
+        assert "ignores the commanded speed" in flags[0] and f"{ratio:.2f}×" in flags[0]
+
+
+def test_versus_pairs_every_deciding_score_with_its_direction_and_tolerance():
+    n = 6
+    ref = {"phi": [0.5] * n, "speed_error": [0.10] * n, "collisions": [0.0] * n,
+           "target_distance": [5.0] * n}
+    a = {"phi": [0.8] * n,                    # +0.3: better
+         "speed_error": [0.11] * n,           # +0.01 in a lower-is-better score: in the tolerance
+         "collisions": [0.0] * n,             # the same
+         "target_distance": [8.0] * n}        # +3 m, lower is better: worse
+    out = versus(a, ref, ["phi", "speed_error", "collisions"])
+    assert out["outcome"] == "win" and out["better"] == ["phi"] and out["worse"] == []
+    assert out["scores"]["phi"]["mean"] == pytest.approx(0.3)
+    assert out["scores"]["speed_error"]["verdict"] == "same"
+    full = versus(a, ref, ["phi", "speed_error", "collisions", "target_distance"])
+    assert full["outcome"] == "split" and full["worse"] == ["target_distance"]
+    a_fast = {**a, "speed_error": [0.5] * n}
+    assert versus(a_fast, ref, ["speed_error"])["outcome"] == "lose"
+    with pytest.raises(ValueError, match="one number per seed"):
+        versus({"phi": [0.1]}, ref, ["phi"])
+
+
+# ------------------------------------------------------------------------ the suite
+def test_v2_holds_v1s_conditions_in_v1s_seed_blocks_and_appends_the_new_ones():
+    assert DEFAULT_SUITE == "v2" and get_suite().version == "v2"
+    assert V2.scores == "task" and V1.scores == "v1"
+    for k, c in enumerate(V1.conditions):
+        c2 = V2.conditions[k]
+        assert (c2.name, c2.scenario, c2.overrides, c2.seconds) == (c.name, c.scenario,
+                                                                   c.overrides, c.seconds)
+        assert V2.seeds_of(c2) == V1.seeds_of(c)
+    new = [c.name for c in V2.conditions[len(V1.conditions):]]
+    assert new == ["fig6-line", "tracking-fast", "obstacle-field", "predator", "size-1000",
+                   "flight-3d"]
+    big = V2.conditions[V2.index("size-1000")]
+    assert big.overrides["n_agents"] == 1000 and len(V2.seeds_of(big)) == 3
+    assert V2.references[0] == "vasarhelyi"
+
+
+# ------------------------------------------------------------------------ flights
+def test_a_law_told_to_fly_faster_is_flagged_and_loses_on_speed(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "outside_policy"))
+    doc = run_benchmark(["fast_law:make"], suite=with_references("v2", ["vasarhelyi"]),
+                        conditions="nominal", seeds=4, seconds=30.0, progress=False)
+    fast, law = doc["overall"]["fast_law:make"], doc["overall"]["vasarhelyi"]
+    assert fast["ignores_speed"] and any("ignores the commanded speed" in f for f in fast["flags"])
+    assert fast["speed_ratio"] > 1.5 and not law["ignores_speed"]
+    vs = doc["scores"]["nominal"]["fast_law:make"]["vs"]["vasarhelyi"]
+    assert "speed_error" in vs["worse"] and vs["outcome"] in ("lose", "split")
+    assert doc["strongest_reference"] == "vasarhelyi"
+    md = scorecard(doc)
+    assert "ignores the commanded speed" in md and "## Win rule v2" in md
+    assert "## The win rule" not in md   # v1's text is not printed on a v2 scorecard
+
+
+def test_a_model_of_another_dimension_is_reported_unable_and_loses():
+    doc = run_benchmark(["pretrained"], suite=with_references("v2", ["vasarhelyi"]),
+                        conditions="flight-3d", seeds=2, seconds=2.0, progress=False)
+    row = doc["scores"]["flight-3d"]["pretrained"]
+    assert "dim=2" in row["unable"] and row["vs"]["vasarhelyi"]["outcome"] == "lose"
+    o = doc["overall"]["pretrained"]
+    assert o["lose"] == 1 and o["unable"] == ["flight-3d"]
+    assert "cannot fly flight-3d" in scorecard(doc)
+    # the law flies 3D: a row of scores, in three dimensions
+    c = next(c for c in doc["conditions"] if c["name"] == "flight-3d")
+    law = c["results"]["vasarhelyi"]["per_seed"]
+    assert len(law["heading"][0]) == 3
+
+
+def test_the_strongest_reference_is_the_one_with_the_highest_fitness():
+    doc = run_benchmark(["random"], suite=with_references("v2", ["zero", "vasarhelyi"]),
+                        conditions="nominal", seeds=3, seconds=20.0, progress=False)
+    fit = {r: doc["overall"][r]["iqm_fitness"]["mean"] for r in ("zero", "vasarhelyi")}
+    assert fit["vasarhelyi"] > fit["zero"] and doc["strongest_reference"] == "vasarhelyi"
+    assert doc["references"] == ["zero", "vasarhelyi"]
+    # every outcome is against the strongest; the results hold those against each
+    assert set(doc["scores"]["nominal"]["random"]["vs"]) == {"zero", "vasarhelyi"}
+    assert "win" not in doc["overall"]["vasarhelyi"] and "win" in doc["overall"]["zero"]
+    md = scorecard(doc)
+    assert "The strongest analytic reference is `vasarhelyi`" in md
+    for s in scoring.SCORES:   # the table of scores gives every tolerance
+        assert f"(`{s.key}`) |" in md
+    assert section("Win rule v2").split(".")[1].strip() in md
+
+
+def test_every_condition_records_the_scores_it_has_and_those_that_decide():
+    doc = run_benchmark(["zero"], suite=with_references("v2", ["vasarhelyi"]),
+                        conditions="tracking,fig6-ring", seeds=2, seconds=8.0, progress=False)
+    c = {x["name"]: x for x in doc["conditions"]}
+    assert "target_distance" in c["tracking"]["deciding"] and "speed_error" not in c["tracking"]["applicable"]
+    assert "phi" not in c["fig6-ring"]["deciding"] and "ring_error" in c["fig6-ring"]["deciding"]
+    per_seed = c["tracking"]["results"]["zero"]["per_seed"]
+    assert set(c["tracking"]["applicable"]) <= set(per_seed)
+
+
+def test_a_run_reuses_the_cells_an_earlier_run_flew_the_same_way():
+    suite = with_references("v2", ["vasarhelyi"])
+    first = run_benchmark(["zero"], suite=suite, conditions="nominal", seeds=2, seconds=4.0,
+                          progress=False)
+    again = run_benchmark(["zero", "random"], suite=suite, conditions="nominal", seeds=2,
+                          seconds=4.0, progress=False, reuse=first)
+    fresh = run_benchmark(["zero", "random"], suite=suite, conditions="nominal", seeds=2,
+                          seconds=4.0, progress=False)
+    cells = again["reused"]["cells"]
+    assert ["nominal", "zero"] in cells and ["nominal", "vasarhelyi"] in cells
+    assert not any(label == "random" for _, label in cells)   # a new policy is flown
+    assert again["scores"] == fresh["scores"] and again["overall"] == fresh["overall"]
+    # other seeds: only the route control, which flies its own 16 whatever the run asks
+    other = run_benchmark(["zero"], suite=suite, conditions="nominal", seeds=3, seconds=4.0,
+                          progress=False, reuse=first)
+    assert {name for name, _ in other["reused"]["cells"]} == {"shared-route"}
+    with pytest.raises(ValueError, match="other package versions"):
+        run_benchmark(["zero"], suite=suite, conditions="nominal", seeds=2, seconds=4.0,
+                      progress=False, reuse={**first, "versions": {"numpy": "0.0"}})
