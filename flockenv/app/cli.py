@@ -35,7 +35,7 @@ from flockenv.benchmark.suite import DEFAULT_SUITE, SEED_STRIDE, SUITES
 
 #: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).
-EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap")
+EXPERIMENT_IDS = ("fig3", "fig5", "fig6", "fig7", "fig8", "gap", "opt2018")
 from flockenv.baselines import policy_help  # noqa: E402 (the registry of built-in policy names)
 POLICY_HELP = policy_help()
 TRUST_HELP = ("allow loading pickled files (stable-baselines3's model.zip and vecnormalize.pkl, "
@@ -428,6 +428,23 @@ def _benchmark(args) -> int:
     return 0
 
 
+def _tune(args) -> int:
+    """``flockenv tune``: a scripted law's parameters by CMA-ES on training seeds."""
+    from flockenv.tuning import plan_of, tune
+
+    plan = plan_of(args.quick, args.generations, args.popsize)
+    out = check_folder(args.out, "--out")
+    _compile_notice("benchmark")
+    doc = tune(args.policy, out, plan, seed=args.seed, resume=args.resume, force=args.force,
+               backend=args.backend, address=args.address)
+    best = doc["best"]
+    print(f"best fitness {best['fitness']:.4f} (generation {best['generation']} of "
+          f"{len(doc['log'])}): " + ", ".join(f"{k}={v:.4g}" for k, v in best["params"].items()))
+    print(f"params.json, tune.json and convergence.png in {args.out}/ (fly it: flockenv "
+          f"evaluate {args.out})")
+    return 0
+
+
 def _scenarios() -> int:
     from flockenv.scenarios import list_scenarios, scenario_description
 
@@ -567,7 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
                    help=f"any of {', '.join(EXPERIMENT_IDS)}, or all (the default)")
     p.add_argument("--quick", action="store_true",
-                   help="fewer seeds, shorter runs (all six: about 8 s on 2 cores)")
+                   help="fewer seeds, shorter runs (all seven: about 11 s on 2 cores)")
     p.add_argument("--out", default="reproduction",
                    help="folder for the figures and results (created if missing)")
     p.add_argument("--seeds", type=int, default=None,
@@ -618,6 +635,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="with --backend ray: join the Ray cluster at this address "
                         "(default: start a local instance)")
+    p = sub.add_parser("tune", help="tune a scripted law's parameters by CMA-ES on training seeds "
+                                    "(needs the tune extra)",
+                       description="CMA-ES over a declared box of the law's parameters; a "
+                                   "candidate's fitness is the mean 2018 fitness over a mixture of "
+                                   "suite v2 conditions flown on training seeds (below 10,000). A "
+                                   "full run (6 conditions, 4 seeds, 90 s, 80 generations of 12) "
+                                   "is about half a CPU-hour for the 2014 law (about 1.8 "
+                                   "CPU-seconds an evaluation); --quick takes a few minutes. The "
+                                   "folder --out loads as a policy wherever one is named.")
+    p.add_argument("policy", metavar="POLICY", help="the law: vasarhelyi (2014) or vasarhelyi2018")
+    p.add_argument("--out", required=True,
+                   help="folder for tune.json (checkpointed every generation), params.json, "
+                        "convergence.png")
+    p.add_argument("--quick", action="store_true",
+                   help="2 conditions, 2 seeds, 30 s flights, 3 generations of 6")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last complete generation")
+    p.add_argument("--seed", type=int, default=0, help="CMA-ES's seed (the flights' seeds are fixed)")
+    p.add_argument("--generations", type=int, default=None,
+                   help="generations, at least 1 (default: 80; --quick: 3)")
+    p.add_argument("--popsize", type=int, default=None,
+                   help="candidates per generation, at least 2 (default: 12; --quick: 6)")
+    p.add_argument("--backend", default="local", choices=["local", "ray"],
+                   help="evaluate a generation's candidates here or as Ray tasks")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: join the Ray cluster at this address "
+                        "(default: start a local instance)")
+    p.add_argument("--force", action="store_true", help="replace a tune run in --out")
     for command in sub.choices.values():
         command.formatter_class = DefaultsHelp
     return parser
@@ -736,6 +781,8 @@ def _dispatch(args) -> int:
         return _policy_command(args)
     if args.command == "benchmark":
         return _benchmark(args)
+    if args.command == "tune":
+        return _tune(args)
     return _reproduce(args)
 
 

@@ -1,4 +1,5 @@
-"""Reproduce the paper's published metrics (Figs. 5-8 and the conclusions' 6-10 m claim).
+"""Reproduce the paper's published metrics (Figs. 5-8 and the conclusions' 6-10 m claim),
+and the headline of the 2018 study of the optimised law (``opt2018``).
 
 Each experiment is a *plan* (the runs: a config, the law's parameters, seeds) and an
 *analysis* of their results (our number beside the paper's, whether it falls in
@@ -19,6 +20,7 @@ the other, in the paper's order.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -61,13 +63,19 @@ plots = _LazyPlots()
 
 @dataclass
 class Run:
-    """One batch of episodes: a config flown by the law with ``law`` parameters."""
+    """One batch of episodes: a config flown by the law with ``law`` parameters, or by
+    ``policy``."""
 
     key: str
     config: FlockConfig
     seeds: list
     law: dict = field(default_factory=dict)
     record: bool = False
+    #: the policy that flies it, a spec of :mod:`flockenv.benchmark.policies` (a built-in
+    #: name, a run folder or ``module:factory``); None: the 2014 law with ``law``
+    policy: str | None = None
+    #: keep the whole-task scores of :mod:`flockenv.scoring` (``Rollout.scores``)
+    scores: bool = False
 
     @property
     def cost(self) -> int:
@@ -396,6 +404,143 @@ def analyse_gap(runs: dict, out: Path) -> Result:
                   f"smallest r0 with no collision: {text}", ok, values, fig.name)
 
 
+# ------------------------------------------------------------------- opt2018
+#: The policy the 2018 experiment flies (a spec of :mod:`flockenv.benchmark.policies`): the
+#: 2018 law with the parameters tuned for this model.
+OPT2018_POLICY = "vasarhelyi2018-tuned"
+#: The commanded speeds of the 2018 study's three optimisations (m/s).
+OPT2018_SPEEDS = (4.0, 6.0, 8.0)
+#: What the 2018 study reports (Vásárhelyi et al., Science Robotics 3, eaat3536): the best
+#: fitness per v_flock, and the velocity correlation at 4 m/s.
+OPT2018_PAPER_FITNESS = {4.0: 0.92, 6.0: 0.87, 8.0: 0.80}
+OPT2018_PAPER_CORRELATION = {4.0: 0.92}
+#: In band (written before the runs), every value the mean over the seeds: at every speed
+#: the time-mean collision ratio below the fitness's collision scale a_tol (the study's
+#: "no collisions": the fitness's collision part above 1/4) and the total fitness within
+#: this of the paper's; the correlation within clusters within this of the paper's where
+#: the paper reports one.
+OPT2018_COLLISION_RATIO = 3e-5
+OPT2018_FITNESS_BAND = 0.1
+OPT2018_CORRELATION_BAND = 0.05
+#: The square arena's side (m).  No source at hand gives the 2018 study's own: the group's
+#: robotsim ships its parameter file for this law (V_Flock 4 m/s, V_Max 8 m/s) with a
+#: square arena (ArenaShape 1) of ArenaRadius 230 m, which its wall term reads as the
+#: distance from the centre to each wall (``Shill_Wall_LinSqrt``: ArenaRadius - |x_i|), a
+#: 460 m square; this model's ``arena_size`` is the side.
+OPT2018_ARENA = 460.0
+#: robotsim's imperfections (``unitparams.dat``) in this model's config: tau_PID 1 s,
+#: a_max 6 m/s², communication range 100 m, delay 1 s (no jitter, no loss), GPS and control
+#: refresh 0.2 s (the broadcast at the GPS rate), outer noise 0.2 m²/s³, inner (GPS) noise
+#: 0.005 m²/s², whose position error has about 0.7 m std with a 10 s correlation time.  Its
+#: copter is the first-order controller with no reaction time of a base unit (as Fig. 8's
+#: preset), and its V_Max of 8 m/s lets the flock fly 8 m/s.
+OPT2018_IMPERFECTIONS = dict(
+    tau_ctrl=1.0, a_max=6.0, ctrl_latency=0.0, comm_range=100.0, comm_delay=1.0,
+    comm_jitter=0.0, packet_loss=0.0, dt_decision=0.2, gps_rate=5.0, comm_rate=5.0,
+    noise_sigma=0.2, gps_sigma=0.7, gps_tau=10.0, v_max=8.0)
+#: The flights: 100 copters, 10 minutes, the start a jittered lattice of 40 m spacing (10 x 10
+#: copters over 400 m; robotsim starts them at random over the whole arena, about 46 m apart
+#: on average), 3 seeds per speed; --quick: 30 copters, 60 s, 1 seed.
+OPT2018_FULL = dict(n_agents=100, max_seconds=600.0)
+OPT2018_QUICK = dict(n_agents=30, max_seconds=60.0)
+OPT2018_START = dict(init_spacing=40.0, init_jitter=0.45, init_speed=1.0)
+
+
+def opt2018_config(v_flock: float, quick: bool = False):
+    """The 2018 study's setting in this model at commanded speed ``v_flock`` (m/s)."""
+    size = OPT2018_QUICK if quick else OPT2018_FULL
+    return make_config("flocking", arena_shape="square", arena_size=OPT2018_ARENA,
+                       v_flock=v_flock, **size, **OPT2018_START, **OPT2018_IMPERFECTIONS)
+
+
+def plan_opt2018(quick: bool, k: int) -> list[Run]:
+    """One run per speed of :data:`OPT2018_SPEEDS`, flown by :data:`OPT2018_POLICY` with the
+    whole-task scores.  The policy is built once here, so a spec that names no policy is
+    refused before anything flies."""
+    seeds = _seeds(1 if quick else min(k, 3))
+    runs = [Run(f"opt2018/{v:g}", opt2018_config(v, quick), seeds, policy=OPT2018_POLICY,
+                scores=True) for v in OPT2018_SPEEDS]
+    build_policy(runs[0])
+    return runs
+
+
+def collision_ratio_of(part, a_tol: float) -> np.ndarray:
+    """The collision ratio whose part of the 2018 fitness, ``F3(ratio, a_tol) = a_tol² /
+    (ratio + a_tol)²`` (:func:`flockenv.metrics.rational_decay`), is ``part`` in (0, 1]."""
+    part = np.asarray(part, dtype=float)
+    return np.maximum(a_tol * (1.0 / np.sqrt(part) - 1.0), 0.0)
+
+
+def _opt2018_speed(run: Rollout, v: float) -> dict:
+    """One speed's scores, means over the seeds, beside the paper's."""
+    from flockenv.metrics import FitnessTolerances
+
+    s = run.scores
+    ratio = collision_ratio_of(s["fitness_collisions"], FitnessTolerances().a_tol)
+    mean = {k: float(np.mean(s[k])) for k in ("fitness", "phi_cluster", "phi", "collisions",
+                                              "outside", "outside_distance", "speed_ratio")}
+    parts = {k: float(np.mean(x)) for k, x in s.items() if k.startswith("fitness_")}
+    return {"v_flock": v, **mean, "fitness_std": float(np.std(s["fitness"])),
+            "phi_cluster_std": float(np.std(s["phi_cluster"])),
+            "fitness_per_seed": [float(x) for x in s["fitness"]],
+            "collision_ratio": float(ratio.mean()), **parts,
+            "paper_fitness": OPT2018_PAPER_FITNESS[v],
+            "paper_correlation": OPT2018_PAPER_CORRELATION.get(v)}
+
+
+def opt2018_in_band(row: dict) -> dict:
+    """Which of the pass criteria one speed's ``row`` meets: {criterion: bool}."""
+    ok = {"no_collisions": row["collision_ratio"] < OPT2018_COLLISION_RATIO,
+          "fitness": abs(row["fitness"] - row["paper_fitness"]) <= OPT2018_FITNESS_BAND}
+    if row["paper_correlation"] is not None:
+        ok["correlation"] = (abs(row["phi_cluster"] - row["paper_correlation"])
+                             <= OPT2018_CORRELATION_BAND)
+    return ok
+
+
+def analyse_opt2018(runs: dict, out: Path) -> Result:
+    keys = sorted(runs, key=lambda k: float(k.split("/")[1]))
+    rows = [_opt2018_speed(runs[k], float(k.split("/")[1])) for k in keys]
+    for row in rows:
+        row["in_band"] = opt2018_in_band(row)
+    speeds = np.array([r["v_flock"] for r in rows])
+    first = runs[keys[0]].config
+    fig = out / "opt2018.png"
+    plots.sweep_with_errorbars(
+        speeds, {"fitness, ours": (np.array([r["fitness"] for r in rows]),
+                                   np.array([r["fitness_std"] for r in rows])),
+                 "fitness, paper": (np.array([r["paper_fitness"] for r in rows]),
+                                    np.zeros(len(rows))),
+                 "correlation in clusters, ours": (np.array([r["phi_cluster"] for r in rows]),
+                                                   np.array([r["phi_cluster_std"] for r in rows]))},
+        xlabel="v_flock (m/s)", ylabel="2018 fitness, correlation",
+        hline=OPT2018_PAPER_CORRELATION[4.0],
+        title=f"2018 law ({OPT2018_POLICY}): "
+              f"{first.n_agents} copters, {first.arena.arena_size:g} m square, "
+              f"{first.max_seconds:.0f} s",
+        path_out=fig)
+    ok = all(all(r["in_band"].values()) for r in rows)
+    paper = "; ".join(
+        f"{v:g} m/s: fitness {f:.2f}"
+        + (f", correlation {OPT2018_PAPER_CORRELATION[v]:.2f}" if v in OPT2018_PAPER_CORRELATION
+           else "")
+        for v, f in OPT2018_PAPER_FITNESS.items())
+    ours = "; ".join(
+        f"{r['v_flock']:g} m/s: fitness {r['fitness']:.2f}, correlation {r['phi_cluster']:.2f}, "
+        f"Φ {r['phi']:.2f}, collision ratio {r['collision_ratio']:.1e} "
+        f"({r['collisions']:.3f} /copter-min), outside {100 * r['outside']:.1f} % "
+        f"({r['outside_distance']:.2f} m)"
+        + ("" if all(r["in_band"].values()) else
+           f" [out: {', '.join(c for c, y in r['in_band'].items() if not y)}]")
+        for r in rows)
+    return Result("opt2018", f"2018 optimised law, 100 copters, 10 min: {paper} (in band: "
+                  f"collision ratio < {OPT2018_COLLISION_RATIO:g}, fitness within "
+                  f"±{OPT2018_FITNESS_BAND} and correlation within ±{OPT2018_CORRELATION_BAND} "
+                  "of the paper's)",
+                  f"{OPT2018_POLICY}, {first.n_agents} copters, {first.max_seconds:.0f} s: {ours}",
+                  ok, {"policy": OPT2018_POLICY, "speeds": rows}, fig.name)
+
+
 EXPERIMENTS = {
     "fig3": (plan_fig3, analyse_fig3),
     "fig5": (plan_fig5, analyse_fig5),
@@ -403,25 +548,37 @@ EXPERIMENTS = {
     "fig7": (plan_fig7, analyse_fig7),
     "fig8": (plan_fig8, analyse_fig8),
     "gap": (plan_gap, analyse_gap),
+    "opt2018": (plan_opt2018, analyse_opt2018),
 }
 
 
 # ------------------------------------------------------------------ driver
+def build_policy(run: Run):
+    """The policy that flies ``run``: its ``policy`` spec, or the paper's law with its
+    ``law`` parameters."""
+    if run.policy is None:
+        from flockenv.baselines import VasarhelyiPolicy
+
+        return VasarhelyiPolicy(run.config, **run.law)
+    from flockenv.benchmark.policies import build, contender
+
+    return build(contender(run.policy), run.config)[0]
+
+
 def execute(run: Run, progress=None) -> Rollout:
-    """Fly one run with the paper's law."""
-    from flockenv.baselines import VasarhelyiPolicy
+    """Fly one run with its policy (the paper's law unless it names another)."""
     from flockenv.rollout import rollout
 
-    policy = VasarhelyiPolicy(run.config, **run.law)
     step = len(run.seeds) * run.config.n_agents
-    return rollout(run.config, policy, run.seeds, record=run.record,
-                   progress=None if progress is None else (lambda _k: progress(step)))
+    return rollout(run.config, build_policy(run), run.seeds, record=run.record,
+                   progress=None if progress is None else (lambda _k: progress(step)),
+                   scores=run.scores)
 
 
 def _execute_seed(cell) -> Rollout:
     """A Ray cell: one seed of one run."""
     run, seed = cell
-    return execute(Run(run.key, run.config, [seed], run.law, run.record))
+    return execute(dataclasses.replace(run, seeds=[seed]))
 
 
 def _fly_all(plans: dict, backend: str, address, show_progress: bool) -> dict:
@@ -472,7 +629,9 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
             results[i] = {
                 "paper": res.paper, "ours": res.ours, "in_band": bool(res.in_band),
                 "values": res.values, "figure": res.figure,
-                "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law, "config": r.config.to_dict(),
+                "runs": [{"key": r.key, "seeds": r.seeds, "law": r.law,
+                          **({"policy": r.policy} if r.policy is not None else {}),
+                          "config": r.config.to_dict(),
                           "wall_seconds": done[r.key].wall_seconds} for r in runs],
             }
         wall = time.perf_counter() - t0
