@@ -67,7 +67,8 @@ def built_in_folder(name: str) -> Path | None:
 
 def policy_help() -> str:
     """What the command line says a policy argument may be."""
-    return f"{', '.join(built_in_names())}, or a run folder of flockenv train or flockenv tune"
+    return (f"{', '.join(built_in_names())}, a run folder of flockenv train or flockenv tune, or "
+            "package.module:factory (a policy of your own, importable from PYTHONPATH)")
 
 
 def _policies() -> dict:

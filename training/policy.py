@@ -1,6 +1,7 @@
 """Policies by name or path: the scripted baselines and trained models, one interface.
 
-``load_policy(spec, config)`` accepts a built-in name (:func:`flockenv.baselines.built_in_names`:
+``load_policy(spec, config)`` accepts ``package.module:factory`` (a policy written outside
+the package: ``factory(config, layout)`` returns an object with ``act_batch``), a built-in name (:func:`flockenv.baselines.built_in_names`:
 ``vasarhelyi``, ``vasarhelyi2018``, ``random``, ``zero``, ``pretrained``, the PPO policy
 shipped with the package, and the shipped tuned parameter sets), the folder of a tuned
 parameter set written by ``flockenv tune`` (:func:`read_tuned`: the scripted law with the
@@ -33,6 +34,7 @@ uses so that older models fly every condition, and says so on its scorecard.
 
 from __future__ import annotations
 
+import importlib
 import pickle
 from abc import abstractmethod
 from pathlib import Path
@@ -50,6 +52,7 @@ from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, Obs
                                          read_json, read_snapshot, untrusted, warn_pickle)
 
 __all__ = ["PRETRAINED", "TrainedPolicy", "LearnedPolicy", "RLlibPolicy", "load_policy",
+           "is_outside", "outside_factory", "from_factory", "OutsidePolicy",
            "flight_overrides", "policy_label", "read_run", "run_files", "TUNED_FORMAT",
            "TUNED_LAWS", "is_tuned", "read_tuned"]
 
@@ -76,10 +79,69 @@ def run_files(path) -> tuple[Path, Path | None]:
     return p, None
 
 
+def is_outside(spec: str) -> bool:
+    """Whether ``spec`` names a policy written outside the package, ``package.module:factory``
+    (not a built-in name, not an existing path, and with a colon)."""
+    return spec not in built_in_names() and not Path(spec).exists() and ":" in spec
+
+
+def outside_factory(spec: str):
+    """The factory ``package.module:factory`` names, imported (from PYTHONPATH)."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"policy {spec!r}: an outside policy is given as package.module:factory")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise ValueError(f"policy {spec!r}: cannot import {module_name} ({e}); is its folder on "
+                         "PYTHONPATH?") from None
+    try:
+        obj = module
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except AttributeError:
+        raise ValueError(f"policy {spec!r}: {module_name} has no {attr}") from None
+    if not callable(obj):
+        raise ValueError(f"policy {spec!r}: {attr} is not callable")
+    return obj
+
+
+class OutsidePolicy(Policy):
+    """A policy written outside the package, with the interface every policy has: its own
+    ``act_batch`` (and ``reset``, if it has one), and ``act`` over them."""
+
+    def __init__(self, inner, source: str):
+        self.inner, self.name = inner, source
+
+    def reset(self, seeds) -> None:
+        if callable(getattr(self.inner, "reset", None)):
+            self.inner.reset(seeds)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return self.inner.act_batch(obs)
+
+
+def from_factory(factory, config: FlockConfig, source: str):
+    """The policy ``factory(config, layout)`` makes for flocks of ``config`` (``layout``:
+    :func:`flockenv.observation.obs_layout`), checked to have ``act_batch``; whatever the
+    factory raises is a ValueError naming ``source``."""
+    try:
+        policy = factory(config, obs_layout(config))
+    except ValueError:
+        raise
+    except Exception as e:   # the policy's own code: report it, whatever it raised
+        raise ValueError(f"policy {source}: its factory failed: {type(e).__name__}: {e}") from None
+    if not callable(getattr(policy, "act_batch", None)):
+        raise ValueError(f"policy {source}: the factory returned {type(policy).__name__}, "
+                         "which has no act_batch(obs) method")
+    return OutsidePolicy(policy, source)
+
+
 def policy_label(spec: str) -> str:
     """The name a policy is shown under: a built-in name itself, ``tuned:<folder>`` for a
-    tuned parameter set, ``ppo:<folder>`` or ``rllib:<folder>`` for a run folder."""
-    if spec in built_in_names():
+    tuned parameter set, ``ppo:<folder>`` or ``rllib:<folder>`` for a run folder, the spec
+    itself for ``package.module:factory``."""
+    if spec in built_in_names() or is_outside(spec):
         return spec
     if is_tuned(spec):
         return f"tuned:{Path(spec).name}"
@@ -101,10 +163,12 @@ def load_policy(spec: str, config: FlockConfig, seed: int = 0, trust: bool = Fal
 
     if spec in POLICIES:
         return make_policy(spec, config, **({"seed": seed} if spec == "random" else {}))
+    if is_outside(spec):
+        return from_factory(outside_factory(spec), config, spec)
     path = _spec_path(spec)
     if not path.exists():
-        raise ValueError(f"policy {spec!r} is neither one of {', '.join(built_in_names())} "
-                         f"nor an existing model path")
+        raise ValueError(f"policy {spec!r} is neither one of {', '.join(built_in_names())}, "
+                         f"an existing model path, nor package.module:factory")
     if is_tuned(path):
         law, params = read_tuned(path)
         return make_policy(law, config, **params)

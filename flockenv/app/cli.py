@@ -600,8 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and flags shortcut policies. Outputs appear in --out only "
                                    "when the run is complete.")
     p.add_argument("policies", nargs="+", metavar="POLICY",
-                   help=f"{POLICY_HELP}, or package.module:factory (a policy of your own, "
-                        "importable from PYTHONPATH)")
+                   help=POLICY_HELP)
     p.add_argument("--suite", default=DEFAULT_SUITE,
                    help=f"suite version, one of {', '.join(SUITES)}")
     p.add_argument("--reuse", default=None, metavar="RESULTS_JSON",

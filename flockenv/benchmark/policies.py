@@ -23,13 +23,11 @@ A new policy is built for every condition (its layout and flock size differ).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
 from flockenv.baselines import built_in_names
 from flockenv.config import FlockConfig
-from flockenv.observation import obs_layout
 
 __all__ = ["LAW", "Contender", "contender", "contenders", "build"]
 
@@ -55,7 +53,9 @@ class Contender:
 
 
 def _is_outside(spec: str) -> bool:
-    return spec not in built_in_names() and not Path(spec).exists() and ":" in spec
+    from flockenv.training.policy import is_outside
+
+    return is_outside(spec)
 
 
 def contender(item) -> Contender:
@@ -88,42 +88,15 @@ def contenders(items, references=(LAW,)) -> list[Contender]:
     return out
 
 
-def _factory(spec: str):
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"policy {spec!r}: an outside policy is given as package.module:factory")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as e:
-        raise ValueError(f"policy {spec!r}: cannot import {module_name} ({e}); is its folder on "
-                         "PYTHONPATH?") from None
-    try:
-        obj = module
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-    except AttributeError:
-        raise ValueError(f"policy {spec!r}: {module_name} has no {attr}") from None
-    if not callable(obj):
-        raise ValueError(f"policy {spec!r}: {attr} is not callable")
-    return obj
-
-
 def build(c: Contender, config: FlockConfig, trust: bool = False):
     """``(policy, notes)``: contender ``c`` made for flocks of ``config``, and what the
     scorecard should say about how it flew (fields a trained model was not given)."""
-    if c.factory is not None or _is_outside(c.spec):
-        factory = c.factory if c.factory is not None else _factory(c.spec)
-        try:
-            policy = factory(config, obs_layout(config))
-        except ValueError:
-            raise
-        except Exception as e:   # the policy's own code: report it, whatever it raised
-            raise ValueError(f"policy {c.source}: its factory failed: {type(e).__name__}: {e}") from None
-        if not callable(getattr(policy, "act_batch", None)):
-            raise ValueError(f"policy {c.source}: the factory returned {type(policy).__name__}, "
-                             "which has no act_batch(obs) method")
-        return policy, []
-    from flockenv.training.policy import TrainedPolicy, load_policy
+    from flockenv.training.policy import TrainedPolicy, from_factory, load_policy
+
+    if c.factory is not None:
+        return from_factory(c.factory, config, c.source), []
+    if _is_outside(c.spec):
+        return load_policy(c.spec, config), []
 
     if c.spec not in built_in_names() and not Path(c.spec).exists():
         raise ValueError(f"policy {c.spec!r} is neither one of {', '.join(built_in_names())}, "
