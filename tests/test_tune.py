@@ -256,3 +256,18 @@ def test_without_cma_the_command_says_which_extra_to_install(tmp_path, monkeypat
     with pytest.raises(ValueError, match=r'pip install "flockenv\[tune\]"'):
         tuning.tune("vasarhelyi", tmp_path / "t", _tiny(1), progress=False)
     assert not (tmp_path / "t").exists()
+
+
+def test_on_ray_the_run_is_the_local_one_and_ray_starts_once(straight, tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray")
+    from flockenv.app import backends
+
+    started = []
+    init = backends._init
+    monkeypatch.setattr(backends, "_init", lambda r, a: (started.append(a), init(r, a))[1])
+    doc = tuning.tune("vasarhelyi", tmp_path / "ray", _tiny(2), seed=0, backend="ray",
+                      progress=False)
+    assert started == [None] and not ray.is_initialized()   # once for the run, stopped after
+    _, local = straight
+    assert _candidates(doc) == _candidates(local)[:2]
+    assert [g["fitnesses"] for g in doc["log"]] == [g["fitnesses"] for g in local["log"][:2]]

@@ -11,10 +11,11 @@ extra (``pip install "flockenv[ray]"``).
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import NamedTuple
 
-__all__ = ["BACKENDS", "Executor", "run_cells"]
+__all__ = ["BACKENDS", "Executor", "run_cells", "session"]
 
 BACKENDS = ("local", "ray")
 
@@ -25,6 +26,38 @@ class Executor(NamedTuple):
 
     backend: str = "local"
     address: str | None = None
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError('backend "ray" needs Ray: pip install "flockenv[ray]"') from None
+    return ray
+
+
+def _init(ray, address: str | None) -> None:
+    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+             configure_logging=False)
+
+
+@contextlib.contextmanager
+def session(backend: str = "local", address: str | None = None):
+    """Ray started (or the cluster at ``address`` joined) once for a run of many
+    :func:`run_cells` calls (a tuner's generations), and stopped after it, when ``backend``
+    is ``"ray"`` and Ray is not running yet; nothing otherwise."""
+    if backend != "ray":
+        yield
+        return
+    ray = _ray()
+    started = not ray.is_initialized()
+    if started:
+        _init(ray, address)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def run_cells(fn, cells: list, backend: str = "local", address: str | None = None,
@@ -45,14 +78,10 @@ def run_cells(fn, cells: list, backend: str = "local", address: str | None = Non
         bar.close()
         return results
 
-    try:
-        import ray
-    except ImportError:
-        raise ValueError('backend "ray" needs Ray: pip install "flockenv[ray]"') from None
+    ray = _ray()
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 configure_logging=False)
+        _init(ray, address)
     try:
         task = ray.remote(max_retries=retries, retry_exceptions=True)(fn)
         refs = [task.remote(cell) for cell in cells]

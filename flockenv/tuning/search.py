@@ -233,7 +233,7 @@ def tune(policy: str, out, plan: Plan = FULL, seed: int = 0, resume: bool = Fals
     """Tune ``policy`` (a key of :data:`BOXES`) by CMA-ES as ``plan`` says, into the folder
     ``out`` (see the module docstring); ``resume`` continues the run recorded there up to
     ``plan.generations``, ``force`` replaces one.  Returns the final ``tune.json``."""
-    from flockenv.app.backends import run_cells
+    from flockenv.app.backends import run_cells, session
     from flockenv.progress import Bar
     from flockenv.provenance import staged_folder, write_json
 
@@ -255,15 +255,16 @@ def tune(policy: str, out, plan: Plan = FULL, seed: int = 0, resume: bool = Fals
         fn = partial(_evaluate_counted, done=bar.update) if local else evaluate
         run = partial(run_cells, fn, backend=backend, address=address, progress=False)
         try:
-            while len(log) < plan.generations and not es.stop():
-                asked, results = _generation_flown(es, setup, plan, run)
-                workers += 0.0 if local else sum(r["cpu_seconds"] for r in results)
-                log.append(_generation(policy, asked, results, log, es))
-                if not local:
-                    bar.update(len(asked))
-                bar.set_postfix(best=f"{log[-1]['best']['fitness']:.4f}")
-                spent = _spent(earlier, cpu0, wall0, workers)
-                write_json(out / RECORD, _record(setup, plan, log, spent, complete=False))
+            with session(backend, address):   # Ray started once for all the generations
+                while len(log) < plan.generations and not es.stop():
+                    asked, results = _generation_flown(es, setup, plan, run)
+                    workers += 0.0 if local else sum(r["cpu_seconds"] for r in results)
+                    log.append(_generation(policy, asked, results, log, es))
+                    if not local:
+                        bar.update(len(asked))
+                    bar.set_postfix(best=f"{log[-1]['best']['fitness']:.4f}")
+                    spent = _spent(earlier, cpu0, wall0, workers)
+                    write_json(out / RECORD, _record(setup, plan, log, spent, complete=False))
         finally:
             bar.close()
         stopped = {str(k): str(v) for k, v in es.stop().items()} or None
