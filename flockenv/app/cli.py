@@ -423,7 +423,9 @@ def _benchmark(args) -> int:
                             executor=(args.backend, args.address),
                             trust=args.trust_pickles, reuse=_reused(args.reuse))
         write_outputs(doc, stage, command="flockenv " + " ".join(args.argv))
-    print(scorecard(doc).split("\n## Scores")[0].rstrip())
+    # v1: the overall row and the conditions; v2: those and every score of every condition
+    end = "\n## The scores and their tolerances" if "strongest_reference" in doc else "\n## Scores"
+    print(scorecard(doc).split(end)[0].rstrip())
     print(f"\nresults.json, scorecard.md, scorecard.png and profile.png in {args.out}/")
     return 0
 

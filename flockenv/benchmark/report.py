@@ -60,6 +60,14 @@ def _run_line(doc: dict) -> str:
     took = f"{wall:.0f} s" if wall < 120 else f"{wall / 60:.1f} min"
     line = (", ".join(parts) + f"; {_episodes(doc['conditions'])}; flying them took {took} "
             f"of wall-clock time on the {doc['backend']} backend")
+    reused = doc.get("reused")
+    if reused:
+        before = reused.get("wall_seconds")
+        line += (f"; {len(reused['cells'])} of its (condition, policy) cells were not flown again "
+                 f"but taken from an earlier run that flew them with the same configs, seeds, policies "
+                 f"and package versions (`{reused['command']}`"
+                 + (f", {before / 60:.1f} min on the {reused.get('backend')} backend" if before else "")
+                 + ")")
     if custom:
         line += " (**not the full suite**: a smoke run; its numbers are not the suite's)"
     return line

@@ -146,7 +146,8 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
                                        for n in c["results"][w.label]["notes"]})}
                      for w in who],
         "backend": backend, "wall_seconds": wall,
-        **({"reused": {"command": reuse.get("command"),
+        **({"reused": {"command": reuse.get("command"), "wall_seconds": reuse.get("wall_seconds"),
+                       "backend": reuse.get("backend"),
                        "cells": sorted([name, label] for name, label in done_before)}}
            if done_before else {}),
         "versions": {**versions(), **_bench_versions()},
