@@ -1,5 +1,6 @@
 """Benchmark v2: the whole task scored, win rule v2, the speed control, the references."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from flockenv.benchmark.run import run_benchmark, versus, with_references  # noq
 from flockenv.benchmark.suite import DEFAULT_SUITE, V1, V2, get_suite  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED = ROOT / "docs" / "benchmark" / "v2"
 
 
 # ------------------------------------------------------------------------ the rule
@@ -159,6 +161,33 @@ def test_every_condition_records_the_scores_it_has_and_those_that_decide():
     assert set(c["tracking"]["applicable"]) <= set(per_seed)
 
 
+# ------------------------------------------------------------------------ published
+def _published():
+    path = PUBLISHED / "results.json"
+    if not path.is_file():
+        pytest.fail(f"{path} is missing: the published v2 run")
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def test_the_published_v2_run_flags_the_shipped_policy_and_the_fast_law():
+    doc = _published()
+    assert doc["suite"]["version"] == "v2" and not doc["suite"]["quick"]
+    assert doc["suite"]["seeds"] is None and doc["suite"]["seconds"] is None
+    assert doc["overall"]["pretrained"]["ignores_speed"]
+    assert doc["overall"]["fast_law:make"]["ignores_speed"]
+    assert not any(doc["overall"][r]["ignores_speed"] or doc["overall"][r]["shortcut"]
+                   for r in doc["references"])
+
+
+def test_on_the_published_run_the_shipped_policy_wins_no_task_it_does_not_do():
+    doc = _published()
+    ref = doc["strongest_reference"]
+    for name in ("tracking", "tracking-fast", "fig5-grid", "fig6-ring", "fig6-line"):
+        vs = doc["scores"][name]["pretrained"]["vs"][ref]
+        assert vs["outcome"] != "win", (name, vs)
+        assert vs["worse"], name   # and the scorecard says in what
+
+
 def test_a_run_reuses_the_cells_an_earlier_run_flew_the_same_way():
     suite = with_references("v2", ["vasarhelyi"])
     first = run_benchmark(["zero"], suite=suite, conditions="nominal", seeds=2, seconds=4.0,
@@ -178,3 +207,19 @@ def test_a_run_reuses_the_cells_an_earlier_run_flew_the_same_way():
     with pytest.raises(ValueError, match="other package versions"):
         run_benchmark(["zero"], suite=suite, conditions="nominal", seeds=2, seconds=4.0,
                       progress=False, reuse={**first, "versions": {"numpy": "0.0"}})
+
+
+def test_the_command_prints_every_score_of_every_condition(tmp_path, capsys):
+    from flockenv.app.cli import main
+
+    out = tmp_path / "out"
+    assert main(["benchmark", "zero", "--references", "vasarhelyi", "--conditions", "tracking",
+                 "--seeds", "2", "--seconds", "4", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "# Scorecard: flockenv-suite v2" in printed and "**Verdict.**" in printed
+    assert "## Scores (mean [95 % CI] over seeds" in printed
+    assert "| tracking | zero |" in printed and "## Win rule v2" not in printed
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["references"] == ["vasarhelyi"] and doc["command"].startswith("flockenv benchmark")
+    assert main(["benchmark", "zero", "--references", " , ", "--out", str(tmp_path / "o")]) == 2
+    assert "--references must name at least one policy" in capsys.readouterr().err

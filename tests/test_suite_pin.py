@@ -21,10 +21,11 @@ def test_every_published_suite_flies_what_its_pin_holds(version):
         f"table), or add the change as a new suite version")
 
 
-@pytest.mark.parametrize("folder, quick", [("", False), ("quick", True)])
+@pytest.mark.parametrize("folder, quick", [("", False), ("quick", True), ("v2", False),
+                                           ("v2/quick", True)])
 def test_the_pin_is_what_the_published_results_flew(folder, quick):
-    """docs/benchmark/ holds v1's published runs; each condition's config and seeds there
-    are the ones the pin resolves today."""
+    """docs/benchmark/ holds v1's published runs and docs/benchmark/v2/ v2's; each
+    condition's config and seeds there are the ones the pin resolves today."""
     doc = json.loads((PUBLISHED / folder / "results.json").read_text())
     suite = get_suite(doc["suite"]["version"])
     assert doc["conditions"]

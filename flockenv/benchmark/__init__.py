@@ -65,8 +65,10 @@ Fairness
 The law flies its default parameter set (:class:`flockenv.baselines.VasarhelyiParams`: Table
 II of the paper, with r1 and r2 chosen on the paper's own experiments) in every condition,
 the paper's formations included; a preset's own values are used only in the paper's
-reproductions (``flockenv reproduce``).  Nothing of the law was tuned on the suite's seeds.  A
-learned policy is trained on seeds below 10,000, never on the suite's.  Both see the same
+reproductions (``flockenv reproduce``).  Nothing of the law was tuned on the suite's seeds:
+the tuned references (v2) were tuned by ``flockenv tune`` on training seeds of a mixture of
+v2 conditions, and their tuning records say with what budget.  A learned policy is trained on
+seeds below 10,000, never on the suite's.  Both see the same
 observation (the contract) through the same interface and act at the same rate; a trained
 model that never saw some fields of the contract flies without them, and its row on the
 scorecard says so.  Every policy flies the same episodes: the start, the GPS errors, the
@@ -120,9 +122,11 @@ and worse.
 References
 ----------
 
-The analytic references fly every condition with their default parameters: the paper's
-law (``vasarhelyi``, Table II) and the 2018 law (``vasarhelyi2018``, the public default
-set), and any tuned set named with ``--references``.  The strongest reference is the one
+The analytic references fly every condition, each with one parameter set: the paper's law
+with Table II (``vasarhelyi``), the 2018 law with its public default set
+(``vasarhelyi2018``), and each of them tuned by ``flockenv tune`` on training seeds
+(``vasarhelyi-tuned``, ``vasarhelyi2018-tuned``: the shipped sets); ``--references`` names
+others.  The strongest reference is the one
 with the highest IQM of the 2018 fitness over the scored conditions every policy flew
 with the run's seed count (the 1,000-copter condition, with its own 3 seeds, is scored
 but left out of the aggregates); every outcome and overall count is against it, and the

@@ -233,7 +233,8 @@ _FIELD = dict(obstacle_circles=(((45.0, 0.0), 8.0), ((-40.0, 45.0), 8.0), ((5.0,
 #: its seed blocks: append, never reorder.
 V2 = Suite(
     name="flockenv-suite", version="v2", seeds=16, seconds=120.0, quick_seeds=4,
-    quick_seconds=60.0, scores="task", references=("vasarhelyi", "vasarhelyi2018"),
+    quick_seconds=60.0, scores="task",
+    references=("vasarhelyi", "vasarhelyi2018", "vasarhelyi-tuned", "vasarhelyi2018-tuned"),
     conditions=tuple(_quick(c, c.name in _V2_QUICK) for c in V1.conditions) + (
         _c("fig6-line", "formation", scenario="fig6-line", seconds=360.0,
            note="the paper's Fig. 6: a line behind a leader, r0 stepped 7-17-7 m"),
