@@ -586,7 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
                    help=f"any of {', '.join(EXPERIMENT_IDS)}, or all (the default)")
     p.add_argument("--quick", action="store_true",
-                   help="fewer seeds, shorter runs (all seven: about 11 s on 2 cores)")
+                   help="fewer seeds, shorter runs (all seven: about 10 s on 2 cores)")
     p.add_argument("--out", default="reproduction",
                    help="folder for the figures and results (created if missing)")
     p.add_argument("--seeds", type=int, default=None,
