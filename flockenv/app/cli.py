@@ -1,12 +1,13 @@
 """The ``flockenv`` command line.
 
     flockenv compare [POLICY ...]            learned vs analytic vs random on identical seeds
-    flockenv evaluate POLICY                 episode metrics of one policy
+    flockenv evaluate POLICY                 episode metrics and whole-task scores of one policy
     flockenv sweep --param comm_delay=0,1,2  policies across a parameter grid
     flockenv train --timesteps 10000000      PPO with parameter sharing (--algo rllib-ppo: on RLlib)
     flockenv convert RUN --trust-pickles     a run folder of pickles into the safe format
     flockenv reproduce all --quick           the paper's figures with the analytic law
-    flockenv benchmark pretrained --quick    policies against the law on the benchmark suite
+    flockenv benchmark pretrained --quick    policies against the analytic laws on the benchmark suite
+    flockenv tune vasarhelyi --quick         a law's parameters by CMA-ES on training seeds
     flockenv simulate --gif flock.gif        fly a policy and write an animation / a CSV trace
     flockenv scenarios | flockenv config S  list scenarios, print a validated config
 
@@ -594,13 +595,14 @@ def build_parser() -> argparse.ArgumentParser:
     force(p)
     backend_args(p)
 
-    p = sub.add_parser("benchmark", help="policies against the law on a versioned suite of "
-                                         "conditions, with the shortcut controls",
-                       description="Every policy and the law (vasarhelyi, the reference) fly "
-                                   "every condition on identical evaluation seeds; a scorecard "
-                                   "says per condition who wins by the suite's written rule, "
-                                   "and flags shortcut policies. Outputs appear in --out only "
-                                   "when the run is complete.")
+    p = sub.add_parser("benchmark", help="policies against the analytic laws on a versioned "
+                                         "suite of conditions, with the shortcut controls",
+                       description="Every policy and the suite's analytic references fly every "
+                                   "condition on identical evaluation seeds; a scorecard says "
+                                   "per condition who wins against the strongest reference by "
+                                   "the suite's written rule, in which scores, and flags "
+                                   "shortcut policies and ones that ignore the commanded speed. "
+                                   "Outputs appear in --out only when the run is complete.")
     p.add_argument("policies", nargs="+", metavar="POLICY",
                    help=POLICY_HELP)
     p.add_argument("--suite", default=DEFAULT_SUITE,
