@@ -102,10 +102,12 @@ def test_flockenv_compare_runs_from_the_installed_wheel(venv, tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert all(Path(f).is_relative_to(venv) for f in r.stdout.split()), r.stdout
-    r = subprocess.run([str(venv / "bin" / "flockenv"), "compare", "--episodes", "2"], cwd=where,
-                       env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run([str(venv / "bin" / "flockenv"), "compare", "pretrained", "vasarhelyi",
+                        "random", "vasarhelyi-tuned", "vasarhelyi2018-tuned", "--episodes", "2"],
+                       cwd=where, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    for policy in ("pretrained", "vasarhelyi", "random"):
+    # the shipped model and tuned parameter sets are in the wheel
+    for policy in ("pretrained", "vasarhelyi", "random", "vasarhelyi-tuned", "vasarhelyi2018-tuned"):
         assert f"| {policy} |" in r.stdout, r.stdout
     assert not list(where.iterdir()), "flockenv compare without --json wrote files"
     # util-linux's flock(1) is a core tool: the package installs nothing of that name
