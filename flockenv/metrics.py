@@ -556,7 +556,7 @@ def _nonnegative(value, name, unit=""):
     return _check(value, name, f"a finite number >= 0{unit}", lambda a: a >= 0.0)
 
 
-def cluster_velocity_correlation(x, v, radius, *, mask=None, dist=None):
+def cluster_velocity_correlation(x, v, radius, *, mask=None, dist=None, components=None):
     """Velocity correlation within clusters, weighted by agents.
 
     Clusters are the components of :func:`clusters` for link distance ``radius``.  Each
@@ -574,6 +574,9 @@ def cluster_velocity_correlation(x, v, radius, *, mask=None, dist=None):
         Link distance of the clusters [m] (strict, transitive).
     mask : array_like of bool, shape (..., N), optional
         Agents that exist.
+    components : tuple, optional
+        What :func:`clusters` returns for these ``x``, ``radius`` and ``mask`` (so that
+        several scores of one state share one computation, as ``dist=`` does).
 
     Returns
     -------
@@ -581,7 +584,7 @@ def cluster_velocity_correlation(x, v, radius, *, mask=None, dist=None):
         Dimensionless, in [-1, 1]; 0.0 where no cluster has two agents.
     """
     u = unit_vectors(v)
-    labels = clusters(x, radius, mask=mask, dist=dist)[0]
+    labels = (components or clusters(x, radius, mask=mask, dist=dist))[0]
     n = labels.shape[-1]
     member = labels[..., :, None]
     same = (member == labels[..., None, :]) & (member >= 0) & _offdiag(n)
@@ -671,7 +674,7 @@ def arena_scores(x, arena, mask=None):
     return _share(n_out, n), _share(total, n), _share(total, n_out)
 
 
-def cohesion_scores(x, radius, mask=None, dist=None):
+def cohesion_scores(x, radius, mask=None, dist=None, components=None):
     """Disconnected agents and cluster sizes of :func:`clusters` for link distance ``radius``.
 
     Parameters
@@ -683,6 +686,8 @@ def cohesion_scores(x, radius, mask=None, dist=None):
         closer than ``radius``; clusters link agents closer than ``radius``.
     mask : array_like of bool, shape (..., N), optional
         Agents that exist.
+    components : tuple, optional
+        What :func:`clusters` returns for these ``x``, ``radius`` and ``mask``.
 
     Returns
     -------
@@ -698,7 +703,7 @@ def cohesion_scores(x, radius, mask=None, dist=None):
     Every value is 0 when no agent exists.
     """
     x = _as_states(x, "x")
-    labels, _, largest = clusters(x, radius, mask=mask, dist=dist)
+    labels, _, largest = components or clusters(x, radius, mask=mask, dist=dist)
     idx = np.arange(labels.shape[-1])
     sizes = np.sum(labels[..., :, None] == idx, axis=-2)  # (..., N): the cluster rooted at j
     singles = np.asarray((sizes == 1).sum(axis=-1), dtype=np.int64)

@@ -194,10 +194,11 @@ class FlightScores:
         dist = metrics.pair_distances(x)
         radius = cfg.radio.comm_range
         self.samples += 1
+        linked = metrics.clusters(x, radius, mask=alive, dist=dist)   # shared by the two below
         self._add("phi_cluster", metrics.cluster_velocity_correlation(x, v, radius, mask=alive,
-                                                                      dist=dist))
+                                                                      components=linked))
         n_disc, disc_share, largest, smallest = metrics.cohesion_scores(x, radius, mask=alive,
-                                                                        dist=dist)
+                                                                        components=linked)
         self._add("disconnected", disc_share)
         self._add("disconnected_n", n_disc)
         self._add("largest_cluster", largest)

@@ -405,3 +405,20 @@ def test_fitness_tolerances_reject_non_numbers(value):
 
 def test_fitness_tolerances_take_numpy_numbers():
     assert m.FitnessTolerances(r_tol=np.float32(3.0)).r_tol == 3.0
+
+
+def test_precomputed_components_give_the_same_cluster_scores():
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 60.0, (3, 12, 2))
+    v = rng.normal(size=(3, 12, 2))
+    mask = rng.uniform(size=(3, 12)) > 0.2
+    linked = m.clusters(x, 15.0, mask=mask)
+    assert np.array_equal(m.cluster_velocity_correlation(x, v, 15.0, mask=mask, components=linked),
+                          m.cluster_velocity_correlation(x, v, 15.0, mask=mask))
+    for a, b in zip(m.cohesion_scores(x, 15.0, mask=mask, components=linked),
+                    m.cohesion_scores(x, 15.0, mask=mask)):
+        assert np.array_equal(a, b)
+    # they are used, not recomputed: other components give other scores
+    other = m.clusters(x, 40.0, mask=mask)
+    assert not np.array_equal(m.cohesion_scores(x, 15.0, mask=mask, components=other)[2],
+                              m.cohesion_scores(x, 15.0, mask=mask)[2])

@@ -49,46 +49,57 @@ def fly(config: FlockConfig, policy, seeds, progress=None, scores: str = "v1") -
         policy.reset(seeds)
     obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
     B, N, D = core.B, core.N, core.D
-    task = config.task
     r0_drawn = core.episode.r0.copy()
-    nn_rel = np.zeros(B)
-    nn_rel_std = np.zeros(B)
-    whole = FlightScores(core) if scores == "task" else None
+    scorer = FlightScores(core) if scores == "task" else _V1Scores(core)
     for _ in range(config.n_steps):
         tr = core.step(policy.act_batch(obs.reshape(B * N, -1)).reshape(B, N, D))
         obs = tr.obs
-        if whole is not None:
-            whole.add(tr)
-        m = tr.metrics
-        r0 = task.r0_at(m["time"]) if task.r0_schedule else r0_drawn
-        nn_rel += m["nn_mean"] / r0
-        nn_rel_std += m["nn_std"] / r0
+        scorer.add(tr)
         if progress is not None:
             progress(B * N)
     summaries = [core.stats.summary(b) for b in range(B)]
-    steps = np.array([s["steps"] for s in summaries], dtype=float)
-    minutes = N * np.array([s["seconds"] for s in summaries]) / 60.0   # copter-minutes
     alive = core.state.alive[:, :N, None]
     mean_vel = (core.state.vel[:, :N] * alive).sum(1) / np.maximum(alive.sum(1), 1)
     norm = np.linalg.norm(mean_vel, axis=1, keepdims=True)
     heading = np.where(norm > 0, mean_vel / np.where(norm > 0, norm, 1.0), 0.0)
-    out = {
-        "phi": [s["phi_mean"] for s in summaries],
-        "phi_local": [s["phi_local_mean"] for s in summaries],
-        "collisions": list(np.array([s["collision_events"] for s in summaries]) / minutes),
-        "collision_time": [s["collision_time"] for s in summaries],
-        "nn_rel": list(nn_rel / steps),
-        "nn_rel_std": list(nn_rel_std / steps),
-        "outside": [s["outside_fraction"] for s in summaries],
-        "largest_cluster": [s["largest_cluster_fraction"] for s in summaries],
-    }
-    assert set(out) == set(SCORES)
-    if whole is not None:
-        out = whole.result()
-    out = {k: [float(x) for x in v] for k, v in out.items()}
+    scored = scorer.result(summaries) if scores == "v1" else scorer.result()
+    out = {k: [float(x) for x in v] for k, v in scored.items()}
     out.update(r0=[float(x) for x in r0_drawn], v_flock=[float(x) for x in core.episode.v_flock],
                heading=heading.tolist(), summary=summaries)
     return out
+
+
+class _V1Scores:
+    """Suite v1's :data:`SCORES` of the ``B`` flocks of ``core``: the episode summaries',
+    and the nearest-neighbour distance relative to each step's commanded r0."""
+
+    def __init__(self, core):
+        self.task, self.r0 = core.cfg.task, core.episode.r0.copy()
+        self.N = core.N
+        self.nn_rel = np.zeros(core.B)
+        self.nn_rel_std = np.zeros(core.B)
+
+    def add(self, transition) -> None:
+        m = transition.metrics
+        r0 = self.task.r0_at(m["time"]) if self.task.r0_schedule else self.r0
+        self.nn_rel += m["nn_mean"] / r0
+        self.nn_rel_std += m["nn_std"] / r0
+
+    def result(self, summaries) -> dict:
+        steps = np.array([s["steps"] for s in summaries], dtype=float)
+        minutes = self.N * np.array([s["seconds"] for s in summaries]) / 60.0   # copter-minutes
+        out = {
+            "phi": [s["phi_mean"] for s in summaries],
+            "phi_local": [s["phi_local_mean"] for s in summaries],
+            "collisions": list(np.array([s["collision_events"] for s in summaries]) / minutes),
+            "collision_time": [s["collision_time"] for s in summaries],
+            "nn_rel": list(self.nn_rel / steps),
+            "nn_rel_std": list(self.nn_rel_std / steps),
+            "outside": [s["outside_fraction"] for s in summaries],
+            "largest_cluster": [s["largest_cluster_fraction"] for s in summaries],
+        }
+        assert set(out) == set(SCORES)
+        return out
 
 
 def resultant(headings) -> float:
