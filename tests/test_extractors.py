@@ -1,6 +1,7 @@
 """The set architectures (training/extractors.py): one network for any flock size, blind to
 the order of the neighbour slots and to the content of empty ones; the mixture VecEnv."""
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -214,3 +215,141 @@ def test_mixture_refuses_members_with_other_fields_or_too_few_slots():
         MixtureVecEnv(_members(), n_neighbors=4)
     with pytest.raises(ValueError, match="non-empty list of FlockVecEnv"):
         MixtureVecEnv([])
+
+
+# ----------------------------------------------------------------- the grouped forward pass
+def _attention_as_written(ex, obs):
+    """The attention extractor's features computed as its docstring defines them: every
+    token (the null token and each heard neighbour's phi) projected to a key and a value,
+    all K slots at once, masked softmax of the query's scores; no grouping, no algebra."""
+    from flockenv.training.extractors import AttentionExtractor
+
+    assert isinstance(ex, AttentionExtractor)
+    x = torch.as_tensor(obs)
+    own, rel, vel, age, mask = ex.read(x)
+    own_h = ex.own_net(own)
+    B, K, h, H = len(x), mask.shape[1], ex.hidden, ex.heads
+    dh = h // H
+    phi = ex.phi(ex.slot_features(own, rel, vel, age, mask))                    # (B, K, h)
+    tokens = torch.cat([ex.null.expand(B, 1, h), phi], 1)
+    present = torch.cat([torch.ones(B, 1, dtype=torch.bool), mask], 1)
+    q = ex.query(own_h).reshape(B, H, 1, dh)
+    k = ex.key(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)
+    v = ex.value(tokens).reshape(B, 1 + K, H, dh).transpose(1, 2)
+    scores = (q @ k.transpose(-1, -2)) / dh ** 0.5
+    att = torch.softmax(scores.masked_fill(~present[:, None, None, :], -torch.inf), -1)
+    return torch.cat([own_h, ex.out((att @ v).reshape(B, h))], 1)
+
+
+def _extractor(kind, cfg, seed=0, **kw):
+    from flockenv.training.extractors import extractor_class
+
+    torch.manual_seed(seed)
+    layout = SetLayout.of(obs_layout(cfg), cfg.physics.dim)
+    width = obs_layout(cfg)["neighbor_mask"].stop
+    space = gymnasium.spaces.Box(-np.inf, np.inf, (width,), np.float32)
+    ex = extractor_class(kind)(space, layout, hidden=16, **kw)
+    with torch.no_grad():
+        for p in ex.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return ex
+
+
+def _mixed_observations():
+    """Observations of copters that hear from 0 to 29 neighbours: a 30-copter flock in
+    range of some, some slots emptied, a few copters deaf."""
+    cfg = _config(30)
+    obs = _observations(cfg, steps=20)
+    slots, *_ = _slots(cfg, obs)
+    heard = np.arange(len(obs)) % 31                     # copter m hears its nearest m % 31
+    keep = (np.arange(cfg.n_neighbors)[None, :] < heard[:, None])[..., None]
+    return cfg, _write(cfg, obs, {n: np.where(keep, v, 0.0).astype(np.float32)
+                                  for n, v in slots.items()})
+
+
+def test_the_grouped_attention_is_the_attention_as_written():
+    cfg, obs = _mixed_observations()
+    ex = _extractor("attention", cfg, heads=4)
+    with torch.no_grad():
+        got, want = ex(torch.as_tensor(obs)), _attention_as_written(ex, obs)
+    np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=1e-4, atol=1e-5)
+    # and the gradients the learner follows are those of the attention as written
+    g1 = torch.autograd.grad(ex(torch.as_tensor(obs)).square().mean(), list(ex.parameters()))
+    g2 = torch.autograd.grad(_attention_as_written(ex, obs).square().mean(),
+                             list(ex.parameters()))
+    for a, b in zip(g1, g2):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.parametrize("kind", SET_ARCHS)
+@pytest.mark.parametrize("cost", [0, 10**9])
+def test_how_the_copters_are_grouped_changes_no_feature(kind, cost, monkeypatch):
+    """One group per count or all copters in one: the same features (the grouping is
+    work, not arithmetic that reaches a copter from another)."""
+    from flockenv.training import extractors
+
+    cfg, obs = _mixed_observations()
+    ex = _extractor(kind, cfg)
+    with torch.no_grad():
+        base = ex(torch.as_tensor(obs)).numpy()
+        monkeypatch.setattr(extractors, "GROUP_COST", cost)
+        np.testing.assert_allclose(ex(torch.as_tensor(obs)).numpy(), base, rtol=1e-5, atol=1e-6)
+        # each copter alone: the same features as among the others
+        alone = np.concatenate([ex(torch.as_tensor(obs[i:i + 1])).numpy() for i in range(6)])
+    np.testing.assert_allclose(alone, base[:6], rtol=1e-5, atol=1e-6)
+
+
+def test_groups_cover_every_copter_once_each_read_to_its_count(monkeypatch):
+    from flockenv.training import extractors
+
+    counts = torch.tensor([0, 0, 1, 2, 2, 5, 9, 9, 9, 17, 40, 99])
+    order = torch.arange(len(counts))
+    for cost, n_groups in ((0, 8), (10**9, 1)):
+        monkeypatch.setattr(extractors, "GROUP_COST", cost)
+        groups = extractors._groups(counts, order)
+        rows = torch.cat([g for g, _ in groups])
+        assert torch.equal(rows, order)                           # every copter, once, in order
+        assert all(k == int(counts[g].max()) for g, k in groups)  # read to the group's most
+        assert len(groups) == n_groups
+    # the least slots read where a group costs nothing: one group per bound of GROUPS
+    monkeypatch.setattr(extractors, "GROUP_COST", 0)
+    assert [k for _, k in extractors._groups(counts, order)] == [0, 1, 2, 5, 9, 17, 40, 99]
+
+
+@pytest.mark.parametrize("kind", SET_ARCHS)
+def test_nearest_reads_the_nearest_heard_neighbours_only(kind):
+    cfg, obs = _mixed_observations()
+    capped, every = _extractor(kind, cfg, nearest=5), _extractor(kind, cfg)
+    every.load_state_dict(capped.state_dict())
+    slots, *_ = _slots(cfg, obs)
+    first5 = (np.arange(cfg.n_neighbors) < 5)[None, :, None]
+    cut = _write(cfg, obs, {n: np.where(first5, v, 0.0).astype(np.float32) for n, v in slots.items()})
+    with torch.no_grad():
+        got = capped(torch.as_tensor(obs)).numpy()
+        np.testing.assert_allclose(got, every(torch.as_tensor(cut)).numpy(), rtol=1e-5, atol=1e-6)
+        assert not np.allclose(got, every(torch.as_tensor(obs)).numpy(), atol=1e-4)
+        wide = _extractor(kind, cfg, nearest=cfg.n_neighbors)   # as many as the slots: all
+        wide.load_state_dict(capped.state_dict())
+        np.testing.assert_array_equal(wide(torch.as_tensor(obs)).numpy(),
+                                      every(torch.as_tensor(obs)).numpy())
+    assert capped.config()["nearest"] == 5 and "nearest" not in every.config()
+
+
+def test_nearest_is_checked_and_recorded():
+    from flockenv.training.common import TrainArgs
+    from flockenv.training.extractors import check_config
+
+    cfg = _config()
+    for bad in (0, -3, 2.5, "8", True):
+        with pytest.raises(ValueError, match="nearest"):
+            _extractor("deepsets", cfg, nearest=bad)
+        with pytest.raises(ValueError, match="nearest"):
+            TrainArgs(arch="attention", nearest=bad)
+        with pytest.raises(ValueError, match="nearest must be"):
+            check_config({**_arch("attention", cfg)["features_extractor"], "nearest": bad})
+    with pytest.raises(ValueError, match="nearest applies to the set architectures"):
+        TrainArgs(arch="mlp", nearest=8)
+    arch = _arch("attention", cfg)
+    arch["features_extractor"]["nearest"] = 4
+    policy = build_policy(arch)
+    assert policy.features_extractor.nearest == 4

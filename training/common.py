@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flockenv.training.recipe import RECIPES, load_recipe
-from flockenv.training.limits import LAYER_WIDTH, MAX_DEPTH, Range
+from flockenv.training.limits import LAYER_WIDTH, MAX_DEPTH, NEAREST, Range
 from flockenv.training.runfolder import RUN_JSON, clear_run_folder, holds_a_run, read_json
 
 #: ``--arch`` choices (see :mod:`flockenv.training.extractors`).
@@ -69,6 +69,9 @@ class TrainArgs:
     arch: str = "mlp"
     hidden: int = 64               # set architectures: width of every encoding
     heads: int = 4                 # attention: heads (they divide hidden)
+    # set architectures: read at most the nearest this many heard neighbours (None: every
+    # one); the work of a copter follows the neighbours it reads
+    nearest: int | None = None
     # Domain randomisation (ppo only): flocks of several configs trained together, each
     # member {"flocks": n, "set": {overrides on top of overrides}}; () is num_envs flocks of
     # one config.  With a mixture, num_envs is its flocks in all.  See training/domains.py.
@@ -106,6 +109,9 @@ class TrainArgs:
             if given:
                 raise ValueError(f"{' and '.join(given)} only apply to algo='rllib-ppo' "
                                  f"(got algo={self.algo!r})")
+        if self.nearest is not None and self.arch == "mlp":
+            raise ValueError(f"nearest applies to the set architectures {list(ARCHS[1:])} only "
+                             f"(got arch='mlp')")
         if self.hidden % self.heads:
             raise ValueError(f"heads must divide hidden={self.hidden} (got {self.heads})")
         if self.address is not None and (not isinstance(self.address, str) or not self.address):
@@ -122,10 +128,10 @@ RANGES = {
     "gae_lambda": Range(0, 1), "clip_range": Range(0, low_open=True), "ent_coef": Range(0),
     "log_std_init": Range(-20, 20), "checkpoint_every": Range(1, integer=True),
     "threads": Range(1, integer=True), "hidden": LAYER_WIDTH, "heads": LAYER_WIDTH,
-    "num_env_runners": Range(0, integer=True),
+    "num_env_runners": Range(0, integer=True), "nearest": NEAREST,
 }
 #: Arguments that may be None (not given).
-OPTIONAL = ("num_env_runners", "address", "recipe")
+OPTIONAL = ("num_env_runners", "address", "recipe", "nearest")
 #: The arguments of each other kind (``net_arch`` and ``mixture`` are checked on their own).
 KINDS = {bool: ("resume", "force", "trust", "progress", "normalize"),
          str: ("scenario", "algo", "out", "arch", "policy_frame", "address", "recipe"),

@@ -35,7 +35,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from flockenv.task.fields import NEIGHBOR_FIELDS
-from flockenv.training.limits import LAYER_WIDTH, MAX_OBS_WIDTH
+from flockenv.training.limits import LAYER_WIDTH, MAX_OBS_WIDTH, NEAREST
 
 __all__ = ["SET_ARCHS", "SetLayout", "SetExtractor", "DeepSetsExtractor",
            "AttentionExtractor", "extractor_class", "check_config"]
@@ -45,6 +45,16 @@ SET_ARCHS = ("deepsets", "attention")
 _ACTIVATIONS = ("ReLU", "Tanh", "ELU", "SiLU", "GELU")
 #: Dimensions of space a set layout may have.
 DIMS = (1, 2, 3)
+#: The forward pass groups copters by how many neighbours they hear: a copter that hears
+#: c falls in the first group whose bound is >= c, and a group's slots are cut to the
+#: most any of its copters hears, so that no group reads more than about half again the
+#: slots it needs.  Neighbouring groups are then merged where reading the merged group's
+#: empty slots costs less than one more call (:data:`GROUP_COST`).
+GROUPS = (0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768,
+          1024, 1536, 2048, 3072, 4096)
+#: What one more group costs, in slots read: the fixed cost of its calls (measured on one
+#: CPU thread, about 1,000 slots' work for the attention encoder, forward and backward).
+GROUP_COST = 1024
 
 
 def _check_hidden(hidden, activation: str, where: str = "") -> None:
@@ -52,6 +62,12 @@ def _check_hidden(hidden, activation: str, where: str = "") -> None:
     if activation not in _ACTIVATIONS:
         raise ValueError(f"{where}activation must be one of {list(_ACTIVATIONS)} "
                          f"(got {activation!r})")
+
+
+def _check_nearest(nearest, where: str = "") -> None:
+    if nearest is not None and not NEAREST.contains(nearest):
+        raise ValueError(f"{where}nearest must be None (every heard neighbour) or {NEAREST} "
+                         f"(got {nearest!r})")
 
 
 def _check_heads(heads, hidden: int, where: str = "") -> None:
@@ -151,27 +167,61 @@ class SetLayout:
         return None
 
 
-def _mlp(sizes, act) -> nn.Sequential:
+def _groups(counts, order) -> list:
+    """``[(rows, k), ...]``: the copters ``order`` (sorted by the neighbours they read,
+    ``counts``) in groups of contiguous counts, each read up to its largest count ``k``:
+    the groups of :data:`GROUPS`, merged where that costs fewer slots than
+    :data:`GROUP_COST` per group (the partition of least cost, in one pass)."""
+    bounds = torch.as_tensor(GROUPS, dtype=counts.dtype, device=counts.device)
+    sizes = torch.unique_consecutive(torch.bucketize(counts, bounds), return_counts=True)[1]
+    ends = torch.cumsum(sizes, 0)
+    ks, ends = counts[ends - 1].tolist(), ends.tolist()
+    g = len(ends)
+    best, cut = [0.0] + [float("inf")] * g, [0] * (g + 1)
+    for j in range(1, g + 1):       # best[j]: the cheapest partition of the first j groups
+        start_j = ends[j - 1]
+        for i in range(j - 1, -1, -1):
+            rows = start_j - (ends[i - 1] if i else 0)
+            c = best[i] + rows * ks[j - 1] + GROUP_COST
+            if c < best[j]:
+                best[j], cut[j] = c, i
+    out, j = [], g
+    while j > 0:
+        i = cut[j]
+        start = ends[i - 1] if i else 0
+        out.append((order[start:ends[j - 1]], ks[j - 1]))
+        j = i
+    return out[::-1]
+
+
+def _mlp(sizes, act, inplace: bool = False) -> nn.Sequential:
+    """Linear layers, each followed by ``act`` (in place where ``inplace`` and ``act`` can:
+    the same values, without a copy of each layer's output)."""
+    kw = {"inplace": True} if inplace and "inplace" in inspect.signature(act).parameters else {}
     layers = []
     for a, b in zip(sizes[:-1], sizes[1:]):
-        layers += [nn.Linear(a, b), act()]
+        layers += [nn.Linear(a, b), act(**kw)]
     return nn.Sequential(*layers)
 
 
 class SetExtractor(BaseFeaturesExtractor):
     """What both set extractors share: reading the fields, encoding the own fields and
     each heard neighbour.  ``layout``: the :class:`SetLayout` (or its JSON form);
-    ``hidden``: the width of every encoding; ``activation``: a ``torch.nn`` name."""
+    ``hidden``: the width of every encoding; ``activation``: a ``torch.nn`` name;
+    ``nearest``: read at most that many heard neighbours, the nearest (the slots come
+    nearest first), or every one (``None``)."""
 
     kind = ""
 
     def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
-                 summary_dim: int = 0):
+                 nearest: int | None = None, summary_dim: int = 0):
         lay = layout if isinstance(layout, SetLayout) else SetLayout.from_json(layout)
         _check_hidden(hidden, activation)
+        _check_nearest(nearest)
         lay.k_of(int(np.prod(observation_space.shape)))   # the space must fit the layout
         super().__init__(observation_space, features_dim=hidden + summary_dim)
         self.layout, self.hidden, self.activation = lay, hidden, activation
+        self.nearest = nearest
         act = getattr(nn, activation)
         D = lay.dim
         self._r0 = lay.own_index("r0")
@@ -180,10 +230,13 @@ class SetExtractor(BaseFeaturesExtractor):
         # per neighbour: rel pos, unit vector, rel vel (3 D), age, distance, distance / r0
         self.slot_inputs = 3 * D + 2 + (self._r0 is not None) + context
         self.own_net = _mlp([lay.own_width, hidden, hidden], act)
-        self.phi = _mlp([self.slot_inputs, hidden, hidden], act)
+        self.phi = _mlp([self.slot_inputs, hidden, hidden], act, inplace=True)
 
-    def split(self, obs: torch.Tensor):
-        """(own (B, own width), neighbour inputs (B, K, slot inputs), mask (B, K) bool)."""
+    def read(self, obs: torch.Tensor):
+        """The fields of ``obs`` (B, width): own (B, own width) and the slots' relative
+        position and velocity (B, K, D), age (B, K, 1) and mask (B, K) bool, the heard
+        slots first (the observation has them first, nearest first; any other order is
+        put so, keeping the heard ones' order)."""
         lay, D = self.layout, self.layout.dim
         B, W = obs.shape
         K = lay.k_of(W)
@@ -193,6 +246,19 @@ class SetExtractor(BaseFeaturesExtractor):
         vel = obs[:, b0 + K * D:b0 + 2 * K * D].reshape(B, K, D)
         age = obs[:, b0 + 2 * K * D:b0 + 2 * K * D + K].reshape(B, K, 1)
         mask = obs[:, b0 + 2 * K * D + K:b0 + 2 * K * D + 2 * K] > 0.5
+        if K > 1 and bool((mask[:, 1:] & ~mask[:, :-1]).any()):
+            order = torch.sort((~mask).to(torch.int8), dim=1, stable=True).indices
+            rel = rel.gather(1, order[..., None].expand(B, K, D))
+            vel = vel.gather(1, order[..., None].expand(B, K, D))
+            age = age.gather(1, order[..., None])
+            mask = mask.gather(1, order)
+        if self.nearest is not None and K > self.nearest:
+            rel, vel, age, mask = (x[:, :self.nearest] for x in (rel, vel, age, mask))
+        return own, rel, vel, age, mask
+
+    def slot_features(self, own, rel, vel, age, mask) -> torch.Tensor:
+        """(n, k, slot inputs): what ``phi`` reads of each slot (masked slots read as 0)."""
+        n, k, _ = rel.shape
         keep = mask[..., None]
         # a masked slot is never read: its content is replaced before any arithmetic
         rel, vel, age = (torch.where(keep, x, torch.zeros_like(x)) for x in (rel, vel, age))
@@ -206,33 +272,47 @@ class SetExtractor(BaseFeaturesExtractor):
         if self._v_flock is not None:
             ctx.append(own[:, self._v_flock:self._v_flock + 1])
         if ctx:
-            parts.append(torch.cat(ctx, 1)[:, None, :].expand(B, K, len(ctx)))
-        return own, torch.cat(parts, -1), mask
+            parts.append(torch.cat(ctx, 1)[:, None, :].expand(n, k, len(ctx)))
+        return torch.cat(parts, -1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        own, slots, mask = self.split(obs)
+        """The features of ``obs`` (B, width).  The copters are grouped by how many they
+        hear (:data:`GROUPS`), and each group's slots are cut to its largest count: the
+        work follows the neighbours heard, not the slots (a mixture pads small flocks to
+        the largest one's K), in one dense call per group."""
+        own, rel, vel, age, mask = self.read(obs)
         own_h = self.own_net(own)
-        return torch.cat([own_h, self.summarise(own_h, self.heard(self.phi, slots, mask), mask)],
-                         dim=1)
+        context = self.prepare(own_h)
+        count = mask.sum(1)
+        pooled = []
+        order = torch.argsort(count, stable=True)
+        for idx, k in _groups(count[order], order):
+            m = mask[idx, :k]
+            x = self.slot_features(own[idx], rel[idx, :k], vel[idx, :k], age[idx, :k], m)
+            phi = self.phi(x.reshape(-1, x.shape[-1])).reshape(len(idx), k, self.hidden)
+            pooled.append(self.pool([c[idx] for c in context], phi, m))
+        back = torch.empty_like(order)
+        back[order] = torch.arange(len(order), device=order.device)
+        return torch.cat([own_h, self.finish(torch.cat(pooled)[back])], dim=1)
 
-    @staticmethod
-    def heard(net, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """``net`` applied to the heard slots of ``x`` (B, K, F) only, 0 in the others: the
-        work grows with the neighbours heard, not with the slots (a mixture pads small
-        flocks to the largest one's K)."""
-        where = mask.nonzero(as_tuple=True)
-        y = net(x[where])
-        out = y.new_zeros(x.shape[:2] + y.shape[1:])
-        out[where] = y
-        return out
+    def prepare(self, own_h) -> list:
+        """What :meth:`pool` reads of each copter besides its slots (row-indexed tensors)."""
+        return []
 
-    def summarise(self, own_h, phi, mask) -> torch.Tensor:  # pragma: no cover - abstract
+    def pool(self, context, phi, mask) -> torch.Tensor:  # pragma: no cover - abstract
+        """The summary of a group's heard neighbours: ``phi`` (n, k, hidden), ``mask``
+        (n, k)."""
         raise NotImplementedError
+
+    def finish(self, pooled) -> torch.Tensor:
+        """The neighbours' features from the pooled summaries (B, ...)."""
+        return pooled
 
     def config(self) -> dict:
         """The keyword arguments that rebuild this extractor (``run.json``)."""
         return {"layout": self.layout.to_json(), "hidden": self.hidden,
-                "activation": self.activation}
+                "activation": self.activation,
+                **({"nearest": self.nearest} if self.nearest is not None else {})}
 
 
 class DeepSetsExtractor(SetExtractor):
@@ -241,16 +321,19 @@ class DeepSetsExtractor(SetExtractor):
 
     kind = "deepsets"
 
-    def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU"):
-        super().__init__(observation_space, layout, hidden, activation, summary_dim=2 * hidden + 1)
+    def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
+                 nearest: int | None = None):
+        super().__init__(observation_space, layout, hidden, activation, nearest,
+                         summary_dim=2 * hidden + 1)
 
-    def summarise(self, own_h, phi, mask):
+    def pool(self, context, phi, mask):
+        n, k, h = phi.shape
+        if k == 0:
+            return phi.new_zeros(n, 2 * h + 1)
         keep = mask[..., None]
-        count = keep.sum(1).to(phi.dtype)                              # (B, 1)
-        zeros = torch.zeros_like(phi)
-        mean = torch.where(keep, phi, zeros).sum(1) / torch.clamp(count, min=1.0)
-        big = torch.where(keep, phi, torch.full_like(phi, -torch.inf)).amax(1) \
-            if phi.shape[1] else torch.zeros_like(own_h)
+        count = keep.sum(1).to(phi.dtype)                              # (n, 1)
+        mean = torch.where(keep, phi, torch.zeros_like(phi)).sum(1) / torch.clamp(count, min=1.0)
+        big = torch.where(keep, phi, torch.full_like(phi, -torch.inf)).amax(1)
         heard = count > 0
         top = torch.where(heard, big, torch.zeros_like(big))
         return torch.cat([mean, top, heard.to(phi.dtype)], dim=1)
@@ -258,14 +341,20 @@ class DeepSetsExtractor(SetExtractor):
 
 class AttentionExtractor(SetExtractor):
     """Multi-head attention, the own encoding as the query, over the heard neighbours and
-    a learned null token (always attended to, so that hearing nobody is handled)."""
+    a learned null token (always attended to, so that hearing nobody is handled).
+
+    Keys and values are linear in ``phi``, so neither is formed per neighbour: a head's
+    score of token j is ``phi_j . (W_k^T q) + q . b_k``, and its output is ``W_v`` times
+    the attention-weighted mean of the tokens plus ``b_v`` (the weights sum to 1).  That
+    is the same function as projecting every token, in a third of the work."""
 
     kind = "attention"
 
     def __init__(self, observation_space, layout, hidden: int = 64, activation: str = "ReLU",
-                 heads: int = 4):
+                 nearest: int | None = None, heads: int = 4):
         _check_heads(heads, hidden)
-        super().__init__(observation_space, layout, hidden, activation, summary_dim=hidden)
+        super().__init__(observation_space, layout, hidden, activation, nearest,
+                         summary_dim=hidden)
         self.heads = heads
         self.query = nn.Linear(hidden, hidden)
         self.key = nn.Linear(hidden, hidden)
@@ -273,20 +362,28 @@ class AttentionExtractor(SetExtractor):
         self.null = nn.Parameter(torch.zeros(hidden))
         self.out = nn.Sequential(nn.Linear(hidden, hidden), getattr(nn, activation)())
 
-    def summarise(self, own_h, phi, mask):
-        B, K, h = phi.shape
-        H, dh = self.heads, h // self.heads
-        tokens = torch.cat([self.null.expand(B, 1, h), phi], dim=1)              # (B, 1+K, h)
-        # (keys and values of the heard slots and the null token only: B, H, 1+K, dh)
-        present = torch.cat([torch.ones(B, 1, dtype=torch.bool, device=mask.device), mask], 1)
-        q = self.query(own_h).reshape(B, H, 1, dh)
-        k = self.heard(self.key, tokens, present).reshape(B, 1 + K, H, dh).transpose(1, 2)
-        v = self.heard(self.value, tokens, present).reshape(B, 1 + K, H, dh).transpose(1, 2)
-        scores = (q @ k.transpose(-1, -2)) / dh ** 0.5                          # (B, H, 1, 1+K)
-        scores = scores.masked_fill(~present[:, None, None, :], -torch.inf)
-        att = torch.softmax(scores, dim=-1)
-        v = torch.where(present[:, None, :, None], v, torch.zeros_like(v))
-        return self.out((att @ v).reshape(B, h))
+    def prepare(self, own_h):
+        B, h = own_h.shape
+        H = self.heads
+        dh = h // H
+        q = self.query(own_h).reshape(B, H, dh) / dh ** 0.5
+        qk = torch.einsum("bhd,hde->bhe", q, self.key.weight.reshape(H, dh, h))   # (B, H, h)
+        qb = (q * self.key.bias.reshape(H, dh)).sum(-1)                            # (B, H)
+        return [qk, qb, qk @ self.null + qb]          # the null token's scores last
+
+    def pool(self, context, phi, mask):
+        """(n, H, hidden): each head's attention-weighted mean of the tokens."""
+        qk, qb, null_score = context
+        scores = torch.einsum("nke,nhe->nkh", phi, qk) + qb[:, None, :]             # (n, k, H)
+        scores = scores.masked_fill(~mask[..., None], -torch.inf)
+        att = torch.softmax(torch.cat([null_score[:, None, :], scores], dim=1), dim=1)
+        return att[:, 0, :, None] * self.null + torch.einsum("nkh,nke->nhe", att[:, 1:], phi)
+
+    def finish(self, pooled):
+        B, H, h = pooled.shape
+        dh = h // H
+        values = torch.einsum("bhe,hde->bhd", pooled, self.value.weight.reshape(H, dh, h))
+        return self.out((values + self.value.bias.reshape(H, dh)).reshape(B, h))
 
     def config(self) -> dict:
         return {**super().config(), "heads": self.heads}
@@ -315,7 +412,8 @@ def check_config(record, source="run.json") -> tuple:
         cls = extractor_class(kwargs.pop("kind", None))
     except ValueError as e:
         raise ValueError(f"{where}{e}") from None
-    allowed = {"layout", "hidden", "activation"} | ({"heads"} if cls is AttentionExtractor else set())
+    allowed = {"layout", "hidden", "activation", "nearest"} | ({"heads"} if cls is AttentionExtractor
+                                                               else set())
     unknown = sorted(set(kwargs) - allowed)
     if unknown or "layout" not in kwargs:
         raise ValueError(f"{where}takes {sorted(allowed)} and needs layout (got {sorted(kwargs)})")
@@ -323,6 +421,7 @@ def check_config(record, source="run.json") -> tuple:
     given = {**{name: p.default for name, p in inspect.signature(cls).parameters.items()
                 if name in allowed and p.default is not p.empty}, **kwargs}
     _check_hidden(given["hidden"], given["activation"], where)
+    _check_nearest(given["nearest"], where)
     if cls is AttentionExtractor:
         _check_heads(given["heads"], given["hidden"], where)
     return cls, kwargs

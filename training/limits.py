@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Range", "LAYER_WIDTH", "MAX_RECORD_BYTES", "MAX_RECORD_DEPTH", "MAX_ARRAY_BYTES", "MAX_SNAPSHOT_BYTES",
+__all__ = ["Range", "LAYER_WIDTH", "NEAREST", "MAX_RECORD_BYTES", "MAX_RECORD_DEPTH", "MAX_ARRAY_BYTES", "MAX_SNAPSHOT_BYTES",
            "MAX_LAYER_WIDTH", "MAX_DEPTH", "MAX_OBS_WIDTH", "MAX_ACTION_DIM"]
 
 #: Bytes of a JSON record (``run.json``, a recipe).
@@ -68,3 +68,6 @@ class Range:
 
 #: The width of a layer, an encoding or the number of attention heads.
 LAYER_WIDTH = Range(1, MAX_LAYER_WIDTH, integer=True)
+#: How many heard neighbours a set architecture may be told to read (``nearest``; more
+#: than the slots is every one).
+NEAREST = Range(1, integer=True)

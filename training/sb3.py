@@ -166,6 +166,8 @@ def extractor_kwargs(args: TrainArgs, venv) -> dict:
     kwargs = {"layout": SetLayout.of(venv.obs_layout, venv.dim).to_json(), "hidden": args.hidden}
     if args.arch == "attention":
         kwargs["heads"] = args.heads
+    if args.nearest is not None:
+        kwargs["nearest"] = args.nearest
     return {"features_extractor_class": extractor_class(args.arch),
             "features_extractor_kwargs": kwargs}
 
