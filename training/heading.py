@@ -73,9 +73,16 @@ class HeadingFrame:
             raise ValueError(f"obs must have shape (M, {self.width}) (got {obs.shape})")
         R = self.rotations(obs)
         out = np.array(obs, dtype=np.float32)
-        for sl in self.slices:
-            v = obs[:, sl].astype(np.float64).reshape(len(obs), -1, self.dim)
-            out[:, sl] = np.einsum("mkd,mde->mke", v, R).reshape(len(obs), -1)
+        M, D = len(obs), self.dim
+        turn = R.astype(np.float32)[:, None]                       # (M, 1, D, D)
+        for sl in self.slices:      # each field turned in place, as a view of (M, k, D)
+            v = out[:, sl].reshape(M, -1, D)
+            if D == 1:
+                v *= turn[..., 0, :]
+                continue
+            x, y = v[..., 0].copy(), v[..., 1].copy()   # (about the vertical: z stays)
+            v[..., 0] = x * turn[..., 0, 0] + y * turn[..., 1, 0]
+            v[..., 1] = x * turn[..., 0, 1] + y * turn[..., 1, 1]
         return out, R
 
     @staticmethod
@@ -108,6 +115,10 @@ class HeadingFrameVecEnv(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         obs, self._R = self.frame.observe(obs)
-        infos = [dict(x, terminal_observation=self.frame.observe(x["terminal_observation"][None])[0][0])
-                 if "terminal_observation" in x else x for x in infos]
+        ended = [i for i, x in enumerate(infos) if "terminal_observation" in x]
+        if ended:  # (all in one call: a flock's copters end their episodes together)
+            last = self.frame.observe(np.stack([infos[i]["terminal_observation"] for i in ended]))[0]
+            infos = list(infos)
+            for i, o in zip(ended, last):
+                infos[i] = dict(infos[i], terminal_observation=o)
         return obs, rewards, dones, infos
