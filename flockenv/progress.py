@@ -45,6 +45,7 @@ class Bar(tqdm):
 
     def __init__(self, *args, **kwargs):
         self._mark = None                     # (n, time, compile seconds) at the first update
+        self._paced = None                    # pace(): (steps, seconds) of whole rounds
         super().__init__(*args, **kwargs)
 
     def update(self, n=1):
@@ -53,8 +54,25 @@ class Bar(tqdm):
             self._mark = (self.n, self._time(), compile_seconds())
         return shown
 
+    def pace(self) -> None:
+        """Work that comes in rounds of steps and then a pause (PPO: a rollout, then the
+        update that learns from it): call this as each round starts, and rate and time left
+        count whole rounds only, the steps and time from the first call to the latest
+        (nothing is shown before one round is whole)."""
+        if self.disable:
+            return
+        now = (self.n, self._time(), compile_seconds())
+        if self._paced is None:
+            self._mark, self._paced = now, (0, 0.0)
+        else:
+            n0, t0, c0 = self._mark
+            self._paced = (now[0] - n0, (now[1] - t0) - (now[2] - c0))
+
     def _timed(self) -> tuple[float, float]:
-        """(steps, seconds) since the first update, less the seconds spent compiling."""
+        """(steps, seconds) since the first update (or of whole rounds, once paced), less
+        the seconds spent compiling."""
+        if self._paced is not None:
+            return self._paced
         if self._mark is None:
             return 0, 0.0
         n0, t0, c0 = self._mark

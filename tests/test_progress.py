@@ -94,3 +94,31 @@ def test_a_training_bar_counts_the_whole_rollouts_that_are_trained(tmp_path, cap
     assert bars and "160/160" in bars[-1], err
     assert "training 160 agent-steps, to 160 in all" in err and "rounded up" in err
     assert json.loads((tmp_path / "run" / "run.json").read_text())["timesteps"] == 160
+
+
+def test_a_paced_bar_counts_whole_rounds_not_the_fast_part_of_one(monkeypatch):
+    """PPO's iterations: a rollout's steps come fast, then the update takes longer with no
+    step; the time left is that of whole iterations, and none is shown before one."""
+    clock = Clock()
+    monkeypatch.setattr(tqdm.std, "time", clock)
+    monkeypatch.setattr(progress, "_now", clock, raising=False)
+    out = io.StringIO()
+    bar = progress.Bar(total=1000, file=out, mininterval=0)
+
+    def left():
+        bar.refresh()
+        m = re.search(r"<(\d\d):(\d\d)", _shown(out))
+        return None if m is None else int(m[1]) * 60 + int(m[2])
+
+    bar.pace()                          # the first rollout starts
+    for _ in range(10):
+        clock.advance(0.1)
+        bar.update(10)                  # 100 steps in 1 s
+    assert left() is None and _shown(out).rstrip().endswith("timing the first steps]")
+    clock.advance(4.0)                  # the update: 4 s, no step
+    bar.pace()                          # the second rollout starts: one iteration timed
+    assert left() == pytest.approx(900 / (100 / 5.0), abs=1)
+    clock.advance(0.5)
+    bar.update(50)                      # halfway through the second rollout's steps
+    assert left() == pytest.approx(850 / 20.0, abs=1)   # still the whole iterations' rate
+    bar.close()

@@ -9,11 +9,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 
 class ProgressBarCallback(BaseCallback):
-    """Bar over agent-steps, with rate and time left once the first steps are timed.
+    """Bar over agent-steps, with rate and time left once the first iteration is timed.
 
     ``total`` is what ``learn`` will train: whole rollouts
     (:func:`~flockenv.training.common.whole_rollouts`), not the steps asked for; the bar
-    counts every step trained."""
+    counts every step trained.  Its rate and time left are those of whole PPO
+    iterations, a rollout and the update after it (:meth:`flockenv.progress.Bar.pace`):
+    a rollout alone runs several times faster than the iterations it is part of."""
 
     def __init__(self, total: int, disable: bool = False):
         super().__init__()
@@ -24,6 +26,9 @@ class ProgressBarCallback(BaseCallback):
 
         self.bar = Bar(total=self.total, unit=" steps", unit_scale=True, desc="train",
                         disable=self.disable, mininterval=1.0)
+
+    def _on_rollout_start(self) -> None:
+        self.bar.pace()
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)   # one agent-step per copter slot
