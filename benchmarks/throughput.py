@@ -13,7 +13,11 @@ ratios:
    N = 100 (fig8 settings), as a real-time factor;
 4. large flocks, one env, N = 1,000 and 10,000, radio range-limited (and the growth
    of the time per step between them), once every slot of the radio ring has been used;
-5. the share of PPO training wall time spent stepping the environment;
+5. the share of PPO training wall time spent stepping the environment, and training
+   throughput: ``flockenv train`` in the default setup (an MLP on 16 flocks of 10) and
+   with the recipes ``flocking-v4`` and ``flocking-v3`` (attention over the neighbours, a
+   mixture of 26 flocks of 3 to 100 copters), each the rate of its own ``learn()``, one
+   torch thread each, side by side in the rounds;
 6. equal cores and a busy machine: the VecEnv at B = 1024 on one thread (beside the
    peers, which run on one thread), and the VecEnv and the 1,000-copter env beside a
    process that keeps one core busy, on every core and on one thread;
@@ -183,6 +187,29 @@ def case_ppo_share(timesteps: int) -> dict:
             "env_share": spent[0] / wall}
 
 
+def case_train(timesteps: int, recipe: str | None = None) -> dict:
+    """``flockenv train``: the default setup (``TrainArgs()``: an MLP on 16 flocks of 10)
+    or a recipe, for ``timesteps`` agent-steps (rounded up to whole rollouts) into a
+    temporary folder, on the thread counts they train with (torch: the run's
+    ``threads``, 1 for both).  The time is the run's own (``run.json``'s
+    ``wall_seconds``: ``learn()``, without the imports and the set-up)."""
+    import tempfile
+    from pathlib import Path
+
+    from flockenv.training.common import TrainArgs, recipe_args
+    from flockenv.training.train import train
+
+    with tempfile.TemporaryDirectory() as folder:
+        out = str(Path(folder) / "run")
+        args = (recipe_args(recipe, timesteps=timesteps, out=out, progress=False) if recipe
+                else TrainArgs(timesteps=timesteps, out=out, progress=False))
+        train(args)
+        record = json.loads((Path(out) / "run.json").read_text())
+    steps = record["timesteps"]
+    return {"agent_steps": steps, "sim_agent_seconds": steps * 0.2,
+            "wall": record["wall_seconds"]}
+
+
 def case_vmas(n_steps: int, envs: int) -> dict:
     step, agents = _vmas_step(envs)
     wall = _timed(step, n_steps, warmup=STEADY)
@@ -244,6 +271,11 @@ CASES = {
                                                            load=True)),
     "one env N=10,000": (case_large, dict(n_steps=10, n_agents=10_000)),
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
+    "flockenv train, default setup": (case_train, dict(timesteps=204_800)),
+    "flockenv train --recipe flocking-v4": (case_train, dict(timesteps=95_488,
+                                                             recipe="flocking-v4")),
+    "flockenv train --recipe flocking-v3": (case_train, dict(timesteps=95_488,
+                                                             recipe="flocking-v3")),
     "peer: VMAS flocking B=1": (case_vmas, dict(n_steps=300, envs=1)),
     "peer: VMAS flocking B=32": (case_vmas, dict(n_steps=100, envs=32)),
     "peer: VMAS flocking B=1024": (case_vmas, dict(n_steps=30, envs=1024)),
@@ -269,6 +301,10 @@ RATIOS = [
      "vecenv N=10 B=1024 loaded", "vecenv N=10 B=1024 one thread loaded", "rate"),
     ("one env N = 1,000 beside a busy process, one thread / all cores, time per step (>= 1)",
      "one env N=1,000 one thread loaded", "one env N=1,000 loaded", "ms_per_step"),
+    ("flockenv train: recipe flocking-v4 / the default setup, agent-steps/s (>= 0.10)",
+     "flockenv train --recipe flocking-v4", "flockenv train, default setup", "rate"),
+    ("flockenv train: recipe flocking-v3 / the default setup, agent-steps/s",
+     "flockenv train --recipe flocking-v3", "flockenv train, default setup", "rate"),
     ("PettingZoo env / MPE2, agent-steps/s", "pettingzoo N=10", "peer: MPE2 simple_spread N=10",
      "rate"),
 ]

@@ -294,6 +294,24 @@ def test_a_mixture_trains_one_policy_on_flocks_of_several_configs(tmp_path):
     assert json.loads((out / "run.json").read_text())["timesteps"] >= 624
 
 
+def test_a_mixture_with_a_set_network_trains_the_same_bits_with_the_same_seed(tmp_path):
+    """The recipes' route (attention over at most the nearest few heard neighbours, heading
+    frame, a mixture of flock sizes): the same seed, the same weights and optimiser state
+    to the bit; another seed, others."""
+    mixture = ({"name": "three", "flocks": 1, "set": {"n_agents": 3}},
+               {"name": "twenty", "flocks": 1, "set": {"n_agents": 20}})
+    kw = dict(mixture=mixture, num_envs=2, n_steps=16, batch_size=92, n_epochs=2,
+              timesteps=368, nearest=6)
+    runs = [_set_run(tmp_path / name, seed=seed, **kw)
+            for name, seed in (("a", 0), ("b", 0), ("c", 1))]
+    arrays = [np.load(r / "policy.npz") for r in runs]
+    assert json.loads((runs[0] / "run.json").read_text())["policy"]["features_extractor"][
+        "nearest"] == 6
+    assert arrays[0].files == arrays[1].files
+    assert all(np.array_equal(arrays[0][k], arrays[1][k]) for k in arrays[0].files)
+    assert not all(np.array_equal(arrays[0][k], arrays[2][k]) for k in arrays[0].files)
+
+
 def test_training_seeds_stay_below_the_benchmarks():
     from flockenv.benchmark.suite import EVAL_SEED_BASE
     from flockenv.training.domains import EVAL_SEED_BASE as TRAINING_LIMIT, root_seed
