@@ -130,6 +130,7 @@ def profile(recipe: str | None, iterations: int) -> dict:
         with clock.part("rest"):
             out = learn_train(self, *args, **kwargs)
         phase["now"] = "rollout"
+        rounds["t1"] = time.perf_counter()       # the last update's end: learn() is done
         return out
 
     PPO.train = ppo_train
@@ -142,7 +143,7 @@ def profile(recipe: str | None, iterations: int) -> dict:
         per_rollout = args.n_steps * _slots(args)
         args = TrainArgs(**{**args.__dict__, "timesteps": per_rollout * iterations})
         train(args)
-    wall = time.perf_counter() - rounds["t0"]
+    wall = rounds["t1"] - rounds["t0"]
     timed = sum(clock.spent.values())
     spent = dict(clock.spent)
     spent["rest"] += max(wall - timed, 0.0)       # the glue between the wrapped calls

@@ -301,9 +301,9 @@ RATIOS = [
      "vecenv N=10 B=1024 loaded", "vecenv N=10 B=1024 one thread loaded", "rate"),
     ("one env N = 1,000 beside a busy process, one thread / all cores, time per step (>= 1)",
      "one env N=1,000 one thread loaded", "one env N=1,000 loaded", "ms_per_step"),
-    ("flockenv train: recipe flocking-v4 / the default setup, agent-steps/s (>= 0.10)",
+    ("flockenv train: recipe flocking-v4 over the default setup, agent-steps per second (>= 0.10)",
      "flockenv train --recipe flocking-v4", "flockenv train, default setup", "rate"),
-    ("flockenv train: recipe flocking-v3 / the default setup, agent-steps/s",
+    ("flockenv train: recipe flocking-v3 over the default setup, agent-steps per second",
      "flockenv train --recipe flocking-v3", "flockenv train, default setup", "rate"),
     ("PettingZoo env / MPE2, agent-steps/s", "pettingzoo N=10", "peer: MPE2 simple_spread N=10",
      "rate"),
@@ -423,7 +423,7 @@ def main() -> int:
                  if key in a and key in b]
         if pairs:
             ratios[label] = statistics.median(a / b for a, b in pairs)
-            print(f"\n{label}: {ratios[label]:.1f}x (median of {len(pairs)} per-round ratios)", end="")
+            print(f"\n{label}: {ratios[label]:.3g}x (median of {len(pairs)} per-round ratios)", end="")
     for name, rs in runs.items():
         if "ratio" in rows[name]:
             label = f"{name}, ours / VMAS (median of per-block ratios in one process)"
@@ -437,7 +437,9 @@ def main() -> int:
         from flockenv.provenance import versions
 
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "ratios": ratios, "repeats": repeats, "versions": versions()},
+            json.dump({"rows": rows, "ratios": ratios, "repeats": repeats, "versions": versions(),
+                       # the same, as a list in the printed order (a path without the labels)
+                       "ratio_list": [{"label": k, "value": v} for k, v in ratios.items()]},
                       f, indent=2)
     return 0
 

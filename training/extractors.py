@@ -412,8 +412,9 @@ def check_config(record, source="run.json") -> tuple:
         cls = extractor_class(kwargs.pop("kind", None))
     except ValueError as e:
         raise ValueError(f"{where}{e}") from None
-    allowed = {"layout", "hidden", "activation", "nearest"} | ({"heads"} if cls is AttentionExtractor
-                                                               else set())
+    allowed = {"layout", "hidden", "activation", "nearest"}
+    if cls is AttentionExtractor:
+        allowed.add("heads")
     unknown = sorted(set(kwargs) - allowed)
     if unknown or "layout" not in kwargs:
         raise ValueError(f"{where}takes {sorted(allowed)} and needs layout (got {sorted(kwargs)})")
