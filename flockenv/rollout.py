@@ -57,10 +57,6 @@ class Rollout:
                    measured=cat([p.measured for p in parts], 1),
                    commands=cat([p.commands for p in parts], 1), scores=scores)
 
-    def summary_mean(self) -> dict:
-        keys = self.summaries[0].keys()
-        return {k: float(np.mean([s[k] for s in self.summaries])) for k in keys}
-
 
 def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None,
             scores: bool = False) -> Rollout:

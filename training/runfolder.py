@@ -310,10 +310,6 @@ class ObsNormalization:
             raise ValueError(f"{source}: clip_obs and epsilon must be > 0 (got {clip}, {eps})")
         return cls(mean, var, float(arrays["obs_count"]), clip, eps)
 
-    def to_group(self) -> dict:
-        return {"obs_mean": self.mean, "obs_var": self.var, "obs_count": self.count,
-                "clip_obs": self.clip, "epsilon": self.epsilon}
-
     def normalize(self, x: np.ndarray) -> np.ndarray:
         y = (x - self.mean) / np.sqrt(self.var + self.epsilon)
         return np.clip(y, -self.clip, self.clip).astype(np.float32)

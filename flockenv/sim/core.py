@@ -177,9 +177,6 @@ class Simulator:
         self._no_jump = np.zeros((B, M, D))
         self._steady_held = Held.pack(flying=self._steady["flying"],
                                       frozen=self._no_faults["gps_freeze"], jump=self._no_jump)
-        fixed = cfg.target_position if cfg.target.target_kind == "point" else cfg.center
-        self._static_target = tuple(np.broadcast_to(np.asarray(a, float), (B, D))
-                                    for a in (fixed, np.zeros(D)))
         self._no_normal = np.empty((B, 0))
         self._outage_u = np.empty((B, 2 * M))  # per decision: starts and lengths
 
@@ -467,15 +464,3 @@ class Simulator:
         start = (u[:, 0] < self._outage_p) & (st.outage_until <= t)
         length = -np.log1p(-u[:, 1]) * self.cfg.radio.outage_duration
         st.outage_until = np.where(start, t + length, st.outage_until)
-
-    # ------------------------------------------------------------ true target
-    def target_state(self, st: SimState) -> tuple[np.ndarray, np.ndarray]:
-        """(B, D) true position and velocity of what the flock tracks (arena centre if nothing)."""
-        cfg = self.cfg
-        kind = cfg.target.target_kind
-        if kind == "leader":
-            return st.pos[:, self.N], st.vel[:, self.N]
-        if kind == "path":
-            t = self.time(st)
-            return self.path.position(t), self.path.velocity(t)
-        return self._static_target  # read-only views: a fixed point, not moving
