@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
-import json
 import sys
 import tempfile
 import time
@@ -46,21 +46,21 @@ class Clock:
         self.stack, self.since = [], None
         self.counting = False
 
-    def _switch(self, part):
+    def _switch(self) -> None:
+        """Charge the time since the last switch to the part now innermost."""
         now = time.perf_counter()
         if self.stack and self.counting:
             self.spent[self.stack[-1]] += now - self.since
         self.since = now
-        return part
 
     @contextlib.contextmanager
     def part(self, name):
-        self._switch(name)
+        self._switch()
         self.stack.append(name)
         try:
             yield
         finally:
-            self._switch(None)
+            self._switch()
             self.stack.pop()
 
 
@@ -84,6 +84,7 @@ def profile(recipe: str | None, iterations: int) -> dict:
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.vec_env import VecNormalize
     from stable_baselines3.common.vec_env.vec_monitor import VecMonitor
+    from stable_baselines3.ppo import PPO
 
     from flockenv.training import extractors, heading
     from flockenv.training.common import TrainArgs, recipe_args
@@ -107,8 +108,8 @@ def profile(recipe: str | None, iterations: int) -> dict:
     wrap(clock, torch.nn.utils, "clip_grad_norm_", "optimiser")
     wrap(clock, torch.optim.Adam, "step", "optimiser")
 
-    rounds = {"n": 0, "rollouts": []}
-    collect, learn_train = OnPolicyAlgorithm.collect_rollouts, None
+    rounds = {"n": 0, "t0": None, "t1": None}
+    collect, learn_train = OnPolicyAlgorithm.collect_rollouts, PPO.train
 
     def collect_rollouts(self, *args, **kwargs):
         rounds["n"] += 1
@@ -119,11 +120,7 @@ def profile(recipe: str | None, iterations: int) -> dict:
         with clock.part("rest"):
             return collect(self, *args, **kwargs)
 
-    rounds["t0"] = None
     OnPolicyAlgorithm.collect_rollouts = collect_rollouts
-    from stable_baselines3.ppo import PPO
-
-    learn_train = PPO.train
 
     def ppo_train(self, *args, **kwargs):
         phase["now"] = "update"
@@ -141,8 +138,7 @@ def profile(recipe: str | None, iterations: int) -> dict:
         else:
             args = TrainArgs(out=out, progress=False, timesteps=1)
         per_rollout = args.n_steps * _slots(args)
-        args = TrainArgs(**{**args.__dict__, "timesteps": per_rollout * iterations})
-        train(args)
+        train(dataclasses.replace(args, timesteps=per_rollout * iterations))
     wall = rounds["t1"] - rounds["t0"]
     timed = sum(clock.spent.values())
     spent = dict(clock.spent)

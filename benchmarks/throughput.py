@@ -437,9 +437,7 @@ def main() -> int:
         from flockenv.provenance import versions
 
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "ratios": ratios, "repeats": repeats, "versions": versions(),
-                       # the same, as a list in the printed order (a path without the labels)
-                       "ratio_list": [{"label": k, "value": v} for k, v in ratios.items()]},
+            json.dump({"rows": rows, "ratios": ratios, "repeats": repeats, "versions": versions()},
                       f, indent=2)
     return 0
 

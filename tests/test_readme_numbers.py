@@ -82,8 +82,9 @@ def _table_at(text: str, header: str) -> tuple[int, int]:
 
 
 def _value(doc, where: str, path: Path) -> float:
-    """The value at ``where`` (``a/b/0`` with an optional `` * k`` or `` / k``) of ``doc``."""
-    key, op, k = (where.split(" ") + [None, None])[:3]
+    """The value at ``where`` (``a/b/0`` with an optional `` * k`` or `` / k``) of ``doc``;
+    a key may hold spaces (a label), not a ``/``."""
+    key, op, k = re.fullmatch(r"(.+?)(?: ([*/]) (\S+))?", where).groups()
     if key == "@bytes":
         value = os.path.getsize(path)
     else:
