@@ -458,9 +458,11 @@ class RewardConfig(_Section):
     w_wall: float = _p(1.0, lo=0.0, hi=WEIGHT_MAX,
                        doc="penalty per obs_pos_scale of distance outside the flight area")
     w_speed: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
-                        doc="penalty on |speed - v_flock| / v_max")
+                        doc="penalty on |speed - v_flock| / v_max (0 where v_flock is 0)")
     w_target: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
                          doc="penalty per obs_pos_scale of distance beyond target_radius")
+    w_spacing: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
+                          doc="penalty on |closest-neighbour distance - r0| / r0")
     phi_radius: float | None = _p(None, lo=0.0, lo_open=True, hi=math.inf, optional=True,
                                   doc="neighbours within this true distance enter Phi_i (m); "
                                       "None = comm_range")

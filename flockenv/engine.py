@@ -416,8 +416,10 @@ class BatchedFlock:
             self.task.step(self.task_state, view)
         sd, _ = self.arena.signed_distance(st.pos[:, :N], self.par)
         # a copter lost before this step earns nothing
+        t = self.cfg.task
+        r0 = t.r0_at(self.time()) if t.r0_schedule else self.episode.r0
         terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N],
-                                               self.episode.v_flock, view)
+                                               self.episode.v_flock, r0, view)
         table = step_metrics(self.sim, st, data, outside)
         if self.task.metrics:
             extra = self.task.measure(view)

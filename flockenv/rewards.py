@@ -23,8 +23,8 @@ __all__ = ["reward_terms", "term_names", "Rewarder"]
 
 _NAMES = tuple(t.name for t in TERMS)
 # where the fused loop stores each built-in term (registry order)
-_PHI, _COLLISION, _WALL, _SPEED, _TARGET = (_NAMES.index(k) for k in
-                                            ("phi", "collision", "wall", "speed", "target"))
+_PHI, _COLLISION, _WALL, _SPEED, _TARGET, _SPACING = (
+    _NAMES.index(k) for k in ("phi", "collision", "wall", "speed", "target", "spacing"))
 
 
 def reward_terms(cfg: FlockConfig, task: Task | None = None) -> list[RewardTerm]:
@@ -52,19 +52,20 @@ class Rewarder:
         self.names = term_names(cfg, task)
         self.custom = [(t, _weight(cfg, t)) for t in task.terms]
         w = cfg.reward
-        self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target)
+        self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
         self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max, cfg.target_radius)
         self._has_target = cfg.target.target_kind != "none"
 
     def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
-                 v_flock: np.ndarray, view: FlockView | None = None):
+                 v_flock: np.ndarray, r0: np.ndarray, view: FlockView | None = None):
         """(terms, reward, outside): each term as a (B, N) array (already weighted; 0 for
         an agent lost before the step, ``flying`` False), their sum, and each agent's
         distance outside the flight area (0 inside, and for a lost copter:
         :func:`flockenv.metrics.arena_exits`), from the simulator's
         :class:`~flockenv.sim.core.StepData` of the step, the agents' signed distances
-        to the edge of the flight area (positive inside) and each flock's commanded speed
-        ``v_flock`` (B,).  ``view`` (the true state, for
+        to the edge of the flight area (positive inside), each flock's commanded speed
+        ``v_flock`` (B,) and its current preferred distance ``r0`` (B,).  ``view`` (the true
+        state, for
         the task's own terms) is needed only when the task has terms."""
         B, N = signed_distance.shape
         out = np.empty((len(self.names), B, N))
@@ -72,7 +73,7 @@ class Rewarder:
         tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
         _terms[self.par]((st.pos, st.vel, st.alive, flying),
                          (data.touched, data.phi_agent, signed_distance), self._has_target, tp,
-                         v_flock, self._weights, self._consts, (out, reward, outside))
+                         (v_flock, r0), self._weights, self._consts, (out, reward, outside))
         for k, (term, w) in enumerate(self.custom, start=len(TERMS)):
             out[k] = np.where(flying, w * term.value(view), 0.0)
             reward += out[k]
@@ -80,13 +81,15 @@ class Rewarder:
 
 
 @across_cores
-def _terms(agents, pairs, has_target, target, v_flock, weights, consts, outputs):
+def _terms(agents, pairs, has_target, target, commands, weights, consts, outputs):
     """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
     (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
-    flight area into ``outside`` (B, N)."""
+    flight area into ``outside`` (B, N).  The spacing term's closest-neighbour search
+    (all pairs of a flock) runs only when its weight is not 0."""
     pos, vel, alive, flying = agents
     touched, phi_agent, sd = pairs
-    w_phi, w_collision, w_wall, w_speed, w_target = weights
+    v_flock, r0 = commands
+    w_phi, w_collision, w_wall, w_speed, w_target, w_spacing = weights
     pos_scale, v_max, target_radius = consts
     out, reward, outside = outputs
     B, N = reward.shape
@@ -104,12 +107,26 @@ def _terms(agents, pairs, has_target, target, v_flock, weights, consts, outputs)
             phi = w_phi * phi_agent[b, i] * keep
             collision = -w_collision * touched[b, i] * keep
             wall = -w_wall * outside[b, i] / pos_scale * keep
-            speed = -w_speed * abs(math.sqrt(s2) - v_flock[b]) / v_max * keep
+            speed = (-w_speed * abs(math.sqrt(s2) - v_flock[b]) / v_max
+                     if v_flock[b] > 0.0 else 0.0) * keep
             tracking = (-w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
                         if has_target else 0.0) * keep
+            spacing = 0.0
+            if w_spacing != 0.0 and keep != 0.0:
+                near2 = math.inf
+                for j in range(N):
+                    if j != i and alive[b, j]:
+                        e2 = 0.0
+                        for k in range(D):
+                            e = pos[b, j, k] - pos[b, i, k]
+                            e2 += e * e
+                        near2 = min(near2, e2)
+                if near2 < math.inf:
+                    spacing = -w_spacing * abs(math.sqrt(near2) - r0[b]) / r0[b]
             out[_PHI, b, i] = phi
             out[_COLLISION, b, i] = collision
             out[_WALL, b, i] = wall
             out[_SPEED, b, i] = speed
             out[_TARGET, b, i] = tracking
-            reward[b, i] = 0.0 + phi + collision + wall + speed + tracking  # (0.0 +: as a sum)
+            out[_SPACING, b, i] = spacing
+            reward[b, i] = 0.0 + phi + collision + wall + speed + tracking + spacing  # (as a sum)

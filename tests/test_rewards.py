@@ -66,3 +66,36 @@ def test_target_term_penalises_distance_beyond_target_radius():
                            target_radius=10.0, w_target=1.0, arena_shape="none")
     assert infos["drone_0"]["reward_terms"]["target"] == 0.0
     assert infos["drone_1"]["reward_terms"]["target"] == pytest.approx(-30.0 / 25.0, abs=1e-6)
+
+
+def test_speed_term_penalises_departure_from_the_command_and_is_0_without_one():
+    pos = [[0.0, 0.0], [10.0, 0.0]]
+    vel = [[3.5, 0.0]] * 2
+    env, _, infos = one_step(pos, vel, w_speed=2.0, v_flock=2.0)
+    v_max = env.config.physics.v_max
+    assert infos["drone_0"]["reward_terms"]["speed"] == pytest.approx(-2.0 * 1.5 / v_max, abs=1e-6)
+    _, _, infos = one_step(pos, vel, w_speed=2.0, v_flock=0.0)   # no commanded speed
+    assert infos["drone_0"]["reward_terms"]["speed"] == 0.0
+
+
+def test_spacing_term_penalises_the_closest_neighbour_off_r0():
+    # closest neighbours: drone_0 and drone_1 6 m apart, drone_2 15 m from drone_1
+    pos = [[0.0, 0.0], [6.0, 0.0], [21.0, 0.0]]
+    vel = [[0.0, 0.0]] * 3
+    _, rewards, infos = one_step(pos, vel, w_spacing=0.5, r0=10.0, arena_shape="none")
+    assert infos["drone_0"]["reward_terms"]["spacing"] == pytest.approx(-0.5 * 4 / 10, abs=1e-6)
+    assert infos["drone_1"]["reward_terms"]["spacing"] == pytest.approx(-0.5 * 4 / 10, abs=1e-6)
+    assert infos["drone_2"]["reward_terms"]["spacing"] == pytest.approx(-0.5 * 5 / 10, abs=1e-6)
+    assert rewards["drone_2"] == pytest.approx(sum(infos["drone_2"]["reward_terms"].values()))
+    # the drawn r0 of the episode is the one the term reads
+    env, _, infos = one_step(pos, vel, w_spacing=1.0, r0_range=(6.0, 16.0), arena_shape="none")
+    r0 = env.core.episode.r0[0]
+    assert 6.0 <= r0 <= 16.0
+    assert infos["drone_0"]["reward_terms"]["spacing"] == pytest.approx(-abs(6 - r0) / r0, abs=1e-6)
+    _, _, infos = one_step(pos, vel, r0=10.0, arena_shape="none")   # weight 0: no term
+    assert infos["drone_2"]["reward_terms"]["spacing"] == 0.0
+
+
+def test_spacing_term_is_0_for_a_copter_flying_alone():
+    _, _, infos = one_step([[0.0, 0.0]], [[0.0, 0.0]], w_spacing=1.0, arena_shape="none")
+    assert infos["drone_0"]["reward_terms"]["spacing"] == 0.0
