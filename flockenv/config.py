@@ -51,10 +51,12 @@ __all__ = [
 
 
 def _p(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
-       kind="float", optional=False, doc=""):
-    """A config field with its allowed range (checked by :func:`_check_field`)."""
+       kind="float", optional=False, doc="", added=False):
+    """A config field with its allowed range (checked by :func:`_check_field`).  ``added``:
+    the field came after the published suites and changes nothing at its default, so a
+    config's record leaves it out there (:meth:`FlockConfig.to_dict`)."""
     meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
-                kind=kind, optional=optional, doc=doc)
+                kind=kind, optional=optional, doc=doc, added=added)
     if isinstance(default, (list, dict)):
         raise TypeError("mutable defaults are not allowed")
     return field(default=default, metadata=meta)
@@ -461,7 +463,7 @@ class RewardConfig(_Section):
                         doc="penalty on |speed - v_flock| / v_max (0 where v_flock is 0)")
     w_target: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
                          doc="penalty per obs_pos_scale of distance beyond target_radius")
-    w_spacing: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX,
+    w_spacing: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX, added=True,
                           doc="penalty on |closest-neighbour distance - r0| / r0")
     phi_radius: float | None = _p(None, lo=0.0, lo_open=True, hi=math.inf, optional=True,
                                   doc="neighbours within this true distance enter Phi_i (m); "
@@ -791,8 +793,16 @@ class FlockConfig:
         return dataclasses.replace(self, **top)
 
     def to_dict(self) -> dict:
-        """A JSON-serialisable nested dict of every value (recorded beside results)."""
-        return dataclasses.asdict(self)
+        """A JSON-serialisable nested dict of every value (recorded beside results), less the
+        fields added after the published suites while they are at their default, where
+        they change nothing: a config of those suites is recorded, pinned
+        (:mod:`flockenv.benchmark.pin`) and matched by ``--reuse`` as it was."""
+        out = dataclasses.asdict(self)
+        for sec in SECTIONS:
+            for f in dataclasses.fields(SECTIONS[sec]):
+                if f.metadata.get("added") and out[sec][f.name] == f.default:
+                    del out[sec][f.name]
+        return out
 
     def flat(self) -> dict:
         """Every parameter as a flat ``{key: value}`` dict, the form ``replace`` accepts."""

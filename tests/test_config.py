@@ -437,3 +437,11 @@ BAD_ENTRIES = [
                          ids=[f"{n}-{i}" for i, (n, _) in enumerate(BAD_ENTRIES)])
 def test_an_entry_of_the_wrong_kind_in_a_structured_field_is_refused_by_name(name, value):
     _refused("flocking", name, value, match=rf"\b{name}")
+
+
+def test_a_field_added_after_the_published_suites_is_recorded_only_off_its_default():
+    from flockenv.scenarios import make_config
+
+    assert "w_spacing" not in make_config("flocking").to_dict()["reward"]
+    assert make_config("flocking", w_spacing=0.5).to_dict()["reward"]["w_spacing"] == 0.5
+    assert make_config("flocking", w_spacing=0.5) != make_config("flocking")
