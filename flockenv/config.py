@@ -62,6 +62,12 @@ def _p(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
     return field(default=default, metadata=meta)
 
 
+def packing_radius(r0, n_agents: int):
+    """The area-equivalent packing radius of ``n_agents`` disks of diameter ``r0`` (m, a
+    float or an array of r0) at hexagonal density: the default ``target_radius``."""
+    return 0.5 * r0 * math.sqrt(n_agents / 0.9069)
+
+
 #: Bounds of the physically meaningful ranges (SI units): far beyond any flock, finite, so
 #: nothing a valid config asks for overflows.
 LENGTH_MAX = 1e6      # m
@@ -724,8 +730,7 @@ class FlockConfig:
         r = self.task.target_radius
         if r is not None:
             return r
-        # Area-equivalent packing radius of N disks of diameter r0 at hexagonal density.
-        return 0.5 * self.task.r0 * math.sqrt(self.n_agents / 0.9069)
+        return packing_radius(self.task.r0, self.n_agents)
 
     @property
     def center(self) -> tuple:

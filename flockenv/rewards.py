@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from flockenv.config import FlockConfig
+from flockenv.config import FlockConfig, packing_radius
 from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
 from flockenv.task.spec import FlockView, RewardTerm, Task
@@ -53,7 +53,7 @@ class Rewarder:
         self.custom = [(t, _weight(cfg, t)) for t in task.terms]
         w = cfg.reward
         self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
-        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max, cfg.target_radius)
+        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
         self._has_target = cfg.target.target_kind != "none"
 
     def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
@@ -71,8 +71,12 @@ class Rewarder:
         out = np.empty((len(self.names), B, N))
         reward, outside = np.empty((B, N)), np.empty((B, N))
         tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
+        # on station within target_radius, or (None) the packing radius at the current r0
+        radius = (np.full(B, self.cfg.task.target_radius) if self.cfg.task.target_radius is not None
+                  else packing_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents))
         _terms[self.par]((st.pos, st.vel, st.alive, flying),
-                         (data.touched, data.phi_agent, signed_distance), self._has_target, tp,
+                         (data.touched, data.phi_agent, signed_distance), self._has_target,
+                         (tp, radius),
                          (v_flock, r0), self._weights, self._consts, (out, reward, outside))
         for k, (term, w) in enumerate(self.custom, start=len(TERMS)):
             out[k] = np.where(flying, w * term.value(view), 0.0)
@@ -81,7 +85,7 @@ class Rewarder:
 
 
 @across_cores
-def _terms(agents, pairs, has_target, target, commands, weights, consts, outputs):
+def _terms(agents, pairs, has_target, targets, commands, weights, consts, outputs):
     """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
     (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
     flight area into ``outside`` (B, N).  The spacing term's closest-neighbour search
@@ -89,8 +93,9 @@ def _terms(agents, pairs, has_target, target, commands, weights, consts, outputs
     pos, vel, alive, flying = agents
     touched, phi_agent, sd = pairs
     v_flock, r0 = commands
+    target, target_radius = targets
     w_phi, w_collision, w_wall, w_speed, w_target, w_spacing = weights
-    pos_scale, v_max, target_radius = consts
+    pos_scale, v_max = consts
     out, reward, outside = outputs
     B, N = reward.shape
     D = pos.shape[2]
@@ -109,7 +114,7 @@ def _terms(agents, pairs, has_target, target, commands, weights, consts, outputs
             wall = -w_wall * outside[b, i] / pos_scale * keep
             speed = (-w_speed * abs(math.sqrt(s2) - v_flock[b]) / v_max
                      if v_flock[b] > 0.0 else 0.0) * keep
-            tracking = (-w_target * max(0.0, math.sqrt(d2) - target_radius) / pos_scale
+            tracking = (-w_target * max(0.0, math.sqrt(d2) - target_radius[b]) / pos_scale
                         if has_target else 0.0) * keep
             spacing = 0.0
             if w_spacing != 0.0 and keep != 0.0:

@@ -99,3 +99,16 @@ def test_spacing_term_penalises_the_closest_neighbour_off_r0():
 def test_spacing_term_is_0_for_a_copter_flying_alone():
     _, _, infos = one_step([[0.0, 0.0]], [[0.0, 0.0]], w_spacing=1.0, arena_shape="none")
     assert infos["drone_0"]["reward_terms"]["spacing"] == 0.0
+
+
+def test_target_radius_by_default_follows_the_current_r0():
+    # two copters: on station within the packing radius 0.5 r0 sqrt(2 / 0.9069) at the drawn r0
+    pos = [[0.0, 0.0], [40.0, 0.0]]
+    vel = [[0.0, 0.0]] * 2
+    env, _, infos = one_step(pos, vel, target_kind="point", target_position=(0.0, 0.0),
+                             r0_range=(6.0, 16.0), w_target=1.0, arena_shape="none")
+    r0 = env.core.episode.r0[0]
+    radius = 0.5 * r0 * np.sqrt(2 / 0.9069)
+    assert r0 != env.config.task.r0
+    assert infos["drone_1"]["reward_terms"]["target"] == pytest.approx(-(40.0 - radius) / 25.0,
+                                                                        abs=1e-6)

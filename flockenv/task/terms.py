@@ -17,7 +17,8 @@ TERMS = (
     RewardTerm("speed", "w_speed", "−`w_speed` × \\|\\|v\\| − `v_flock`\\| / `v_max`; 0 where "
                "`v_flock` is 0 (no commanded speed)"),
     RewardTerm("target", "w_target", "−`w_target` × distance beyond `target_radius` from the "
-               "target / `obs_pos_scale`; 0 without a target"),
+               "target / `obs_pos_scale` (its default: the packing radius of the flock at the "
+               "current r0); 0 without a target"),
     RewardTerm("spacing", "w_spacing", "−`w_spacing` × \\|d − r0\\| / r0, d the true distance "
                "to the closest other flying copter, r0 the current preferred distance "
                "(drawn or scheduled); 0 for a copter flying alone"),
