@@ -209,6 +209,30 @@ def test_a_run_reuses_the_cells_an_earlier_run_flew_the_same_way():
                       progress=False, reuse={**first, "versions": {"numpy": "0.0"}})
 
 
+def test_a_model_s_cells_are_reused_only_while_its_files_are_the_same(tmp_path):
+    import shutil
+
+    from flockenv.baselines import PRETRAINED_DIR
+
+    run = tmp_path / "run"
+    shutil.copytree(PRETRAINED_DIR / "shortcut-ppo-flocking", run)
+    suite = with_references("v2", ["zero"])
+    kw = dict(suite=suite, conditions="nominal", seeds=2, seconds=4.0, progress=False)
+    first = run_benchmark([str(run)], **kw)
+    assert {p["label"]: p["digest"] for p in first["policies"]}["zero"] is None
+    again = run_benchmark([str(run)], reuse=first, **kw)
+    assert ["nominal", "ppo:run"] in again["reused"]["cells"]
+    # the same folder, other weights: flown again, never taken from the earlier run
+    with np.load(run / "policy.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    key = next(k for k, a in arrays.items() if a.dtype.kind == "f" and a.size)
+    arrays[key] = arrays[key] + 1.0
+    np.savez(run / "policy.npz", **arrays)
+    other = run_benchmark([str(run)], reuse=first, **kw)
+    assert not any(label == "ppo:run" for _, label in other["reused"]["cells"])
+    assert ["nominal", "zero"] in other["reused"]["cells"]
+
+
 def test_the_command_prints_every_score_of_every_condition(tmp_path, capsys):
     from flockenv.app.cli import main
 

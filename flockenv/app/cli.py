@@ -609,7 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"suite version, one of {', '.join(SUITES)}")
     p.add_argument("--reuse", default=None, metavar="RESULTS_JSON",
                    help="take the cells an earlier run flew the same way (same condition "
-                        "config, seeds, policy and package versions) from its results.json "
+                        "config, seeds, policy, a model's files and package versions) from its results.json "
                         "instead of flying them again; the new results list them")
     p.add_argument("--references", default=None, metavar="POLICY[,POLICY...]",
                    help="the analytic references, comma-separated (default: the suite's; "

@@ -23,10 +23,11 @@ A new policy is built for every condition (its layout and flock size differ).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from flockenv.baselines import built_in_names
+from flockenv.baselines import built_in_folder, built_in_names
 from flockenv.config import FlockConfig
 
 __all__ = ["LAW", "Contender", "contender", "contenders", "build"]
@@ -50,6 +51,26 @@ class Contender:
             return self.spec
         f = self.factory
         return f"{getattr(f, '__module__', '?')}:{getattr(f, '__qualname__', type(f).__name__)}"
+
+    @property
+    def digest(self) -> str | None:
+        """The sha256 of the files of the policy's folder (a run folder, a tuned set, the
+        shipped ``pretrained``), so that ``--reuse`` never takes the cells of another model
+        under the same name; None for a policy that is code (a scripted law, a factory)."""
+        folder = built_in_folder(self.spec) if self.spec is not None else None
+        if folder is None and self.spec is not None and not _is_outside(self.spec):
+            folder = Path(self.spec) if Path(self.spec).is_dir() else None
+        return None if folder is None else folder_digest(folder)
+
+
+def folder_digest(folder: Path) -> str:
+    """sha256 over the names and bytes of the regular files directly in ``folder`` (its
+    subfolders, checkpoints, are not read)."""
+    h = hashlib.sha256()
+    for f in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+        h.update(f.name.encode() + b"\0")
+        h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
 
 
 def _is_outside(spec: str) -> bool:

@@ -81,8 +81,9 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
     (``dataclasses.replace(get_suite("v2"), references=(...))``; its conditions are the
     published ones).  ``executor``: an :class:`~flockenv.app.backends.Executor` or a
     backend name.  ``reuse``: a results document of an earlier run whose cells (condition,
-    policy) this run would fly the same way (the same config, seeds, policy source and
-    package versions) are taken from it instead of flown again; the document lists them.
+    policy) this run would fly the same way (the same config, seeds, policy source, files of
+    a model or tuned set and package versions) are taken from it instead of flown again;
+    the document lists them.
     Returns the results document."""
     from flockenv.app.backends import Executor, run_cells
     from flockenv.progress import Bar
@@ -103,9 +104,10 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
     first = chosen[0]
     for w in who:   # a policy that cannot be built fails here, not after an hour
         build(w, configs[first.name], trust)
+    digests = {w.label: w.digest for w in who}   # the files each policy flies from
     cells = [(s.version, c.name, w, seed_lists[c.name], quick, seconds, trust)
              for c in chosen for w in who]
-    done_before = _reusable(reuse, configs, seed_lists, who)
+    done_before = _reusable(reuse, configs, seed_lists, who, digests)
     todo = [cell for cell in cells if (cell[1], cell[2].label) not in done_before]
     t0 = time.perf_counter()
     if backend == "local":
@@ -141,7 +143,7 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
                   "scores": s.scores, "default_seeds": s.quick_seeds if quick else s.seeds},
         "law": who[0].label,
         "references": [w.label for w in who[:n_refs]],
-        "policies": [{"label": w.label, "source": w.source,
+        "policies": [{"label": w.label, "source": w.source, "digest": digests[w.label],
                       "notes": sorted({n for c in doc_conditions
                                        for n in c["results"][w.label]["notes"]})}
                      for w in who],
@@ -163,16 +165,17 @@ def _plain(data):
     return json.loads(json.dumps(data))
 
 
-def _reusable(reuse: dict | None, configs: dict, seed_lists: dict, who) -> dict:
+def _reusable(reuse: dict | None, configs: dict, seed_lists: dict, who, digests: dict) -> dict:
     """``{(condition, label): cell result}`` of the cells of the earlier results document
     ``reuse`` that this run would fly the same way: the same condition config and seeds, a
-    policy of the same label and source, the same package versions (None: none)."""
+    policy of the same label, source and files (``digests``, :attr:`Contender.digest`), the same
+    package versions (None: none)."""
     if reuse is None:
         return {}
     if reuse.get("versions") != {**versions(), **_bench_versions()}:
         raise ValueError("reuse: the earlier run was flown with other package versions "
                          f"({reuse.get('versions')}); fly it again")
-    sources = {p["label"]: p["source"] for p in reuse.get("policies", [])}
+    sources = {p["label"]: (p["source"], p.get("digest")) for p in reuse.get("policies", [])}
     out = {}
     for c in reuse.get("conditions", []):
         name = c["name"]
@@ -181,7 +184,7 @@ def _reusable(reuse: dict | None, configs: dict, seed_lists: dict, who) -> dict:
             continue
         for w in who:
             res = c["results"].get(w.label)
-            if res is not None and sources.get(w.label) == w.source:
+            if res is not None and sources.get(w.label) == (w.source, digests[w.label]):
                 out[name, w.label] = res
     return out
 
