@@ -233,6 +233,35 @@ def test_a_model_s_cells_are_reused_only_while_its_files_are_the_same(tmp_path):
     assert ["nominal", "zero"] in other["reused"]["cells"]
 
 
+def test_the_scorecard_sets_the_training_seeds_of_a_recipe_side_by_side(tmp_path):
+    import shutil
+
+    from flockenv.baselines import PRETRAINED_DIR
+
+    runs = []
+    for seed in (0, 1, 2):
+        run = tmp_path / f"seed{seed}"
+        shutil.copytree(PRETRAINED_DIR / "shortcut-ppo-flocking", run)
+        record = json.loads((run / "run.json").read_text())
+        record["args"].update(recipe="my-recipe", seed=seed)
+        (run / "run.json").write_text(json.dumps(record))
+        runs.append(str(run))
+    other = tmp_path / "other"   # the same recipe with another argument: not one of the seeds
+    shutil.copytree(runs[0], other)
+    record = json.loads((other / "run.json").read_text())
+    record["args"]["learning_rate"] = 1.0
+    (other / "run.json").write_text(json.dumps(record))
+    doc = run_benchmark([*runs, str(other)], suite=with_references("v2", ["zero"]),
+                        conditions="nominal", seeds=2, seconds=4.0, progress=False)
+    text = scorecard(doc)
+    section_ = text[text.index("## Training seeds"):text.index("## Conditions")]
+    rows = [line for line in section_.splitlines() if line.startswith("| my-recipe")]
+    assert [r.split(" | ")[1] for r in rows] == ["0", "1", "2", "**median of 3**"]
+    assert "ppo:other" not in section_
+    wins = sorted(doc["overall"][f"ppo:seed{s}"]["win"] for s in (0, 1, 2))
+    assert rows[-1].split(" | ")[3] == f"{wins[1]:g}"
+
+
 def test_the_command_prints_every_score_of_every_condition(tmp_path, capsys):
     from flockenv.app.cli import main
 
@@ -247,3 +276,19 @@ def test_the_command_prints_every_score_of_every_condition(tmp_path, capsys):
     assert doc["references"] == ["vasarhelyi"] and doc["command"].startswith("flockenv benchmark")
     assert main(["benchmark", "zero", "--references", " , ", "--out", str(tmp_path / "o")]) == 2
     assert "--references must name at least one policy" in capsys.readouterr().err
+
+
+def test_the_seed_table_gives_the_median_seed_not_the_mean_or_the_best():
+    from flockenv.benchmark.report import _seed_rows
+
+    def overall(win, phi):
+        return {"win": win, "lose": 1, "tie": 0, "split": 2, "iqm_phi": {"mean": phi},
+                "iqm_fitness": {"mean": phi}, "collisions": {"mean": 0.01},
+                "speed_ratio": 1.0, "radio_off_phi": 0.0, "route_resultant": 0.2}
+
+    trained = [{"recipe": "r", "seed": s, "setup": "x"} for s in (0, 1, 2)]
+    doc = {"references": ["law"],
+           "policies": [{"label": f"p{s}", "trained": t} for s, t in enumerate(trained)],
+           "overall": {"p0": overall(1, 0.50), "p1": overall(5, 0.90), "p2": overall(2, 0.60)}}
+    median = next(line for line in _seed_rows(doc) if "median of 3" in line).split(" | ")
+    assert median[3] == "2" and median[7] == "0.60"

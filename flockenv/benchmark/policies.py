@@ -24,6 +24,7 @@ A new policy is built for every condition (its layout and flock size differ).
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,10 +58,38 @@ class Contender:
         """The sha256 of the files of the policy's folder (a run folder, a tuned set, the
         shipped ``pretrained``), so that ``--reuse`` never takes the cells of another model
         under the same name; None for a policy that is code (a scripted law, a factory)."""
+        folder = self.folder
+        return None if folder is None else folder_digest(folder)
+
+    @property
+    def folder(self) -> Path | None:
+        """The folder the policy is loaded from (None: it is code)."""
         folder = built_in_folder(self.spec) if self.spec is not None else None
         if folder is None and self.spec is not None and not _is_outside(self.spec):
             folder = Path(self.spec) if Path(self.spec).is_dir() else None
-        return None if folder is None else folder_digest(folder)
+        return folder
+
+    @property
+    def trained(self) -> dict | None:
+        """``{"recipe", "seed", "setup"}`` of the training run the policy comes from (its
+        ``run.json``, read as data; ``setup`` a digest of its arguments but the seed), so
+        that a scorecard can set the seeds of one setup side by side; None for a policy
+        that is no training run, or one trained without a recipe."""
+        from flockenv.training.recipe import PER_CALL
+        from flockenv.training.runfolder import read_json
+
+        path = None if self.folder is None else self.folder / "run.json"
+        if path is None or not path.is_file():
+            return None
+        args = read_json(path, "run record").get("args", {})
+        recipe, seed = args.get("recipe"), args.get("seed")
+        if not isinstance(recipe, str) or isinstance(seed, bool) or not isinstance(seed, int):
+            return None
+        # the run's arguments but its seed and where it ran: equal for seeds of one setup
+        setup = {k: v for k, v in args.items() if k not in ("seed", *PER_CALL)}
+        text = json.dumps(setup, sort_keys=True, default=str)
+        return {"recipe": recipe, "seed": seed,
+                "setup": hashlib.sha256(text.encode()).hexdigest()[:16]}
 
 
 def folder_digest(folder: Path) -> str:

@@ -3,8 +3,11 @@ and ``profile.png``, each written whole or not at all (:mod:`flockenv.provenance
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
+
+import numpy as np
 
 from flockenv import scoring
 from flockenv.benchmark import section
@@ -244,6 +247,48 @@ def _score_table(doc: dict) -> list[str]:
     return lines
 
 
+def _seed_rows(doc: dict) -> list[str]:
+    """The training seeds of each recipe flown by two or more policies, side by side, and
+    the median over them of every number (a claim about a recipe holds for its median
+    seed, not its best)."""
+    groups: dict[str, list] = {}
+    for p in doc["policies"]:
+        t = p.get("trained")
+        if t and p["label"] not in doc["references"]:
+            groups.setdefault((t["recipe"], t.get("setup")), []).append((t["seed"], p["label"]))
+    groups = {k: sorted(v) for k, v in groups.items() if len(v) >= 2}
+    if not groups:
+        return []
+    keys = ("win", "lose", "tie", "split")
+    lines = ["", "## Training seeds", "",
+             "Each recipe flown with more than one training seed (the same arguments but the "
+             "seed), and the median over its seeds of each number.", "",
+             "| recipe | training seed | policy | won | lost | tied | split | IQM Φ | IQM 2018 "
+             "fitness | collisions /copter-min | speed / command | radio-off Φ | shared-route R |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def numbers(o):
+        agg = ([o["iqm_phi"]["mean"], o["iqm_fitness"]["mean"], o["collisions"]["mean"]]
+               if o["iqm_phi"] is not None else [math.nan] * 3)
+        return ([float(o[k]) for k in keys] + agg
+                + [math.nan if o[k] is None else o[k]
+                   for k in ("speed_ratio", "radio_off_phi", "route_resultant")])
+
+    def text(values):
+        fmt = ["{:g}"] * 4 + ["{:.2f}", "{:.2f}", "{:.3f}", "{:.2f}", "{:.2f}", "{:.2f}"]
+        return " | ".join("–" if math.isnan(v) else f.format(v) for f, v in zip(fmt, values))
+
+    for (recipe, _), members in groups.items():
+        table = []
+        for seed, label in members:
+            row = numbers(doc["overall"][label])
+            table.append(row)
+            lines.append(f"| {recipe} | {seed} | {label} | {text(row)} |")
+        median = [float(np.median([r[i] for r in table])) for i in range(len(table[0]))]
+        lines.append(f"| {recipe} | **median of {len(members)}** | – | {text(median)} |")
+    return lines
+
+
 def scorecard_task(doc: dict) -> str:
     """The scorecard of a suite that scores the whole task, as markdown."""
     s, ref = doc["suite"], doc["strongest_reference"]
@@ -282,6 +327,7 @@ def scorecard_task(doc: dict) -> str:
     notes = [(p["label"], n) for p in doc["policies"] for n in p["notes"]]
     if notes:
         lines += ["", "Notes:"] + [f"- {label}: {n}." for label, n in notes]
+    lines += _seed_rows(doc)
     lines += ["", "## Conditions", "",
               f"Against `{ref}`. Φ: order (eq. 10); F: the 2018 fitness; R: resultant of the "
               "final headings across seeds; better/worse: the deciding scores outside their "

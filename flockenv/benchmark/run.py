@@ -144,6 +144,7 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
         "law": who[0].label,
         "references": [w.label for w in who[:n_refs]],
         "policies": [{"label": w.label, "source": w.source, "digest": digests[w.label],
+                      "trained": w.trained,
                       "notes": sorted({n for c in doc_conditions
                                        for n in c["results"][w.label]["notes"]})}
                      for w in who],
