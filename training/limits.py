@@ -11,11 +11,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Range", "LAYER_WIDTH", "NEAREST", "MAX_RECORD_BYTES", "MAX_RECORD_DEPTH", "MAX_ARRAY_BYTES", "MAX_SNAPSHOT_BYTES",
+__all__ = ["Range", "LAYER_WIDTH", "NEAREST", "MAX_RECORD_BYTES", "MAX_RESULTS_BYTES",
+           "MAX_RECORD_DEPTH", "MAX_ARRAY_BYTES", "MAX_SNAPSHOT_BYTES",
            "MAX_LAYER_WIDTH", "MAX_DEPTH", "MAX_OBS_WIDTH", "MAX_ACTION_DIM"]
 
 #: Bytes of a JSON record (``run.json``, a recipe).
 MAX_RECORD_BYTES = 8 * 2**20
+#: Bytes of a benchmark's ``results.json`` read back (``--reuse``): every per-seed number of
+#: every (condition, policy) cell, about 1.1 MB a policy for the whole suite v2.
+MAX_RESULTS_BYTES = 64 * 2**20
 #: Nesting of a JSON record (objects and lists within each other).
 MAX_RECORD_DEPTH = 64
 #: Uncompressed bytes of one array of a ``policy.npz``.

@@ -120,16 +120,18 @@ def _depth(doc) -> int:
     return deepest
 
 
-def read_json(path, what: str):
+def read_json(path, what: str, max_bytes: int | None = None):
     """The JSON document in ``path``, ``what`` naming the record (``run record``, ``recipe``).
-    At most :data:`~flockenv.training.limits.MAX_RECORD_BYTES` are read, nesting is at most
-    :data:`~flockenv.training.limits.MAX_RECORD_DEPTH` deep, and only a regular file is
-    read (:func:`open_regular`); every defect is a ValueError naming the file."""
+    At most ``max_bytes`` (default :data:`~flockenv.training.limits.MAX_RECORD_BYTES`) are
+    read, nesting is at most :data:`~flockenv.training.limits.MAX_RECORD_DEPTH` deep, and
+    only a regular file is read (:func:`open_regular`); every defect is a ValueError naming
+    the file."""
+    limit = MAX_RECORD_BYTES if max_bytes is None else max_bytes
     with open_regular(path, what) as f:
-        data = f.read(MAX_RECORD_BYTES + 1)
-    if len(data) > MAX_RECORD_BYTES:
+        data = f.read(limit + 1)
+    if len(data) > limit:
         raise ValueError(f"{path} is not a valid {what}: it is larger than "
-                         f"{MAX_RECORD_BYTES // 2**20} MiB, the most one may be")
+                         f"{limit / 2**20:g} MiB, the most one may be")
     too_deep = ValueError(f"{path} is not a valid {what}: it nests lists and objects more "
                           f"than {MAX_RECORD_DEPTH} deep")
     try:

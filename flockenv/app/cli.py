@@ -394,9 +394,10 @@ def _reused(path: str | None):
     """The results document ``--reuse`` names (None: none)."""
     if path is None:
         return None
+    from flockenv.training import limits
     from flockenv.training.runfolder import read_json
 
-    doc = read_json(Path(path), "--reuse results document")
+    doc = read_json(Path(path), "--reuse results document", limits.MAX_RESULTS_BYTES)
     if not isinstance(doc, dict) or "conditions" not in doc:
         raise ValueError(f"--reuse {path}: not a results.json of flockenv benchmark")
     return doc
