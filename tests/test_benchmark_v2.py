@@ -169,23 +169,43 @@ def _published():
     return json.loads(path.read_text(encoding="utf-8"))
 
 
-def test_the_published_v2_run_flags_the_shipped_policy_and_the_fast_law():
+def test_the_published_v2_run_flags_the_fast_law_and_not_the_shipped_policy():
     doc = _published()
     assert doc["suite"]["version"] == "v2" and not doc["suite"]["quick"]
     assert doc["suite"]["seeds"] is None and doc["suite"]["seconds"] is None
-    assert doc["overall"]["pretrained"]["ignores_speed"]
+    shipped = doc["overall"]["pretrained"]
+    assert not shipped["ignores_speed"] and not shipped["shortcut"]   # all three controls pass
     assert doc["overall"]["fast_law:make"]["ignores_speed"]
     assert not any(doc["overall"][r]["ignores_speed"] or doc["overall"][r]["shortcut"]
                    for r in doc["references"])
 
 
-def test_on_the_published_run_the_shipped_policy_wins_no_task_it_does_not_do():
+def test_on_the_published_run_the_shipped_policy_beats_the_strongest_reference():
+    """Wins at least as many conditions as it loses, with fewer collisions overall."""
+    doc = _published()
+    ref, shipped = doc["strongest_reference"], doc["overall"]["pretrained"]
+    assert ref == "vasarhelyi-tuned"
+    assert shipped["win"] >= shipped["lose"]
+    assert shipped["collisions"]["mean"] < doc["overall"][ref]["collisions"]["mean"]
+
+
+def test_on_the_published_run_the_law_still_holds_the_formations_better():
+    """The README says it plainly: in the target and formation tasks the shipped policy wins
+    none, and is worse than the strongest reference in some of their scores."""
     doc = _published()
     ref = doc["strongest_reference"]
     for name in ("tracking", "tracking-fast", "fig5-grid", "fig6-ring", "fig6-line"):
         vs = doc["scores"][name]["pretrained"]["vs"][ref]
         assert vs["outcome"] != "win", (name, vs)
         assert vs["worse"], name   # and the scorecard says in what
+
+
+def test_the_published_run_flies_three_training_seeds_of_the_shipped_recipe():
+    doc = _published()
+    trained = {p["label"]: p["trained"] for p in doc["policies"] if p.get("trained")}
+    assert sorted(t["seed"] for t in trained.values()) == [0, 1, 2]
+    assert len({(t["recipe"], t["setup"]) for t in trained.values()}) == 1
+    assert trained["pretrained"]["seed"] == 0
 
 
 def test_a_run_reuses_the_cells_an_earlier_run_flew_the_same_way():
@@ -292,3 +312,28 @@ def test_the_seed_table_gives_the_median_seed_not_the_mean_or_the_best():
            "overall": {"p0": overall(1, 0.50), "p1": overall(5, 0.90), "p2": overall(2, 0.60)}}
     median = next(line for line in _seed_rows(doc) if "median of 3" in line).split(" | ")
     assert median[3] == "2" and median[7] == "0.60"
+
+
+def test_the_median_training_seed_wins_as_many_as_it_loses_with_fewer_collisions():
+    """The README's claim for the recipe, over its three published training seeds."""
+    doc = _published()
+    ref = doc["strongest_reference"]
+    seeds = [doc["overall"][p["label"]] for p in doc["policies"] if p.get("trained")]
+    assert len(seeds) == 3
+    median = {k: float(np.median([o[k] for o in seeds])) for k in ("win", "lose")}
+    collisions = float(np.median([o["collisions"]["mean"] for o in seeds]))
+    assert median["win"] == median["lose"] == 3
+    assert collisions < doc["overall"][ref]["collisions"]["mean"]
+
+
+def test_reuse_reads_the_published_results_and_refuses_a_document_over_its_cap(tmp_path,
+                                                                             monkeypatch):
+    from flockenv.app.cli import _reused
+    from flockenv.training import limits
+
+    path = PUBLISHED / "results.json"
+    assert path.stat().st_size > limits.MAX_RECORD_BYTES   # bigger than a run record may be
+    assert _reused(str(path))["suite"]["version"] == "v2"
+    monkeypatch.setattr(limits, "MAX_RESULTS_BYTES", 1024)
+    with pytest.raises(ValueError, match="larger than"):
+        _reused(str(path))
