@@ -16,6 +16,7 @@ import numpy as np
 from flockenv.config import FlockConfig, packing_radius
 from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
+from flockenv.sim.kernels.pairs import nearest_sq
 from flockenv.task.spec import FlockView, RewardTerm, Task
 from flockenv.task.terms import TERMS
 
@@ -118,14 +119,7 @@ def _terms(agents, pairs, has_target, targets, commands, weights, consts, output
                         if has_target else 0.0) * keep
             spacing = 0.0
             if w_spacing != 0.0 and keep != 0.0:
-                near2 = math.inf
-                for j in range(N):
-                    if j != i and alive[b, j]:
-                        e2 = 0.0
-                        for k in range(D):
-                            e = pos[b, j, k] - pos[b, i, k]
-                            e2 += e * e
-                        near2 = min(near2, e2)
+                near2 = nearest_sq(pos, b, i, alive, N)
                 if near2 < math.inf:
                     spacing = -w_spacing * abs(math.sqrt(near2) - r0[b]) / r0[b]
             out[_PHI, b, i] = phi

@@ -22,7 +22,7 @@ from flockenv.sim.kernels.cells import (CELLS, RUNS, Grid, cell_list, cell_runs,
 from flockenv.sim.kernels.parts import flock_items, part_rows
 from flockenv.sim.kernels.records import PairResults, Pairs
 
-__all__ = ["PAIR_METRICS", "pair_pass", "pair_pass_parts"]
+__all__ = ["PAIR_METRICS", "pair_pass", "pair_pass_parts", "nearest_sq"]
 
 #: The columns of ``PairResults.flock``, the flock metrics (definitions in :mod:`flockenv.metrics`).
 PAIR_METRICS = ("phi", "phi_local", "nn_mean", "nn_std", "n_clusters", "largest_cluster",
@@ -310,13 +310,28 @@ def _combine(b, n_parts, results, per_flock, parts, sums):
 
 
 @jit(inline="always")
+def nearest_sq(x, b, i, mask, n):
+    """The least squared distance (m²) from copter ``i`` of flock ``b`` to another of its
+    first ``n`` with ``mask[b, j]``, by trying every one (inf: there is none)."""
+    best = math.inf
+    for j in range(n):
+        if j != i and mask[b, j]:
+            d2 = 0.0
+            for k in range(x.shape[2]):
+                diff = x[b, j, k] - x[b, i, k]
+                d2 += diff * diff
+            best = min(best, d2)
+    return best
+
+
+@jit(inline="always")
 def _pair_finish(b, inputs, pairs, flock, results, per_flock, sums):
     """The per-flock part of the pass after the pairs: the events, Φ per agent and the
     flock metrics into ``results`` (``sums``: the flock's total)."""
     inputs, pairs, flock = _Inputs(*inputs), Pairs(*pairs), _Flock(*flock)
     results, per_flock = PairResults(*results), _PerFlock(*per_flock)
     x, agents = inputs.x, inputs.agents
-    N, D = pairs.n_agents, x.shape[2]
+    N = pairs.n_agents
     nn, count = per_flock.nn[b], per_flock.count[b]
     parent, size = per_flock.parent[b], per_flock.size[b]
     phi_agent, out = results.phi_agent, results.flock
@@ -328,13 +343,7 @@ def _pair_finish(b, inputs, pairs, flock, results, per_flock, sums):
     if flock.cells:  # a nearest neighbour beyond `reach` may lie outside the searched cells
         for i in range(N):
             if agents[b, i] and nn[i] > flock.reach:
-                for j in range(N):
-                    if j != i and agents[b, j]:
-                        d2 = 0.0
-                        for k in range(D):
-                            diff = x[b, j, k] - x[b, i, k]
-                            d2 += diff * diff
-                        nn[i] = min(nn[i], math.sqrt(d2))
+                nn[i] = min(nn[i], math.sqrt(nearest_sq(x, b, i, agents, N)))
     nn_sum = 0.0
     n_clusters = 0
     size[:N] = 0
