@@ -435,6 +435,11 @@ class TaskConfig(_Section):
         values = np.array([self.r0] + [s[1] for s in self.r0_schedule])
         return values[np.searchsorted(times, t + 1e-9, side="right")]
 
+    def r0_now(self, t, drawn):
+        """Each flock's current r0: the schedule's at its time ``t`` (s) where there is a
+        schedule, else ``drawn``, the episode's own (drawn per episode or fixed)."""
+        return self.r0_at(t) if self.r0_schedule else drawn
+
 
 @dataclass(frozen=True)
 class InitConfig(_Section):

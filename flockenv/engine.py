@@ -416,8 +416,7 @@ class BatchedFlock:
             self.task.step(self.task_state, view)
         sd, _ = self.arena.signed_distance(st.pos[:, :N], self.par)
         # a copter lost before this step earns nothing
-        t = self.cfg.task
-        r0 = t.r0_at(self.time()) if t.r0_schedule else self.episode.r0
+        r0 = self.cfg.task.r0_now(self.time(), self.episode.r0)
         terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N],
                                                self.episode.v_flock, r0, view)
         table = step_metrics(self.sim, st, data, outside)

@@ -121,7 +121,7 @@ class Observer:
                 out[..., layout["obstacle"]] = 0.0
                 out[..., layout["obstacle_distance"]] = 0.0
         if "r0" in layout:
-            r0 = c.task.r0_at(t) if c.task.r0_schedule else episode.r0
+            r0 = c.task.r0_now(t, episode.r0)
             out[..., layout["r0"]] = r0[:, None, None] / ps
         if "v_flock" in layout:
             out[..., layout["v_flock"]] = episode.v_flock[:, None, None] / vs

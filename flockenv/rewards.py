@@ -56,6 +56,7 @@ class Rewarder:
         self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
         self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
         self._has_target = cfg.target.target_kind != "none"
+        self._radius = cfg.task.target_radius   # None: the packing radius at each step's r0
 
     def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
                  v_flock: np.ndarray, r0: np.ndarray, view: FlockView | None = None):
@@ -72,8 +73,7 @@ class Rewarder:
         out = np.empty((len(self.names), B, N))
         reward, outside = np.empty((B, N)), np.empty((B, N))
         tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
-        # on station within target_radius, or (None) the packing radius at the current r0
-        radius = (np.full(B, self.cfg.task.target_radius) if self.cfg.task.target_radius is not None
+        radius = (np.full(B, self._radius) if self._radius is not None
                   else packing_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents))
         _terms[self.par]((st.pos, st.vel, st.alive, flying),
                          (data.touched, data.phi_agent, signed_distance), self._has_target,

@@ -223,7 +223,7 @@ class FlightScores:
             target = core.target.state(st)[0]
             self._add("target_distance", metrics.target_distance(x, target, mask=alive), w)
         if "nn_error" in self.keys:
-            r0 = cfg.task.r0_at(time) if cfg.task.r0_schedule else self.r0
+            r0 = cfg.task.r0_now(time, self.r0)
             err, std = metrics.neighbor_distance_error(x, r0, mask=alive, dist=dist)
             self._add("nn_error", np.abs(err) / r0, w)
             self._add("nn_spread", std / r0, w)

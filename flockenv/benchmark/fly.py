@@ -81,7 +81,7 @@ class _V1Scores:
 
     def add(self, transition) -> None:
         m = transition.metrics
-        r0 = self.task.r0_at(m["time"]) if self.task.r0_schedule else self.r0
+        r0 = self.task.r0_now(m["time"], self.r0)
         self.nn_rel += m["nn_mean"] / r0
         self.nn_rel_std += m["nn_std"] / r0
 

@@ -64,10 +64,11 @@ class Contender:
     @property
     def folder(self) -> Path | None:
         """The folder the policy is loaded from (None: it is code)."""
-        folder = built_in_folder(self.spec) if self.spec is not None else None
-        if folder is None and self.spec is not None and not _is_outside(self.spec):
-            folder = Path(self.spec) if Path(self.spec).is_dir() else None
-        return folder
+        if self.spec is None or _is_outside(self.spec):
+            return None
+        if self.spec in built_in_names():   # a scripted law (None) or a shipped folder
+            return built_in_folder(self.spec)
+        return Path(self.spec) if Path(self.spec).is_dir() else None
 
     @property
     def trained(self) -> dict | None:
