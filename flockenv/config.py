@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from flockenv.geometry import ARENA_SHAPES
+from flockenv.metrics import ring_formation_radius
 
 __all__ = [
     "PhysicsConfig",
@@ -42,6 +43,7 @@ __all__ = [
     "FaultConfig",
     "FlockConfig",
     "SECTIONS",
+    "FORMATIONS",
     "flat_keys",
     "param",
     "register_params",
@@ -64,8 +66,20 @@ def _p(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
 
 def packing_radius(r0, n_agents: int):
     """The area-equivalent packing radius of ``n_agents`` disks of diameter ``r0`` (m, a
-    float or an array of r0) at hexagonal density: the default ``target_radius``."""
+    float or an array of r0) at hexagonal density: the default ``target_radius`` of a grid."""
     return 0.5 * r0 * math.sqrt(n_agents / 0.9069)
+
+
+def station_radius(r0, n_agents: int, formation: str = "none"):
+    """The default ``target_radius`` (m, a float or an array of r0): how far from the
+    target the commanded shape of ``n_agents`` copters at spacing ``r0`` reaches: a line's
+    half length ``(N - 1) r0 / 2``, a ring's radius (:func:`flockenv.metrics.
+    ring_formation_radius`), else (a grid, no formation) the :func:`packing_radius`."""
+    if formation == "line":
+        return 0.5 * (n_agents - 1) * np.asarray(r0, dtype=np.float64)
+    if formation == "ring" and n_agents >= 2:
+        return ring_formation_radius(r0, n_agents)
+    return packing_radius(r0, n_agents)
 
 
 #: Bounds of the physically meaningful ranges (SI units): far beyond any flock, finite, so
@@ -76,6 +90,10 @@ TIME_MAX = 1e7        # s (about 116 days)
 RATE_MAX = 1e3        # Hz
 WEIGHT_MAX = 1e6
 MAX_RANDOM_FAULTS = 1e5  # random faults drawn an episode, at most
+
+#: The formations a flock can be commanded (``formation``; "none": none), in the order of
+#: the observation's one-hot ``formation`` field.
+FORMATIONS = ("grid", "ring", "line")
 
 
 def _range_text(m) -> str:
@@ -375,11 +393,13 @@ class TaskConfig(_Section):
                    doc="preferred distance between neighbours r0 (m)")
     v_flock: float = _p(2.0, lo=0.0, hi=SPEED_MAX, doc="self-propelled flocking speed (m/s)")
     v0: float = _p(2.0, lo=0.0, hi=SPEED_MAX, doc="maximal target-tracking speed (m/s)")
-    formation: str = _p("none", kind="str", choices=("none", "grid", "ring", "line"))
+    formation: str = _p("none", kind="str", choices=("none", *FORMATIONS))
     v_rot: float = _p(0.0, lo=0.0, hi=SPEED_MAX, doc="ring formation rotation speed (m/s)")
     target_radius: float | None = _p(None, lo=0.0, hi=LENGTH_MAX, optional=True,
                                      doc="radius around the target within which an agent is on "
-                                         "station (m); None = packing radius of N disks of "
+                                         "station (m); None = the commanded shape's reach at "
+                                         "the current r0: a line's half length, a ring's "
+                                         "radius, else the packing radius of N disks of "
                                          "diameter r0")
     r0_schedule: tuple = _p((), kind="tuple",
                             doc="((time, r0), ...): r0 changes to each value at its time (s, m), "
@@ -476,6 +496,9 @@ class RewardConfig(_Section):
                          doc="penalty per obs_pos_scale of distance beyond target_radius")
     w_spacing: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX, added=True,
                           doc="penalty on |closest-neighbour distance - r0| / r0")
+    w_formation: float = _p(0.0, lo=0.0, hi=WEIGHT_MAX, added=True,
+                            doc="penalty per obs_pos_scale of distance from the commanded ring "
+                                "(its radius) or line (the flock's best-fit line)")
     phi_radius: float | None = _p(None, lo=0.0, lo_open=True, hi=math.inf, optional=True,
                                   doc="neighbours within this true distance enter Phi_i (m); "
                                       "None = comm_range")
@@ -735,7 +758,7 @@ class FlockConfig:
         r = self.task.target_radius
         if r is not None:
             return r
-        return packing_radius(self.task.r0, self.n_agents)
+        return float(station_radius(self.task.r0, self.n_agents, self.task.formation))
 
     @property
     def center(self) -> tuple:

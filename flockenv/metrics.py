@@ -50,7 +50,9 @@ __all__ = [
     "target_distance",
     "neighbor_distance_error",
     "ring_formation_radius",
+    "ring_offsets",
     "ring_radius_error",
+    "line_offsets",
     "line_straightness",
     "collision_ratio",
     "smooth_step",
@@ -806,6 +808,29 @@ def ring_formation_radius(r0, n):
     return np.asarray(r0 / (2 * math.sin(math.pi / n)))
 
 
+def ring_offsets(x, radius, mask=None):
+    """Each agent's offset from a ring of the commanded radius about the flock's centre.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+    radius : float or array_like, shape (...)
+        Commanded ring radius [m], > 0.
+
+    Returns
+    -------
+    ndarray, shape (..., N)
+        ``|x_i - c| - radius`` [m], ``c`` the :func:`flock_center` (negative: inside the
+        ring); 0.0 for an agent that does not exist.
+    """
+    x = _as_states(x, "x")
+    radius = _per_flock(_positive(radius, "radius", " [m]"), x.shape[:-2], "radius")
+    alive = _existing(x.shape[:-1], mask)
+    err = np.linalg.norm(x - flock_center(x, mask)[..., None, :], axis=-1) - radius[..., None]
+    return np.where(alive, err, 0.0)
+
+
 def ring_radius_error(x, radius, mask=None):
     """A ring formation's radius against the commanded radius, measured from the flock's centre.
 
@@ -826,13 +851,35 @@ def ring_radius_error(x, radius, mask=None):
 
     Both are 0.0 when no agent exists.
     """
-    x = _as_states(x, "x")
-    radius = _per_flock(_positive(radius, "radius", " [m]"), x.shape[:-2], "radius")
-    alive = _existing(x.shape[:-1], mask)
-    err = np.linalg.norm(x - flock_center(x, mask)[..., None, :], axis=-1) - radius[..., None]
-    err = np.where(alive, err, 0.0)
-    n = alive.sum(axis=-1)
+    err = ring_offsets(x, radius, mask)
+    n = _existing(err.shape, mask).sum(axis=-1)
     return _share(err.sum(axis=-1), n), np.sqrt(_share((err * err).sum(axis=-1), n))
+
+
+def line_offsets(x, mask=None):
+    """Each agent's distance from the flock's best-fit line (that of :func:`line_straightness`:
+    through the :func:`flock_center` along the principal axis of the positions).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., N, dim)
+        Positions [m].
+
+    Returns
+    -------
+    ndarray, shape (..., N)
+        [m]; 0.0 for an agent that does not exist, and for every agent in one dimension.
+        Their root mean square over the existing agents is :func:`line_straightness`.
+    """
+    x = _as_states(x, "x")
+    alive = _existing(x.shape[:-1], mask)
+    if x.shape[-2] == 0 or x.shape[-1] < 2:
+        return np.zeros(np.broadcast_shapes(x.shape[:-1], alive.shape))
+    centred = np.where(alive[..., None], x - flock_center(x, mask)[..., None, :], 0.0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][..., 0, :]  # (..., dim), unit
+    along = np.einsum("...nd,...d->...n", centred, axis)
+    across2 = np.einsum("...nd,...nd->...n", centred, centred) - along * along
+    return np.where(alive, np.sqrt(np.maximum(across2, 0.0)), 0.0)
 
 
 def line_straightness(x, mask=None):

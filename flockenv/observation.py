@@ -15,7 +15,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from flockenv.config import FlockConfig
+from flockenv.config import FORMATIONS, FlockConfig
 from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
 from flockenv.sim import kernels
@@ -63,6 +63,9 @@ class Observer:
         self.has_target = cfg.target.target_kind != "none"
         self.has_wall = cfg.arena.arena_shape != "none"
         self.has_obstacles = bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons)
+        formation = cfg.task.formation
+        self._formation = np.array([float(f == formation) for f in FORMATIONS])
+        self._v_rot = cfg.task.v_rot / cfg.physics.v_max if formation == "ring" else 0.0
         start = {k: v.start for k, v in self.layout.items()}
         # where _own_fields writes each of its fields (-1: not written there)
         leader = cfg.target.target_kind == "leader"  # (its target comes from messages)
@@ -125,6 +128,9 @@ class Observer:
             out[..., layout["r0"]] = r0[:, None, None] / ps
         if "v_flock" in layout:
             out[..., layout["v_flock"]] = episode.v_flock[:, None, None] / vs
+        if "formation" in layout:
+            out[..., layout["formation"]] = self._formation
+            out[..., layout["v_rot"]] = self._v_rot
         if K > 0:
             self.loops.neighbor_slots(out, st.messages, own_p, own_v, t, self._slots, self.split)
         if self.custom:

@@ -13,7 +13,8 @@ import math
 import numba
 import numpy as np
 
-from flockenv.config import FlockConfig, packing_radius
+from flockenv import metrics
+from flockenv.config import FlockConfig, station_radius
 from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
 from flockenv.sim.kernels.pairs import nearest_sq
@@ -24,8 +25,9 @@ __all__ = ["reward_terms", "term_names", "Rewarder"]
 
 _NAMES = tuple(t.name for t in TERMS)
 # where the fused loop stores each built-in term (registry order)
-_PHI, _COLLISION, _WALL, _SPEED, _TARGET, _SPACING = (
-    _NAMES.index(k) for k in ("phi", "collision", "wall", "speed", "target", "spacing"))
+_PHI, _COLLISION, _WALL, _SPEED, _TARGET, _SPACING, _FORMATION = (
+    _NAMES.index(k) for k in ("phi", "collision", "wall", "speed", "target", "spacing",
+                              "formation"))
 
 
 def reward_terms(cfg: FlockConfig, task: Task | None = None) -> list[RewardTerm]:
@@ -56,7 +58,10 @@ class Rewarder:
         self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
         self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
         self._has_target = cfg.target.target_kind != "none"
-        self._radius = cfg.task.target_radius   # None: the packing radius at each step's r0
+        self._radius = cfg.task.target_radius   # None: the shape's reach at each step's r0
+        shaped = (cfg.task.formation in ("ring", "line") and w.w_formation != 0.0
+                  and cfg.n_agents >= 2)
+        self._shape = cfg.task.formation if shaped else None
 
     def __call__(self, st, data, signed_distance: np.ndarray, flying: np.ndarray,
                  v_flock: np.ndarray, r0: np.ndarray, view: FlockView | None = None):
@@ -74,22 +79,38 @@ class Rewarder:
         reward, outside = np.empty((B, N)), np.empty((B, N))
         tp = self.target.state(st)[0] if self._has_target else np.zeros((B, st.pos.shape[2]))
         radius = (np.full(B, self._radius) if self._radius is not None
-                  else packing_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents))
+                  else station_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents,
+                                      self.cfg.task.formation))
         _terms[self.par]((st.pos, st.vel, st.alive, flying),
                          (data.touched, data.phi_agent, signed_distance), self._has_target,
                          (tp, radius),
                          (v_flock, r0), self._weights, self._consts, (out, reward, outside))
+        out[_FORMATION] = 0.0
+        if self._shape is not None:
+            out[_FORMATION] = self._formation(st.pos[:, :N], flying, r0)
+            reward += out[_FORMATION]
         for k, (term, w) in enumerate(self.custom, start=len(TERMS)):
             out[k] = np.where(flying, w * term.value(view), 0.0)
             reward += out[k]
         return dict(zip(self.names, out)), reward, outside
+
+    def _formation(self, x, flying, r0):
+        """The formation term (B, N): each flying copter's distance from the ring or the
+        line, weighted, over ``obs_pos_scale``."""
+        if self._shape == "ring":
+            ring = metrics.ring_formation_radius(np.asarray(r0, dtype=np.float64),
+                                                 self.cfg.n_agents)
+            error = np.abs(metrics.ring_offsets(x, ring, mask=flying))
+        else:
+            error = metrics.line_offsets(x, mask=flying)
+        return np.where(flying, -self.cfg.reward.w_formation * error / self._consts[0], 0.0)
 
 
 @across_cores
 def _terms(agents, pairs, has_target, targets, commands, weights, consts, outputs):
     """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
     (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
-    flight area into ``outside`` (B, N).  The spacing term's closest-neighbour search
+    flight area into ``outside`` (B, N); the formation term's row is written after it.  The spacing term's closest-neighbour search
     (all pairs of a flock) runs only when its weight is not 0."""
     pos, vel, alive, flying = agents
     touched, phi_agent, sd = pairs

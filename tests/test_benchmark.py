@@ -16,8 +16,9 @@ pytest.importorskip("rliable")
 import flockenv  # noqa: E402
 from flockenv import benchmark  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
-from flockenv.benchmark import rule, stats  # noqa: E402
-from flockenv.benchmark.fly import SCORES, fly, resultant  # noqa: E402
+from flockenv.benchmark import rule  # noqa: E402
+from flockenv.evaluation import stats  # noqa: E402
+from flockenv.evaluation.fly import SCORES, fly, resultant  # noqa: E402
 from flockenv.benchmark.policies import LAW, build, contender, contenders  # noqa: E402
 from flockenv.benchmark.report import scorecard, write_outputs  # noqa: E402
 from flockenv.benchmark.run import run_benchmark, versus_law  # noqa: E402
@@ -222,7 +223,7 @@ def test_a_model_trained_without_the_contract_flies_it_without_the_fields_it_nev
         load_policy(SHORTCUT, cfg, unseen="ignore")
     pol = load_policy(SHORTCUT, cfg, unseen="drop")
     assert set(pol.unseen_fields) == {"target_mask", "wall_mask", "obstacle", "obstacle_distance",
-                                      "obstacle_mask", "r0", "v_flock"}
+                                      "obstacle_mask", "r0", "v_flock", "formation", "v_rot"}
     obs = np.zeros((4, pol.obs_dim), np.float32)
     obs[:, 0] = 0.5
     x = pol.model_input(obs)

@@ -445,3 +445,14 @@ def test_a_field_added_after_the_published_suites_is_recorded_only_off_its_defau
     assert "w_spacing" not in make_config("flocking").to_dict()["reward"]
     assert make_config("flocking", w_spacing=0.5).to_dict()["reward"]["w_spacing"] == 0.5
     assert make_config("flocking", w_spacing=0.5) != make_config("flocking")
+
+
+def test_station_radius_is_the_commanded_shape_s_reach():
+    from flockenv.config import packing_radius, station_radius
+
+    assert station_radius(8.0, 10, "line") == pytest.approx(36.0)
+    assert station_radius(7.0, 9, "ring") == pytest.approx(7.0 / (2 * math.sin(math.pi / 9)))
+    assert station_radius(7.0, 9, "grid") == packing_radius(7.0, 9) == station_radius(7.0, 9)
+    assert station_radius(7.0, 1, "ring") == packing_radius(7.0, 1)   # no ring of one
+    np.testing.assert_allclose(station_radius(np.array([6.0, 12.0]), 5, "line"), [12.0, 24.0])
+    assert flockenv.make_config("fig6-line").target_radius == pytest.approx(4 * 7.0)

@@ -112,3 +112,50 @@ def test_target_radius_by_default_follows_the_current_r0():
     assert r0 != env.config.task.r0
     assert infos["drone_1"]["reward_terms"]["target"] == pytest.approx(-(40.0 - radius) / 25.0,
                                                                         abs=1e-6)
+
+
+def test_formation_term_penalises_distance_from_the_commanded_ring():
+    # 4 copters about the origin at 8, 8, 6 and 6 m; the ring of 4 at r0 10 m has radius
+    # 10 / (2 sin(pi / 4)) = 7.071 m
+    pos = [[8.0, 0.0], [-8.0, 0.0], [0.0, 6.0], [0.0, -6.0]]
+    vel = [[0.0, 0.0]] * 4
+    _, rewards, infos = one_step(pos, vel, formation="ring", w_formation=2.0, r0=10.0,
+                                 arena_shape="none")
+    radius = 10.0 / (2 * np.sin(np.pi / 4))
+    for i, d in enumerate((8.0, 8.0, 6.0, 6.0)):
+        terms = infos[f"drone_{i}"]["reward_terms"]
+        assert terms["formation"] == pytest.approx(-2.0 * abs(d - radius) / 25.0, abs=1e-6)
+        assert rewards[f"drone_{i}"] == pytest.approx(sum(terms.values()))
+
+
+def test_formation_term_penalises_distance_from_the_best_fit_line():
+    # 1 m either side of the x axis, symmetric: the best-fit line is the axis
+    pos = [[0.0, 1.0], [10.0, -1.0], [20.0, -1.0], [30.0, 1.0]]
+    vel = [[0.0, 0.0]] * 4
+    _, _, infos = one_step(pos, vel, formation="line", w_formation=0.5, r0=10.0,
+                           arena_shape="none")
+    for i in range(4):
+        assert infos[f"drone_{i}"]["reward_terms"]["formation"] == pytest.approx(-0.5 / 25.0,
+                                                                                  abs=1e-6)
+
+
+@pytest.mark.parametrize("overrides", [dict(formation="grid", w_formation=2.0),
+                                       dict(formation="none", w_formation=2.0),
+                                       dict(formation="ring")])   # weight 0 by default
+def test_formation_term_is_0_in_a_grid_without_a_formation_and_at_weight_0(overrides):
+    pos = [[8.0, 0.0], [-8.0, 0.0], [0.0, 6.0], [0.0, -6.0]]
+    _, _, infos = one_step(pos, [[0.0, 0.0]] * 4, r0=10.0, arena_shape="none", **overrides)
+    assert all(i["reward_terms"]["formation"] == 0.0 for i in infos.values())
+
+
+def test_target_radius_by_default_is_the_commanded_shape_s_reach():
+    # a line of 2 at r0 10 m reaches 5 m from its centre; a ring of 2, 5 m; a grid of 2,
+    # the packing radius 0.5 r0 sqrt(2 / 0.9069) = 7.42 m
+    pos = [[0.0, 0.0], [40.0, 0.0]]
+    vel = [[0.0, 0.0]] * 2
+    for formation, reach in (("line", 5.0), ("ring", 5.0),
+                             ("grid", 5.0 * np.sqrt(2 / 0.9069))):
+        _, _, infos = one_step(pos, vel, target_kind="point", target_position=(0.0, 0.0),
+                               r0=10.0, formation=formation, w_target=1.0, arena_shape="none")
+        assert infos["drone_1"]["reward_terms"]["target"] == pytest.approx(-(40.0 - reach) / 25.0,
+                                                                            abs=1e-6)

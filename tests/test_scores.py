@@ -183,6 +183,27 @@ def test_line_straightness_rms_off_the_principal_axis():
     assert m.line_straightness(bent) > 1.0
 
 
+def test_ring_and_line_offsets_per_agent():
+    # the ring: signed offsets 1, 1, -1, -1 from a radius of 3, 0 for a masked agent
+    x = _rotate([[4.0, 0.0], [-4.0, 0.0], [0.0, 2.0], [0.0, -2.0]], 25.0, [10.0, -7.0])
+    np.testing.assert_allclose(m.ring_offsets(x, 3.0), [1.0, 1.0, -1.0, -1.0], atol=1e-12)
+    far = np.vstack([x, [[90.0, 90.0]]])
+    mask = [True] * 4 + [False]
+    np.testing.assert_allclose(m.ring_offsets(far, 3.0, mask), [1, 1, -1, -1, 0], atol=1e-12)
+    # the line: off the principal axis by 0, 0, 1, 1, whatever the rotation and shift
+    x = _rotate([[-2.0, 0.0], [2.0, 0.0], [0.0, 1.0], [0.0, -1.0]], 30.0, [5.0, 9.0])
+    np.testing.assert_allclose(m.line_offsets(x), [0.0, 0.0, 1.0, 1.0], atol=1e-9)
+    # their RMS is line_straightness, masked agents and batches included
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(5, 7, 3)) * [9.0, 2.0, 1.0]
+    mask = rng.random((5, 7)) > 0.3
+    off = m.line_offsets(x, mask)
+    assert (off[~mask] == 0).all()
+    np.testing.assert_allclose(np.sqrt((off ** 2).sum(-1) / mask.sum(-1)),
+                               m.line_straightness(x, mask), rtol=1e-9)
+    assert (m.line_offsets([[1.0], [4.0]]) == 0).all()   # one dimension: on its line
+
+
 def test_collision_ratio_hand_value_and_strict_distance():
     # pairs: (0,1) 2 m, (0,2) 2.5 m in collision; (1,2) 3.2 m and the far agent not: 2 of 6
     x = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.5], [10.0, 10.0]]

@@ -253,7 +253,24 @@ def test_under_the_contract_every_scenario_has_the_same_layout():
                for name in list_scenarios() if not scenario_task(name).fields}
     first = next(iter(layouts.values()))
     assert all(lay == first for lay in layouts.values())
-    assert {"target_mask", "wall_mask", "obstacle_mask", "r0", "v_flock"} <= set(first)
+    assert {"target_mask", "wall_mask", "obstacle_mask", "r0", "v_flock", "formation",
+            "v_rot"} <= set(first)
+
+
+@pytest.mark.parametrize("name, overrides, onehot, v_rot", [
+    ("flocking", {}, [0, 0, 0], 0.0), ("tracking", {}, [1, 0, 0], 0.0),
+    ("fig6-ring", {}, [0, 1, 0], 2.0), ("fig6-line", {}, [0, 0, 1], 0.0),
+    ("tracking", {"formation": "ring", "v_rot": 1.5}, [0, 1, 0], 1.5),
+    ("tracking", {"formation": "line", "v_rot": 1.5}, [0, 0, 1], 0.0)])
+def test_the_contract_observes_the_commanded_formation(name, overrides, onehot, v_rot):
+    env = flockenv.parallel_env(name, **CONTRACT, **overrides)
+    obs, _ = env.reset(seed=1)
+    lay = env.obs_layout
+    for o in obs.values():
+        assert o[lay["formation"]].tolist() == onehot
+        assert o[lay["v_rot"]][0] == pytest.approx(v_rot / env.config.physics.v_max)
+    # outside the contract a config's own formation is a constant: not observed
+    assert "formation" not in flockenv.parallel_env(name, n_agents=9, **overrides).obs_layout
 
 
 @pytest.mark.parametrize("name, target, wall", [("flocking", 0, 1), ("tracking", 1, 0),

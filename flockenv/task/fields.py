@@ -2,7 +2,7 @@
 
 Their groups are filled by fused loops in :mod:`flockenv.observation`: ``own`` (the agent's
 velocity, its target and the arena wall, from its own GPS fix), ``obstacles``, ``commands``
-(what the operator set: r0, v_flock) and ``neighbors`` (the delayed messages in neighbour
+(what the operator set: r0, v_flock, the formation) and ``neighbors`` (the delayed messages in neighbour
 slots, nearest first).  A scenario's own fields come after these.  With
 ``obs_contract=True`` every one of them is present whatever the config (absent things are
 0 with their mask 0), so one policy can fly every config.
@@ -66,6 +66,11 @@ FIELDS = (
              group="commands", when="`r0_schedule`, `r0_range`, `obs_contract`"),
     ObsField("v_flock", "1", "the commanded flocking speed / `v_max`", enabled=_v_flock,
              group="commands", when="`v_flock_range`, `obs_contract`"),
+    ObsField("formation", "3", "the commanded formation, one-hot over (grid, ring, line) "
+             "(`flockenv.config.FORMATIONS`); all 0 without one", enabled=_contract,
+             group="commands", when="`obs_contract`"),
+    ObsField("v_rot", "1", "the commanded ring rotation speed / `v_max` (0 but in a ring)",
+             enabled=_contract, group="commands", when="`obs_contract`"),
     ObsField("neighbor_rel_pos", "K*D", "per slot, nearest first: message position minus own "
              "measured position / `obs_pos_scale`", group="neighbors", vector=True),
     ObsField("neighbor_rel_vel", "K*D", "per slot: message velocity minus own measured "
