@@ -20,7 +20,7 @@ from pathlib import Path
 import ray
 
 import flockenv
-from flockenv.app.evaluate import compare, format_table
+from flockenv.evaluation.compare import compare, format_table
 from flockenv.training.policy import load_policy
 from flockenv.training.train import TrainArgs, train
 

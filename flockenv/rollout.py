@@ -33,6 +33,10 @@ class Rollout:
     measured: np.ndarray | None = None    # (T + 1, B, M, D) the GPS-measured velocities
     commands: np.ndarray | None = None    # (T, B, N, D) desired velocities commanded (m/s)
     scores: dict | None = None            # score key -> (B,) whole-task scores (flockenv.scoring)
+    r0: np.ndarray | None = None          # (B,) the episode's r0 (drawn where the config draws it)
+    v_flock: np.ndarray | None = None     # (B,) the episode's commanded speed
+    end_velocity: np.ndarray | None = None  # (B, D) the mean true velocity of the flying
+    #                                         copters at the end (0 when none flies)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -55,7 +59,9 @@ class Rollout:
                    positions=cat([p.positions for p in parts], 1),
                    velocities=cat([p.velocities for p in parts], 1),
                    measured=cat([p.measured for p in parts], 1),
-                   commands=cat([p.commands for p in parts], 1), scores=scores)
+                   commands=cat([p.commands for p in parts], 1), scores=scores,
+                   r0=cat([p.r0 for p in parts], 0), v_flock=cat([p.v_flock for p in parts], 0),
+                   end_velocity=cat([p.end_velocity for p in parts], 0))
 
 
 def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=None,
@@ -74,6 +80,7 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
     if hasattr(policy, "reset"):
         policy.reset(seeds)
     obs = core.reset([episode_seed(np.random.SeedSequence(s), 0) for s in seeds])
+    r0, v_flock = core.episode.r0.copy(), core.episode.v_flock.copy()   # the episode's commands
     whole = FlightScores(core) if scores else None
     B, N, D, T = core.B, core.N, core.D, config.n_steps
     steps: dict[str, list] = {}
@@ -98,10 +105,13 @@ def rollout(config: FlockConfig, policy, seeds, record: bool = False, progress=N
             progress(k + 1)
     wall = time.perf_counter() - t0
     metrics = {k: np.array(v) for k, v in steps.items()}
+    alive = core.state.alive[:, :N, None]
+    end_velocity = (core.state.vel[:, :N] * alive).sum(1) / np.maximum(alive.sum(1), 1)
     return Rollout(config=config, seeds=seeds, times=metrics["time"][:, 0],
                    metrics=metrics, summaries=[core.stats.summary(b) for b in range(B)],
                    wall_seconds=wall, positions=np.array(xs) if record else None,
                    velocities=np.array(vs) if record else None,
                    measured=np.array(ms) if record else None,
                    commands=np.array(cs) if record else None,
-                   scores=whole.result() if whole is not None else None)
+                   scores=whole.result() if whole is not None else None,
+                   r0=r0, v_flock=v_flock, end_velocity=end_velocity)

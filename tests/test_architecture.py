@@ -34,7 +34,10 @@ LAYERS = (
      "flockenv.docs", "flockenv.progress"),
     ("flockenv.baselines",),
     ("flockenv.training",),
-    ("flockenv.app", "flockenv.benchmark", "flockenv.tuning"),
+    ("flockenv.evaluation",),
+    ("flockenv.benchmark",),
+    ("flockenv.tuning",),
+    ("flockenv.app",),
     ("flockenv.__main__",),
 )
 

@@ -1,13 +1,15 @@
-"""Sweeps and reproductions on a local Ray instance give the local backend's numbers."""
+"""Sweeps, comparisons and reproductions on a local Ray instance give the local backend's
+numbers."""
 
 import pytest
 
 ray = pytest.importorskip("ray")
 
 from flockenv.app import reproduce as rp  # noqa: E402
-from flockenv.app.backends import run_cells  # noqa: E402
+from flockenv.evaluation.executor import run_cells  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
-from flockenv.app.evaluate import _sweep_cell, sweep  # noqa: E402
+from flockenv.evaluation.compare import _sweep_cell, compare, sweep  # noqa: E402
+from flockenv.scenarios import make_config  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -26,6 +28,15 @@ def test_sweep_on_ray_equals_the_local_sweep():
     for a, b in zip(local["rows"], remote["rows"]):
         assert (a["comm_delay"], a["policy"]) == (b["comm_delay"], b["policy"])
         assert a["per_episode"] == b["per_episode"] and a["metrics"] == b["metrics"]
+
+
+def test_compare_on_ray_equals_the_local_compare():
+    cfg = make_config("flocking", max_seconds=4.0, n_agents=5)
+    local = compare(["vasarhelyi", "zero"], cfg, episodes=3, seed=2)
+    remote = compare(["vasarhelyi", "zero"], cfg, episodes=3, seed=2, backend="ray")
+    for a, b in zip(local["results"], remote["results"], strict=True):
+        assert a["policy"] == b["policy"] and a["per_episode"] == b["per_episode"]
+        assert a["metrics"] == b["metrics"] and a["scores"] == b["scores"]
 
 
 def test_reproduction_on_ray_equals_the_local_one(tmp_path):

@@ -22,7 +22,7 @@ def no_work(monkeypatch):
     def work(*a, **k):
         raise AssertionError("the work started before the outputs were checked")
 
-    import flockenv.app.evaluate as ev
+    import flockenv.evaluation.compare as ev
     import flockenv.training.policy as pol
 
     for module, name in ((ev, "compare"), (ev, "sweep"), (pol, "load_policy"), (rp, "reproduce")):

@@ -8,8 +8,8 @@ import pytest
 
 import flockenv
 from flockenv.app.cli import main
-from flockenv.app.evaluate import compare, evaluate, format_scores_table
-from flockenv.benchmark.fly import fly
+from flockenv.evaluation.compare import compare, evaluate, format_scores_table
+from flockenv.evaluation.fly import fly
 from flockenv.rollout import Rollout, rollout
 from flockenv.scoring import applicable
 from flockenv.training.policy import load_policy
@@ -110,7 +110,8 @@ def test_the_cli_prints_and_saves_the_scores(tmp_path, capsys):
     saved = json.loads(js.read_text())["results"]
     assert [r["policy"] for r in saved] == ["vasarhelyi", "zero"]
     mean = saved[0]["scores"]["fitness"]["mean"]
-    assert f"{mean:.3f} ± {saved[0]['scores']['fitness']['ci95']:.3f} |" in scores_table[2]
+    fit = saved[0]["scores"]["fitness"]
+    assert f"{mean:.3f} [{fit['lo']:.3f}, {fit['hi']:.3f}] |" in scores_table[2]
     assert format_scores_table(saved) == "\n".join(scores_table)
 
 

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from flockenv.benchmark.fly import fly
+from flockenv.evaluation.fly import fly
 from flockenv.scenarios import make_config
 from flockenv.scoring import FlightScores, applicable, deciding
 from flockenv.task.target import Target

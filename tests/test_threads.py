@@ -149,7 +149,7 @@ def test_training_gives_torch_at_most_the_cores(tmp_path):
 
 def test_flying_without_a_learned_model_never_imports_torch():
     out = _run("import sys, flockenv; from flockenv.training.policy import load_policy; "
-               "from flockenv.app.evaluate import compare; "
+               "from flockenv.evaluation.compare import compare; "
                "cfg = flockenv.make_config('flocking', n_agents=4, max_seconds=1.0); "
                "policy = load_policy('vasarhelyi', cfg); env = flockenv.parallel_env(config=cfg); "
                "obs, _ = env.reset(seed=0); env.step(policy.act(obs)); "

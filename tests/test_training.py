@@ -9,7 +9,7 @@ pytest.importorskip("stable_baselines3")
 
 import flockenv  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
-from flockenv.app.evaluate import compare, format_table  # noqa: E402
+from flockenv.evaluation.compare import compare, format_table  # noqa: E402
 from flockenv.training.policy import PRETRAINED, LearnedPolicy, load_policy  # noqa: E402
 from flockenv.training.train import TrainArgs, train  # noqa: E402
 
@@ -163,7 +163,12 @@ def test_compare_flies_identical_seeds_and_reports_intervals():
     doc = compare(["vasarhelyi", "vasarhelyi", "random"], cfg, episodes=3, seed=5)
     a, b, r = doc["results"]
     assert a["per_episode"] == b["per_episode"]            # same seeds, same flights
-    assert a["metrics"]["phi_mean"]["ci95"] > 0
+    phi = a["metrics"]["phi_mean"]
+    assert phi["lo"] < phi["mean"] < phi["hi"]
+    # the interval is the benchmark's stratified bootstrap of the per-episode values
+    from flockenv.evaluation import stats
+    assert (phi["mean"], phi["lo"], phi["hi"]) == stats.mean_intervals(
+        np.array(a["per_episode"]["phi_mean"])[:, None])[0]
     assert r["metrics"]["phi_mean"]["mean"] < a["metrics"]["phi_mean"]["mean"]
     table = format_table(doc["results"])
     assert table.count("\n") == 4 and "| random |" in table

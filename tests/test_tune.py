@@ -14,7 +14,7 @@ import flockenv.baselines as baselines  # noqa: E402
 from flockenv import tuning  # noqa: E402
 from flockenv.tuning import search, space  # noqa: E402
 from flockenv.baselines import VasarhelyiPolicy  # noqa: E402
-from flockenv.benchmark.fly import fly  # noqa: E402
+from flockenv.evaluation.fly import fly  # noqa: E402
 from flockenv.benchmark.policies import build, contender  # noqa: E402
 from flockenv.benchmark.suite import EVAL_SEED_BASE, V2  # noqa: E402
 from flockenv.scenarios import make_config  # noqa: E402
@@ -260,7 +260,7 @@ def test_without_cma_the_command_says_which_extra_to_install(tmp_path, monkeypat
 
 def test_on_ray_the_run_is_the_local_one_and_ray_starts_once(straight, tmp_path, monkeypatch):
     ray = pytest.importorskip("ray")
-    from flockenv.app import backends
+    from flockenv.evaluation import executor as backends
 
     started = []
     init = backends._init

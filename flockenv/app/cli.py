@@ -161,10 +161,9 @@ def _for_policies(policies, overrides: dict) -> dict:
 
 
 def _policy_command(args) -> int:
-    import numpy as np
-
     from flockenv import plots
-    from flockenv.app.evaluate import compare, format_scores_table, format_table, sweep
+    from flockenv.evaluation.compare import (compare, errors, format_scores_table, format_table,
+                                             sweep)
 
     plot = getattr(args, "plot", None)
     check_distinct(**{"--json": args.json, "--plot": plot})
@@ -193,24 +192,23 @@ def _policy_command(args) -> int:
                         if (r["policy"],) + tuple(r[n] for n in names[1:]) == row_key]
                 label = row_key[0] + "".join(f", {n}={v}" for n, v in zip(names[1:], row_key[1:]))
                 for panel, key in (("Φ", "phi_mean"), ("collision events", "collision_events")):
-                    panels[panel][label] = (np.array([r["metrics"][key]["mean"] for r in rows]),
-                                            np.array([r["metrics"][key]["ci95"] for r in rows]))
+                    panels[panel][label] = errors([r["metrics"][key] for r in rows])
             plots.sweep_lines(x, panels, xlabel=names[0], path_out=plot,
                               title=f"{args.scenario}: {args.episodes} episodes per point")
         return 0
     cfg = make_config(args.scenario, overrides)
     _compile_notice()
-    doc = compare(policies, cfg, args.episodes, args.seed, trust=args.trust_pickles)
+    doc = compare(policies, cfg, args.episodes, args.seed, trust=args.trust_pickles,
+                  backend=getattr(args, "backend", "local"), address=getattr(args, "address", None))
     print(f"{args.scenario}: {args.episodes} episodes, seeds {args.seed}-{args.seed + args.episodes - 1}"
-          f" (mean ± 95% CI)")
+          f" (mean [95% CI])")
     print(format_table(doc["results"]))
     if any("scores" in r for r in doc["results"]):
         print("\nwhole-task scores (flockenv.scoring):\n" + format_scores_table(doc["results"]))
     _write_json(args.json, doc, args)
     if plot:
         labels = [r["policy"] for r in doc["results"]]
-        metrics = {name: (np.array([r["metrics"][k]["mean"] for r in doc["results"]]),
-                          np.array([r["metrics"][k]["ci95"] for r in doc["results"]]))
+        metrics = {name: errors([r["metrics"][k] for r in doc["results"]])
                    for k, name in (("phi_mean", "Φ"), ("collision_events", "collision events"),
                                    ("nn_std", "nn distance std (m)"), ("return_mean", "return"))}
         plots.compare_bars(labels, metrics, path_out=plot,
@@ -226,15 +224,16 @@ def _grid_points(grid: dict) -> list[dict]:
 
 
 def _sweep_table(doc: dict) -> str:
+    from flockenv.evaluation.compare import interval
+
     names = list(doc["grid"])
     lines = ["| " + " | ".join(names) + " | policy | Φ | collisions | nn std (m) |",
              "|" + "---|" * (len(names) + 4)]
     for r in doc["rows"]:
         m = r["metrics"]
         lines.append("| " + " | ".join(str(r[n]) for n in names) + f" | {r['policy']} | "
-                     f"{m['phi_mean']['mean']:.3f} ± {m['phi_mean']['ci95']:.3f} | "
-                     f"{m['collision_events']['mean']:.1f} ± {m['collision_events']['ci95']:.1f} | "
-                     f"{m['nn_std']['mean']:.1f} ± {m['nn_std']['ci95']:.1f} |")
+                     f"{interval(m['phi_mean'])} | {interval(m['collision_events'])} | "
+                     f"{interval(m['nn_std'])} |")
     return "\n".join(lines)
 
 
@@ -546,9 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="required: the pickles are loaded once, which can run any code in them")
     force(p)
 
-    def backend_args(p):
+    def backend_args(p, cell="each (setting, seed) cell"):
         p.add_argument("--backend", default="local", choices=["local", "ray"],
-                       help="run each (setting, seed) cell here or as a Ray task")
+                       help=f"run {cell} here or as a Ray task")
         p.add_argument("--address", default=None,
                        help="with --backend ray: join the Ray cluster at this address "
                             "(default: start a local instance)")
@@ -575,6 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="several policies on identical seeds, with 95%% CIs")
     policy_run_args(p, many=True)
     p.add_argument("--plot", metavar="FILE", help="bar chart of the comparison (PNG)")
+    backend_args(p, "each policy")
     p = sub.add_parser("sweep", help="policies across a grid of one or two parameters")
     policy_run_args(p, many=True)
     p.add_argument("--param", action="append", required=True, metavar="KEY=V1,V2,...",

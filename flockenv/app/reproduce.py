@@ -593,7 +593,7 @@ def _fly_all(plans: dict, backend: str, address, show_progress: bool) -> dict:
         with Bar(total=total, unit=" agent-steps", unit_scale=True, disable=not show_progress,
                   desc="reproduce", file=sys.stderr, mininterval=1.0) as bar:
             return {r.key: execute(r, bar.update) for r in runs}
-    from flockenv.app.backends import run_cells
+    from flockenv.evaluation.executor import run_cells
 
     cells = [(r, s) for r in runs for s in r.seeds]
     parts = iter(run_cells(_execute_seed, cells, backend, address, desc="reproduce",
@@ -605,7 +605,7 @@ def reproduce(which=("all",), quick: bool = False, out="reproduction", seeds: in
               show_progress: bool = True, backend: str = "local", address: str | None = None) -> dict:
     """Run the experiments ``which`` (ids of :data:`EXPERIMENTS`, or "all") and write the
     figures, ``results.json`` and ``results.md`` into ``out``.  Returns the results dict.
-    ``backend="ray"`` runs every (setting, seed) as a Ray task (:mod:`flockenv.app.backends`);
+    ``backend="ray"`` runs every (setting, seed) as a Ray task (:mod:`flockenv.evaluation.executor`);
     the numbers are identical to the local backend's."""
     from flockenv.provenance import versions
 

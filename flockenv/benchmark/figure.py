@@ -111,7 +111,7 @@ def profile_figure(doc: dict, path) -> None:
     """rliable's performance profile of Φ (v1) or of the 2018 fitness (a suite that scores
     the whole task, over the conditions of its aggregates): the fraction of (seed, scored
     condition) runs above each threshold, with 95 % CI bands."""
-    from flockenv.benchmark.stats import performance_profile
+    from flockenv.evaluation.stats import performance_profile
 
     key, name = ("fitness", "2018 fitness F") if "strongest_reference" in doc else ("phi", "Φ")
     plain = [c for c in doc["conditions"] if not c["control"]]

@@ -11,7 +11,7 @@ import numpy as np
 
 from flockenv import scoring
 from flockenv.benchmark import section
-from flockenv.benchmark.fly import SCORES
+from flockenv.evaluation.fly import SCORES
 from flockenv.provenance import write_json, write_text
 
 __all__ = ["OUTPUTS", "scorecard", "write_outputs", "check_out"]

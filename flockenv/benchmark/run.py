@@ -1,8 +1,8 @@
 """Fly every policy on every condition of a suite and score the results.
 
 A cell is one (condition, policy): the policy flies all the condition's seeds in one
-batch (:func:`flockenv.benchmark.fly.fly`).  Cells run here or as Ray tasks
-(:func:`flockenv.app.backends.run_cells`); the scores are computed afterwards from the
+batch (:func:`flockenv.evaluation.fly.fly`).  Cells run here or as Ray tasks
+(:func:`flockenv.evaluation.executor.run_cells`); the scores are computed afterwards from the
 per-seed numbers alone, so both backends give the same document.
 """
 
@@ -18,8 +18,9 @@ from importlib import metadata
 import numpy as np
 
 from flockenv import scoring
-from flockenv.benchmark import rule, stats
-from flockenv.benchmark.fly import SCORES, fly, resultant
+from flockenv.benchmark import rule
+from flockenv.evaluation import stats
+from flockenv.evaluation.fly import SCORES, fly, resultant
 from flockenv.benchmark.policies import build, contenders
 from flockenv.benchmark.suite import (CONTROL_RADIO, CONTROL_ROUTE, DEFAULT_SUITE, Suite,
                                       get_suite)
@@ -79,13 +80,13 @@ def run_benchmark(policies, suite: str = DEFAULT_SUITE, conditions: str | None =
     smoke runs; the document records them).  ``suite``: a version, or a published
     :class:`~flockenv.benchmark.suite.Suite` with other analytic references
     (``dataclasses.replace(get_suite("v2"), references=(...))``; its conditions are the
-    published ones).  ``executor``: an :class:`~flockenv.app.backends.Executor` or a
+    published ones).  ``executor``: an :class:`~flockenv.evaluation.executor.Executor` or a
     backend name.  ``reuse``: a results document of an earlier run whose cells (condition,
     policy) this run would fly the same way (the same config, seeds, policy source, files of
     a model or tuned set and package versions) are taken from it instead of flown again;
     the document lists them.
     Returns the results document."""
-    from flockenv.app.backends import Executor, run_cells
+    from flockenv.evaluation.executor import Executor, run_cells
     from flockenv.progress import Bar
 
     executor = Executor(executor) if isinstance(executor, str) else Executor(*executor)

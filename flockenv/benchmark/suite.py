@@ -71,7 +71,7 @@ class Suite:
     seconds: float        # episode length of a condition that names none
     quick_seeds: int      # --quick: seeds per condition (the route control keeps its own)
     quick_seconds: float  # --quick: episode length of every condition
-    #: what is scored: "v1" (order and collisions, :data:`flockenv.benchmark.fly.SCORES`)
+    #: what is scored: "v1" (order and collisions, :data:`flockenv.evaluation.fly.SCORES`)
     #: or "task" (the whole task, :data:`flockenv.scoring.SCORES`, and win rule v2)
     scores: str = "v1"
     #: the analytic references a run flies by default (the first is the paper's law)

@@ -10,7 +10,7 @@ the benchmark builds it, flown on training seeds only (root seeds below
 :data:`~flockenv.benchmark.suite.EVAL_SEED_BASE`): a tuned law never meets an evaluation
 seed before the benchmark.  Every candidate of a generation flies the same seeds.
 
-The evaluations of a generation run through :func:`flockenv.app.backends.run_cells`
+The evaluations of a generation run through :func:`flockenv.evaluation.executor.run_cells`
 (here, or as Ray tasks).  After each generation ``tune.json`` is rewritten atomically
 (plain JSON: the candidates, their fitnesses, the best so far and CMA-ES's step), so a run
 that stops can be resumed from its last complete generation: the search is rebuilt from

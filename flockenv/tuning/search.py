@@ -1,5 +1,5 @@
 """A ``flockenv tune`` run: CMA-ES over the unit cube of :mod:`flockenv.tuning.space`,
-each generation's candidates evaluated through :func:`flockenv.app.backends.run_cells`,
+each generation's candidates evaluated through :func:`flockenv.evaluation.executor.run_cells`,
 checkpointed to ``tune.json`` after every generation, resumed by replaying the record
 (see :mod:`flockenv.tuning`)."""
 
@@ -39,7 +39,7 @@ def evaluate(cell) -> dict:
     ``fitness`` (the mean 2018 fitness over every flight of the mixture; a flight whose
     fitness is not finite counts 0), the mean of each condition (``conditions``) and the
     CPU-seconds the evaluation took in the process that ran it (``cpu_seconds``)."""
-    from flockenv.benchmark.fly import fly
+    from flockenv.evaluation.fly import fly
 
     policy, params, seeds, seconds = cell
     t0 = time.process_time()
@@ -210,7 +210,7 @@ def _write_outputs(stage: Path, doc: dict, plan: Plan) -> None:
 
 def _check_run(policy: str, seed, resume: bool, force: bool, backend: str, address) -> None:
     """The arguments of :func:`tune` that need no folder, checked before any work."""
-    from flockenv.app.backends import BACKENDS
+    from flockenv.evaluation.executor import BACKENDS
 
     _box(policy)
     try:
@@ -233,7 +233,7 @@ def tune(policy: str, out, plan: Plan = FULL, seed: int = 0, resume: bool = Fals
     """Tune ``policy`` (a key of :data:`BOXES`) by CMA-ES as ``plan`` says, into the folder
     ``out`` (see the module docstring); ``resume`` continues the run recorded there up to
     ``plan.generations``, ``force`` replaces one.  Returns the final ``tune.json``."""
-    from flockenv.app.backends import run_cells, session
+    from flockenv.evaluation.executor import run_cells, session
     from flockenv.progress import Bar
     from flockenv.provenance import staged_folder, write_json
 

@@ -3,7 +3,8 @@
 Every policy flies the same episodes: episode ``e`` uses seed ``seed + e`` for the
 start, the GPS errors, the radio and the noise (none of which depend on the
 actions), so differences between policies are differences of control.  Results
-are means with 95 % confidence intervals (Student's t over episodes).  :func:`evaluate`
+are means over the episodes with 95 % confidence intervals, the bootstrap of
+:mod:`flockenv.evaluation.stats` (every interval the project prints is drawn there).  :func:`evaluate`
 and :func:`compare` report the episode summaries (:data:`METRICS`) and the whole-task
 scores of :mod:`flockenv.scoring` (``scores``: every score the scenario has, the 2018
 fitness and its parts), both from the same flights.
@@ -17,13 +18,15 @@ import time
 import numpy as np
 
 from flockenv.config import FlockConfig
+from flockenv.evaluation import stats
 from flockenv.provenance import versions
 from flockenv.rollout import rollout
 from flockenv.scenarios import make_config
 from flockenv.scoring import SCORE_KEYS, SCORES
 from flockenv.training.policy import load_policy, policy_label
 
-__all__ = ["METRICS", "evaluate", "compare", "sweep", "format_table", "format_scores_table"]
+__all__ = ["METRICS", "evaluate", "compare", "sweep", "format_table", "format_scores_table",
+           "interval", "errors"]
 
 #: Episode metrics reported, with their table headings.
 METRICS = {
@@ -38,15 +41,18 @@ METRICS = {
 }
 
 
-def confidence(values) -> tuple[float, float]:
-    """Mean and half-width of its 95 % t confidence interval."""
-    from scipy import stats
+def interval(entry: dict) -> str:
+    """An interval entry (``{"mean", "lo", "hi"}``) as ``mean [lo, hi]``, to the digits
+    its magnitude needs (three below 10, one above)."""
+    digits = 3 if abs(entry["mean"]) < 10 else 1
+    return f"{entry['mean']:.{digits}f} [{entry['lo']:.{digits}f}, {entry['hi']:.{digits}f}]"
 
-    x = np.asarray(values, dtype=float)
-    if x.size < 2:
-        return float(x.mean()), 0.0
-    half = stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size)
-    return float(x.mean()), float(half)
+
+def errors(entries: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Means and (2, n) distances below and above them to the interval's ends (what
+    matplotlib's ``yerr`` takes) of interval entries."""
+    mean = np.array([e["mean"] for e in entries])
+    return mean, np.array([mean - [e["lo"] for e in entries], [e["hi"] for e in entries] - mean])
 
 
 def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int = 0,
@@ -58,8 +64,12 @@ def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int 
 
 
 def _intervals(per_episode: dict) -> dict:
-    """Key -> {"mean", "ci95"} of each list of per-episode values."""
-    return {k: dict(zip(("mean", "ci95"), confidence(v))) for k, v in per_episode.items()}
+    """Key -> {"mean", "lo", "hi"} of each list of per-episode values: the mean over the
+    episodes and its 95 % CI (:func:`flockenv.evaluation.stats.mean_intervals`)."""
+    keys = list(per_episode)
+    table = np.column_stack([np.asarray(per_episode[k], dtype=float) for k in keys])
+    return {k: dict(zip(("mean", "lo", "hi"), ci))
+            for k, ci in zip(keys, stats.mean_intervals(table))}
 
 
 def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float,
@@ -94,10 +104,24 @@ def evaluate(policy: str, config: FlockConfig, episodes: int = 10, seed: int = 0
                            scores=flown.scores)
 
 
+def _evaluate_cell(cell) -> dict:
+    """One policy of a comparison: (policy, config, episodes, seed, trust) -> its result."""
+    return evaluate(*cell)
+
+
 def compare(policies, config: FlockConfig, episodes: int = 10, seed: int = 0,
-            trust: bool = False) -> dict:
-    """:func:`evaluate` each policy on the same seeds."""
-    results = [evaluate(p, config, episodes, seed, trust) for p in policies]
+            trust: bool = False, backend: str = "local", address: str | None = None,
+            progress: bool = False) -> dict:
+    """:func:`evaluate` each policy on the same seeds, each policy one cell of the
+    executor (:func:`flockenv.evaluation.executor.run_cells`: here, or a Ray task each
+    with ``backend="ray"``; the numbers are the same)."""
+    from flockenv.evaluation.executor import run_cells
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1 (got {episodes})")
+    cells = [(p, config, episodes, seed, trust) for p in policies]
+    results = run_cells(_evaluate_cell, cells, backend, address, desc="compare",
+                        progress=progress)
     return {"scenario": config.scenario, "config": config.to_dict(), "episodes": episodes,
             "seed": seed, "versions": versions(), "results": results}
 
@@ -114,10 +138,10 @@ def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
     """Each policy at every point of ``grid`` ({param: [values]}, one or two params).
 
     With ``backend="ray"`` every (point, policy, seed) cell is one Ray task (see
-    :mod:`flockenv.app.backends`); locally a (point, policy) flies all its seeds in one
+    :mod:`flockenv.evaluation.executor`); locally a (point, policy) flies all its seeds in one
     batch.  Both give identical numbers: every episode depends only on its seed.
     """
-    from flockenv.app.backends import run_cells
+    from flockenv.evaluation.executor import run_cells
 
     if not 1 <= len(grid) <= 2:
         raise ValueError(f"a sweep takes one or two parameters (got {list(grid)})")
@@ -145,24 +169,20 @@ def sweep(policies, scenario: str, grid: dict, episodes: int = 5, seed: int = 0,
 
 
 def format_table(results: list[dict], keys=tuple(METRICS)) -> str:
-    """Markdown table: one row per result, 'mean ± ci' per metric."""
+    """Markdown table: one row per result, 'mean [lo, hi]' per metric."""
     head = "| policy | " + " | ".join(METRICS[k] for k in keys) + " |"
     rule = "|---|" + "---|" * len(keys)
     lines = [head, rule]
     for r in results:
-        cells = []
-        for k in keys:
-            m = r["metrics"][k]
-            digits = 1 if k in ("collision_events", "nn_mean", "nn_std", "return_mean") else 3
-            cells.append(f"{m['mean']:.{digits}f} ± {m['ci95']:.{digits}f}")
+        cells = [interval(r["metrics"][k]) for k in keys]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def format_scores_table(results: list[dict]) -> str:
     """Markdown table of the whole-task scores (:data:`flockenv.scoring.SCORES` that the
-    results hold, in that order): one row per result, 'mean ± ci' per score; empty when
-    no result holds scores."""
+    results hold, in that order): one row per result, 'mean [lo, hi]' per score; empty
+    when no result holds scores."""
     held = [r for r in results if "scores" in r]
     if not held:
         return ""
@@ -171,7 +191,6 @@ def format_scores_table(results: list[dict]) -> str:
                                      for s in shown) + " |"
     lines = [head, "|---|" + "---|" * len(shown)]
     for r in held:
-        cells = [f"{r['scores'][s.key]['mean']:.3f} ± {r['scores'][s.key]['ci95']:.3f}"
-                 for s in shown]
+        cells = [interval(r["scores"][s.key]) for s in shown]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
