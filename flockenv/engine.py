@@ -23,6 +23,7 @@ from flockenv.scenarios import task_for
 from flockenv.task.frame import draw_frames, to_world
 from flockenv.task.spec import Episode, FlockView
 from flockenv.task.target import Target
+from flockenv.task.world import FlightArea
 from flockenv.sim import memory
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
 from flockenv.sim.kernels import BUILDS, BuildChoice, Dispatch, all_finite, command
@@ -283,8 +284,11 @@ class BatchedFlock:
         self.par = self.sim.par
         self.task = task_for(config)
         self.arena = config.make_arena()
+        # the free flight area: the arena's, less the task's own obstacles where it has them
+        self.area = (FlightArea(self.arena, self.task, lambda: self.episode.task)
+                     if self.task.owns_obstacles else self.arena)
         self.target = Target(config, self.B)
-        self.observer = Observer(config, self.task, self.arena, self.target, self.sim.loops,
+        self.observer = Observer(config, self.task, self.area, self.target, self.sim.loops,
                                  self.par, self.sim.split)
         self.rewarder = Rewarder(config, self.task, self.target, self.par)
         self._choice = BuildChoice(self.par)
@@ -414,7 +418,7 @@ class BatchedFlock:
         if self.task.active:
             view = self.view()
             self.task.step(self.task_state, view)
-        sd, _ = self.arena.signed_distance(st.pos[:, :N], self.par)
+        sd, _ = self.area.signed_distance(st.pos[:, :N], self.par)
         # a copter lost before this step earns nothing
         r0 = self.cfg.task.r0_now(self.time(), self.episode.r0)
         terms, reward, outside = self.rewarder(st, data, sd, data.flying[:, :N],

@@ -19,7 +19,7 @@ from flockenv.config import FORMATIONS, FlockConfig
 from flockenv.jit import across_cores
 from flockenv.scenarios import task_for
 from flockenv.sim import kernels
-from flockenv.task.fields import FIELDS
+from flockenv.task.fields import FIELDS, OBSTACLE_FIELDS
 from flockenv.task.frame import to_frame
 from flockenv.task.spec import Episode, ObsField, SensorView, Task, size_of
 
@@ -29,7 +29,8 @@ __all__ = ["obs_layout", "obs_fields", "Observer"]
 def obs_fields(cfg: FlockConfig, task: Task | None = None) -> list[ObsField]:
     """The fields ``cfg`` enables, in layout order: the built-in ones, then the task's."""
     task = task_for(cfg) if task is None else task
-    return [f for f in (*FIELDS, *task.fields) if f.enabled(cfg)]
+    return [f for f in (*FIELDS, *task.fields)
+            if f.enabled(cfg) or (f.name in OBSTACLE_FIELDS and task.owns_obstacles)]
 
 
 def obs_layout(cfg: FlockConfig, task: Task | None = None) -> dict[str, slice]:
@@ -46,7 +47,8 @@ class Observer:
     """The (B, N, obs_dim) float32 observations of B flocks of one config.
 
     ``target`` is the flocks' :class:`~flockenv.task.target.Target`, ``arena`` their
-    :class:`~flockenv.geometry.Arena`; ``par`` and ``split`` say how the compiled loops
+    :class:`~flockenv.geometry.Arena` (or :class:`~flockenv.task.world.FlightArea`, with the
+    task's own obstacles); ``par`` and ``split`` say how the compiled loops
     share the cores (:func:`flockenv.sim.kernels.for_batch`).
     """
 
@@ -62,7 +64,8 @@ class Observer:
         self.contract = cfg.obs.obs_contract
         self.has_target = cfg.target.target_kind != "none"
         self.has_wall = cfg.arena.arena_shape != "none"
-        self.has_obstacles = bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons)
+        self.has_obstacles = bool(cfg.arena.obstacle_circles or cfg.arena.obstacle_polygons
+                                  or task.owns_obstacles)
         formation = cfg.task.formation
         self._formation = np.array([float(f == formation) for f in FORMATIONS])
         self._v_rot = cfg.task.v_rot / cfg.physics.v_max if formation == "ring" else 0.0

@@ -8,7 +8,9 @@ true state, batch index ``b``) as an ``(H, W, 3)`` uint8 RGB array with Pillow's
 
 What a frame shows
     the flight area (white) and what lies outside it (grey), walls (dark outline),
-    obstacles (filled grey), the target's waypoint path (light blue) and the target
+    obstacles (filled grey; a task's own moving obstacles too, and a pursuer such as
+    the predator as a purple ring, :meth:`flockenv.task.spec.Task.draw`), the target's
+    waypoint path (light blue) and the target
     (green cross-hair; for a leader target, the point the leader chases), communication
     links between copters within ``comm_range`` (light grey, toggle with ``links``),
     each copter (blue disk; a leader copter orange; a copter lost to a fault a grey
@@ -69,6 +71,7 @@ COLORS = {
     "drone_edge": (15, 60, 95),
     "leader": (255, 127, 14),
     "lost": (120, 120, 120),       # a copter taken out by a fault
+    "threat": (148, 103, 189),     # a task's pursuer (the predator)
     "text": (0, 0, 0),
 }
 
@@ -227,6 +230,19 @@ class Renderer:
         self._base_key, self._base = key, img
         return img
 
+    def _entities(self, draw, shapes) -> None:
+        """The task's own entities (:meth:`flockenv.task.spec.Task.draw`): its obstacles as
+        the arena's are drawn, a threat as a ring of its colour."""
+        s = self.scale
+        for role, center, radius in shapes:
+            c = self.world_to_pixel(_project(np.asarray(center, float)))
+            if role == "obstacle":
+                self._disk(draw, c, radius * s, fill=COLORS["obstacle"], outline=COLORS["wall"])
+            else:
+                self._disk(draw, c, max(radius * s, 3.0), outline=COLORS["threat"],
+                           width=max(2, round(self.width / 240)))
+                self._disk(draw, c, max(2.0, self.width / 120), fill=COLORS["threat"])
+
     def frame(self, b: int = 0, links: bool | None = None) -> np.ndarray:
         """The picture of flock ``b`` now: an ``(height, width, 3)`` uint8 RGB array
         (read-only; copy it to draw on it).  ``links`` overrides :attr:`links` for this frame.
@@ -250,6 +266,7 @@ class Renderer:
         if flock.cfg.target.target_kind != "none":  # a leader's target is the point it chases
             self._target(draw, flock.target.state(st)[0][b] if self.path is None
                          else self.path.position(t[b]))
+        self._entities(draw, flock.task.draw(flock.task_state, b))
         tips = self.world_to_pixel(xy + _project(st.vel[b]) * self.arrow_seconds)
         self._arrows(draw, px[alive], tips[alive])
         self._copters(draw, px, alive, (st.colliding[b] > 0) & alive, n)

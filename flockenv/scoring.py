@@ -210,7 +210,7 @@ class FlightScores:
             self._add("speed_ratio", metrics.speed_ratio(v, self.v_flock, mask=alive))
             self._add("at_speed", metrics.speed_within_tolerance(v, self.v_flock, SPEED_TOLERANCE,
                                                                  mask=alive))
-        share, mean_out, mean_out_outside = metrics.arena_scores(x, core.arena, mask=alive)
+        share, mean_out, mean_out_outside = metrics.arena_scores(x, core.area, mask=alive)
         self._add("outside", share)
         self._add("outside_distance", mean_out)
         self._add("wall_distance", mean_out_outside)

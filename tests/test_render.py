@@ -38,6 +38,20 @@ def color_at(env, frame, point):
     return tuple(int(c) for c in frame[int(row), int(col)])
 
 
+def test_a_task_s_entities_are_drawn():
+    # the moving obstacle as the arena's obstacles are, the predator as a ring of its colour
+    env = make("moving-obstacle", **QUIET)
+    env.reset(seed=0)
+    env.core.task_state["position"][0] = [-60.0, 60.0]
+    frame = env.render()
+    assert color_at(env, frame, [-60.0, 60.0]) == COLORS["obstacle"]
+    assert color_at(env, frame, [-60.0, 60.0 - 12.0]) == COLORS["free"]
+    env = make("predator", **QUIET)
+    env.reset(seed=0)
+    where = env.core.task_state["position"][0]
+    assert color_at(env, env.render(), where) == COLORS["threat"]
+
+
 def test_frame_shape_and_dtype():
     env = make()
     env.reset(seed=0)

@@ -212,6 +212,90 @@ def test_predator_rewards_are_deterministic():
     assert r1 == r2 and np.array_equal(p1, p2) and r1 != r3
 
 
+# --- a task's own world entity: the moving obstacle ---------------------------------------
+
+
+def _obstacle_env(**kw):
+    env = flockenv.parallel_env("moving-obstacle", gps_sigma=0.0, gps_vel_sigma=0.0,
+                                noise_sigma=0.0, **kw)
+    env.reset(seed=1)
+    return env
+
+
+def test_the_moving_obstacle_is_in_the_observation_as_the_arena_s_obstacles_are():
+    env = _obstacle_env(obstacle_radius=8.0)
+    core, lay = env.core, env.obs_layout
+    assert {"obstacle", "obstacle_distance"} <= set(lay) and "obstacle_mask" not in lay
+    core.task_state["position"][0] = core.state.fix_pos[0, 0] + np.array([20.0, 0.0])
+    o = core.observe()[0]
+    # from the copter's own fix: 12 m to the surface, straight along +x
+    np.testing.assert_allclose(o[0, lay["obstacle"]], [12.0 / 25.0, 0.0], atol=1e-6)
+    assert o[0, lay["obstacle_distance"]][0] == pytest.approx(12.0 / 25.0, abs=1e-6)
+    fix, c = core.state.fix_pos[0, :10], core.task_state["position"][0]
+    np.testing.assert_allclose(o[:, lay["obstacle_distance"]][:, 0] * 25.0,
+                               np.linalg.norm(fix - c, axis=-1) - 8.0, rtol=1e-5)
+    # under the contract its mask says there is one, as for a fixed obstacle
+    contract = flockenv.parallel_env("moving-obstacle", obs_contract=True)
+    obs, _ = contract.reset(seed=1)
+    assert all(v[contract.obs_layout["obstacle_mask"]][0] == 1.0 for v in obs.values())
+
+
+def test_inside_the_moving_obstacle_is_outside_the_flight_area():
+    env = _obstacle_env(obstacle_radius=10.0, obstacle_speed=0.0, w_wall=2.0)
+    core = env.core
+    core.task_state["position"][0] = core.state.pos[0, 3] + np.array([4.0, 0.0])
+    _, _, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
+    depth = 10.0 - np.linalg.norm(core.state.pos[0, 3] - core.task_state["position"][0])
+    assert depth > 0
+    assert info["drone_3"]["reward_terms"]["wall"] == pytest.approx(-2.0 * depth / 25.0, rel=1e-9)
+    assert info["drone_3"]["n_outside"] >= 1
+    assert core.area.outside(core.state.pos[:, :10])[0][0, 3]
+
+
+def test_the_moving_obstacle_flies_straight_and_bounces_off_the_walls():
+    env = _obstacle_env(obstacle_speed=2.0)
+    core = env.core
+    core.task_state["position"][0] = [99.0, 0.0]      # 1 m from the east wall
+    core.task_state["velocity"][0] = [2.0, 1.0]
+    env.step({a: np.zeros(2) for a in env.agents})    # 0.2 s: it would reach x = 99.4
+    np.testing.assert_allclose(core.task_state["position"][0], [99.4, 0.2])
+    for _ in range(2):
+        env.step({a: np.zeros(2) for a in env.agents})
+    np.testing.assert_allclose(core.task_state["position"][0], [100.0, 0.6])   # at the wall
+    np.testing.assert_allclose(core.task_state["velocity"][0], [-2.0, 1.0])    # turned back
+    env.step({a: np.zeros(2) for a in env.agents})
+    np.testing.assert_allclose(core.task_state["position"][0], [99.6, 0.8])
+    # the same seed draws the same start, another seed another
+    starts = [flockenv.parallel_env("moving-obstacle") for _ in range(3)]
+    for e, seed in zip(starts, (5, 5, 6)):
+        e.reset(seed=seed)
+    a, b, c = (e.core.task_state["position"][0].copy() for e in starts)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_the_law_sees_the_moving_obstacle():
+    """Blinded to the obstacle fields, the law flies into it ten times as often."""
+    from flockenv.baselines import make_policy
+    from flockenv.rollout import rollout
+
+    cfg = flockenv.make_config("moving-obstacle", obstacle_radius=25.0, obstacle_speed=1.0)
+    lay = obs_layout(cfg)
+
+    class Blind:
+        def __init__(self, policy):
+            self.policy = policy
+
+        def act_batch(self, obs):
+            o = obs.copy()
+            o[:, lay["obstacle"]], o[:, lay["obstacle_distance"]] = 0.0, 1e3
+            return self.policy.act_batch(o)
+
+    seeds = list(range(12))
+    seen = rollout(cfg, make_policy("vasarhelyi", cfg), seeds, scores=True).scores
+    blind = rollout(cfg, Blind(make_policy("vasarhelyi", cfg)), seeds, scores=True).scores
+    assert seen["outside"].mean() < 0.3 * blind["outside"].mean()   # 0.006 against 0.049
+
+
 def test_flock_view_is_the_true_state():
     core = BatchedFlock(flockenv.make_config("flocking"), batch_size=1)
     core.reset([0])

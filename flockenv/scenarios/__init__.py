@@ -8,7 +8,7 @@ To add one, write a module with ``NAME``, a docstring and ``DEFAULTS`` (or
 ``VARIANTS``, a tuple of ``(name, defaults, description)``), optionally ``TASK`` (a
 ``Task`` subclass), and list it in ``_MODULES``, or call :func:`register` from your own
 code.  The paper presets (``fig5`` ... ``fig8``) are such modules; ``predator`` is one
-with a task of its own.
+with a task of its own, ``moving-obstacle`` one whose task owns a world entity.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ import difflib
 from types import MappingProxyType
 
 from flockenv.config import PARAM_SPECS, FlockConfig, register_params
-from flockenv.scenarios import (fig5, fig6, fig7, fig8, flocking, predator, ring_arena,
-                                tracking)
+from flockenv.scenarios import (fig5, fig6, fig7, fig8, flocking, moving_obstacle, predator,
+                                ring_arena, tracking)
 from flockenv.task.spec import Task
 
 __all__ = ["register", "list_scenarios", "scenario_defaults", "scenario_description",
            "make_config", "task_for", "scenario_task"]
 
-_MODULES = (flocking, ring_arena, tracking, predator, fig5, fig6, fig7, fig8)
+_MODULES = (flocking, ring_arena, tracking, predator, moving_obstacle, fig5, fig6, fig7, fig8)
 _REGISTRY: dict[str, tuple[str, MappingProxyType, type]] = {}
 
 

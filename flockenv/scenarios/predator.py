@@ -77,6 +77,7 @@ class PredatorTask(Task):
     metrics = ("predator_distance",)
 
     def init_state(self, batch_size: int, cfg) -> dict:
+        self.radius = cfg.param("predator_radius")   # (what a frame draws around it)
         return {"position": np.zeros((batch_size, cfg.physics.dim))}
 
     def reset(self, state, flocks, rngs, view) -> None:
@@ -95,6 +96,9 @@ class PredatorTask(Task):
         stride = view.cfg.param("predator_speed") * view.cfg.physics.dt_decision
         move = gap * np.minimum(1.0, stride / np.maximum(dist, 1e-12))
         state["position"] += np.where(np.isfinite(d.min(1))[:, None], move, 0.0)
+
+    def draw(self, state, b) -> tuple:
+        return (("threat", state["position"][b], self.radius),)
 
     def measure(self, view) -> dict:
         d = np.where(view.alive, _distances(view), np.inf)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from flockenv.task.spec import ObsField
 
-__all__ = ["FIELDS", "NEIGHBOR_FIELDS"]
+__all__ = ["FIELDS", "NEIGHBOR_FIELDS", "OBSTACLE_FIELDS"]
 
 
 def _contract(cfg) -> bool:
@@ -83,3 +83,7 @@ FIELDS = (
 
 #: The per-slot fields (K entries of their width each, field-major).
 NEIGHBOR_FIELDS = tuple(f.name for f in FIELDS if f.group == "neighbors")
+
+#: The fields an obstacle enables, a fixed one of the arena or a task's own
+#: (:attr:`flockenv.task.spec.Task.owns_obstacles`).
+OBSTACLE_FIELDS = ("obstacle", "obstacle_distance")

@@ -36,6 +36,10 @@ def size_of(size: int | str, cfg) -> int:
     return int(eval(size, {"__builtins__": {}}, names))  # noqa: S307 (names only)
 
 
+#: The roles of what :meth:`Task.draw` returns.
+DRAWN = ("obstacle", "threat")
+
+
 @dataclass(frozen=True)
 class ObsField:
     """One field of the observation.
@@ -124,13 +128,19 @@ class Task:
       in the episode summary as ``<name>_mean``);
     - ``init_state(B, cfg)`` -> dict of (B, ...) arrays; ``reset(state, flocks, rngs,
       view)`` draws each reset flock's start from its own generator; ``step(state,
-      view)`` advances it by one decision, after the copters moved.
+      view)`` advances it by one decision, after the copters moved;
+    - world entities: with ``owns_obstacles``, ``obstacles(state)`` gives the task's round
+      obstacles now, ``(centres (B, M, D), radii (M,))``, which the observation's built-in
+      obstacle fields, the distance outside the flight area (reward, metrics, scores) and
+      the renderer read as they read the arena's (:class:`flockenv.task.world.FlightArea`);
+      ``draw(state, b)`` says what the renderer draws of flock ``b``'s entities.
     """
 
     fields: tuple[ObsField, ...] = ()
     terms: tuple[RewardTerm, ...] = ()
     params: dict = {}   # name -> flockenv.config.param(...)
     metrics: tuple[str, ...] = ()
+    owns_obstacles: bool = False
 
     @property
     def active(self) -> bool:
@@ -149,3 +159,16 @@ class Task:
 
     def measure(self, view: FlockView) -> dict:
         return {}
+
+    def obstacles(self, state: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The task's round obstacles now: centres (B, M, D) and radii (M,) (m)."""
+        raise NotImplementedError(f"{type(self).__name__} owns no obstacles")
+
+    def draw(self, state: dict, b: int) -> tuple:
+        """What the renderer draws of flock ``b``'s entities: ``(role, centre (D,), radius)``
+        disks, ``role`` one of :data:`DRAWN` ("obstacle": drawn as the arena's obstacles;
+        "threat": a pursuer).  By default the task's obstacles."""
+        if not self.owns_obstacles:
+            return ()
+        centers, radii = self.obstacles(state)
+        return tuple(("obstacle", c, float(r)) for c, r in zip(centers[b], radii))
