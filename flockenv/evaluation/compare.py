@@ -65,11 +65,11 @@ def episode_summaries(policy: str, config: FlockConfig, seeds, policy_seed: int 
 
 def _intervals(per_episode: dict) -> dict:
     """Key -> {"mean", "lo", "hi"} of each list of per-episode values: the mean over the
-    episodes and its 95 % CI (:func:`flockenv.evaluation.stats.mean_intervals`)."""
-    keys = list(per_episode)
-    table = np.column_stack([np.asarray(per_episode[k], dtype=float) for k in keys])
-    return {k: dict(zip(("mean", "lo", "hi"), ci))
-            for k, ci in zip(keys, stats.mean_intervals(table))}
+    episodes and its 95 % CI (:func:`flockenv.evaluation.stats.mean_intervals`), each
+    drawn on its own, so the same values always have the same interval."""
+    return {k: dict(zip(("mean", "lo", "hi"),
+                        stats.mean_intervals(np.asarray(v, dtype=float)[:, None])[0]))
+            for k, v in per_episode.items()}
 
 
 def _with_intervals(policy: str, summaries: list[dict], seed: int, wall: float,
