@@ -322,8 +322,11 @@ def test_the_median_training_seed_wins_as_many_as_it_loses_with_fewer_collisions
     assert len(seeds) == 3
     median = {k: float(np.median([o[k] for o in seeds])) for k in ("win", "lose")}
     collisions = float(np.median([o["collisions"]["mean"] for o in seeds]))
-    assert median["win"] == median["lose"] == 3
+    assert median["win"] >= median["lose"]
+    assert (median["win"], median["lose"]) == (23, 4)   # as the README says
     assert collisions < doc["overall"][ref]["collisions"]["mean"]
+    speed = float(np.median([o["speed_ratio"] for o in seeds]))
+    assert abs(speed - 1.0) < 0.15                      # and keeps the commanded speed
 
 
 def test_reuse_reads_the_published_results_and_refuses_a_document_over_its_cap(tmp_path,

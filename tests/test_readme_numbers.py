@@ -204,8 +204,8 @@ def test_the_scorecard_says_how_long_the_episodes_and_the_run_were():
 
 
 def test_the_readme_reads_the_training_curve_as_it_is(readme):
-    """Over the shipped run's last million steps the flock's Φ rose, by less than 0.1 and not
-    steadily, as the README says."""
+    """Over the shipped run's last million steps the flock's Φ rose by more than 0.1 and less
+    than 0.2, not steadily (its peak before the end), as the README says."""
     import csv
 
     with open(ROOT / "flockenv" / "pretrained" / "ppo-flocking" / "progress.csv", newline="") as f:
@@ -214,10 +214,10 @@ def test_the_readme_reads_the_training_curve_as_it_is(readme):
     end, last = phi[-1]
     before = [p for steps, p in phi if steps <= end - 1_000_000][-1]
     window = [p for steps, p in phi if steps >= end - 1_000_000]
-    assert 0 < last - before < 0.1
-    assert any(b < a for a, b in zip(window, window[1:]))   # a fall on the way
-    assert _quote("Over its last million steps the flock's Φ still rose, by less than 0.1 and "
-                  "not steadily").search(readme)
+    assert 0.1 < last - before < 0.2
+    assert max(window) > last                               # it peaked before the end
+    assert _quote("Over its last million steps the flock's Φ rose by more than 0.1 and less "
+                  "than 0.2, not steadily: it peaked before the end and fell back").search(readme)
 
 
 # ------------------------------------------------------------------ the figures

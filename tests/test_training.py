@@ -291,7 +291,7 @@ def test_a_mixture_trains_one_policy_on_flocks_of_several_configs(tmp_path):
     assert run["mixture"][1]["config"]["radio"]["comm_delay"] == 1.5
     assert run["args"]["num_envs"] == 2 and run["timesteps"] >= 312
     # the slots of the 3-copter flock are padded to the 10-copter flock's 9
-    assert run["policy"]["observation_shape"] == [17 + 9 * 6]
+    assert run["policy"]["observation_shape"] == [21 + 9 * 6]   # 21 own fields (contract)
     # resume: the second segment's flocks fly root seeds after the first's
     train(TrainArgs(**{**json.loads((out / "run.json").read_text())["args"], "mixture": mixture,
                        "overrides": dict(CONTRACT), "net_arch": (16,), "timesteps": 624,
