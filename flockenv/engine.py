@@ -26,7 +26,7 @@ from flockenv.task.target import Target
 from flockenv.task.world import FlightArea
 from flockenv.sim import memory
 from flockenv.sim.core import PAIR_METRICS, Simulator, StepData
-from flockenv.sim.kernels import BUILDS, BuildChoice, Dispatch, all_finite, command
+from flockenv.sim.kernels import BuildChoice, all_finite, command
 
 __all__ = ["BatchedFlock", "Transition", "STEP_METRICS", "SUMMARY_METRICS", "episode_seed",
            "check_seed", "as_actions"]
@@ -281,16 +281,15 @@ class BatchedFlock:
         self.cfg = config
         self.sim = Simulator(config, batch_size)
         self.B, self.N, self.D = self.sim.B, self.sim.N, self.sim.D
-        self.par = self.sim.par
+        self.build = self.sim.build   # the one build every component below calls
         self.task = task_for(config)
         self.arena = config.make_arena()
         # the free flight area: the arena's, less the task's own obstacles where it has them
         self.area = (FlightArea(self.arena, self.task, lambda: self.episode.task)
                      if self.task.owns_obstacles else self.arena)
         self.target = Target(config, self.B)
-        self.observer = Observer(config, self.task, self.area, self.target, self.sim.loops,
-                                 self.par, self.sim.split)
-        self.rewarder = Rewarder(config, self.task, self.target, self.par)
+        self.observer = Observer(config, self.task, self.area, self.target, self.build)
+        self.rewarder = Rewarder(config, self.task, self.target, self.build)
         self._choice = BuildChoice(self.par)
         self.layout = self.observer.layout
         self.obs_dim = self.observer.size
@@ -401,12 +400,15 @@ class BatchedFlock:
         self._choice.took(par, time.perf_counter() - t0)
         return out
 
+    @property
+    def par(self) -> int:
+        """1 while the multi-core build runs (:attr:`build`)."""
+        return self.build.par
+
     def _use_build(self, par: int) -> None:
         """Run the serial (0) or the multi-core (1) build of every loop from now on (the
-        same bits: :func:`flockenv.sim.kernels.for_batch`)."""
-        self.sim.dispatch = Dispatch(loops=BUILDS[par], split=self.sim.split, par=par)
-        self.par = self.observer.par = self.rewarder.par = par
-        self.observer.loops = self.sim.loops
+        same bits: :func:`flockenv.sim.kernels.for_batch`), in every component at once."""
+        self.build.use(par)
 
     def _step(self, actions: np.ndarray) -> Transition:
         st = self.state

@@ -832,22 +832,16 @@ def ring_offsets(x, radius, mask=None):
 
 
 def ring_radius_error(x, radius, mask=None):
-    """A ring formation's radius against the commanded radius, measured from the flock's centre.
-
-    Parameters
-    ----------
-    x : array_like, shape (..., N, dim)
-        Positions [m].
-    radius : float or array_like, shape (...)
-        Commanded ring radius [m], > 0.
+    """A ring formation's radius against the commanded radius, measured from the flock's
+    centre: the mean and the root mean square over the existing agents of their
+    :func:`ring_offsets` (the parameters are its own).
 
     Returns
     -------
     mean_error : ndarray, shape (...)
-        Mean over agents of ``|x_i - c| - radius`` [m], ``c`` the :func:`flock_center`
-        (negative: the ring is too small).
+        [m], negative when the ring is too small.
     rms_error : ndarray, shape (...)
-        Root mean square of ``|x_i - c| - radius`` over agents [m].
+        [m].
 
     Both are 0.0 when no agent exists.
     """

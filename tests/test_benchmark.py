@@ -229,7 +229,7 @@ def test_a_model_trained_without_the_contract_flies_it_without_the_fields_it_nev
     x = pol.model_input(obs)
     assert x.shape == (4, 63) and np.all(x[:, 0] == 0.5)
     _, notes = build(contender(SHORTCUT), cfg)
-    assert notes and "r0, v_flock: not given to it" in notes[0]
+    assert notes and "r0, v_flock, formation, v_rot: not given to it" in notes[0]
     assert load_policy(SHORTCUT, flockenv.make_config("flocking")).unseen_fields == ()
 
 

@@ -561,9 +561,10 @@ def test_switching_builds_mid_episode_changes_no_bit(monkeypatch):
         par = switching._choice.step()
         ts, tr = switching.step(a), serial.step(a)
         seen.add(par)
-        assert switching.sim.loops is kernels.BUILDS[par] is switching.observer.loops
-        assert switching.par == switching.sim.par == switching.observer.par == \
-            switching.rewarder.par == par
+        # one build object, shared: what the simulator runs, the observer and the rewarder run
+        assert switching.sim.build is switching.observer.build is switching.rewarder.build
+        assert switching.sim.loops is kernels.BUILDS[par] is switching.build.loops
+        assert switching.par == switching.sim.par == par
         np.testing.assert_array_equal(ts.obs, tr.obs)
         np.testing.assert_array_equal(ts.reward, tr.reward)
         np.testing.assert_array_equal(ts.table, tr.table)

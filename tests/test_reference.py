@@ -37,8 +37,7 @@ from flockenv.sim import Simulator, kernels
 def observe(sim, st, layout):
     """The observations of state ``st`` of simulator ``sim`` (as the engine builds them)."""
     cfg = sim.cfg
-    observer = Observer(cfg, task_for(cfg), cfg.make_arena(), Target(cfg, sim.B), sim.loops,
-                        sim.par, sim.split)
+    observer = Observer(cfg, task_for(cfg), cfg.make_arena(), Target(cfg, sim.B), sim.build)
     assert observer.layout == layout
     episode = Episode(task={}, r0=np.full(sim.B, cfg.task.r0),
                       v_flock=np.full(sim.B, cfg.task.v_flock), frames=None)

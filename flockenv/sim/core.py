@@ -133,7 +133,7 @@ class Simulator:
         self.due_dtype = np.min_scalar_type(-self.ring_slots)
         self.max_broadcasts = -(-self.ticks_per_decision // self.comm_ticks)  # in a decision
         self._grid_from = kernels.GRID_MIN
-        self.dispatch = kernels.for_batch(B, M)  # (sets loops, split and par)
+        self.build = kernels.Build(kernels.for_batch(B, M))  # the engine's components share it
         self._outage_p = 1.0 - math.exp(-radio.outage_rate * cfg.physics.dt_decision)
         memory.check(self)  # before anything large is allocated
 
@@ -190,13 +190,25 @@ class Simulator:
     def dispatch(self) -> kernels.Dispatch:
         """How this batch runs (:func:`kernels.for_batch`): ``loops``, the build of each
         loop; ``split``, the parts each flock's copters are shared out in (1: none);
-        ``par``, 1 for the builds across cores (copied to attributes, read at every call)."""
-        return self._dispatch
+        ``par``, 1 for the builds across cores; held by :attr:`build`, which the engine's
+        observer and rewarder share."""
+        return self.build.dispatch
 
     @dispatch.setter
     def dispatch(self, dispatch: kernels.Dispatch) -> None:
-        self._dispatch = dispatch
-        self.loops, self.split, self.par = dispatch.loops, dispatch.split, dispatch.par
+        self.build.dispatch = dispatch
+
+    @property
+    def loops(self) -> kernels.Loops:
+        return self.build.dispatch.loops
+
+    @property
+    def split(self) -> int:
+        return self.build.dispatch.split
+
+    @property
+    def par(self) -> int:
+        return self.build.dispatch.par
 
     # ------------------------------------------------------------------ reset
     def init_state(self, seeds, pos=None, vel=None) -> SimState:

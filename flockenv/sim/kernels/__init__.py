@@ -29,7 +29,7 @@ from flockenv.sim.kernels import cache  # noqa: F401  (first: before anything is
 from flockenv.jit import across_cores
 from flockenv.sim.kernels import dispatch
 from flockenv.sim.kernels.cells import GRID_MIN
-from flockenv.sim.kernels.dispatch import (BUILDS, PARALLEL_BATCH, SPLIT_MIN, SPLIT_PARTS,
+from flockenv.sim.kernels.dispatch import (BUILDS, PARALLEL_BATCH, SPLIT_MIN, SPLIT_PARTS, Build,
                                            BuildChoice, Dispatch, Loops, for_batch)
 from flockenv.sim.kernels.dynamics import send
 from flockenv.sim.kernels.pairs import PAIR_METRICS
@@ -52,7 +52,7 @@ pair_pass, pair_pass_parts, neighbor_slots = (_SERIAL.pair_pass, _SERIAL.pair_pa
 __all__ = ["draw", "substeps", "send", "hear", "hear_parts", "merge", "merge_parts",
            "listen_pairs", "pair_pass", "pair_pass_parts",
            "neighbor_slots", "leader_messages", "clip_norm", "within_unit", "command", "all_finite",
-           "for_batch", "Dispatch", "BuildChoice", "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
+           "for_batch", "Dispatch", "Build", "BuildChoice", "Loops", "BUILDS", "dispatch", "n_merges", "packed", "across_cores", "GRID_MIN",
            "PAIRS_MAX", "SPLIT_MIN", "SPLIT_PARTS", "PARALLEL_BATCH", "PAIR_METRICS", "Clock",
            "Physics", "GPS", "Radio", "Flight", "Commands", "Held", "Ring", "RingLists", "Sent",
            "Messages", "Pairs", "PairResults", "Slots"]

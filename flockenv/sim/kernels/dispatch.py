@@ -30,7 +30,7 @@ import numba
 from flockenv.jit import across_cores
 from flockenv.sim.kernels import dynamics, pairs, radio_lists, radio_pairs, slots, streams
 
-__all__ = ["Loops", "Dispatch", "BUILDS", "for_batch", "PARALLEL_BATCH", "SPLIT_MIN",
+__all__ = ["Loops", "Dispatch", "Build", "BUILDS", "for_batch", "PARALLEL_BATCH", "SPLIT_MIN",
            "SPLIT_PARTS", "BuildChoice"]
 
 #: Batch size from which the loops run across cores.
@@ -83,6 +83,35 @@ def for_batch(batch_size: int, flock_size: int) -> Dispatch:
     split = SPLIT_PARTS if flock_size >= SPLIT_MIN else 1
     par = int(threads > 1 and (batch_size >= PARALLEL_BATCH or split > 1))
     return Dispatch(loops=BUILDS[par], split=split, par=par)
+
+
+class Build:
+    """The build one engine's components call, held in one place: the simulator, the
+    observer and the rewarder each keep this object and read its :class:`Dispatch` at
+    every call, so running the other build (:class:`BuildChoice`) is one call of
+    :meth:`use`, which every component sees."""
+
+    __slots__ = ("dispatch",)
+
+    def __init__(self, dispatch: Dispatch):
+        self.dispatch = dispatch
+
+    @property
+    def loops(self) -> Loops:
+        return self.dispatch.loops
+
+    @property
+    def split(self) -> int:
+        return self.dispatch.split
+
+    @property
+    def par(self) -> int:
+        return self.dispatch.par
+
+    def use(self, par: int) -> None:
+        """Run the serial (0) or the multi-core (1) build of every loop from now on (the
+        same bits: :func:`for_batch`)."""
+        self.dispatch = Dispatch(loops=BUILDS[par], split=self.dispatch.split, par=par)
 
 
 class BuildChoice:
