@@ -12,8 +12,6 @@ field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numba
 import numpy as np
 
@@ -26,26 +24,6 @@ from flockenv.task.frame import to_frame
 from flockenv.task.spec import Episode, ObsField, SensorView, Task, size_of
 
 __all__ = ["obs_layout", "obs_fields", "Observer"]
-
-
-class _Own(NamedTuple):
-    """What the ``own`` fields are made of: the agents' own fixes (B, N, D), the target's
-    position and velocity (B, D), the wall's signed distance (B, N) and vector (B, N, D)."""
-    pos: np.ndarray
-    vel: np.ndarray
-    target: np.ndarray
-    target_vel: np.ndarray
-    wall_distance: np.ndarray
-    wall: np.ndarray
-
-
-class _OwnAt(NamedTuple):
-    """Where in the observation each ``own`` field starts (-1: not written by the loop)."""
-    velocity: int
-    target: int
-    target_velocity: int
-    wall: int
-    wall_distance: int
 
 
 def obs_fields(cfg: FlockConfig, task: Task | None = None) -> list[ObsField]:
@@ -94,11 +72,9 @@ class Observer:
         start = {k: v.start for k, v in self.layout.items()}
         # where _own_fields writes each of its fields (-1: not written there)
         leader = cfg.target.target_kind == "leader"  # (its target comes from messages)
-        self._offsets = _OwnAt(velocity=start["own_velocity"],
-                               target=-1 if leader else start["target"],
-                               target_velocity=-1 if leader else start["target_velocity"],
-                               wall=start.get("wall", -1),
-                               wall_distance=start.get("wall_distance", -1))
+        self._offsets = (start["own_velocity"], -1 if leader else start["target"],
+                         -1 if leader else start["target_velocity"],
+                         start.get("wall", -1), start.get("wall_distance", -1))
         if self.K > 0:  # what neighbor_slots writes where
             self._slots = kernels.Slots.pack(
                 n_agents=self.N, slots=self.K, timeout=cfg.radio.timeout,
@@ -131,8 +107,7 @@ class Observer:
         has_wall = "wall" in layout
         par = self.build.par
         sd, vec = self.arena.wall(own_p, par) if has_wall else (own_p[..., 0], own_p)
-        _own_fields[par](out, _Own(pos=own_p, vel=own_v, target=tp, target_vel=tv,
-                                   wall_distance=sd, wall=vec), self._offsets, (ps, vs))
+        _own_fields[par](out, own_p, own_v, tp, tv, sd, vec, self._offsets, (ps, vs))
         if self.contract:  # what this config lacks is 0, with its mask 0
             if not self.has_target:
                 out[..., layout["target"]] = 0.0
@@ -178,16 +153,13 @@ class Observer:
 
 
 @across_cores
-def _own_fields(out, own, at, scales):
+def _own_fields(out, own_p, own_v, target, target_v, sd, vec, offsets, scales):
     """The agent's own fields (group ``own``) of every observation, into ``out``: its
-    measured velocity, the target's (B, D) position and velocity, and the wall's vector
-    and distance (an :class:`_Own`), each at its offset in ``at`` (an :class:`_OwnAt`; -1:
-    not written here); ``scales`` (position, velocity)."""
-    own_p, own_v, target, target_v = own.pos, own.vel, own.target, own.target_vel
-    sd, vec = own.wall_distance, own.wall
+    velocity, the target's (B, D) position and velocity, and the wall's distance ``sd``
+    and vector ``vec``, each at its offset in ``offsets`` (velocity, target, target
+    velocity, wall, wall distance; -1: not written here); ``scales`` (position, velocity)."""
     B, N, D = own_p.shape
-    off_v, off_target, off_target_v = at.velocity, at.target, at.target_velocity
-    off_wall, off_wall_d = at.wall, at.wall_distance
+    off_v, off_target, off_target_v, off_wall, off_wall_d = offsets
     pos_scale, vel_scale = scales
     for b in numba.prange(B):
         for i in range(N):

@@ -9,7 +9,6 @@ before the step earns 0 in every term.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -23,44 +22,6 @@ from flockenv.task.spec import FlockView, RewardTerm, Task
 from flockenv.task.terms import TERMS
 
 __all__ = ["reward_terms", "term_names", "Rewarder"]
-
-
-class _Agents(NamedTuple):
-    """The (B, N) or (B, N, D) true states the terms read."""
-    pos: np.ndarray
-    vel: np.ndarray
-    alive: np.ndarray
-    flying: np.ndarray     # flying before the step (a lost copter earns 0)
-
-
-class _Step(NamedTuple):
-    """What the step's pair pass and the flight area gave, (B, N) each."""
-    touched: np.ndarray
-    phi_agent: np.ndarray
-    signed_distance: np.ndarray
-
-
-class _Goal(NamedTuple):
-    """The target and the commands, (B, D) and (B,)."""
-    target: np.ndarray
-    target_radius: np.ndarray
-    v_flock: np.ndarray
-    r0: np.ndarray
-
-
-class _Weights(NamedTuple):
-    phi: float
-    collision: float
-    wall: float
-    speed: float
-    target: float
-    spacing: float
-
-
-class _Out(NamedTuple):
-    terms: np.ndarray      # (terms, B, N)
-    reward: np.ndarray     # (B, N)
-    outside: np.ndarray    # (B, N)
 
 _NAMES = tuple(t.name for t in TERMS)
 # where the fused loop stores each built-in term (registry order)
@@ -95,9 +56,8 @@ class Rewarder:
         self.names = term_names(cfg, task)
         self.custom = [(t, _weight(cfg, t)) for t in task.terms]
         w = cfg.reward
-        self._weights = _Weights(phi=w.w_phi, collision=w.w_collision, wall=w.w_wall,
-                                 speed=w.w_speed, target=w.w_target, spacing=w.w_spacing)
-        self._scales = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
+        self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
+        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
         self._has_target = cfg.target.target_kind != "none"
         self._radius = cfg.task.target_radius   # None: the shape's reach at each step's r0
         shaped = (cfg.task.formation in ("ring", "line") and w.w_formation != 0.0
@@ -122,13 +82,10 @@ class Rewarder:
         radius = (np.full(B, self._radius) if self._radius is not None
                   else station_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents,
                                       self.cfg.task.formation))
-        _terms[self.build.par](
-            _Agents(pos=st.pos, vel=st.vel, alive=st.alive, flying=flying),
-            _Step(touched=data.touched, phi_agent=data.phi_agent, signed_distance=signed_distance),
-            _Goal(target=tp, target_radius=radius, v_flock=np.asarray(v_flock, dtype=np.float64),
-                  r0=np.asarray(r0, dtype=np.float64)),
-            self._has_target, self._weights, self._scales, _Out(terms=out, reward=reward,
-                                                                outside=outside))
+        _terms[self.build.par]((st.pos, st.vel, st.alive, flying),
+                         (data.touched, data.phi_agent, signed_distance), self._has_target,
+                         (tp, radius),
+                         (v_flock, r0), self._weights, self._consts, (out, reward, outside))
         out[_FORMATION] = 0.0
         if self._shape is not None:
             out[_FORMATION] = self._formation(st.pos[:, :N], flying, r0)
@@ -147,23 +104,22 @@ class Rewarder:
             error = np.abs(metrics.ring_offsets(x, ring, mask=flying))
         else:
             error = metrics.line_offsets(x, mask=flying)
-        return np.where(flying, -self.cfg.reward.w_formation * error / self._scales[0], 0.0)
+        return np.where(flying, -self.cfg.reward.w_formation * error / self._consts[0], 0.0)
 
 
 @across_cores
-def _terms(agents, step, goal, has_target, weights, scales, outputs):
-    """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into
-    ``outputs.terms`` (terms, B, N) and their sum into ``outputs.reward`` (B, N), and the
-    distance outside the flight area into ``outputs.outside`` (B, N); the formation
-    term's row is written after it.  The spacing term's closest-neighbour search (all
-    pairs of a flock) runs only when its weight is not 0."""
-    pos, vel, alive, flying = agents.pos, agents.vel, agents.alive, agents.flying
-    touched, phi_agent, sd = step.touched, step.phi_agent, step.signed_distance
-    target, target_radius, v_flock, r0 = goal.target, goal.target_radius, goal.v_flock, goal.r0
-    w_phi, w_collision, w_wall = weights.phi, weights.collision, weights.wall
-    w_speed, w_target, w_spacing = weights.speed, weights.target, weights.spacing
-    pos_scale, v_max = scales
-    out, reward, outside = outputs.terms, outputs.reward, outputs.outside
+def _terms(agents, pairs, has_target, targets, commands, weights, consts, outputs):
+    """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
+    (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
+    flight area into ``outside`` (B, N); the formation term's row is written after it.  The spacing term's closest-neighbour search
+    (all pairs of a flock) runs only when its weight is not 0."""
+    pos, vel, alive, flying = agents
+    touched, phi_agent, sd = pairs
+    v_flock, r0 = commands
+    target, target_radius = targets
+    w_phi, w_collision, w_wall, w_speed, w_target, w_spacing = weights
+    pos_scale, v_max = consts
+    out, reward, outside = outputs
     B, N = reward.shape
     D = pos.shape[2]
     for b in numba.prange(B):

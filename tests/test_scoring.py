@@ -33,7 +33,7 @@ class RecordedFlight:
         self.episode = SimpleNamespace(r0=np.full(batch_size, cfg.task.r0),
                                        v_flock=np.broadcast_to(np.asarray(speed, float),
                                                                (batch_size,)).copy())
-        self.arena = cfg.make_arena()
+        self.arena = self.area = cfg.make_arena()   # (no task of its own owns obstacles)
         self.target = Target(cfg, batch_size)
         self.scores = FlightScores(self)
         self.steps = 0
