@@ -44,3 +44,16 @@ def test_a_pettingzoo_env_counts_the_spaces_and_dicts_of_its_agents(monkeypatch)
     BatchedFlock(flockenv.make_config("flocking", n_agents=1500, comm_capacity=1500), 1)
     with pytest.raises(ValueError, match=r"needs about 0\.4 GiB.*observation spaces.*n_neighbors"):
         flockenv.parallel_env("flocking", n_agents=1500, comm_capacity=1500)
+
+
+def test_the_revisions_benchmark_refuses_a_tree_without_the_package(tmp_path):
+    """benchmarks/revisions.py times each tree's own code: a folder that does not hold the
+    package would fly the installed one, and its figures would compare a tree with itself."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "revisions", Path(__file__).resolve().parents[1] / "benchmarks" / "revisions.py")
+    revisions = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(revisions)
+    with pytest.raises(RuntimeError, match="not the tree"):
+        revisions._run(tmp_path, ("flocking", 0, {"max_seconds": 2.0}, 5))
