@@ -17,10 +17,10 @@ import numpy as np
 
 from flockenv.jit import jit
 
-__all__ = ["Columns", "Constants", "pair_row", "flocking_law"]
+__all__ = ["ObsColumns", "Constants", "pair_row", "flocking_law"]
 
 
-class Columns(NamedTuple):
+class ObsColumns(NamedTuple):
     """First columns of the observation's fields (-1: not in the observation)."""
 
     vel: int
@@ -125,8 +125,8 @@ def _shill(obs, m, field, margin, v_shill, v, k, unit, a_wall):
 @jit
 def flocking_law(obs, cols, k):
     """(M, D) desired velocities (m/s) of observations ``obs`` (M, obs_dim) under the law
-    without tracking: ``cols`` (:class:`Columns`), ``k`` (:class:`Constants`)."""
-    cols, k = Columns(*cols), Constants(*k)
+    without tracking: ``cols`` (:class:`ObsColumns`), ``k`` (:class:`Constants`)."""
+    cols, k = ObsColumns(*cols), Constants(*k)
     M, D = obs.shape[0], k.dim
     out = np.empty((M, D))
     v, vu, push, slip = np.empty(D), np.empty(D), np.empty(D), np.empty(D)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flockenv.baselines.base import Policy
-from flockenv.baselines.law_kernels import Columns, Constants, flocking_law, pair_row
+from flockenv.baselines.law_kernels import ObsColumns, Constants, flocking_law, pair_row
 from flockenv.config import FlockConfig
 from flockenv.jit import jit
 from flockenv.metrics import ring_formation_radius
@@ -273,7 +273,7 @@ class VasarhelyiPolicy(Policy):
         the compiled twin of :meth:`desired_velocity` without tracking."""
         p, nan = self.params, math.nan
         first = lambda name: self.layout[name].start if name in self.layout else -1  # noqa: E731
-        cols = Columns(vel=first("own_velocity"), rel=first("neighbor_rel_pos"),
+        cols = ObsColumns(vel=first("own_velocity"), rel=first("neighbor_rel_pos"),
                        rel_vel=first("neighbor_rel_vel"), mask=first("neighbor_mask"),
                        r0=first("r0"), v_flock=first("v_flock"), wall=first("wall"),
                        wall_distance=first("wall_distance"), wall_mask=first("wall_mask"),

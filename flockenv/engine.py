@@ -122,7 +122,7 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.
     return table
 
 
-class Columns(NamedTuple):
+class MetricColumns(NamedTuple):
     """Where :func:`_step_table` writes each metric: a field per metric it computes itself,
     named as in :data:`STEP_METRICS` and holding its column; ``pairs``, the columns of
     the simulator's pair metrics (``PAIR_METRICS``, in their order)."""
@@ -139,19 +139,19 @@ class Columns(NamedTuple):
 
 
 def columns(names: tuple = STEP_METRICS) -> tuple:
-    """The :class:`Columns` of a step table whose columns are ``names`` (by name: any order
+    """The :class:`MetricColumns` of a step table whose columns are ``names`` (by name: any order
     of the names gives the same metrics), as the plain tuple :func:`_step_table` takes."""
     at = {k: i for i, k in enumerate(names)}
-    own = {k: at[k] for k in Columns._fields if k != "pairs"}
-    return tuple(Columns(**own, pairs=np.array([at[k] for k in PAIR_METRICS], np.int64)))
+    own = {k: at[k] for k in MetricColumns._fields if k != "pairs"}
+    return tuple(MetricColumns(**own, pairs=np.array([at[k] for k in PAIR_METRICS], np.int64)))
 
 
 @jit
 def _step_table(columns, time, alive, colliding, outside, dt, pair, table):
     """The columns of :data:`STEP_METRICS`, per flock, into ``table``, each where
-    ``columns`` (:class:`Columns`) puts it; ``pair`` holds the pair pass's (events,
+    ``columns`` (:class:`MetricColumns`) puts it; ``pair`` holds the pair pass's (events,
     pair_time, touched, flock) of :class:`~flockenv.sim.core.StepData`."""
-    at = Columns(*columns)
+    at = MetricColumns(*columns)
     events, pair_time, touched, flock = pair
     B, M = colliding.shape
     N = outside.shape[1]
@@ -188,7 +188,7 @@ def metrics_dict(table: np.ndarray, names: tuple = STEP_METRICS) -> dict[str, np
 
 
 # every step metric is written, once: by _step_table itself or from the pair pass
-assert sorted((*Columns._fields[:-1], *PAIR_METRICS)) == sorted(STEP_METRICS)
+assert sorted((*MetricColumns._fields[:-1], *PAIR_METRICS)) == sorted(STEP_METRICS)
 _AT = columns()
 
 

@@ -325,9 +325,9 @@ PRESET_LAWS = [("flocking", {}), ("ring-arena", {}), ("tracking", {}), ("predato
 
 @pytest.mark.parametrize("name, law", PRESET_LAWS, ids=[n for n, _ in PRESET_LAWS])
 def test_two_copters_near_r1_do_not_start_to_oscillate(name, law):
-    from flockenv.app.reproduce import LAW
+    from flockenv.app.reproduce import LAW_SETS
 
-    law = LAW[law] if isinstance(law, str) else law
+    law = LAW_SETS[law] if isinstance(law, str) else law
     across = _pair_response(name, law)
     assert not _oscillates(across, 0.3), f"{name}: across-velocity {np.round(across[::5], 3)}"
 
@@ -335,9 +335,9 @@ def test_two_copters_near_r1_do_not_start_to_oscillate(name, law):
 def test_the_fixed_r1_of_0_3_r0_did_oscillate_in_fig8():
     """The check sees an oscillation: fig8's C = 30 with r1 = r2 = 0.3 r0 flips a pair's
     relative velocity every decision (per-decision factor -1.07)."""
-    from flockenv.app.reproduce import LAW
+    from flockenv.app.reproduce import LAW_SETS
 
-    across = _pair_response("fig8", {**LAW["fig8"], "r1_frac": 0.3, "r2_frac": 0.3})
+    across = _pair_response("fig8", {**LAW_SETS["fig8"], "r1_frac": 0.3, "r2_frac": 0.3})
     assert _oscillates(across, 0.3)
 
 

@@ -110,7 +110,7 @@ def parse_grid(items: list[str]) -> dict:
     return grid
 
 
-def make_config(scenario: str, overrides: dict):
+def config_from_set(scenario: str, overrides: dict):
     """The scenario's config; a value of the wrong kind is a ValueError naming --set."""
     from flockenv.scenarios import make_config as make
 
@@ -176,7 +176,7 @@ def _policy_command(args) -> int:
     if args.command == "sweep":
         grid = parse_grid(args.param)
         for point in _grid_points(grid):
-            make_config(args.scenario, {**overrides, **point})
+            config_from_set(args.scenario, {**overrides, **point})
         _compile_notice()
         doc = sweep(policies, args.scenario, grid, args.episodes, args.seed, overrides,
                     backend=args.backend, address=args.address, trust=args.trust_pickles)
@@ -196,7 +196,7 @@ def _policy_command(args) -> int:
             plots.sweep_lines(x, panels, xlabel=names[0], path_out=plot,
                               title=f"{args.scenario}: {args.episodes} episodes per point")
         return 0
-    cfg = make_config(args.scenario, overrides)
+    cfg = config_from_set(args.scenario, overrides)
     _compile_notice()
     doc = compare(policies, cfg, args.episodes, args.seed, trust=args.trust_pickles,
                   backend=getattr(args, "backend", "local"), address=getattr(args, "address", None))
@@ -260,7 +260,7 @@ def _simulate(args) -> int:
     overrides = parse_overrides(args.set)
     if args.seconds is not None:
         overrides["max_seconds"] = args.seconds
-    cfg = make_config(args.scenario, _for_policies([args.policy], overrides))
+    cfg = config_from_set(args.scenario, _for_policies([args.policy], overrides))
     policy = load_policy(args.policy, cfg, seed=args.seed, trust=args.trust_pickles)
     _compile_notice()
     env = flockenv.parallel_env(config=cfg)
@@ -328,7 +328,7 @@ def _train(args) -> int:
                                out=args.out or f"runs/{args.algo or defaults.algo}-flocking",
                                overrides=parse_overrides(args.set), **call)
     out = train_args.out
-    make_config(train_args.scenario, train_args.overrides)
+    config_from_set(train_args.scenario, train_args.overrides)
     check_folder(out, "--out")
     names = [POLICY_FILE, "run.json", "progress.csv", "curve.png", "checkpoint"]
 
@@ -772,7 +772,7 @@ def _dispatch(args) -> int:
     if args.command == "scenarios":
         return _scenarios()
     if args.command == "config":
-        cfg = make_config(args.scenario, parse_overrides(args.set))
+        cfg = config_from_set(args.scenario, parse_overrides(args.set))
         print(json.dumps(cfg.to_dict(), indent=2))
         return 0
     if args.command == "simulate":

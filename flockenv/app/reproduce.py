@@ -43,10 +43,12 @@ __all__ = ["EXPERIMENTS", "Run", "Result", "reproduce", "INCOMPLETE"]
 INCOMPLETE = "INCOMPLETE"
 
 
-def make_config(scenario: str, **overrides):
-    from flockenv.scenarios import make_config as make
+def _config(scenario: str, **overrides):
+    """The scenario's config (:func:`flockenv.scenarios.make_config`, imported when first
+    needed)."""
+    from flockenv.scenarios import make_config
 
-    return make(scenario, **overrides)
+    return make_config(scenario, **overrides)
 
 
 class _LazyPlots:
@@ -112,7 +114,7 @@ def _pooled(x: np.ndarray) -> tuple[float, float]:
 #: - Fig. 8: the paper's own C = 30 m²/s, with r2 = r0: the friction beyond r1 is C / d²,
 #:   weaker at the equilibrium distance, where the 1 s radio delay sits in the neighbour
 #:   term (with r2 = r1, Φ(4 r0) was 0.79).
-LAW = {
+LAW_SETS = {
     "formation": {"r2_frac": 0.7},
     "fig8": {"C_frict": 30.0, "D": 1.0, "dt_pred": 1.0, "tau": 1.0, "r2_frac": 1.0},
 }
@@ -128,7 +130,7 @@ LAG_MAX_SHIFT = 5.0  # s, the longest time difference the correlation is compute
 def plan_fig3(quick: bool, k: int) -> list[Run]:
     """One copter tracking a target that flies the 60 m x 40 m rectangle at 2 m/s (the
     paper's target-tracking test of the velocity controller)."""
-    cfg = make_config("tracking", n_agents=1, max_seconds=120.0 if quick else 300.0)
+    cfg = _config("tracking", n_agents=1, max_seconds=120.0 if quick else 300.0)
     return [Run("fig3", cfg, _seeds(k), record=True)]
 
 
@@ -189,7 +191,7 @@ FIG5_BAND, FIG5_SPREAD, FIG5_DIP = 0.1, 0.1, 0.05
 
 
 def plan_fig5(quick: bool, k: int) -> list[Run]:
-    return [Run("fig5", make_config("fig5"), _seeds(k), LAW["formation"], record=True)]
+    return [Run("fig5", _config("fig5"), _seeds(k), LAW_SETS["formation"], record=True)]
 
 
 def analyse_fig5(runs: dict, out: Path) -> Result:
@@ -236,7 +238,7 @@ FIG6_STD, FIG6_TRACK = 1.5, 0.2
 
 
 def plan_fig6(quick: bool, k: int) -> list[Run]:
-    return [Run(name, make_config(name), _seeds(k), LAW["formation"])
+    return [Run(name, _config(name), _seeds(k), LAW_SETS["formation"])
             for name in ("fig6-ring", "fig6-line")]
 
 
@@ -280,7 +282,7 @@ FIG7_SWIRL, FIG7_HIGH_SHARE, FIG7_OUTSIDE = 0.5, 0.2, 0.05
 
 
 def plan_fig7(quick: bool, k: int) -> list[Run]:
-    return [Run("fig7", make_config("fig7"), _seeds(k), record=True)]
+    return [Run("fig7", _config("fig7"), _seeds(k), record=True)]
 
 
 def swirl_order(positions: np.ndarray, velocities: np.ndarray, center) -> np.ndarray:
@@ -327,8 +329,8 @@ def plan_fig8(quick: bool, k: int) -> list[Run]:
     ranges = (8.0, 16.0, 24.0, 40.0) if quick else (8.0, 16.0, 24.0, 32.0, 40.0, 56.0, 80.0)
     seconds = 150.0 if quick else 600.0
     seeds = _seeds(1 if quick else min(k, 3))
-    return [Run(f"fig8/{rc:g}", make_config("fig8", comm_range=rc, max_seconds=seconds), seeds,
-                LAW["fig8"]) for rc in ranges]
+    return [Run(f"fig8/{rc:g}", _config("fig8", comm_range=rc, max_seconds=seconds), seeds,
+                LAW_SETS["fig8"]) for rc in ranges]
 
 
 def analyse_fig8(runs: dict, out: Path) -> Result:
@@ -373,7 +375,7 @@ def plan_gap(quick: bool, k: int) -> list[Run]:
     # ±2 m GPS (1 m std per axis), the 1.5 s overall lag (the default copter: fig3), the
     # radio's 0.4 ± 0.2 s, and wind as in the presets of Figs. 5-7
     env = dict(gps_sigma=1.0, max_seconds=seconds, **IMPERFECTIONS)
-    return [Run(f"gap/{v:g}/{r0:g}", make_config("flocking", r0=r0, v_flock=v, init_spacing=r0, **env),
+    return [Run(f"gap/{v:g}/{r0:g}", _config("flocking", r0=r0, v_flock=v, init_spacing=r0, **env),
                 _seeds(k)) for v in speeds for r0 in r0s]
 
 
@@ -449,7 +451,7 @@ OPT2018_START = dict(init_spacing=40.0, init_jitter=0.45, init_speed=1.0)
 def opt2018_config(v_flock: float, quick: bool = False):
     """The 2018 study's setting in this model at commanded speed ``v_flock`` (m/s)."""
     size = OPT2018_QUICK if quick else OPT2018_FULL
-    return make_config("flocking", arena_shape="square", arena_size=OPT2018_ARENA,
+    return _config("flocking", arena_shape="square", arena_size=OPT2018_ARENA,
                        v_flock=v_flock, **size, **OPT2018_START, **OPT2018_IMPERFECTIONS)
 
 

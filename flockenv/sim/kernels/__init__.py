@@ -14,7 +14,7 @@ module             what it holds
 ``pairs``          the pair pass: collisions, Φ, nearest neighbours, clusters
                    (:func:`pair_pass`, :func:`pair_pass_parts`)
 ``slots``          the observations' neighbour slots, the leader's messages
-``shaping``        norm clipping (:func:`clip_norm`, :func:`within_unit`, :func:`command`)
+``norms``          norm clipping (:func:`clip_norm`, :func:`within_unit`, :func:`command`)
 ``parts``          the work items of a loop across cores (ranges of flocks, parts of one)
 ``dispatch``       which build a batch runs: serial or across cores (:func:`for_batch`)
 ``cache``          the disk cache, stamped with the whole package's source
@@ -38,7 +38,7 @@ from flockenv.sim.kernels.radio_pairs import PAIRS_MAX
 from flockenv.sim.kernels.records import (GPS, Clock, Commands, Flight, Held, Messages,
                                           PairResults, Pairs, Physics, Radio, Ring, RingLists,
                                           Sent, Slots, packed)
-from flockenv.sim.kernels.shaping import all_finite, clip_norm, command, within_unit
+from flockenv.sim.kernels.norms import all_finite, clip_norm, command, within_unit
 from flockenv.sim.kernels.slots import leader_messages
 
 _SERIAL = BUILDS[0]
