@@ -22,8 +22,8 @@ from flockenv.evaluation.fly import SCORES, fly, resultant  # noqa: E402
 from flockenv.benchmark.policies import LAW, build, contender, contenders  # noqa: E402
 from flockenv.benchmark.report import scorecard, write_outputs  # noqa: E402
 from flockenv.benchmark.run import run_benchmark, versus_law  # noqa: E402
-from flockenv.benchmark.suite import (CONTROL_RADIO, CONTROL_ROUTE, EVAL_SEED_BASE, V1,  # noqa: E402
-                                      get_suite)
+from flockenv.benchmark.suite import CONTROL_RADIO, CONTROL_ROUTE, EVAL_SEED_BASE  # noqa: E402
+from flockenv.benchmark.suites import V1, get_suite  # noqa: E402
 from flockenv.rollout import rollout  # noqa: E402
 from flockenv.training.policy import PRETRAINED, load_policy  # noqa: E402
 

@@ -12,7 +12,7 @@ from flockenv import scoring  # noqa: E402
 from flockenv.benchmark import rule, section  # noqa: E402
 from flockenv.benchmark.report import scorecard  # noqa: E402
 from flockenv.benchmark.run import run_benchmark, versus, with_references  # noqa: E402
-from flockenv.benchmark.suite import DEFAULT_SUITE, V1, V2, get_suite  # noqa: E402
+from flockenv.benchmark.suites import DEFAULT_SUITE, V1, V2, get_suite  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = ROOT / "docs" / "benchmark" / "v2"
@@ -103,6 +103,31 @@ def test_v2_holds_v1s_conditions_in_v1s_seed_blocks_and_appends_the_new_ones():
     big = V2.conditions[V2.index("size-1000")]
     assert big.overrides["n_agents"] == 1000 and len(V2.seeds_of(big)) == 3
     assert V2.references[0] == "vasarhelyi"
+
+
+def test_a_suite_of_ones_own_is_one_registration_and_every_command_finds_it():
+    from flockenv.benchmark.pin import digests
+    from flockenv.benchmark.suite import CONTROL_RADIO, CONTROL_ROUTE, Suite, condition
+    from flockenv.benchmark.suites import SUITES, register_suite
+    mine = Suite(name="my-suite", version="mine-1", seeds=2, seconds=10.0, quick_seeds=1,
+                 quick_seconds=5.0, conditions=(
+                     condition("windy", "noise", noise_sigma=1.0, quick=True),
+                     condition("deaf", "controls", control=CONTROL_RADIO, comm_range=0.001),
+                     condition("route", "controls", control=CONTROL_ROUTE, seeds=4,
+                               arena_shape="none")))
+    register_suite(mine)
+    try:
+        assert get_suite("mine-1") is mine and list(SUITES)[:2] == ["v1", "v2"]
+        assert [c.name for c in mine.select(quick=True)] == ["windy", "deaf", "route"]
+        assert set(digests(mine)) == {"windy", "deaf", "route"}
+        with pytest.raises(ValueError, match="already registered"):
+            register_suite(mine)
+    finally:
+        SUITES.pop("mine-1")
+    with pytest.raises(ValueError, match="--suite must be one of"):
+        get_suite("mine-1")
+    with pytest.raises(ValueError, match="must be a flockenv.benchmark.suite.Suite"):
+        register_suite({"version": "v3"})
 
 
 # ------------------------------------------------------------------------ flights

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from flockenv.benchmark import pin
-from flockenv.benchmark.suite import SUITES, get_suite
+from flockenv.benchmark.suites import SUITES, get_suite
 
 PUBLISHED = Path(__file__).resolve().parents[1] / "docs" / "benchmark"
 

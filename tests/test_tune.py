@@ -16,7 +16,8 @@ from flockenv.tuning import search, space  # noqa: E402
 from flockenv.baselines import VasarhelyiPolicy  # noqa: E402
 from flockenv.evaluation.fly import fly  # noqa: E402
 from flockenv.benchmark.policies import build, contender  # noqa: E402
-from flockenv.benchmark.suite import EVAL_SEED_BASE, V2  # noqa: E402
+from flockenv.benchmark.suite import EVAL_SEED_BASE  # noqa: E402
+from flockenv.benchmark.suites import V2  # noqa: E402
 from flockenv.scenarios import make_config  # noqa: E402
 from flockenv.training.policy import load_policy, policy_label, read_tuned  # noqa: E402
 

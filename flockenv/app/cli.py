@@ -32,7 +32,8 @@ import warnings
 from pathlib import Path
 
 from flockenv.app.outputs import check_distinct, check_file, check_folder, staged
-from flockenv.benchmark.suite import DEFAULT_SUITE, SEED_STRIDE, SUITES
+from flockenv.benchmark.suite import SEED_STRIDE
+from flockenv.benchmark.suites import DEFAULT_SUITE, SUITES
 
 #: ``flockenv reproduce``'s experiments (:data:`flockenv.app.reproduce.EXPERIMENTS` has their
 #: code; a test checks the two agree, so that this help does not import the simulator).

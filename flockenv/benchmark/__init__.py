@@ -1,7 +1,7 @@
 """The benchmark: learned policies against the analytic laws, on a suite a shortcut cannot pass.
 
 ``flockenv benchmark POLICY ...`` flies the law (``vasarhelyi``) and every policy on every
-condition of a versioned suite (:mod:`flockenv.benchmark.suite`), on identical seeds, and
+condition of a versioned suite (:mod:`flockenv.benchmark.suites`), on identical seeds, and
 writes ``results.json`` (every condition's config and seeds, every per-seed number, the
 package versions), ``scorecard.md``, ``scorecard.png`` (conditions x policies, coloured by
 the outcome against the law) and ``profile.png`` (rliable's performance profile of Φ).

@@ -20,7 +20,8 @@ import hashlib
 import json
 from pathlib import Path
 
-from flockenv.benchmark.suite import Suite, get_suite
+from flockenv.benchmark.suite import Suite
+from flockenv.benchmark.suites import get_suite
 from flockenv.scenarios import make_config
 
 __all__ = ["resolved", "digests", "pinned", "PIN_FOLDER"]

@@ -22,8 +22,8 @@ from flockenv.benchmark import rule
 from flockenv.evaluation import stats
 from flockenv.evaluation.fly import SCORES, fly, resultant
 from flockenv.benchmark.policies import build, contenders
-from flockenv.benchmark.suite import (CONTROL_RADIO, CONTROL_ROUTE, DEFAULT_SUITE, Suite,
-                                      get_suite)
+from flockenv.benchmark.suite import CONTROL_RADIO, CONTROL_ROUTE, Suite
+from flockenv.benchmark.suites import DEFAULT_SUITE, get_suite
 from flockenv.provenance import versions
 from flockenv.scenarios import make_config
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from flockenv.baselines import TUNED_FILE, make_policy
-from flockenv.benchmark.suite import EVAL_SEED_BASE, V2
+from flockenv.benchmark.suite import EVAL_SEED_BASE
+from flockenv.benchmark.suites import V2
 from flockenv.training.policy import TUNED_FORMAT
 from flockenv.tuning.space import FULL, SIGMA0, Plan, _box, start, to_params, training_seeds
 

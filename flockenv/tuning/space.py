@@ -13,7 +13,8 @@ import numpy as np
 
 from flockenv.baselines.vasarhelyi import VasarhelyiParams
 from flockenv.baselines.vasarhelyi2018 import Vasarhelyi2018Params
-from flockenv.benchmark.suite import EVAL_SEED_BASE, V2
+from flockenv.benchmark.suite import EVAL_SEED_BASE
+from flockenv.benchmark.suites import V2
 
 __all__ = ["BOXES", "MIXTURE", "QUICK_MIXTURE", "Plan", "FULL", "QUICK", "SIGMA0",
            "TUNE_SEED_BASE", "TUNE_SEED_STRIDE", "plan_of", "training_seeds", "to_params",
