@@ -236,7 +236,7 @@ class VasarhelyiPolicy(Policy):
         self.cfg, self.layout = cfg, obs_layout(cfg)
         self.obs_dim = next(reversed(self.layout.values())).stop
         self.params = p
-        self.N, self.D, self.K = cfg.n_agents, cfg.physics.dim, cfg.n_neighbors
+        self.N, self.dim, self.K = cfg.n_agents, cfg.physics.dim, cfg.n_neighbors
         self.v_max = cfg.physics.v_max
         self.pos_scale = cfg.obs.obs_pos_scale
         self.r0 = t.r0 if p.r0 is None else p.r0
@@ -279,7 +279,7 @@ class VasarhelyiPolicy(Policy):
                        wall_distance=first("wall_distance"), wall_mask=first("wall_mask"),
                        obstacle=first("obstacle"), obstacle_distance=first("obstacle_distance"),
                        obstacle_mask=first("obstacle_mask"))
-        k = Constants(neighbors=self.K, dim=self.D, pos_scale=float(self.pos_scale),
+        k = Constants(neighbors=self.K, dim=self.dim, pos_scale=float(self.pos_scale),
                       vel_scale=float(self.v_max), r0=float(self.r0),
                       r1_frac=nan if p.r1_frac is None else float(p.r1_frac),
                       r2_frac=nan if p.r2_frac is None else float(p.r2_frac),
@@ -299,7 +299,7 @@ class VasarhelyiPolicy(Policy):
 
     def desired_velocity(self, obs: np.ndarray) -> np.ndarray:
         """Eq. 9 for every row of ``obs``: (M, dim) desired velocities in m/s."""
-        p, ps, vs, K, D = self.params, self.pos_scale, self.v_max, self.K, self.D
+        p, ps, vs, K, D = self.params, self.pos_scale, self.v_max, self.K, self.dim
         v = self._field(obs, "own_velocity") * vs
         rel_obs = self._field(obs, "neighbor_rel_pos", (K, D), raw=True)  # x_ij / ps
         rv_obs = self._field(obs, "neighbor_rel_vel", (K, D), raw=True)   # v_ij / vs

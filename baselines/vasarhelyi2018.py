@@ -158,7 +158,7 @@ class Vasarhelyi2018Policy(Policy):
         self.params = dataclasses.replace(params or Vasarhelyi2018Params(), **overrides)
         self.layout = obs_layout(cfg)
         self.obs_dim = next(reversed(self.layout.values())).stop
-        self.K, self.D = cfg.n_neighbors, cfg.physics.dim
+        self.K, self.dim = cfg.n_neighbors, cfg.physics.dim
         self.v_max = float(cfg.physics.v_max)
         self.v_flock = float(cfg.task.v_flock)
         self.pos_scale = float(cfg.obs.obs_pos_scale)
@@ -187,7 +187,7 @@ class Vasarhelyi2018Policy(Policy):
                            obstacle=first("obstacle"),
                            obstacle_distance=first("obstacle_distance"),
                            obstacle_mask=first("obstacle_mask"))
-        k = Constants2018(neighbors=self.K, dim=self.D, pos_scale=self.pos_scale,
+        k = Constants2018(neighbors=self.K, dim=self.dim, pos_scale=self.pos_scale,
                           vel_scale=self.v_max, v_flock=self.v_flock, r0_rep=float(p.r0_rep),
                           p_rep=float(p.p_rep), r0_frict=float(p.r0_frict),
                           C_frict=float(p.C_frict), v_frict=float(p.v_frict),
@@ -218,7 +218,7 @@ class Vasarhelyi2018Policy(Policy):
     def _pairs(self, obs) -> np.ndarray:
         """Repulsion and alignment, summed over the heard neighbours (m/s)."""
         p = self.params
-        K, D = self.K, self.D
+        K, D = self.K, self.dim
         x = self._field(obs, "neighbor_rel_pos", K, D) * self.pos_scale      # x_j - x_i
         dv = self._field(obs, "neighbor_rel_vel", K, D) * self.v_max         # v_j - v_i
         heard = (self._field(obs, "neighbor_mask") > 0.5)[..., None]
