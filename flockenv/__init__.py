@@ -27,9 +27,9 @@ _EXPORTS = {
     "FlockEnv": "flockenv.flock_env",
     "env": "flockenv.flock_env",
     "parallel_env": "flockenv.flock_env",
-    "make_config": "flockenv.scenarios",
+    "make_config": "flockenv.config",
     "list_scenarios": "flockenv.scenarios",
-    "register": "flockenv.scenarios",
+    "register": "flockenv.config",
     "make_vec_env": "flockenv.vector",
 }
 _MODULES = ("metrics",)

@@ -29,6 +29,9 @@ import numpy as np
 
 from flockenv.geometry import ARENA_SHAPES
 from flockenv.metrics import ring_formation_radius
+from flockenv.scenarios import param_specs, scenario_defaults, unregister
+from flockenv.scenarios import register as _add_scenario
+from flockenv.task.spec import Task, param
 
 __all__ = [
     "PhysicsConfig",
@@ -46,9 +49,9 @@ __all__ = [
     "FORMATIONS",
     "flat_keys",
     "param",
-    "register_params",
-    "PARAM_SPECS",
     "check_value",
+    "make_config",
+    "register",
 ]
 
 
@@ -177,29 +180,6 @@ def check_value(name: str, value, m: dict):
 def _check_field(obj, f) -> None:
     if f.metadata:
         object.__setattr__(obj, f.name, check_value(f.name, getattr(obj, f.name), f.metadata))
-
-
-def param(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
-          kind="float", optional=False, doc="") -> dict:
-    """A scenario's own config parameter: its default and allowed range, checked like
-    every other field (:func:`register_params`)."""
-    return dict(default=default, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
-                choices=choices, kind=kind, optional=optional, doc=doc)
-
-
-#: scenario name -> {parameter name: :func:`param` metadata}: the config values a scenario
-#: adds to the core's (its reward weights, its own constants).
-PARAM_SPECS: dict[str, dict[str, dict]] = {}
-
-
-def register_params(scenario: str, specs: dict) -> None:
-    """Declare scenario ``scenario``'s own parameters (``{name: param(...)}``)."""
-    clash = set(specs) & set(flat_keys())
-    if clash:
-        raise ValueError(f"scenario parameters {sorted(clash)} clash with core config keys")
-    for name, m in specs.items():
-        check_value(name, m["default"], m)
-    PARAM_SPECS[scenario] = dict(specs)
 
 
 class _Section:
@@ -646,7 +626,8 @@ class FlockConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
-    #: the scenario's own parameters (:data:`PARAM_SPECS`), as sorted (name, value) pairs
+    #: the scenario's own parameters (its task's ``params``,
+    #: :func:`flockenv.scenarios.param_specs`), as sorted (name, value) pairs
     params: tuple = ()
 
     def __post_init__(self):
@@ -699,7 +680,7 @@ class FlockConfig:
         self.make_arena()  # building the geometry validates what is left of the arena
 
     def _check_params(self) -> None:
-        specs = PARAM_SPECS.get(self.scenario, {})
+        specs = param_specs(self.scenario)
         try:
             given = dict(self.params)
         except (TypeError, ValueError):
@@ -791,7 +772,7 @@ class FlockConfig:
     def replace(self, **overrides: Any) -> "FlockConfig":
         """A new validated config with flat overrides applied (``cfg.replace(comm_delay=1.0)``)."""
         keys = flat_keys()
-        own = PARAM_SPECS.get(overrides.get("scenario", self.scenario), {})
+        own = param_specs(overrides.get("scenario", self.scenario))
         per_section: dict[str, dict] = {}
         top: dict[str, Any] = {}
         # a scenario's own parameters stay with it (another scenario starts from its defaults)
@@ -844,3 +825,31 @@ class FlockConfig:
             out.update(dataclasses.asdict(getattr(self, sec)))
         out.update(self.params)
         return out
+
+
+def make_config(scenario: str = "flocking", **overrides) -> FlockConfig:
+    """The validated config of ``scenario`` with flat keyword ``overrides`` applied.
+
+    >>> cfg = make_config("flocking", comm_delay=1.0, n_agents=20)
+    """
+    return FlockConfig(scenario=scenario).replace(**{**scenario_defaults(scenario), **overrides})
+
+
+def register(name: str, defaults: dict, description: str = "", task: type = Task) -> None:
+    """Register a scenario of your own code: ``make_config(name)`` then applies ``defaults``
+    to the base config, and ``task`` (a :class:`~flockenv.task.Task` subclass) adds its
+    fields, terms, parameters and hooks.  Checked now, so that a bad scenario fails here
+    and not at first use: its parameters must not clash with the core config's keys, their
+    defaults must be in their ranges, and its config must validate; a scenario that fails
+    is not registered."""
+    _add_scenario(name, defaults, description, task)
+    try:
+        clash = set(task.params) & set(flat_keys())
+        if clash:
+            raise ValueError(f"scenario parameters {sorted(clash)} clash with core config keys")
+        for key, m in task.params.items():
+            check_value(key, m["default"], m)
+        make_config(name)
+    except ValueError:
+        unregister(name)
+        raise

@@ -13,8 +13,9 @@ import re
 import sys
 from pathlib import Path
 
-from flockenv.config import PARAM_SPECS, RewardConfig
-from flockenv.scenarios import list_scenarios, scenario_defaults, scenario_description, scenario_task
+from flockenv.config import RewardConfig
+from flockenv.scenarios import (list_scenarios, param_specs, scenario_defaults, scenario_description,
+                                scenario_task)
 from flockenv.task.fields import FIELDS
 from flockenv.task.terms import TERMS
 
@@ -60,7 +61,8 @@ def _default_weight(term) -> str:
         notes = "; ".join(f"{_number(w)} in {', '.join(f'`{n}`' for n in names)}"
                           for w, names in other.items())
         return _number(base) + (f" ({notes})" if notes else "")
-    for name, specs in PARAM_SPECS.items():
+    for name in list_scenarios():
+        specs = param_specs(name)
         if term.weight in specs:
             return f"{_number(specs[term.weight]['default'])} (scenario `{name}`)"
     return "?"

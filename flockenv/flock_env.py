@@ -17,7 +17,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from flockenv import docs
 from flockenv.config import LENGTH_MAX, TIME_MAX, FlockConfig
 from flockenv.engine import INT_METRICS, BatchedFlock, as_actions, check_seed, episode_seed
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 from flockenv.sim import memory
 
 __all__ = ["FlockEnv", "parallel_env", "env"]

@@ -41,7 +41,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from flockenv.config import FlockConfig
 from flockenv.engine import BatchedFlock, as_actions, check_seed, episode_seed
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 from flockenv.task.fields import NEIGHBOR_FIELDS
 
 __all__ = ["FlockVecEnv", "MixtureVecEnv", "FlockMonitor", "make_vec_env", "NO_INFO", "RENDER_MODES"]

@@ -9,7 +9,7 @@ from flockenv.app import reproduce as rp  # noqa: E402
 from flockenv.evaluation.executor import run_cells  # noqa: E402
 from flockenv.app.cli import main  # noqa: E402
 from flockenv.evaluation.compare import _sweep_cell, compare, sweep  # noqa: E402
-from flockenv.scenarios import make_config  # noqa: E402
+from flockenv.config import make_config  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)

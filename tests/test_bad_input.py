@@ -296,7 +296,7 @@ def test_a_config_too_large_for_memory_is_refused_before_allocating(monkeypatch)
 def test_the_memory_estimate_matches_what_the_state_holds():
     import dataclasses
 
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
     from flockenv.sim import memory
     from flockenv.sim.core import Simulator
 

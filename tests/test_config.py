@@ -4,13 +4,15 @@ import dataclasses
 import json
 import math
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 import flockenv
-from flockenv.config import FlockConfig, flat_keys
-from flockenv.scenarios import list_scenarios, make_config, scenario_defaults
+from flockenv.config import FlockConfig, flat_keys, make_config
+from flockenv.scenarios import list_scenarios, param_specs, scenario_defaults, scenario_task
 
 SCENARIOS = list_scenarios()
 
@@ -43,6 +45,23 @@ def test_scenario_defaults_are_applied(scenario):
             assert flat[key] == value, key
         else:
             assert flat[key] == pytest.approx(value), key
+
+
+def test_a_config_knows_its_scenarios_parameters_whatever_was_imported_first():
+    # the config reads a scenario's parameters from the registry below it, so a config built
+    # in a fresh interpreter, before anything imported the scenarios, is the same config
+    code = ("from flockenv.config import FlockConfig; "
+            "c = FlockConfig(scenario='predator'); print(c.param('predator_speed'), len(c.params)); "
+            "print(FlockConfig(scenario='predator', params=(('predator_speed', 5.0),)).params)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    first, second = out.stdout.strip().split("\n")
+    assert first == "3.0 4"
+    assert "('predator_speed', 5.0)" in second
+    built_in = [s for s in list_scenarios() if scenario_task(s).params]
+    assert "predator" in built_in and "moving-obstacle" in built_in
+    for s in built_in:  # every built-in scenario's own parameters, checked as register checks
+        assert not set(param_specs(s)) & set(flat_keys()), s
+        assert make_config(s).params == tuple(sorted((k, m["default"]) for k, m in param_specs(s).items()))
 
 
 def test_flat_keys_cover_the_documented_parameters():
@@ -345,11 +364,12 @@ def test_message_timeout_follows_the_delay_unless_set():
 def _every_parameter() -> dict:
     """``(scenario, name) -> metadata`` of every parameter that has a range: the core
     config's fields (checked on the flocking scenario) and each scenario's own."""
-    from flockenv.config import PARAM_SPECS, SECTIONS
+    from flockenv.config import SECTIONS
+    from flockenv.scenarios import param_specs
 
     out = {("flocking", f.name): f.metadata for cls in (FlockConfig, *SECTIONS.values())
            for f in dataclasses.fields(cls) if f.metadata}
-    out.update({(s, k): m for s, specs in PARAM_SPECS.items() for k, m in specs.items()})
+    out.update({(s, k): m for s in list_scenarios() for k, m in param_specs(s).items()})
     return out
 
 
@@ -440,7 +460,7 @@ def test_an_entry_of_the_wrong_kind_in_a_structured_field_is_refused_by_name(nam
 
 
 def test_a_field_added_after_the_published_suites_is_recorded_only_off_its_default():
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     assert "w_spacing" not in make_config("flocking").to_dict()["reward"]
     assert make_config("flocking", w_spacing=0.5).to_dict()["reward"]["w_spacing"] == 0.5

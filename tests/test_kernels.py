@@ -158,7 +158,7 @@ def test_multi_core_build_flies_flocks_exactly_as_the_serial_one(scenario):
     """Large batches run the loops across cores (and the observation, reward and arena
     loops); each flock still flies bit for bit as alone in a batch of one (serially)."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     B = kernels.PARALLEL_BATCH
     cfg = make_config(scenario, packet_loss=0.2, comm_jitter=0.05)
@@ -180,7 +180,7 @@ def test_large_flocks_shared_out_among_cores_fly_as_in_one_part():
     cores): the same flight, messages and observations as in one part on one core; only
     the pair sums (rewards, metrics) add up in another order."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     n = kernels.SPLIT_MIN
     cfg = make_config("flocking", n_agents=n, comm_range=30.0, packet_loss=0.2, comm_capacity=24,
@@ -206,7 +206,7 @@ def test_grid_radio_hears_exactly_what_all_pairs_hear(monkeypatch):
     """Large flocks find who hears whom with a cell list; the messages, observations and
     rewards are those of the all-pairs search."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)  # the radio kept in lists, as large flocks keep it
     cfg = make_config("flocking", n_agents=60, comm_range=25.0, packet_loss=0.3,
@@ -245,7 +245,7 @@ def test_radio_capacity_keeps_the_nearest_senders():
     """With comm_capacity C below the flock size, each copter hears the C nearest senders
     in range and its table holds at most C."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     cfg = make_config("flocking", n_agents=30, comm_capacity=5, noise_sigma=0.0, init_speed=0.0,
                       gps_sigma=0.0, gps_vel_sigma=0.0, comm_jitter=0.0, comm_range=35.0)
@@ -271,7 +271,7 @@ def test_grid_search_copes_with_any_radius(comm_range, monkeypatch):
     """A radio range of zero or next to nothing, far from the origin, with the cell list:
     the same messages as all pairs (none, for a zero range)."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     monkeypatch.setattr(kernels, "PAIRS_MAX", 0)
     cfg = make_config("flocking", n_agents=20, comm_range=comm_range, arena_shape="none",
@@ -369,7 +369,7 @@ def test_radio_kept_per_pair_equals_the_lists(case, monkeypatch):
     large ones in lists per broadcast (:func:`kernels.hear`): the same flock flies, hears
     and observes exactly the same either way, message for message."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     name, kw = RADIO_CASES[case]
     cfg = make_config(name, **kw)
@@ -450,7 +450,7 @@ def test_the_state_shows_its_records_arrays_and_never_replaces_them():
     """The loops hold the state's records; its arrays by name are theirs, a copy's are the
     copy's, and replacing one (which the loops would never see) is refused."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
     from flockenv.sim.state import HELD
 
     core = BatchedFlock(make_config("flocking"), 2)
@@ -542,7 +542,7 @@ def test_a_batch_runs_the_build_that_is_faster_now():
 
 def test_switching_builds_mid_episode_changes_no_bit(monkeypatch):
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one thread: every batch runs serially")

@@ -30,7 +30,7 @@ from flockenv.observation import Observer, obs_layout
 from flockenv.scenarios import task_for
 from flockenv.task.spec import Episode
 from flockenv.task.target import Target
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 from flockenv.sim import Simulator, kernels
 
 

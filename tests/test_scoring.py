@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flockenv.evaluation.fly import fly
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 from flockenv.scoring import FlightScores, applicable, deciding
 from flockenv.task.target import Target
 

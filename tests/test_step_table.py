@@ -50,7 +50,7 @@ def test_step_table_writes_each_metric_to_the_column_of_its_name():
 def test_engine_step_metrics_match_the_definitions_on_a_flight():
     """A whole env step: every reported metric equals its numpy definition on the true state."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     cfg = make_config("flocking", n_agents=12, init_spacing=1.2)  # dense start: collisions
     core = BatchedFlock(cfg, 3)
@@ -84,7 +84,7 @@ def test_engine_exits_and_wall_penalty_match_the_definition_with_lost_copters():
     """Copters outside a small arena, some lost: n_outside, max_outside and the wall term
     are :func:`metrics.arena_exits` of the agents still flying."""
     from flockenv.engine import BatchedFlock
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     cfg = make_config("flocking", n_agents=12, arena_size=12.0, init_spacing=6.0,
                       fault_lost_fraction=0.25, fault_lost_at=1.0)

@@ -12,7 +12,8 @@ from flockenv.config import param
 from flockenv.engine import BatchedFlock
 from flockenv.observation import obs_fields, obs_layout
 from flockenv.rewards import term_names
-from flockenv.scenarios import list_scenarios, register, task_for
+from flockenv.config import register
+from flockenv.scenarios import list_scenarios, task_for
 from flockenv.scenarios.predator import START_DISTANCE
 from flockenv.task import FlockView, ObsField, RewardTerm, Task, size_of
 from flockenv.task.fields import FIELDS

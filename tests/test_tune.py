@@ -18,7 +18,7 @@ from flockenv.evaluation.fly import fly  # noqa: E402
 from flockenv.benchmark.policies import build, contender  # noqa: E402
 from flockenv.benchmark.suite import EVAL_SEED_BASE  # noqa: E402
 from flockenv.benchmark.suites import V2  # noqa: E402
-from flockenv.scenarios import make_config  # noqa: E402
+from flockenv.config import make_config  # noqa: E402
 from flockenv.training.policy import load_policy, policy_label, read_tuned  # noqa: E402
 
 #: Tiny runs: two conditions, two seeds, 10 s flights, 4 candidates a generation.

@@ -158,7 +158,7 @@ def _check_fields(args: TrainArgs) -> None:
     args.net_arch = tuple(net)
     if not all(isinstance(k, str) for k in args.overrides):
         raise ValueError(f"overrides must be an object of config parameters (got {args.overrides!r})")
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     make_config(args.scenario, **args.overrides)   # a ValueError names a wrong one
 

@@ -6,7 +6,6 @@ written into the folder together, under its lock (:func:`flockenv.provenance.sta
 
 from __future__ import annotations
 
-import pickle
 import shutil
 from pathlib import Path
 
@@ -40,35 +39,20 @@ def convert_sb3(folder, out=None, trust: bool = False, force: bool = False) -> P
     if not trust:
         raise untrusted(pickles, "stable-baselines3's model format, which convert reads")
     with staged_folder(out, option, force=force, replaceable=replaceable) as stage:
-        _convert(folder, stage, pickles, copied)
+        _convert(folder, stage, copied)
     return out
 
 
-def _convert(folder: Path, stage: Path, pickles: list, copied: list) -> None:
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
+def _convert(folder: Path, stage: Path, copied: list) -> None:
     from flockenv.training import sb3_files as files
 
     model_zip, norm_path = folder / "model.zip", folder / "vecnormalize.pkl"
-    warn_pickle(pickles, "convert reads stable-baselines3's model format")
-    try:
-        model = PPO.load(model_zip, device="cpu")
-    except Exception as e:   # unpickling a foreign file can fail in any way
-        raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: "
-                         f"{type(e).__name__}: {e}") from None
+    model, venv = files.read_pickled(model_zip, norm_path,
+                                     "convert reads stable-baselines3's model format")
     groups = {"policy": files.policy_group(model.policy),
               "optimizer": files.optimizer_group(model.policy.optimizer),
               "train": {"n_updates": model._n_updates}}
-    if norm_path.exists():
-        try:
-            with open(norm_path, "rb") as f:
-                venv = pickle.load(f)
-        except Exception as e:
-            raise ValueError(f"{norm_path} is not a readable VecNormalize: "
-                             f"{type(e).__name__}: {e}") from None
-        if not isinstance(venv, VecNormalize):
-            raise ValueError(f"{norm_path} holds a {type(venv).__name__}, not a VecNormalize")
+    if venv is not None:
         groups["normalize"] = files.normalize_group(venv)
     record = read_json(folder / RUN_JSON, "run record")
     record["timesteps"] = int(model.num_timesteps)

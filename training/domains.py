@@ -55,7 +55,7 @@ def check_mixture(mixture) -> tuple:
 def member_configs(args) -> list:
     """``[(flocks, FlockConfig), ...]``: the members of ``args`` (TrainArgs), or one member
     of ``num_envs`` flocks of the run's config."""
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     if not args.mixture:
         return [(args.num_envs, make_config(args.scenario, **args.overrides))]

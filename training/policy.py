@@ -35,7 +35,6 @@ uses so that older models fly every condition, and says so on its scorecard.
 from __future__ import annotations
 
 import importlib
-import pickle
 from abc import abstractmethod
 from pathlib import Path
 
@@ -44,9 +43,8 @@ import numpy as np
 from flockenv.baselines import (TRAINED, TUNED_FILE, built_in_folder, built_in_names,
                                 make_policy)
 from flockenv.baselines.base import Policy
-from flockenv.config import FlockConfig
+from flockenv.config import FlockConfig, make_config
 from flockenv.observation import obs_layout
-from flockenv.scenarios import make_config
 from flockenv.threads import limit_torch
 from flockenv.training.runfolder import (CHECKPOINTS, POLICY_FILE, RUN_JSON, ObsNormalization,
                                          read_json, read_snapshot, untrusted, warn_pickle)
@@ -471,8 +469,7 @@ class LearnedPolicy(TrainedPolicy):
         return layout
 
     def _load_pickles(self, folder: Path, model_zip: Path, trust: bool) -> None:
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.vec_env import VecNormalize
+        from flockenv.training.sb3_files import read_pickled
 
         if not model_zip.exists():
             raise ValueError(f"no model in {folder}: no {POLICY_FILE} (nor model.zip); expected "
@@ -481,23 +478,10 @@ class LearnedPolicy(TrainedPolicy):
         pickles = [model_zip] + ([norm_path] if norm_path.exists() else [])
         if not trust:
             raise untrusted(pickles, "stable-baselines3's model format")
-        warn_pickle(pickles, "stable-baselines3's model format")
-        try:
-            model = PPO.load(model_zip, device="cpu")
-        except Exception as e:   # unpickling a foreign file can fail in any way
-            raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: "
-                             f"{type(e).__name__}: {e}") from None
+        model, venv = read_pickled(model_zip, norm_path, "stable-baselines3's model format")
         self.policy, self.norm, self.source = model.policy, None, model_zip
         self.timesteps = int(model.num_timesteps)
-        if norm_path.exists():
-            try:
-                with open(norm_path, "rb") as f:
-                    venv = pickle.load(f)
-            except Exception as e:
-                raise ValueError(f"{norm_path} is not a readable VecNormalize: "
-                                 f"{type(e).__name__}: {e}") from None
-            if not isinstance(venv, VecNormalize):
-                raise ValueError(f"{norm_path} holds a {type(venv).__name__}, not a VecNormalize")
+        if venv is not None:
             size = self.policy.observation_space.shape[0]
             self.norm = ObsNormalization.from_group(
                 {"obs_mean": venv.obs_rms.mean, "obs_var": venv.obs_rms.var,

@@ -429,7 +429,7 @@ def train_rllib(args, record: dict | None = None) -> Path:
 
     from flockenv.progress import Bar
     from flockenv.provenance import versions, write_json
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
     from flockenv.threads import limit_torch
     from flockenv.training.common import command_line, plot_curve
     from flockenv.training.rllib_files import architecture

@@ -37,7 +37,7 @@ def train_sb3(args: TrainArgs, record: dict | None = None) -> Path:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from flockenv.provenance import versions, write_json
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
     from flockenv.threads import limit_torch
     from flockenv.training import sb3_files as files
     from flockenv.training.callbacks import (FlockMetricsCallback, ProgressBarCallback,

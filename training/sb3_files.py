@@ -18,7 +18,7 @@ from flockenv.training.limits import MAX_ACTION_DIM, MAX_DEPTH, MAX_LAYER_WIDTH,
 
 __all__ = ["architecture", "set_layout", "build_policy", "snapshot_check", "policy_group",
            "load_policy_group", "optimizer_group", "load_optimizer_group", "normalize_group",
-           "load_normalize_group"]
+           "load_normalize_group", "read_pickled"]
 
 _ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
 _ARCH_KEYS = ("observation_shape", "action_low", "action_high", "net_arch", "activation_fn",
@@ -293,3 +293,37 @@ def load_normalize_group(venv_class, env, arrays: dict, source):
     venv.ret_rms.mean, venv.ret_rms.var = (np.array(arrays[k], np.float64) for k in ("ret_mean", "ret_var"))
     venv.ret_rms.count = float(arrays["ret_count"])
     return venv
+
+
+def read_pickled(model_zip, norm_path, why: str):
+    """``(model, venv)``: the PPO model of ``model_zip`` and the ``VecNormalize`` of
+    ``norm_path`` (None where there is no such file), unpickled; the caller has made sure
+    the user trusts them (``why`` says who reads them, in the warning).  A file that does
+    not unpickle to what it should is a ``ValueError`` naming it."""
+    import pickle
+    from pathlib import Path
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from flockenv.training.runfolder import warn_pickle
+
+    model_zip = Path(model_zip)
+    norm_path = Path(norm_path) if norm_path is not None and Path(norm_path).exists() else None
+    warn_pickle([model_zip] + ([norm_path] if norm_path else []), why)
+    try:
+        model = PPO.load(model_zip, device="cpu")
+    except Exception as e:   # unpickling a foreign file can fail in any way
+        raise ValueError(f"{model_zip} is not a readable stable-baselines3 model: "
+                         f"{type(e).__name__}: {e}") from None
+    if norm_path is None:
+        return model, None
+    try:
+        with open(norm_path, "rb") as f:
+            venv = pickle.load(f)
+    except Exception as e:
+        raise ValueError(f"{norm_path} is not a readable VecNormalize: "
+                         f"{type(e).__name__}: {e}") from None
+    if not isinstance(venv, VecNormalize):
+        raise ValueError(f"{norm_path} holds a {type(venv).__name__}, not a VecNormalize")
+    return model, venv

@@ -113,7 +113,7 @@ def parse_grid(items: list[str]) -> dict:
 
 def config_from_set(scenario: str, overrides: dict):
     """The scenario's config; a value of the wrong kind is a ValueError naming --set."""
-    from flockenv.scenarios import make_config as make
+    from flockenv.config import make_config as make
 
     try:
         return make(scenario, **overrides)

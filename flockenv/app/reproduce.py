@@ -44,9 +44,9 @@ INCOMPLETE = "INCOMPLETE"
 
 
 def _config(scenario: str, **overrides):
-    """The scenario's config (:func:`flockenv.scenarios.make_config`, imported when first
+    """The scenario's config (:func:`flockenv.config.make_config`, imported when first
     needed)."""
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     return make_config(scenario, **overrides)
 

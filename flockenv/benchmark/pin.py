@@ -22,7 +22,7 @@ from pathlib import Path
 
 from flockenv.benchmark.suite import Suite
 from flockenv.benchmark.suites import get_suite
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 
 __all__ = ["resolved", "digests", "pinned", "PIN_FOLDER"]
 

@@ -25,7 +25,7 @@ from flockenv.benchmark.policies import build, contenders
 from flockenv.benchmark.suite import CONTROL_RADIO, CONTROL_ROUTE, Suite
 from flockenv.benchmark.suites import DEFAULT_SUITE, get_suite
 from flockenv.provenance import versions
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 
 __all__ = ["run_benchmark", "with_references", "score", "versus_law", "versus", "score_task"]
 

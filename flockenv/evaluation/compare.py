@@ -21,7 +21,7 @@ from flockenv.config import FlockConfig
 from flockenv.evaluation import stats
 from flockenv.provenance import versions
 from flockenv.rollout import rollout
-from flockenv.scenarios import make_config
+from flockenv.config import make_config
 from flockenv.scoring import SCORE_KEYS, SCORES
 from flockenv.training.policy import load_policy, policy_label
 

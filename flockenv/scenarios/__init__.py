@@ -6,9 +6,16 @@ simulator core.
 
 To add one, write a module with ``NAME``, a docstring and ``DEFAULTS`` (or
 ``VARIANTS``, a tuple of ``(name, defaults, description)``), optionally ``TASK`` (a
-``Task`` subclass), and list it in ``_MODULES``, or call :func:`register` from your own
-code.  The paper presets (``fig5`` ... ``fig8``) are such modules; ``predator`` is one
-with a task of its own, ``moving-obstacle`` one whose task owns a world entity.
+``Task`` subclass), and list it in ``_MODULES``, or call :func:`flockenv.register` from your
+own code (which also checks the defaults against the config).
+
+The registry is the one home of what a scenario is: its defaults, its task and the
+specs of its own parameters (:func:`param_specs`), which :class:`flockenv.config.FlockConfig`
+reads from here (this package is below the config, so every config sees every built-in
+scenario, whatever was imported first).  :func:`flockenv.config.make_config` builds a
+scenario's validated config.  The paper presets (``fig5`` ... ``fig8``) are such modules;
+``predator`` is one with a task of its own, ``moving-obstacle`` one whose task owns a world
+entity.
 """
 
 from __future__ import annotations
@@ -16,37 +23,38 @@ from __future__ import annotations
 import difflib
 from types import MappingProxyType
 
-from flockenv.config import PARAM_SPECS, FlockConfig, register_params
 from flockenv.scenarios import (fig5, fig6, fig7, fig8, flocking, moving_obstacle, predator,
                                 ring_arena, tracking)
 from flockenv.task.spec import Task
 
 __all__ = ["register", "list_scenarios", "scenario_defaults", "scenario_description",
-           "make_config", "task_for", "scenario_task"]
+           "param_specs", "task_for", "scenario_task", "unregister"]
 
 _MODULES = (flocking, ring_arena, tracking, predator, moving_obstacle, fig5, fig6, fig7, fig8)
-_REGISTRY: dict[str, tuple[str, MappingProxyType, type]] = {}
+#: name -> (description, defaults, task class, the task's parameter specs)
+_REGISTRY: dict[str, tuple[str, MappingProxyType, type, MappingProxyType]] = {}
+_NO_PARAMS = MappingProxyType({})
 
 
-def register(name: str, defaults: dict, description: str = "", task: type = Task,
-             check: bool = True) -> None:
-    """Register a scenario: ``make_config(name)`` applies ``defaults`` to the base config,
-    and ``task`` (a :class:`Task` subclass) adds its fields, terms and hooks.  The config
-    is built once now (``check``), so a bad default fails here, not at first use (the
-    built-in scenarios are checked by the tests instead, so that listing them stays
-    cheap)."""
+def register(name: str, defaults: dict, description: str = "", task: type = Task) -> None:
+    """Add scenario ``name``: ``make_config(name)`` applies ``defaults`` to the base config,
+    and ``task`` (a :class:`Task` subclass) adds its fields, terms, parameters and hooks.
+    Nothing is checked against the config here (:func:`flockenv.register` does that)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a scenario's name must be a non-empty string (got {name!r})")
     if name in _REGISTRY:
         raise ValueError(f"scenario {name!r} is already registered")
     if not (isinstance(task, type) and issubclass(task, Task)):
         raise ValueError(f"task must be a subclass of flockenv.task.Task (got {task!r})")
-    register_params(name, task.params)
-    if check:
-        try:
-            FlockConfig(scenario=name).replace(**defaults)
-        except ValueError:
-            PARAM_SPECS.pop(name, None)
-            raise
-    _REGISTRY[name] = (description.strip(), MappingProxyType(dict(defaults)), task)
+    if not isinstance(defaults, dict):
+        raise ValueError(f"defaults must be a dict of config values (got {type(defaults).__name__})")
+    _REGISTRY[name] = (description.strip(), MappingProxyType(dict(defaults)), task,
+                       MappingProxyType(dict(task.params)))
+
+
+def unregister(name: str) -> None:
+    """Take scenario ``name`` out of the registry (a registration that failed its checks)."""
+    _REGISTRY.pop(name, None)
 
 
 def _get(name: str):
@@ -76,24 +84,22 @@ def scenario_task(name: str) -> Task:
     return _get(name)[2]()
 
 
-def task_for(cfg: FlockConfig) -> Task:
+def param_specs(name: str) -> MappingProxyType:
+    """``{parameter: param(...) metadata}``: the parameters scenario ``name`` adds to the
+    config (its task's ``params``); empty for a name that is not registered."""
+    entry = _REGISTRY.get(name)
+    return entry[3] if entry else _NO_PARAMS
+
+
+def task_for(cfg) -> Task:
     """The task of ``cfg``'s scenario (the plain :class:`Task`, with no hooks, for a config
     of no registered scenario)."""
     entry = _REGISTRY.get(cfg.scenario)
     return (entry[2] if entry else Task)()
 
 
-def make_config(scenario: str = "flocking", **overrides) -> FlockConfig:
-    """The validated config of ``scenario`` with flat keyword ``overrides`` applied.
-
-    >>> cfg = make_config("flocking", comm_delay=1.0, n_agents=20)
-    """
-    _, defaults, _ = _get(scenario)
-    return FlockConfig(scenario=scenario).replace(**{**defaults, **overrides})
-
-
 for _m in _MODULES:  # a module holds one scenario, or VARIANTS of one
     _variants = getattr(_m, "VARIANTS", None) or (
         (getattr(_m, "NAME", ""), getattr(_m, "DEFAULTS", {}), _m.__doc__ or ""),)
     for _name, _defaults, _doc in _variants:
-        register(_name, _defaults, _doc, getattr(_m, "TASK", Task), check=False)
+        register(_name, _defaults, _doc, getattr(_m, "TASK", Task))

@@ -15,9 +15,8 @@ import math
 
 import numpy as np
 
-from flockenv.config import param
 from flockenv.scenarios import flocking
-from flockenv.task.spec import Task
+from flockenv.task.spec import Task, param
 
 NAME = "moving-obstacle"
 

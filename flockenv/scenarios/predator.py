@@ -13,9 +13,8 @@ import math
 
 import numpy as np
 
-from flockenv.config import param
 from flockenv.scenarios import flocking
-from flockenv.task.spec import ObsField, RewardTerm, Task
+from flockenv.task.spec import ObsField, RewardTerm, Task, param
 
 NAME = "predator"
 

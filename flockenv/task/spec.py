@@ -20,7 +20,8 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ["ObsField", "RewardTerm", "Task", "SensorView", "FlockView", "Episode", "size_of"]
+__all__ = ["ObsField", "RewardTerm", "Task", "SensorView", "FlockView", "Episode", "size_of",
+           "param"]
 
 
 def _always(cfg) -> bool:
@@ -114,6 +115,15 @@ class FlockView(NamedTuple):
     task: dict             # the task's own state
 
 
+def param(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
+          kind="float", optional=False, doc="") -> dict:
+    """A scenario's own config parameter: its default and allowed range (``kind`` "float",
+    "int", "bool" or "str" with ``choices``), checked like every field of the config
+    (:func:`flockenv.config.check_value`)."""
+    return dict(default=default, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
+                choices=choices, kind=kind, optional=optional, doc=doc)
+
+
 class Task:
     """A scenario's own part of the task; every hook is optional.
 
@@ -121,8 +131,8 @@ class Task:
       built-in fields), filled from a :class:`SensorView`;
     - ``terms``: :class:`RewardTerm` objects added to the reward; their weights are
       scenario parameters (``params``);
-    - ``params``: ``{name: flockenv.config.param(default, lo=..., doc=...)}`` config values the scenario adds
-      (set like any other key: ``make_config(name, w_x=2.0)``, ``--set w_x=2``;
+    - ``params``: ``{name: param(default, lo=..., doc=...)}`` config values the scenario
+      adds (set like any other key: ``make_config(name, w_x=2.0)``, ``--set w_x=2``;
       read with ``cfg.param("w_x")``);
     - ``metrics``: names of step metrics :meth:`measure` returns (their time means are
       in the episode summary as ``<name>_mean``);
@@ -138,7 +148,7 @@ class Task:
 
     fields: tuple[ObsField, ...] = ()
     terms: tuple[RewardTerm, ...] = ()
-    params: dict = {}   # name -> flockenv.config.param(...)
+    params: dict = {}   # name -> param(...)
     metrics: tuple[str, ...] = ()
     owns_obstacles: bool = False
 

@@ -29,7 +29,7 @@ _FORMAT = "flockenv-tune-run/1"
 # ------------------------------------------------------------------ one evaluation
 def _config(name: str, seconds: float):
     """Suite v2's condition ``name``, built as the benchmark builds it, ``seconds`` long."""
-    from flockenv.scenarios import make_config
+    from flockenv.config import make_config
 
     condition = V2.conditions[V2.index(name)]
     return make_config(condition.scenario, **V2.overrides_of(condition, seconds=seconds))
