@@ -15,9 +15,10 @@ ratios:
    of the time per step between them), once every slot of the radio ring has been used;
 5. the share of PPO training wall time spent stepping the environment, and training
    throughput: ``flockenv train`` in the default setup (an MLP on 16 flocks of 10) and
-   with the recipes ``flocking-v4`` and ``flocking-v3`` (attention over the neighbours, a
-   mixture of 26 flocks of 3 to 100 copters), each the rate of its own ``learn()``, one
-   torch thread each, side by side in the rounds;
+   with the recipes ``flocking-v7`` (the shipped policy's: attention over the 16 nearest
+   heard neighbours, 31 flocks of 3 to 100 copters and the formation tasks), ``flocking-v4``
+   and ``flocking-v3`` (attention over every heard neighbour, 26 flocks), each the rate of
+   its own ``learn()``, two PPO iterations, one torch thread each, side by side in the rounds;
 6. equal cores and a busy machine: the VecEnv at B = 1024 on one thread (beside the
    peers, which run on one thread), and the VecEnv and the 1,000-copter env beside a
    process that keeps one core busy, on every core and on one thread;
@@ -272,6 +273,8 @@ CASES = {
     "one env N=10,000": (case_large, dict(n_steps=10, n_agents=10_000)),
     "PPO training, default setup": (case_ppo_share, dict(timesteps=61_440)),
     "flockenv train, default setup": (case_train, dict(timesteps=204_800)),
+    "flockenv train --recipe flocking-v7": (case_train, dict(timesteps=108_032,
+                                                             recipe="flocking-v7")),
     "flockenv train --recipe flocking-v4": (case_train, dict(timesteps=95_488,
                                                              recipe="flocking-v4")),
     "flockenv train --recipe flocking-v3": (case_train, dict(timesteps=95_488,
@@ -301,7 +304,10 @@ RATIOS = [
      "vecenv N=10 B=1024 loaded", "vecenv N=10 B=1024 one thread loaded", "rate"),
     ("one env N = 1,000 beside a busy process, one thread / all cores, time per step (>= 1)",
      "one env N=1,000 one thread loaded", "one env N=1,000 loaded", "ms_per_step"),
-    ("flockenv train: recipe flocking-v4 over the default setup, agent-steps per second (>= 0.10)",
+    ("flockenv train: recipe flocking-v7 (the shipped policy's) over the default setup, "
+     "agent-steps per second (>= 0.10)",
+     "flockenv train --recipe flocking-v7", "flockenv train, default setup", "rate"),
+    ("flockenv train: recipe flocking-v4 over the default setup, agent-steps per second",
      "flockenv train --recipe flocking-v4", "flockenv train, default setup", "rate"),
     ("flockenv train: recipe flocking-v3 over the default setup, agent-steps per second",
      "flockenv train --recipe flocking-v3", "flockenv train, default setup", "rate"),

@@ -3,16 +3,13 @@ the GPS fixes, and the broadcasts at the radio's ticks (what the radio needs to 
 out who heard them is noted in a :class:`~flockenv.sim.kernels.records.Sent`).  A
 reset's first broadcast: :func:`send`.
 
-Per physics step ``dt`` (the model of :mod:`flockenv.sim.core`)::
-
-    a = (v_desired - v - gps_err_vel) / tau_ctrl, capped at a_max in norm
-    v += a dt + sqrt(2 noise_sigma dt) xi;   x += v dt
-
-where ``v_desired`` is the command in force (the copter's reaction time: ``Commands.before``
-up to physics step ``Physics.switch`` of the decision, ``Commands.now`` from it on), and
-every ``Clock.gps_ticks`` steps the errors advance (``err = decay err + kick xi``) and a
-new fix ``true + err`` is taken, unless frozen.  The normals ``xi`` are drawn in this
-order from the flock's stream.
+Per physics step, the controller of the model (:mod:`flockenv.sim.core`, item 1; its
+numpy definition :func:`flockenv.reference.controller_step`, which the tests hold these
+loops to bit for bit), with ``v_desired`` the command in force (the copter's reaction
+time: ``Commands.before`` up to physics step ``Physics.switch`` of the decision,
+``Commands.now`` from it on), and every ``Clock.gps_ticks`` steps the errors advance
+(``err = decay err + kick xi``) and a new fix ``true + err`` is taken, unless frozen.  The
+normals ``xi`` are drawn in this order from the flock's stream.
 """
 
 from __future__ import annotations
