@@ -258,7 +258,7 @@ def random_obs(policy, rng, rows=1000):
     at 1e-10 m, some unheard), relative speeds up to ~15 m/s (some 0), own velocities
     some 0, walls and obstacles from 10 m beyond their surface to 40 m before it, half of
     them within 1.5 m before it (some masked); the fields the law does not read are noise."""
-    lay, K, D = policy.layout, policy.K, policy.D
+    lay, K, D = policy.layout, policy.K, policy.dim
     o = rng.normal(0.0, 1.0, (rows, policy.obs_dim))
     unit = rng.normal(size=(rows, max(K, 1), D))
     unit /= np.linalg.norm(unit, axis=-1, keepdims=True)
@@ -287,7 +287,7 @@ def random_obs(policy, rng, rows=1000):
 def branches(policy, obs):
     """How many heard pairs (and wall or obstacle rows) of ``obs`` take each branch of the
     law's terms, from the observation read back in m and m/s."""
-    p, lay, K, D = policy.params, policy.layout, policy.K, policy.D
+    p, lay, K, D = policy.params, policy.layout, policy.K, policy.dim
     heard = obs[:, lay["neighbor_mask"]] > 0.5
     r = np.linalg.norm(obs[:, lay["neighbor_rel_pos"]].reshape(-1, K, D) * PS, axis=-1)[heard]
     dv = np.linalg.norm(obs[:, lay["neighbor_rel_vel"]].reshape(-1, K, D) * VMAX, axis=-1)[heard]
