@@ -850,6 +850,12 @@ def ring_radius_error(x, radius, mask=None):
     return _share(err.sum(axis=-1), n), np.sqrt(_share((err * err).sum(axis=-1), n))
 
 
+def _centred(x, alive, mask):
+    """Positions about the :func:`flock_center`, 0 for an agent that does not exist (the
+    best-fit line's input)."""
+    return np.where(alive[..., None], x - flock_center(x, mask)[..., None, :], 0.0)
+
+
 def line_offsets(x, mask=None):
     """Each agent's distance from the flock's best-fit line (that of :func:`line_straightness`:
     through the :func:`flock_center` along the principal axis of the positions).
@@ -869,7 +875,7 @@ def line_offsets(x, mask=None):
     alive = _existing(x.shape[:-1], mask)
     if x.shape[-2] == 0 or x.shape[-1] < 2:
         return np.zeros(np.broadcast_shapes(x.shape[:-1], alive.shape))
-    centred = np.where(alive[..., None], x - flock_center(x, mask)[..., None, :], 0.0)
+    centred = _centred(x, alive, mask)
     axis = np.linalg.svd(centred, full_matrices=False)[2][..., 0, :]  # (..., dim), unit
     along = np.einsum("...nd,...d->...n", centred, axis)
     across2 = np.einsum("...nd,...nd->...n", centred, centred) - along * along
@@ -898,8 +904,7 @@ def line_straightness(x, mask=None):
     n = alive.sum(axis=-1)
     if x.shape[-2] == 0 or x.shape[-1] < 2:
         return np.zeros(np.broadcast_shapes(x.shape[:-2], n.shape))
-    centred = np.where(alive[..., None], x - flock_center(x, mask)[..., None, :], 0.0)
-    s = np.linalg.svd(centred, compute_uv=False)  # (..., min(N, dim)), descending
+    s = np.linalg.svd(_centred(x, alive, mask), compute_uv=False)  # (..., min(N, dim)), descending
     return np.sqrt(_share(np.sum(s[..., 1:] ** 2, axis=-1), n))
 
 
