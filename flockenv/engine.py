@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flockenv.config import FlockConfig
-from flockenv.jit import jit
+from flockenv.jit import jit, record
 from flockenv.observation import Observer
 from flockenv.rewards import Rewarder
 from flockenv.scenarios import task_for
@@ -116,10 +116,27 @@ def step_metrics(sim: Simulator, st, data: StepData, outside: np.ndarray) -> np.
     the :mod:`flockenv.metrics` definitions by the tests).
     """
     table = np.empty((sim.B, len(STEP_METRICS)))
-    pair = (data.events, data.pair_time, data.touched, data.flock)
-    _step_table(_AT, sim.time(st), st.alive, st.colliding, outside, sim.cfg.physics.dt_decision,
-                pair, table)
+    _step_table(_AT, StepInputs.pack(time=sim.time(st), alive=st.alive, colliding=st.colliding,
+                                     outside=outside, events=data.events,
+                                     pair_time=data.pair_time, touched=data.touched,
+                                     flock=data.flock),
+                sim.cfg.physics.dt_decision, table)
     return table
+
+
+@record
+class StepInputs(NamedTuple):
+    """What :func:`_step_table` builds a step's metrics from (the pair pass's four of
+    :class:`~flockenv.sim.core.StepData`)."""
+
+    time: np.ndarray       # (B,) each flock's time
+    alive: np.ndarray      # (B, M) bool
+    colliding: np.ndarray  # (B, M) partners closer than r_collision at the end
+    outside: np.ndarray    # (B, N) distance outside the flight area
+    events: np.ndarray     # (B,) collision events
+    pair_time: np.ndarray  # (B,) summed share of the step pairs spent in collision
+    touched: np.ndarray    # (B, M) partners each copter touched during the step
+    flock: np.ndarray      # (B, len(PAIR_METRICS)) the pair pass's flock metrics
 
 
 class MetricColumns(NamedTuple):
@@ -147,12 +164,14 @@ def columns(names: tuple = STEP_METRICS) -> tuple:
 
 
 @jit
-def _step_table(columns, time, alive, colliding, outside, dt, pair, table):
+def _step_table(columns, inputs, dt, table):
     """The columns of :data:`STEP_METRICS`, per flock, into ``table``, each where
-    ``columns`` (:class:`MetricColumns`) puts it; ``pair`` holds the pair pass's (events,
-    pair_time, touched, flock) of :class:`~flockenv.sim.core.StepData`."""
-    at = MetricColumns(*columns)
-    events, pair_time, touched, flock = pair
+    ``columns`` (:class:`MetricColumns`) puts it, from the :class:`StepInputs` record
+    ``inputs``; ``dt`` the decision step."""
+    at, inputs = MetricColumns(*columns), StepInputs(*inputs)
+    time, alive, colliding, outside = inputs.time, inputs.alive, inputs.colliding, inputs.outside
+    events, pair_time, touched, flock = (inputs.events, inputs.pair_time, inputs.touched,
+                                         inputs.flock)
     B, M = colliding.shape
     N = outside.shape[1]
     for b in range(B):
@@ -212,6 +231,10 @@ class EpisodeStats:
         self.total = np.zeros((batch_size, len(names)))   # sums of the step metrics
         self.ratios = np.zeros((batch_size, len(self._PER_ALIVE) + 1))  # ... and of x / n_alive
         self.max_outside = np.zeros(batch_size)
+        self._columns = SumColumns.pack(per_alive=self._per_alive, n_alive=self._col["n_alive"],
+                                        max_outside=self._col["max_outside"])
+        self._sums = Sums.pack(steps=self.steps, total=self.total, ratios=self.ratios,
+                               max_outside=self.max_outside)  # (the same arrays, summed into)
 
     def reset(self, idx) -> None:
         for a in (self.steps, self.total, self.ratios, self.max_outside):
@@ -219,9 +242,7 @@ class EpisodeStats:
 
     def add(self, table: np.ndarray, reward: np.ndarray) -> None:
         """Add one step: ``table`` (B, len(STEP_METRICS)), ``reward`` (B, N)."""
-        _add_step(table, reward.sum(-1), self._per_alive,
-                  (self._col["n_alive"], self._col["max_outside"]), self.steps, self.total,
-                  self.ratios, self.max_outside)
+        _add_step(table, reward.sum(-1), self._columns, self._sums)
 
     @property
     def sums(self) -> dict[str, np.ndarray]:
@@ -248,11 +269,33 @@ class EpisodeStats:
         return s
 
 
+@record
+class SumColumns(NamedTuple):
+    """The step table's columns that :func:`_add_step` reads apart."""
+
+    per_alive: np.ndarray  # the counts summed per flying copter (EpisodeStats._PER_ALIVE)
+    n_alive: int
+    max_outside: int
+
+
+@record
+class Sums(NamedTuple):
+    """:class:`EpisodeStats`' running sums, per flock."""
+
+    steps: np.ndarray        # (B,) steps summed
+    total: np.ndarray        # (B, metrics) sums of the step metrics
+    ratios: np.ndarray       # (B, len(per_alive) + 1) sums of the counts, then of the
+    #                          reward, per flying copter
+    max_outside: np.ndarray  # (B,) the largest distance outside the flight area
+
+
 @jit
-def _add_step(table, reward_sum, per_alive, at, steps, total, ratios, max_outside):
-    """:meth:`EpisodeStats.add`: the running sums, per flock (``at``: the columns of
-    n_alive and max_outside)."""
-    alive_col, max_col = at
+def _add_step(table, reward_sum, columns, sums):
+    """:meth:`EpisodeStats.add`: the running sums (the :class:`Sums` record ``sums``), per
+    flock, where the :class:`SumColumns` record ``columns`` says."""
+    at, sums = SumColumns(*columns), Sums(*sums)
+    per_alive, alive_col, max_col = at.per_alive, at.n_alive, at.max_outside
+    steps, total, ratios, max_outside = sums.steps, sums.total, sums.ratios, sums.max_outside
     B, K = table.shape
     for b in range(B):
         steps[b] += 1

@@ -36,11 +36,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from flockenv.jit import across_cores
+from flockenv.jit import across_cores, record
 
 __all__ = ["Arena", "WaypointPath", "ARENA_SHAPES"]
 
@@ -210,6 +211,8 @@ class Arena:
 
         # --- private numpy caches (frozen: use object.__setattr__) -------
         object.__setattr__(self, "_center", np.asarray(center, dtype=np.float64))
+        object.__setattr__(self, "_wall", Wall.pack(shape=ARENA_SHAPES.index(self.shape),
+                                                    center=self._center, size=size, inner=inner))
         object.__setattr__(
             self, "_circle_centers", np.asarray(circ_c, dtype=np.float64).reshape(len(circ_c), dim)
         )
@@ -251,8 +254,7 @@ class Arena:
             return np.full(lead, np.inf), np.zeros(p.shape)
         flat = np.ascontiguousarray(p).reshape(-1, self.dim)
         sd, vec = np.empty(len(flat)), np.empty(flat.shape)
-        _wall_kernel[par](flat, ARENA_SHAPES.index(self.shape), self._center, float(self.size),
-                          float(self.inner_radius), sd, vec)
+        _wall_kernel[par](flat, self._wall, sd, vec)
         return sd.reshape(lead), vec.reshape(p.shape)
 
     # ------------------------------------------------------------------
@@ -343,14 +345,26 @@ class Arena:
         return ~self.outside(p)[0]
 
 
+@record
+class Wall(NamedTuple):
+    """An arena's wall, as :func:`_wall_kernel` takes it."""
+
+    shape: int          # index into ARENA_SHAPES (not "none")
+    center: np.ndarray  # (D,)
+    size: float         # square: side; circle and ring: outer radius
+    inner: float        # the ring's inner radius
+
+
 @across_cores
-def _wall_kernel(p, shape, center, size, inner, sd, vec):
-    """Arena.wall for points ``p`` (n, D), shape index into ARENA_SHAPES (not "none").
+def _wall_kernel(p, wall, sd, vec):
+    """Arena.wall for points ``p`` (n, D), the :class:`Wall` record ``wall``.
 
     Square: outside, the nearest point is the clamp onto the box; inside, the nearest
     face is along the axis where the point is closest to it (the first on ties).
     Circle and ring: radial, +x at the centre.
     """
+    wall = Wall(*wall)
+    shape, center, size, inner = wall.shape, wall.center, wall.size, wall.inner
     n, D = p.shape
     for m in numba.prange(n):
         if shape == _SQUARE:

@@ -40,7 +40,7 @@ import numba  # noqa: E402
 from numba.core import config as numba_config  # noqa: E402
 from numba.core.caching import FunctionCache  # noqa: E402
 
-__all__ = ["jit", "across_cores", "fallback_cache_dir", "unsafe_reason"]
+__all__ = ["jit", "across_cores", "record", "fallback_cache_dir", "unsafe_reason"]
 
 
 def fallback_cache_dir() -> str:
@@ -178,3 +178,19 @@ def across_cores(f):
     across cores (``Simulator.par`` says which a batch runs)."""
     return jit(f), _parallel(f)
 
+
+
+def record(cls):
+    """``cls`` (a ``NamedTuple``) made a record the compiled loops take: ``cls.pack(field=...,
+    ...)`` builds, by field name, the plain tuple in field order that a loop is called with,
+    and the loop names it again (``agents = Agents(*agents)``, free in compiled code).  A
+    namedtuple itself is typed afresh by numba's dispatcher at every call, from its class and
+    field names (:mod:`flockenv.sim.kernels.records` has the figures), a plain tuple is not."""
+    fields = ", ".join(cls._fields)
+    namespace: dict = {}
+    exec(f"def pack(*, {fields}):\n    return ({fields},)\n", namespace)
+    pack = namespace["pack"]
+    pack.__qualname__ = f"{cls.__name__}.pack"
+    pack.__doc__ = f"A {cls.__name__} by keyword, as the plain tuple compiled code takes."
+    cls.pack = staticmethod(pack)
+    return cls

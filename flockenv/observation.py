@@ -12,11 +12,13 @@ field-major: ``obs[layout["neighbor_rel_pos"]].reshape(K, D)``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
 from flockenv.config import FORMATIONS, FlockConfig
-from flockenv.jit import across_cores
+from flockenv.jit import across_cores, record
 from flockenv.scenarios import task_for
 from flockenv.sim import kernels
 from flockenv.task.fields import FIELDS, OBSTACLE_FIELDS
@@ -24,6 +26,31 @@ from flockenv.task.frame import to_frame
 from flockenv.task.spec import Episode, ObsField, SensorView, Task, size_of
 
 __all__ = ["obs_layout", "obs_fields", "Observer"]
+
+
+@record
+class Own(NamedTuple):
+    """What the agent's own fields are built from."""
+
+    pos: np.ndarray              # (B, N, D) the agents' GPS fixes
+    vel: np.ndarray              # (B, N, D)
+    target: np.ndarray           # (B, D) the target's position
+    target_velocity: np.ndarray  # (B, D)
+    wall_distance: np.ndarray    # (B, N) signed distance to the arena's wall (inside: > 0)
+    wall: np.ndarray             # (B, N, D) the vector to it
+
+
+@record
+class OwnAt(NamedTuple):
+    """Where in the observation the own fields start (-1: not written by the loop)."""
+
+    velocity: int
+    target: int
+    target_velocity: int
+    wall: int
+    wall_distance: int
+    pos_scale: float  # obs_pos_scale: positions are observed in its units
+    vel_scale: float  # v_max: velocities in its units
 
 
 def obs_fields(cfg: FlockConfig, task: Task | None = None) -> list[ObsField]:
@@ -72,9 +99,11 @@ class Observer:
         start = {k: v.start for k, v in self.layout.items()}
         # where _own_fields writes each of its fields (-1: not written there)
         leader = cfg.target.target_kind == "leader"  # (its target comes from messages)
-        self._offsets = (start["own_velocity"], -1 if leader else start["target"],
-                         -1 if leader else start["target_velocity"],
-                         start.get("wall", -1), start.get("wall_distance", -1))
+        self._own_at = OwnAt.pack(
+            velocity=start["own_velocity"], target=-1 if leader else start["target"],
+            target_velocity=-1 if leader else start["target_velocity"],
+            wall=start.get("wall", -1), wall_distance=start.get("wall_distance", -1),
+            pos_scale=cfg.obs.obs_pos_scale, vel_scale=cfg.physics.v_max)
         if self.K > 0:  # what neighbor_slots writes where
             self._slots = kernels.Slots.pack(
                 n_agents=self.N, slots=self.K, timeout=cfg.radio.timeout,
@@ -107,7 +136,8 @@ class Observer:
         has_wall = "wall" in layout
         par = self.build.par
         sd, vec = self.arena.wall(own_p, par) if has_wall else (own_p[..., 0], own_p)
-        _own_fields[par](out, own_p, own_v, tp, tv, sd, vec, self._offsets, (ps, vs))
+        _own_fields[par](out, Own.pack(pos=own_p, vel=own_v, target=tp, target_velocity=tv,
+                                       wall_distance=sd, wall=vec), self._own_at)
         if self.contract:  # what this config lacks is 0, with its mask 0
             if not self.has_target:
                 out[..., layout["target"]] = 0.0
@@ -153,14 +183,18 @@ class Observer:
 
 
 @across_cores
-def _own_fields(out, own_p, own_v, target, target_v, sd, vec, offsets, scales):
-    """The agent's own fields (group ``own``) of every observation, into ``out``: its
-    velocity, the target's (B, D) position and velocity, and the wall's distance ``sd``
-    and vector ``vec``, each at its offset in ``offsets`` (velocity, target, target
-    velocity, wall, wall distance; -1: not written here); ``scales`` (position, velocity)."""
+def _own_fields(out, own, at):
+    """The agent's own fields (group ``own``) of every observation, into ``out``, from the
+    :class:`Own` record ``own``, each where the :class:`OwnAt` record ``at`` says: its
+    velocity, the target's (B, D) position and velocity, and the wall's vector and distance."""
+    own, at = Own(*own), OwnAt(*at)
+    # (a loop across cores reads no record: :mod:`flockenv.sim.kernels.parts`)
+    own_p, own_v, target, target_v, sd, vec = (own.pos, own.vel, own.target,
+                                                own.target_velocity, own.wall_distance, own.wall)
+    off_v, off_target, off_target_v, off_wall, off_wall_d = (
+        at.velocity, at.target, at.target_velocity, at.wall, at.wall_distance)
+    pos_scale, vel_scale = at.pos_scale, at.vel_scale
     B, N, D = own_p.shape
-    off_v, off_target, off_target_v, off_wall, off_wall_d = offsets
-    pos_scale, vel_scale = scales
     for b in numba.prange(B):
         for i in range(N):
             for k in range(D):

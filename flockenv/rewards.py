@@ -9,13 +9,14 @@ before the step earns 0 in every term.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from flockenv import metrics
 from flockenv.config import FlockConfig, station_radius
-from flockenv.jit import across_cores
+from flockenv.jit import across_cores, record
 from flockenv.scenarios import task_for
 from flockenv.sim.kernels.pairs import nearest_sq
 from flockenv.task.spec import FlockView, RewardTerm, Task
@@ -28,6 +29,61 @@ _NAMES = tuple(t.name for t in TERMS)
 _PHI, _COLLISION, _WALL, _SPEED, _TARGET, _SPACING, _FORMATION = (
     _NAMES.index(k) for k in ("phi", "collision", "wall", "speed", "target", "spacing",
                               "formation"))
+
+
+@record
+class Agents(NamedTuple):
+    """The agents' true states after the step."""
+
+    pos: np.ndarray     # (B, M, D) every copter's position (the first N are the agents)
+    vel: np.ndarray     # (B, M, D)
+    alive: np.ndarray   # (B, M) bool: not lost by the step's end
+    flying: np.ndarray  # (B, N) bool: not lost before the step (a lost one earns 0)
+
+
+@record
+class Sensed(NamedTuple):
+    """What the step measured of each agent."""
+
+    touched: np.ndarray          # (B, M) partners touched during the step
+    phi_agent: np.ndarray        # (B, N) mean alignment with its neighbours
+    signed_distance: np.ndarray  # (B, N) to the flight area's edge, positive inside
+
+
+@record
+class Goals(NamedTuple):
+    """What each flock is asked for at this step."""
+
+    target: np.ndarray         # (B, D) the target's position (0 without a target)
+    target_radius: np.ndarray  # (B,) on station within this distance of it
+    v_flock: np.ndarray        # (B,) the commanded speed (0: none)
+    r0: np.ndarray             # (B,) the preferred distance
+
+
+@record
+class Weights(NamedTuple):
+    """The built-in terms' weights (:class:`flockenv.config.RewardConfig`)."""
+
+    phi: float
+    collision: float
+    wall: float
+    speed: float
+    target: float
+    spacing: float
+
+
+@record
+class Constants(NamedTuple):
+    has_target: bool
+    pos_scale: float  # obs_pos_scale: distances are rewarded in its units
+    v_max: float      # speeds are rewarded in its units
+
+
+@record
+class Outputs(NamedTuple):
+    terms: np.ndarray    # (len(TERMS), B, N) each built-in term, weighted
+    reward: np.ndarray   # (B, N) their sum
+    outside: np.ndarray  # (B, N) distance outside the flight area
 
 
 def reward_terms(cfg: FlockConfig, task: Task | None = None) -> list[RewardTerm]:
@@ -56,9 +112,11 @@ class Rewarder:
         self.names = term_names(cfg, task)
         self.custom = [(t, _weight(cfg, t)) for t in task.terms]
         w = cfg.reward
-        self._weights = (w.w_phi, w.w_collision, w.w_wall, w.w_speed, w.w_target, w.w_spacing)
-        self._consts = (cfg.obs.obs_pos_scale, cfg.physics.v_max)
+        self._weights = Weights.pack(phi=w.w_phi, collision=w.w_collision, wall=w.w_wall,
+                                     speed=w.w_speed, target=w.w_target, spacing=w.w_spacing)
         self._has_target = cfg.target.target_kind != "none"
+        self._consts = Constants.pack(has_target=self._has_target,
+                                      pos_scale=cfg.obs.obs_pos_scale, v_max=cfg.physics.v_max)
         self._radius = cfg.task.target_radius   # None: the shape's reach at each step's r0
         shaped = (cfg.task.formation in ("ring", "line") and w.w_formation != 0.0
                   and cfg.n_agents >= 2)
@@ -82,10 +140,12 @@ class Rewarder:
         radius = (np.full(B, self._radius) if self._radius is not None
                   else station_radius(np.asarray(r0, dtype=np.float64), self.cfg.n_agents,
                                       self.cfg.task.formation))
-        _terms[self.build.par]((st.pos, st.vel, st.alive, flying),
-                         (data.touched, data.phi_agent, signed_distance), self._has_target,
-                         (tp, radius),
-                         (v_flock, r0), self._weights, self._consts, (out, reward, outside))
+        _terms[self.build.par](
+            Agents.pack(pos=st.pos, vel=st.vel, alive=st.alive, flying=flying),
+            Sensed.pack(touched=data.touched, phi_agent=data.phi_agent,
+                        signed_distance=signed_distance),
+            Goals.pack(target=tp, target_radius=radius, v_flock=v_flock, r0=r0),
+            self._weights, self._consts, Outputs.pack(terms=out, reward=reward, outside=outside))
         out[_FORMATION] = 0.0
         if self._shape is not None:
             out[_FORMATION] = self._formation(st.pos[:, :N], flying, r0)
@@ -104,22 +164,29 @@ class Rewarder:
             error = np.abs(metrics.ring_offsets(x, ring, mask=flying))
         else:
             error = metrics.line_offsets(x, mask=flying)
-        return np.where(flying, -self.cfg.reward.w_formation * error / self._consts[0], 0.0)
+        return np.where(flying, -self.cfg.reward.w_formation * error / self.cfg.obs.obs_pos_scale,
+                        0.0)
 
 
 @across_cores
-def _terms(agents, pairs, has_target, targets, commands, weights, consts, outputs):
-    """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into ``out``
-    (terms, B, N) and their sum into ``reward`` (B, N), and the distance outside the
-    flight area into ``outside`` (B, N); the formation term's row is written after it.  The spacing term's closest-neighbour search
-    (all pairs of a flock) runs only when its weight is not 0."""
-    pos, vel, alive, flying = agents
-    touched, phi_agent, sd = pairs
-    v_flock, r0 = commands
-    target, target_radius = targets
-    w_phi, w_collision, w_wall, w_speed, w_target, w_spacing = weights
-    pos_scale, v_max = consts
-    out, reward, outside = outputs
+def _terms(agents, sensed, goals, weights, consts, outputs):
+    """The built-in terms (:data:`flockenv.task.terms.TERMS`), per agent, into
+    ``outputs.terms`` (terms, B, N), their sum into ``outputs.reward`` (B, N) and the
+    distance outside the flight area into ``outputs.outside`` (B, N); the formation term's
+    row is written after it.  The spacing term's closest-neighbour search (all pairs of a
+    flock) runs only when its weight is not 0.  The arguments are the records
+    :class:`Agents`, :class:`Sensed`, :class:`Goals`, :class:`Weights`, :class:`Constants`
+    and :class:`Outputs`."""
+    agents, sensed, goals = Agents(*agents), Sensed(*sensed), Goals(*goals)
+    w, c, o = Weights(*weights), Constants(*consts), Outputs(*outputs)
+    # (a loop across cores reads no record: :mod:`flockenv.sim.kernels.parts`)
+    pos, vel, alive, flying = agents.pos, agents.vel, agents.alive, agents.flying
+    touched, phi_agent, sd = sensed.touched, sensed.phi_agent, sensed.signed_distance
+    target, target_radius, v_flock, r0 = goals.target, goals.target_radius, goals.v_flock, goals.r0
+    w_phi, w_collision, w_wall, w_speed, w_target, w_spacing = (
+        w.phi, w.collision, w.wall, w.speed, w.target, w.spacing)
+    has_target, pos_scale, v_max = c.has_target, c.pos_scale, c.v_max
+    out, reward, outside = o.terms, o.reward, o.outside
     B, N = reward.shape
     D = pos.shape[2]
     for b in numba.prange(B):

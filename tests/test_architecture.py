@@ -214,3 +214,44 @@ def test_no_function_takes_more_than_ten_parameters():
     # the check counts what it should: eleven parameters, of which one is self
     assert _long_signatures("def f(a, b, c, d, e, f, g, h, i, j, k): pass", "m") == ["m.f (11)"]
     assert not _long_signatures("class C:\n def f(self, a, b, c, d, e, f, g, h, i, j): pass", "m")
+
+
+def _compiled_loops(tree) -> list:
+    """The functions of a module that Python calls compiled: decorated ``@jit`` or
+    ``@across_cores``, not inlined into other compiled code."""
+    out = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.FunctionDef):
+            continue
+        for d in node.decorator_list:
+            name = d.func if isinstance(d, ast.Call) else d
+            inline = isinstance(d, ast.Call) and any(k.arg == "inline" for k in d.keywords)
+            if isinstance(name, ast.Name) and name.id in ("jit", "across_cores") and not inline:
+                out.append(node)
+    return out
+
+
+def _unnamed_groups(source: str, name: str) -> list[str]:
+    """Compiled loops that take a group of arguments as an anonymous tuple (a parameter
+    unpacked by position, ``a, b = param``) instead of a record read by name."""
+    out = []
+    for f in _compiled_loops(ast.parse(source)):
+        params = {a.arg for a in f.args.args}
+        for node in ast.walk(f):
+            if (isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Tuple)
+                    and isinstance(node.value, ast.Name) and node.value.id in params):
+                out.append(f"{name}.{f.name} ({node.value.id}, line {node.lineno})")
+    return out
+
+
+def test_compiled_loops_take_named_records():
+    """Every compiled loop that Python calls reads a group of arguments through a record
+    (:func:`flockenv.jit.record`: ``agents = Agents(*agents)``), never by position, so a
+    swapped pair in a call is caught by name."""
+    unnamed = [s for name, path in MODULES.items()
+               for s in _unnamed_groups(path.read_text(), name)]
+    assert not unnamed, f"groups unpacked by position, not through a record: {unnamed}"
+    # the check sees what it should: a loop that unpacks a group, inlined helpers excepted
+    assert _unnamed_groups("@jit\ndef f(g):\n    a, b = g\n", "m") == ["m.f (g, line 3)"]
+    assert _unnamed_groups("@across_cores\ndef f(g):\n    a, b = G(*g)\n", "m") == []
+    assert _unnamed_groups('@jit(inline="always")\ndef f(g):\n    a, b = g\n', "m") == []

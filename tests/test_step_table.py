@@ -10,11 +10,11 @@ from flockenv.sim.core import PAIR_METRICS
 def _inputs(seed, B=3, N=4, M=5):
     """What :func:`engine._step_table` takes, drawn at random (B flocks, N agents, M copters)."""
     g = np.random.default_rng(seed)
-    pair = (g.integers(0, 5, B), g.uniform(0, 3, B), g.integers(0, 3, (B, M)),
-            g.normal(size=(B, len(PAIR_METRICS))))
+    pair = dict(events=g.integers(0, 5, B), pair_time=g.uniform(0, 3, B),
+                touched=g.integers(0, 3, (B, M)), flock=g.normal(size=(B, len(PAIR_METRICS))))
     outside = np.where(g.random((B, N)) < 0.5, g.uniform(0, 4, (B, N)), 0.0)
-    return (g.uniform(0, 9, B), g.random((B, M)) < 0.8, g.integers(0, 3, (B, M)), outside, 0.2,
-            pair)
+    return engine.StepInputs(time=g.uniform(0, 9, B), alive=g.random((B, M)) < 0.8,
+                             colliding=g.integers(0, 3, (B, M)), outside=outside, **pair), 0.2
 
 
 def test_step_table_writes_each_metric_to_the_column_of_its_name():
@@ -22,19 +22,21 @@ def test_step_table_writes_each_metric_to_the_column_of_its_name():
     metric the same wherever its column is, and the counts as defined."""
     g = np.random.default_rng(0)
     for seed in range(5):
-        time, alive, colliding, outside, dt, pair = _inputs(seed)
+        inputs, dt = _inputs(seed)
+        time, alive, colliding, outside = (inputs.time, inputs.alive, inputs.colliding,
+                                           inputs.outside)
         names = tuple(g.permutation(engine.STEP_METRICS))
         tables = {}
         for order in (engine.STEP_METRICS, names):
             table = np.full((len(time), len(order)), np.nan)
-            engine._step_table(engine.columns(order), time, alive, colliding, outside, dt, pair,
-                               table)
+            engine._step_table(engine.columns(order), tuple(inputs), dt, table)
             assert not np.isnan(table).any()  # every column written
             tables[order] = engine.metrics_dict(table, order)
         for k in engine.STEP_METRICS:
             np.testing.assert_array_equal(tables[names][k], tables[engine.STEP_METRICS][k])
         got = tables[names]
-        events, pair_time, touched, flock = pair
+        events, pair_time, touched, flock = (inputs.events, inputs.pair_time, inputs.touched,
+                                             inputs.flock)
         np.testing.assert_array_equal(got["time"], time)
         np.testing.assert_array_equal(got["n_alive"], alive[:, :4].sum(1))
         np.testing.assert_array_equal(got["collisions"], events)

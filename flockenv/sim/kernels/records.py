@@ -10,10 +10,12 @@ argument afresh at every call from its class and field names (with numba 0.68, t
 in a namedtuple cost a call 1.6 µs more than the ten arrays one by one; in a plain tuple,
 0.3 µs more).  ``Record.pack(field=..., ...)`` builds that tuple by field name (in a
 sixth of the time a namedtuple takes to build by keyword: records built at every step
-use it), :func:`packed` turns a record into it, and each compiled function names its
-records again (``ring = Ring(*ring)``, free in compiled code), so the field order is
-written once, here.  A loop also takes the records themselves (compiled once more for
-them).  How records may be used inside a loop across cores: :mod:`~flockenv.sim.kernels.parts`.
+use it; :func:`flockenv.jit.record` gives a record its ``pack``, and the layers above the
+simulator make their records the same way), :func:`packed` turns a record into it, and
+each compiled function names its records again (``ring = Ring(*ring)``, free in compiled
+code), so the field order is written once, here.  A loop also takes the records themselves
+(compiled once more for them).  How records may be used inside a loop across cores:
+:mod:`~flockenv.sim.kernels.parts`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+
+from flockenv.jit import record
 
 __all__ = ["packed", "Clock", "Physics", "GPS", "Radio", "Flight", "Commands", "Held", "Ring",
            "RingLists", "Sent", "Messages", "Pairs", "PairResults", "Slots"]
@@ -185,17 +189,6 @@ class PairResults(NamedTuple):
     flock: np.ndarray      # (B, len(PAIR_METRICS)) the flock metrics
 
 
-def _packer(cls) -> staticmethod:
-    """``cls.pack``: ``cls``'s fields, each by keyword, as the plain tuple in field order."""
-    fields = ", ".join(cls._fields)
-    namespace: dict = {}
-    exec(f"def pack(*, {fields}):\n    return ({fields},)\n", namespace)
-    pack = namespace["pack"]
-    pack.__qualname__ = f"{cls.__name__}.pack"
-    pack.__doc__ = f"A {cls.__name__} by keyword, as the plain tuple compiled code takes."
-    return staticmethod(pack)
-
-
 for _cls in (Clock, Physics, GPS, Radio, Pairs, Slots, Flight, Commands, Held, Ring, RingLists,
              Sent, Messages, PairResults):
-    _cls.pack = _packer(_cls)
+    record(_cls)
