@@ -209,7 +209,7 @@ class FlockEnv(ParallelEnv):
         # the flock's metrics of this step, as Python numbers (counts as int)
         flock = {k: int(v) if k in INT_METRICS else v
                  for k, v in zip(tr.metric_names, tr.table[0].tolist())}
-        terms = np.stack([v[0] for v in tr.terms.values()], -1).tolist()  # [agent][term]
+        terms = list(zip(*[v[0].tolist() for v in tr.terms.values()]))  # [agent][term]
         collisions = tr.agent_collisions[0].tolist()
         reward = tr.reward[0].tolist()
         truncated = bool(tr.truncated[0])
