@@ -179,7 +179,6 @@ def across_cores(f):
     return jit(f), _parallel(f)
 
 
-
 def record(cls):
     """``cls`` (a ``NamedTuple``) made a record the compiled loops take: ``cls.pack(field=...,
     ...)`` builds, by field name, the plain tuple in field order that a loop is called with,
